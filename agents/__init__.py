@@ -1,0 +1,1 @@
+"""uavsearch.agents: the asyncio UAV agent process, the monitor and the launcher."""

@@ -1,0 +1,83 @@
+"""Distributed Selective Flooding (Algorithm 2) as a sans-IO protocol object.
+
+One `DsfNode` per UAV holds the positive-event set E_k, the per-neighbour sent/received histories
+and the innovations not yet offered. A session starts (trigger (28): a neighbour and an innovation)
+with `flush`, which sends the innovations as hop-1 messages; `receive` merges a message and, while
+the hop budget N_r lasts, returns the forwards of the newly received records (hop + 1). Records that
+arrive on the last hop stay innovations and are offered at the node's next session. Delivered in
+synchronous waves (the lockstep simulator) this is exactly the paper's N_r rounds; delivered as
+they arrive (the agent runtime) it is the hop-by-hop flood of SPEC section 8.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from uavsearch.messages import DsfMessage, Record
+
+RecordId = tuple[int, int]
+
+
+class DsfNode:
+    def __init__(self, uav: int, hop_budget: int) -> None:
+        if hop_budget < 1:
+            raise ValueError(f"hop_budget (N_r) must be >= 1, got {hop_budget}")
+        self.uav = uav
+        self.hop_budget = hop_budget
+        self.records: dict[RecordId, Record] = {}  # E_k
+        self.sent_to: dict[int, set[RecordId]] = {}
+        self.received_from: dict[int, set[RecordId]] = {}
+        self.innovations: dict[RecordId, Record] = {}  # Delta E_k: held but not yet offered
+
+    # -- local side ----------------------------------------------------------------------------
+    def add_local(self, record: Record) -> None:
+        """A positive record of this UAV's own detector: enters E_k and the innovations."""
+        if record.z != 1:
+            raise ValueError("DSF floods positive records only (z = 1)")
+        if record.id not in self.records:
+            self.records[record.id] = record
+            self.innovations[record.id] = record
+
+    def triggered(self, neighbours: Iterable[int]) -> bool:
+        """(28): chi_dsf = chi_nbr AND chi_det."""
+        return bool(self.innovations) and any(True for _ in neighbours)
+
+    def flush(self, neighbours: Iterable[int]) -> list[DsfMessage]:
+        """Start a session: offer every innovation to every neighbour (hop 1)."""
+        nbrs = sorted(set(neighbours))
+        if not self.innovations or not nbrs:
+            return []
+        offer = list(self.innovations.values())
+        self.innovations.clear()
+        return self._send(offer, nbrs, hop=1)
+
+    # -- network side --------------------------------------------------------------------------
+    def receive(self, msg: DsfMessage, neighbours: Iterable[int]) -> tuple[list[Record], list[DsfMessage]]:
+        """Merge a DSF message; returns (newly learnt records, forwards to send)."""
+        src = msg.src
+        hist = self.received_from.setdefault(src, set())
+        new: list[Record] = []
+        for rec in msg.records:
+            hist.add(rec.id)
+            if rec.id not in self.records:
+                self.records[rec.id] = rec
+                new.append(rec)
+        if not new:
+            return new, []
+        if msg.hop < self.hop_budget:
+            nbrs = sorted(set(neighbours))
+            return new, self._send(new, nbrs, hop=msg.hop + 1)
+        for rec in new:  # last hop of this session: offer at the next one
+            self.innovations[rec.id] = rec
+        return new, []
+
+    def _send(self, offer: list[Record], nbrs: list[int], hop: int) -> list[DsfMessage]:
+        out = []
+        for nb in nbrs:
+            sent = self.sent_to.setdefault(nb, set())
+            recv = self.received_from.get(nb, set())
+            subset = tuple(r for r in offer if r.id not in sent and r.id not in recv)
+            if subset:
+                sent.update(r.id for r in subset)
+                out.append(DsfMessage(src=self.uav, dst=nb, hop=hop, records=subset))
+        return out

@@ -1,0 +1,131 @@
+"""Hot loops as numba kernels, each with a plain-numpy reference beside it (tests check they agree).
+
+Kernels take plain arrays only. The pairwise conditionals (2)-(3) depend on the offset between two
+cells alone, so they are tabulated once per grid and parameter set as arrays of shape (2M-1, 2N-1)
+indexed by (i - n + M - 1, j - m + N - 1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+JIT = {"cache": True, "nogil": True, "fastmath": False}
+
+
+@njit(**JIT)
+def belief_update_kernel(
+    p: np.ndarray,
+    n: int,
+    m: int,
+    z: int,
+    pd: float,
+    pf: float,
+    l1: np.ndarray,
+    l0: np.ndarray,
+    lo: float,
+    hi: float,
+) -> None:
+    """Algorithm 1 for one event at cell (n, m), in place on p; clipping to [lo, hi] (lo=0, hi=1: none)."""
+    rows, cols = p.shape
+    for i in range(rows):
+        di = i - n + rows - 1
+        for j in range(cols):
+            dj = j - m + cols - 1
+            a1 = l1[di, dj]
+            a0 = l0[di, dj]
+            d1 = a1 * pd + (1.0 - a1) * pf
+            d0 = a0 * pd + (1.0 - a0) * pf
+            if z == 0:
+                d1 = 1.0 - d1
+                d0 = 1.0 - d0
+            u = p[i, j]
+            num = d1 * u
+            v = num / (num + d0 * (1.0 - u))
+            if v < lo:
+                v = lo
+            elif v > hi:
+                v = hi
+            p[i, j] = v
+
+
+def belief_update_reference(
+    p: np.ndarray,
+    n: int,
+    m: int,
+    z: int,
+    pd: float,
+    pf: float,
+    l1: np.ndarray,
+    l0: np.ndarray,
+    lo: float,
+    hi: float,
+) -> None:
+    """Plain numpy version of `belief_update_kernel` (same signature, in place)."""
+    rows, cols = p.shape
+    a1 = l1[rows - 1 - n : 2 * rows - 1 - n, cols - 1 - m : 2 * cols - 1 - m]
+    a0 = l0[rows - 1 - n : 2 * rows - 1 - n, cols - 1 - m : 2 * cols - 1 - m]
+    d1 = a1 * pd + (1.0 - a1) * pf
+    d0 = a0 * pd + (1.0 - a0) * pf
+    if z == 0:
+        d1 = 1.0 - d1
+        d0 = 1.0 - d0
+    num = d1 * p
+    np.clip(num / (num + d0 * (1.0 - p)), lo, hi, out=p)
+
+
+@njit(**JIT)
+def no_detection_kernel(
+    p: np.ndarray,
+    active: np.ndarray,
+    wx: np.ndarray,
+    wy: np.ndarray,
+    off_i: np.ndarray,
+    off_j: np.ndarray,
+    off_pd: np.ndarray,
+    starts: np.ndarray,
+) -> np.ndarray:
+    """(59) for every candidate waypoint w and heading h: prod over visible active cells of (1 - p P_D).
+
+    Heading h's FoV template is off_*[starts[h]:starts[h+1]] (offsets from w and P_D at that offset).
+    Returns an array (len(wx), n_headings).
+    """
+    rows, cols = p.shape
+    nh = starts.shape[0] - 1
+    out = np.ones((wx.shape[0], nh))
+    for w in range(wx.shape[0]):
+        for h in range(nh):
+            acc = 1.0
+            for t in range(starts[h], starts[h + 1]):
+                i = wx[w] + off_i[t]
+                j = wy[w] + off_j[t]
+                if 0 <= i < rows and 0 <= j < cols and active[i, j]:
+                    acc *= 1.0 - p[i, j] * off_pd[t]
+            out[w, h] = acc
+    return out
+
+
+def no_detection_reference(
+    p: np.ndarray,
+    active: np.ndarray,
+    wx: np.ndarray,
+    wy: np.ndarray,
+    off_i: np.ndarray,
+    off_j: np.ndarray,
+    off_pd: np.ndarray,
+    starts: np.ndarray,
+) -> np.ndarray:
+    """Plain numpy version of `no_detection_kernel`."""
+    rows, cols = p.shape
+    nh = starts.shape[0] - 1
+    out = np.ones((wx.shape[0], nh))
+    for w in range(wx.shape[0]):
+        for h in range(nh):
+            s = slice(starts[h], starts[h + 1])
+            i = wx[w] + off_i[s]
+            j = wy[w] + off_j[s]
+            ok = (i >= 0) & (i < rows) & (j >= 0) & (j < cols)
+            i, j, pdv = i[ok], j[ok], off_pd[s][ok]
+            sel = active[i, j]
+            out[w, h] = float(np.prod(1.0 - p[i[sel], j[sel]] * pdv[sel]))
+    return out

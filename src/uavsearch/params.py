@@ -1,0 +1,91 @@
+"""Validated search parameters: every Table 3 value of the paper is a field of `SearchParams`."""
+
+from __future__ import annotations
+
+import math
+from functools import cached_property
+from statistics import NormalDist
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+_STD_NORMAL = NormalDist()
+
+
+def q_function(x: float) -> float:
+    """Gaussian tail Q(x) = P(N(0,1) > x)."""
+    return 0.5 * math.erfc(x / math.sqrt(2.0))
+
+
+def q_inverse(p: float) -> float:
+    """Inverse of the Gaussian tail: Q(Q^-1(p)) = p."""
+    return -_STD_NORMAL.inv_cdf(p)
+
+
+class SearchParams(BaseModel):
+    """Parameters of the paper's search (Table 3 defaults). Bad values are refused naming the field."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True)
+
+    grid_size: tuple[int, int] = Field((40, 40), description="M x N unit cells (Table 3: 40 x 40)")
+    n_uavs: int = Field(4, ge=1, le=256, description="K, number of UAVs")
+    n_targets: int = Field(3, ge=1, description="N_T / s, prescribed target count for p_b")
+    r_max: float = Field(6.0, gt=0, description="R_max, detection radius (cells)")
+    theta: float = Field(math.pi / 3, gt=0, le=2 * math.pi, description="FoV aperture (rad)")
+    beta: float = Field(2.0, gt=0, description="beta_s, amplitude-decay exponent of (14)")
+    d_min: float = Field(0.5, gt=0, description="minimum effective sensing distance (cells)")
+    p_fa: float = Field(0.03, gt=0, lt=0.5, description="P_F, nominal false-alarm probability")
+    pd_at_rmax: float = Field(0.95, gt=0, lt=1, description="P_D(R_max) used to calibrate A")
+    tau_s: float = Field(0.08, gt=0, description="atomic sensing duration (s)")
+    v_max: float = Field(1.0, gt=0, description="maximum UAV speed (cells/s)")
+    eps_d: float = Field(0.15, ge=0, le=1, description="boundary-request belief threshold")
+    eps_c: float = Field(0.15, ge=0, le=1, description="confirmation belief threshold")
+    eta: float = Field(0.8, gt=0, description="spatial-correlation gain of kernel (1)")
+    r: float = Field(3.0, gt=0, description="characteristic target spacing of kernel (1)")
+    sigma: float = Field(2.2, gt=0, description="spatial-kernel width of kernel (1)")
+    sigma_h: float = Field(4.0, gt=0, description="prior-hotspot Gaussian width")
+    p_min: float = Field(0.005, gt=0, lt=1, description="minimum initial score of the prior")
+    p_peak: float = Field(0.65, gt=0, lt=1, description="peak initial score of the prior")
+    l_max: float = Field(12.0, gt=0, description="maximum request distance (cells)")
+    a: int = Field(2, ge=1, description="boundary-layer thickness (Chebyshev cells)")
+    alpha_m: float = Field(1.0, gt=0, description="early mass ratio alpha_M")
+    alpha_w: float = Field(1.0, gt=0, description="early workload ratio alpha_W")
+    n_waypoints: int = Field(20, ge=1, description="d, number of nearest waypoint candidates")
+    lambda_g: float = Field(1.0, gt=0, description="detection-gain weight lambda_G")
+    lambda_c: float = Field(0.2, gt=0, description="travel-cost weight lambda_C")
+    n_psi: int = Field(16, ge=1, description="N_psi, candidate headings per waypoint")
+    d_com: float = Field(15.0, gt=0, description="communication radius (cells)")
+    n_r: int = Field(2, ge=1, description="N_r, DSF rounds (hop budget) per activation")
+    coverage_stop: float = Field(0.8, gt=0, le=1, description="T_end: team coverage threshold")
+    clip: float = Field(1e-6, ge=0, lt=0.5, description="beliefs are clipped to [clip, 1-clip]")
+    early_balance: bool = Field(
+        False,
+        description="trigger (40) as chi_nbr & chi_req & (chi_dep | chi_bal) instead of the paper's product",
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> SearchParams:
+        m, n = self.grid_size
+        if m < 1 or n < 1:
+            raise ValueError(f"grid_size must be two positive integers, got {self.grid_size}")
+        if self.n_targets > m * n:
+            raise ValueError(f"n_targets={self.n_targets} exceeds the {m * n} cells of grid_size")
+        if self.p_min >= self.p_peak:
+            raise ValueError(f"p_min={self.p_min} must be below p_peak={self.p_peak}")
+        if not self.p_fa < self.pd_at_rmax:
+            raise ValueError(f"pd_at_rmax={self.pd_at_rmax} must exceed p_fa={self.p_fa}")
+        return self
+
+    @cached_property
+    def p_b(self) -> float:
+        """Pairwise base-occupancy reference p_b = 1 - (1 - 1/MN)^s (Table 3)."""
+        m, n = self.grid_size
+        return 1.0 - (1.0 - 1.0 / (m * n)) ** self.n_targets
+
+    @cached_property
+    def amplitude(self) -> float:
+        """A_s/sigma_n = R_max^beta (Q^-1(P_F) - Q^-1(P_D(R_max))), so that P_D(R_max) = pd_at_rmax."""
+        return self.r_max**self.beta * (q_inverse(self.p_fa) - q_inverse(self.pd_at_rmax))
+
+    @cached_property
+    def q_inv_pf(self) -> float:
+        return q_inverse(self.p_fa)

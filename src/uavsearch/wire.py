@@ -1,0 +1,289 @@
+"""The wire envelope: pure msgpack encode/decode of every runtime message, with counted rejection reasons.
+
+An envelope is a msgpack array, version first so that a future version can change the rest:
+
+    [version, mission, channel, src, dst|nil, seq, epoch, t, [x, y]|nil, kind, body]
+
+- `seq` is the sender's sequence number per channel (one counter for all destinations);
+- `epoch` identifies the sender's incarnation (e.g. its start time in ns, chosen by the caller) so that
+  a restarted sender is not mistaken for a replay;
+- `t` is the send time in the sender's mission clock (seconds), `pos` its planar position when sent
+  (radio-range gating uses it);
+- `body` is the body's `to_wire()` form; `kind` selects the model that validates it.
+
+Nothing here does I/O, reads a clock or draws randomness. `decode` never raises: every failure
+returns a `Rejection` whose `reason` is one of `REJECT_REASONS`, so callers can count reasons.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import msgpack
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from uavsearch.messages import BRAIN_MESSAGE_KINDS
+from uavsearch.wire_kinds import RUNTIME_MESSAGE_KINDS
+
+WIRE_VERSION = 1
+DEFAULT_MAX_BYTES = 64 * 1024
+REPLAY_WINDOW = 4096
+
+#: Every body kind the envelope can carry, brain messages and runtime messages alike.
+MESSAGE_KINDS: dict[str, Any] = {**BRAIN_MESSAGE_KINDS, **RUNTIME_MESSAGE_KINDS}
+
+#: Channels of the telemetry plane (the monitor's instrument; the fault shim never touches them).
+TELEMETRY_PLANE_CHANNELS = frozenset({"telemetry", "control"})
+#: Kinds that may travel on the telemetry plane, and only there, so that no agent message can use the
+#: unfaulted plane to bypass the shim.
+TELEMETRY_PLANE_KINDS = frozenset({"telemetry", "control"})
+#: Brain kinds need a destination: they are addressed to one neighbour.
+_NEEDS_DST = frozenset(BRAIN_MESSAGE_KINDS)
+
+REJECT_REASONS = (
+    "oversized",  # more bytes than max_bytes, refused before unpacking
+    "malformed",  # not msgpack, or not an array of the envelope's arity
+    "bad_version",  # version field is not WIRE_VERSION
+    "bad_envelope",  # an envelope field has the wrong type or range
+    "unknown_kind",  # kind not in MESSAGE_KINDS
+    "bad_body",  # body does not validate against its kind's model
+    "kind_not_allowed",  # telemetry-plane kind off the plane, or agent kind on the plane
+    "wrong_mission",  # mission differs from the key's / the receiver's
+    "wrong_channel",  # channel differs from the key's
+    "spoofed",  # src in the payload differs from the src in the key
+    "wrong_dst",  # dst differs from the key's dst
+    "replayed",  # (src, channel, epoch, seq) already accepted
+    "stale",  # seq older than the replay window, or an older epoch of the sender
+)
+
+
+class Envelope(BaseModel):
+    """The routing header and the body in wire form (see module docstring)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, strict=True)
+
+    version: int = WIRE_VERSION
+    mission: str = Field(min_length=1, max_length=64)
+    channel: str = Field(min_length=1, max_length=64)
+    src: int = Field(ge=0, lt=2**31)
+    dst: int | None = Field(None, ge=0, lt=2**31)
+    seq: int = Field(ge=0, lt=2**63)
+    epoch: int = Field(0, ge=0, lt=2**63)
+    t: float = 0.0
+    pos: tuple[float, float] | None = None
+    kind: str = Field(min_length=1, max_length=32)
+    body: Any = None
+
+    def to_list(self) -> list[Any]:
+        pos = None if self.pos is None else [self.pos[0], self.pos[1]]
+        return [
+            self.version,
+            self.mission,
+            self.channel,
+            self.src,
+            self.dst,
+            self.seq,
+            self.epoch,
+            self.t,
+            pos,
+            self.kind,
+            self.body,
+        ]
+
+
+_FIELDS = ("version", "mission", "channel", "src", "dst", "seq", "epoch", "t", "pos", "kind", "body")
+
+
+@dataclass(frozen=True, slots=True)
+class Decoded:
+    """An accepted message: the envelope and the validated body model."""
+
+    envelope: Envelope
+    body: Any
+
+
+@dataclass(frozen=True, slots=True)
+class Rejection:
+    """A refused message; `reason` is one of REJECT_REASONS, `detail` is for the log line."""
+
+    reason: str
+    detail: str = ""
+
+
+def make_envelope(
+    *,
+    mission: str,
+    channel: str,
+    src: int,
+    seq: int,
+    body: Any,
+    dst: int | None = None,
+    epoch: int = 0,
+    t: float = 0.0,
+    pos: tuple[float, float] | None = None,
+) -> Envelope:
+    """Wrap a body model (anything with `kind` and `to_wire()`) in a validated envelope."""
+    if body.kind not in MESSAGE_KINDS:
+        raise ValueError(f"unknown message kind {body.kind!r}")
+    return Envelope(
+        mission=mission,
+        channel=channel,
+        src=src,
+        dst=dst,
+        seq=seq,
+        epoch=epoch,
+        t=float(t),
+        pos=None if pos is None else (float(pos[0]), float(pos[1])),
+        kind=body.kind,
+        body=body.to_wire(),
+    )
+
+
+def encode(envelope: Envelope) -> bytes:
+    """The envelope's msgpack bytes."""
+    return msgpack.packb(envelope.to_list(), use_bin_type=True)
+
+
+def encode_message(**kwargs: Any) -> bytes:
+    """`encode(make_envelope(**kwargs))`."""
+    return encode(make_envelope(**kwargs))
+
+
+def decode(
+    data: bytes,
+    *,
+    max_bytes: int = DEFAULT_MAX_BYTES,
+    mission: str | None = None,
+    channel: str | None = None,
+    src: int | None = None,
+    dst: int | None | object = ...,
+) -> Decoded | Rejection:
+    """Decode and validate one envelope; never raises.
+
+    The keyword arguments, when given, are what the transport read from the key expression (or what
+    the receiver expects); a mismatch is a rejection (`src` mismatch is `spoofed`). `dst=...` (the
+    default) skips the destination check; `dst=None` requires a broadcast.
+    """
+    try:
+        return _decode(data, max_bytes, mission, channel, src, dst)
+    except Exception as exc:  # noqa: BLE001 - the contract is that nothing escapes
+        return Rejection("malformed", f"{type(exc).__name__}: {exc}"[:200])
+
+
+def _decode(
+    data: bytes,
+    max_bytes: int,
+    mission: str | None,
+    channel: str | None,
+    src: int | None,
+    dst: int | None | object,
+) -> Decoded | Rejection:
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        return Rejection("malformed", f"payload is {type(data).__name__}, not bytes")
+    if len(data) > max_bytes:
+        return Rejection("oversized", f"{len(data)} bytes > {max_bytes}")
+    try:
+        raw = msgpack.unpackb(
+            data, raw=False, use_list=True, strict_map_key=True, max_buffer_size=max_bytes
+        )
+    except Exception as exc:  # noqa: BLE001 - msgpack raises many types on garbage
+        return Rejection("malformed", f"msgpack: {type(exc).__name__}")
+    if not isinstance(raw, list) or len(raw) != len(_FIELDS):
+        return Rejection("malformed", "not an envelope array")
+    if raw[0] != WIRE_VERSION or type(raw[0]) is not int:
+        return Rejection("bad_version", f"version {raw[0]!r}")
+    fields = dict(zip(_FIELDS, raw, strict=True))
+    pos = fields["pos"]
+    if isinstance(pos, list):
+        fields["pos"] = tuple(pos)
+    if isinstance(fields["t"], int) and not isinstance(fields["t"], bool):
+        fields["t"] = float(fields["t"])
+    try:
+        env = Envelope(**fields)
+    except ValidationError as exc:
+        return Rejection("bad_envelope", _first_error(exc))
+    if mission is not None and env.mission != mission:
+        return Rejection("wrong_mission", f"{env.mission!r} != {mission!r}")
+    if channel is not None and env.channel != channel:
+        return Rejection("wrong_channel", f"{env.channel!r} != {channel!r}")
+    if src is not None and env.src != src:
+        return Rejection("spoofed", f"payload src {env.src} != key src {src}")
+    if dst is not ... and env.dst != dst:
+        return Rejection("wrong_dst", f"payload dst {env.dst} != key dst {dst}")
+    model = MESSAGE_KINDS.get(env.kind)
+    if model is None:
+        return Rejection("unknown_kind", f"kind {env.kind!r}")
+    on_plane = env.channel in TELEMETRY_PLANE_CHANNELS
+    if on_plane != (env.kind in TELEMETRY_PLANE_KINDS):
+        return Rejection("kind_not_allowed", f"kind {env.kind!r} on channel {env.channel!r}")
+    if env.kind in _NEEDS_DST and env.dst is None:
+        return Rejection("bad_envelope", f"kind {env.kind!r} needs a dst")
+    try:
+        body = model.from_wire(env.src, env.dst, env.body)
+    except ValidationError as exc:
+        return Rejection("bad_body", _first_error(exc))
+    except Exception as exc:  # noqa: BLE001 - from_wire unpacks untrusted shapes
+        return Rejection("bad_body", f"{type(exc).__name__}: {exc}"[:200])
+    return Decoded(env, body)
+
+
+def _first_error(exc: ValidationError) -> str:
+    err = exc.errors(include_url=False)[0]
+    loc = ".".join(str(x) for x in err.get("loc", ()))
+    return f"{loc}: {err.get('msg', '')}"[:200]
+
+
+def distance(a: tuple[float, float], b: tuple[float, float]) -> float:
+    return math.hypot(a[0] - b[0], a[1] - b[1])
+
+
+class ReplayGuard:
+    """Rejects replayed and stale envelopes per (src, channel), IPsec-style sliding window.
+
+    Per (src, channel) it keeps the sender's latest epoch, the highest accepted sequence number and a
+    bitmask of the `window` numbers below it. A newer epoch resets the window (the sender restarted);
+    an older epoch is `stale`. Reordered messages inside the window are accepted once.
+    """
+
+    def __init__(self, window: int = REPLAY_WINDOW) -> None:
+        if window < 1:
+            raise ValueError("window must be >= 1")
+        self.window = window
+        self._state: dict[tuple[int, str], list[int]] = {}  # key -> [epoch, highest, mask]
+
+    def check(self, src: int, channel: str, epoch: int, seq: int) -> str | None:
+        """Record the message if acceptable and return None, else return the rejection reason."""
+        key = (src, channel)
+        st = self._state.get(key)
+        if st is None or epoch > st[0]:
+            self._state[key] = [epoch, seq, 1]
+            return None
+        if epoch < st[0]:
+            return "stale"
+        _, high, mask = st
+        if seq > high:
+            shift = seq - high
+            mask = ((mask << shift) | 1) & ((1 << self.window) - 1) if shift < self.window else 1
+            st[1], st[2] = seq, mask
+            return None
+        offset = high - seq
+        if offset >= self.window:
+            return "stale"
+        bit = 1 << offset
+        if mask & bit:
+            return "replayed"
+        st[2] = mask | bit
+        return None
+
+    def forget(self, src: int) -> None:
+        """Drop the state of a sender (e.g. when its liveliness token disappears)."""
+        for key in [k for k in self._state if k[0] == src]:
+            del self._state[key]
+
+
+def kinds_summary() -> Mapping[str, str]:
+    """kind -> model class name, for documentation and the CLI."""
+    return {k: v.__name__ for k, v in MESSAGE_KINDS.items()}

@@ -1,0 +1,131 @@
+"""Message bodies of the runtime that are not brain messages: pose beacons, telemetry, control, self-test probes.
+
+They follow the same interface as the brain bodies of `uavsearch.messages` (a `kind` class variable,
+`to_wire()` giving a compact msgpack-ready structure, `from_wire(src, dst, v)` rebuilding the model) so
+that `uavsearch.wire` can carry every body through one registry.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+_SCALARS = (str, int, float, bool, type(None))
+_MAX_DEPTH = 8
+
+
+def _check_plain(v: Any, depth: int = 0) -> None:
+    """Telemetry and control payloads must be plain msgpack data (no bytes, no ext types, no NaN keys)."""
+    if depth > _MAX_DEPTH:
+        raise ValueError("nested too deeply")
+    if isinstance(v, dict):
+        for k, x in v.items():
+            if not isinstance(k, str):
+                raise ValueError("map keys must be strings")
+            _check_plain(x, depth + 1)
+    elif isinstance(v, (list, tuple)):
+        for x in v:
+            _check_plain(x, depth + 1)
+    elif isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError("floats must be finite")
+    elif not isinstance(v, _SCALARS):
+        raise ValueError(f"unsupported value type {type(v).__name__}")
+
+
+class _RuntimeBody(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+    kind: ClassVar[str]
+    src: int = Field(ge=0)
+    dst: int | None = Field(None, ge=0)
+
+
+class PoseBeacon(_RuntimeBody):
+    """Periodic broadcast of a UAV's planar position q and heading psi; neighbours are derived from it."""
+
+    kind: ClassVar[str] = "pose"
+    position: tuple[float, float]
+    heading: float
+    speed: float = Field(0.0, ge=0.0)
+
+    def to_wire(self) -> list[Any]:
+        return [self.position[0], self.position[1], self.heading, self.speed]
+
+    @classmethod
+    def from_wire(cls, src: int, dst: int | None, v: Any) -> PoseBeacon:
+        if not isinstance(v, list) or len(v) != 4:
+            raise ValueError("pose body must be a list of 4 numbers")
+        x, y, h, s = v
+        return cls(src=src, dst=dst, position=(x, y), heading=h, speed=s)
+
+
+class Telemetry(_RuntimeBody):
+    """One observation for the monitor (telemetry plane, never faulted): an event name and plain data."""
+
+    kind: ClassVar[str] = "telemetry"
+    event: str = Field(min_length=1, max_length=64)
+    data: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("data")
+    @classmethod
+    def _plain(cls, v: dict[str, Any]) -> dict[str, Any]:
+        _check_plain(v)
+        return v
+
+    def to_wire(self) -> dict[str, Any]:
+        return {"e": self.event, "d": self.data}
+
+    @classmethod
+    def from_wire(cls, src: int, dst: int | None, v: Any) -> Telemetry:
+        if not isinstance(v, dict):
+            raise ValueError("telemetry body must be a map")
+        return cls(src=src, dst=dst, event=v["e"], data=v["d"])
+
+
+class Control(_RuntimeBody):
+    """A command on the control plane (start, stop, T_end announcement, self-test end marker)."""
+
+    kind: ClassVar[str] = "control"
+    command: str = Field(min_length=1, max_length=64)
+    args: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("args")
+    @classmethod
+    def _plain(cls, v: dict[str, Any]) -> dict[str, Any]:
+        _check_plain(v)
+        return v
+
+    def to_wire(self) -> dict[str, Any]:
+        return {"c": self.command, "a": self.args}
+
+    @classmethod
+    def from_wire(cls, src: int, dst: int | None, v: Any) -> Control:
+        if not isinstance(v, dict):
+            raise ValueError("control body must be a map")
+        return cls(src=src, dst=dst, command=v["c"], args=v["a"])
+
+
+class SelftestProbe(_RuntimeBody):
+    """A numbered probe of the transport self-test; `t_send_ns` is the sender's monotonic clock."""
+
+    kind: ClassVar[str] = "probe"
+    index: int = Field(ge=0)
+    t_send_ns: int = Field(ge=0)
+    pad: bytes = b""
+
+    def to_wire(self) -> list[Any]:
+        return [self.index, self.t_send_ns, self.pad]
+
+    @classmethod
+    def from_wire(cls, src: int, dst: int | None, v: Any) -> SelftestProbe:
+        if not isinstance(v, list) or len(v) != 3:
+            raise ValueError("probe body must be a list of 3 values")
+        i, t, pad = v
+        return cls(src=src, dst=dst, index=i, t_send_ns=t, pad=pad)
+
+
+RUNTIME_MESSAGE_KINDS: dict[str, type[_RuntimeBody]] = {
+    m.kind: m for m in (PoseBeacon, Telemetry, Control, SelftestProbe)
+}
