@@ -81,3 +81,17 @@ class DsfNode:
                 sent.update(r.id for r in subset)
                 out.append(DsfMessage(src=self.uav, dst=nb, hop=hop, records=subset))
         return out
+
+
+def coalesce_round(messages: Iterable[DsfMessage]) -> list[DsfMessage]:
+    """Merge the DSF messages of one synchronous round that share (src, dst, hop) into one, as
+    Algorithm 2 sends one subset S_kl(r) per neighbour and round. Other messages pass unchanged."""
+    merged: dict[tuple[int, int, int], list[Record]] = {}
+    order: list[tuple[int, int, int]] = []
+    for m in messages:
+        key = (m.src, m.dst, m.hop)
+        if key not in merged:
+            merged[key] = []
+            order.append(key)
+        merged[key].extend(m.records)
+    return [DsfMessage(src=s, dst=d, hop=h, records=tuple(merged[(s, d, h)])) for s, d, h in order]

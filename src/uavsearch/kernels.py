@@ -10,10 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-JIT = {"cache": True, "nogil": True, "fastmath": False}
 
-
-@njit(**JIT)
+@njit(cache=True, nogil=True)
 def belief_update_kernel(
     p: np.ndarray,
     n: int,
@@ -74,7 +72,7 @@ def belief_update_reference(
     np.clip(num / (num + d0 * (1.0 - p)), lo, hi, out=p)
 
 
-@njit(**JIT)
+@njit(cache=True, nogil=True)
 def no_detection_kernel(
     p: np.ndarray,
     active: np.ndarray,

@@ -7,7 +7,7 @@ counts `payload_bytes` (msgpack-encoded size) and `payload_values` (scalar count
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, Literal, Union
+from typing import Any, ClassVar, Literal
 
 import msgpack
 from pydantic import BaseModel, ConfigDict, Field
@@ -127,7 +127,7 @@ class RegionGrant(_Body):
         )
 
 
-BrainMessage = Union[DsfMessage, RegionRequest, RegionGrant]
+BrainMessage = DsfMessage | RegionRequest | RegionGrant
 BRAIN_MESSAGE_KINDS: dict[str, type[_Body]] = {
     m.kind: m for m in (DsfMessage, RegionRequest, RegionGrant)
 }

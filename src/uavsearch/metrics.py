@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
@@ -127,7 +128,7 @@ def summarize(trials: Sequence[TrialMetrics]) -> dict[str, object]:
     return out
 
 
-def paired_difference(a: Sequence[float], b: Sequence[float], z: float = 1.959963984540054) -> dict[str, object]:
+def paired_difference(a: Sequence[float], b: Sequence[float], z: float = 1.959963984540054) -> dict[str, Any]:
     """Mean of a - b over matched trials with a normal-approximation 95% CI."""
     d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
     mean = float(d.mean())

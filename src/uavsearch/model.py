@@ -108,7 +108,7 @@ _erfc = np.frompyfunc(math.erfc, 1, 1)
 
 
 def _q_vec(x: np.ndarray) -> np.ndarray:
-    return (0.5 * _erfc(x / math.sqrt(2.0))).astype(float)
+    return np.asarray(0.5 * _erfc(x / math.sqrt(2.0)), dtype=float)
 
 
 # --- field of view ----------------------------------------------------------------------------------

@@ -6,13 +6,14 @@ then all plan and move. The brains are the same objects the agent runtime hosts.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from uavsearch.brain import Brain, FlyTo
-from uavsearch.messages import BrainMessage, RegionRequest
+from uavsearch.dsf import coalesce_round
+from uavsearch.messages import BrainMessage, DsfMessage, RegionRequest
 from uavsearch.methods import MethodSpec, get_method
 from uavsearch.metrics import Evaluator, TrialMetrics
 from uavsearch.params import SearchParams
@@ -35,7 +36,7 @@ def neighbour_sets(positions: list[tuple[float, float]], d_com: float) -> list[d
     """(9)-(10): N_k = UAVs within d_com of UAV k."""
     out = []
     for k, q in enumerate(positions):
-        out.append({l: p for l, p in enumerate(positions) if l != k and math.dist(q, p) <= d_com})
+        out.append({j: p for j, p in enumerate(positions) if j != k and math.dist(q, p) <= d_com})
     return out
 
 
@@ -59,7 +60,7 @@ def run_trial(
     mission_time = 0.0
     cycles = 0
 
-    def deliver(wave: list[BrainMessage]) -> list[BrainMessage]:
+    def deliver(wave: Sequence[BrainMessage]) -> list[BrainMessage]:
         nxt: list[BrainMessage] = []
         for msg in wave:
             ev.on_message(msg)
@@ -91,7 +92,8 @@ def run_trial(
         # 2. DSF sessions: wave r carries round r's messages
         wave: list[BrainMessage] = [m for b in brains for m in b.dsf_flush()]
         while wave:
-            wave = deliver(wave)
+            forwards = deliver(wave)
+            wave = list(coalesce_round(m for m in forwards if isinstance(m, DsfMessage)))
         # 3. region negotiation: all requests at once, each owner answers its batch
         requests = [r for b in brains for r in b.region_requests()]
         if requests:

@@ -1,0 +1,58 @@
+"""Benchmarks (not tests): ratios measured in the same run."""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from uavsearch import kernels
+from uavsearch.model import conditional_tables
+from uavsearch.params import SearchParams
+
+
+def _time_update(fn: Any, params: SearchParams, repeats: int) -> float:
+    m, n = params.grid_size
+    l1, l0 = conditional_tables(params)
+    rng = np.random.default_rng(0)
+    p = np.full((m, n), 0.01)
+    cells = rng.integers(0, [m, n], size=(repeats, 2))
+    fn(p, int(cells[0, 0]), int(cells[0, 1]), 0, 0.97, 0.03, l1, l0, 1e-6, 1 - 1e-6)  # warm-up / JIT
+    t0 = time.perf_counter()
+    for k in range(repeats):
+        fn(p, int(cells[k, 0]), int(cells[k, 1]), k % 2, 0.97, 0.03, l1, l0, 1e-6, 1 - 1e-6)
+    return (time.perf_counter() - t0) / repeats
+
+
+def run_bench(json_dest: str | None = None, repeats: int = 200, trials: int = 10) -> dict[str, Any]:
+    from uavsearch.report import write_json
+    from uavsearch.scenes import generate_scene
+    from uavsearch.sim import run_trial
+
+    out: dict[str, Any] = {"belief_update": []}
+    for size in ((40, 40), (200, 200)):
+        params = SearchParams(grid_size=size)
+        t_nb = _time_update(kernels.belief_update_kernel, params, repeats)
+        t_np = _time_update(kernels.belief_update_reference, params, repeats)
+        out["belief_update"].append(
+            {"grid": f"{size[0]}x{size[1]}", "numba_us": t_nb * 1e6, "numpy_us": t_np * 1e6, "speedup": t_np / t_nb}
+        )
+    params = SearchParams()
+    scenes = [generate_scene("A", 11 + i, params) for i in range(trials)]
+    run_trial(scenes[0], "proposed", params)  # warm-up
+    t0 = time.perf_counter()
+    for s in scenes:
+        run_trial(s, "proposed", params)
+    out["proposed_trial_s"] = (time.perf_counter() - t0) / trials
+    out["trials_timed"] = trials
+    if json_dest:
+        write_json(out, json_dest)
+    if json_dest != "-":
+        print(f"{'grid':<9} {'numba us/event':>15} {'numpy us/event':>15} {'speedup':>8}")
+        for r in out["belief_update"]:
+            print(f"{r['grid']:<9} {r['numba_us']:>15.1f} {r['numpy_us']:>15.1f} {r['speedup']:>7.1f}x")
+        print(f"seconds per Proposed trial (panel A, {trials} scenes): {out['proposed_trial_s']:.3f}")
+        sys.stdout.flush()
+    return out

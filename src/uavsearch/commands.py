@@ -1,0 +1,162 @@
+"""Core subcommands of `uavsearch`: simulate, compare, scene, bench. Each is a thin shell over a
+function of the library."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Any
+
+from pydantic import ValidationError
+
+from uavsearch.methods import METHODS
+from uavsearch.params import SearchParams
+
+
+def _params_from_args(args: argparse.Namespace) -> SearchParams:
+    """SearchParams from --set NAME=VALUE overrides (and --early-balance)."""
+    values: dict[str, Any] = {}
+    for item in args.set or ():
+        if "=" not in item:
+            raise SystemExit(f"--set expects NAME=VALUE, got {item!r}")
+        name, raw = item.split("=", 1)
+        if name not in SearchParams.model_fields:
+            raise SystemExit(f"--set: unknown parameter {name!r}; see `uavsearch params`")
+        if name == "grid_size":
+            values[name] = tuple(int(v) for v in raw.replace("x", ",").split(","))
+        else:
+            values[name] = raw
+    if getattr(args, "early_balance", False):
+        values["early_balance"] = True
+    try:
+        return SearchParams(**values)
+    except ValidationError as exc:
+        raise SystemExit(f"invalid parameters:\n{exc}") from None
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--panel", choices=("A", "B"), default="A", help="A: boundary-crossing scenes; B: unfiltered (default A)")
+    p.add_argument("--scenes", type=int, default=20, help="number of scenes (trial i uses scene seed SEED+i; default 20)")
+    p.add_argument("--seed", type=int, default=11, help="first scene seed (default 11)")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a SearchParams field (repeatable), e.g. --set eta=1.5")
+    p.add_argument("--early-balance", action="store_true", help="trigger (40) as chi_nbr & chi_req & (chi_dep | chi_bal)")
+    p.add_argument("--json", metavar="PATH", help="write results as JSON to PATH ('-' for stdout)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def _progress(enabled: bool, label: str):  # type: ignore[no-untyped-def]
+    t0 = time.monotonic()
+
+    def report(i: int, n: int, t: Any) -> None:
+        if enabled:
+            print(
+                f"[{label}] {i}/{n} scene {t.scene_seed}: C_first={t.C_first:.3f} C_all={t.C_all:.3f} "
+                f"success={'yes' if t.success else 'no'} ({time.monotonic() - t0:.1f}s)",
+                file=sys.stderr,
+            )
+
+    return report
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from uavsearch.report import experiment_document, summary_table, trials_table, write_json
+    from uavsearch.sim import run_experiment
+
+    params = _params_from_args(args)
+    t0 = time.monotonic()
+    trials = run_experiment(args.method, args.panel, args.scenes, args.seed, params,
+                            progress=_progress(not args.quiet, args.method))
+    doc = experiment_document(args.method, args.panel, args.scenes, args.seed, trials)
+    doc["wall_s"] = time.monotonic() - t0
+    if args.json:
+        write_json(doc, args.json)
+    if args.json != "-":
+        print(trials_table(trials))
+        print()
+        print(summary_table([(args.method, doc["summary"])]))
+        print(f"\n{args.scenes} panel {args.panel} scenes from seed {args.seed} in {doc['wall_s']:.1f}s")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from uavsearch.metrics import summarize
+    from uavsearch.report import experiment_document, paired_table, summary_table, write_json
+    from uavsearch.sim import run_experiment
+
+    params = _params_from_args(args)
+    methods = args.methods or list(METHODS)
+    results = {}
+    for m in methods:
+        results[m] = run_experiment(m, args.panel, args.scenes, args.seed, params, progress=_progress(not args.quiet, m))
+    if args.json:
+        write_json({m: experiment_document(m, args.panel, args.scenes, args.seed, t) for m, t in results.items()}, args.json)
+    if args.json != "-":
+        print(f"panel {args.panel}, {args.scenes} scenes from seed {args.seed}")
+        print(summary_table([(m, summarize(t)) for m, t in results.items()]))
+        if methods[0] in results and len(results) > 1:
+            print()
+            print(paired_table(methods[0], results))
+    return 0
+
+
+def cmd_scene(args: argparse.Namespace) -> int:
+    from uavsearch.scenes import generate_scene
+
+    params = _params_from_args(args)
+    scene = generate_scene(args.panel, args.seed, params)
+    if args.output == "-":
+        sys.stdout.write(scene.model_dump_json(indent=1) + "\n")
+    else:
+        scene.save(args.output)
+        print(f"panel {args.panel} scene {args.seed} written to {args.output}: hotspots {list(scene.hotspots)}, "
+              f"UAV starts {list(scene.starts)}", file=sys.stderr)
+    return 0
+
+
+def cmd_params(args: argparse.Namespace) -> int:
+    p = SearchParams()
+    for name, f in SearchParams.model_fields.items():
+        print(f"{name:<14} {getattr(p, name)!s:<22} {f.description or ''}")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from uavsearch.bench import run_bench
+
+    run_bench(json_dest=args.json, repeats=args.repeats, trials=args.trials)
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("simulate", help="Monte Carlo of one method in the lockstep reference simulator",
+                       description="Run METHOD on N scenes of a panel in the lockstep simulator (ideal delivery) "
+                       "and print per-trial metrics and the Table 5/6 summary.")
+    p.add_argument("--method", choices=sorted(METHODS), default="proposed", help="method (default proposed)")
+    _add_common(p)
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("compare", help="several methods on the same matched scenes, with paired differences",
+                       description="Table 5/6-style comparison on matched scenes; paired differences against the first method.")
+    p.add_argument("--methods", nargs="+", choices=sorted(METHODS), help="methods (default: all; first is the baseline)")
+    _add_common(p)
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("scene", help="generate one scene and save it as JSON",
+                       description="Generate panel scene SEED (the scene of trial i of `simulate --seed S` is S+i).")
+    p.add_argument("--panel", choices=("A", "B"), default="A")
+    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("-o", "--output", required=True, help="output path ('-' for stdout)")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a SearchParams field")
+    p.set_defaults(func=cmd_scene)
+
+    p = sub.add_parser("params", help="list the parameters (Table 3) with defaults")
+    p.set_defaults(func=cmd_params)
+
+    p = sub.add_parser("bench", help="benchmark the belief-update kernels and the simulator",
+                       description="Per-event belief update, numba kernel against the numpy reference in the same run, "
+                       "at 40x40 and 200x200; seconds per Proposed trial.")
+    p.add_argument("--repeats", type=int, default=200, help="events timed per grid size (default 200)")
+    p.add_argument("--trials", type=int, default=10, help="Proposed trials timed (default 10)")
+    p.add_argument("--json", metavar="PATH", help="write figures as JSON to PATH ('-' for stdout)")
+    p.set_defaults(func=cmd_bench)
