@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/uavsearch demo
+	$(BIN)/uavsearch demo-sim --out out/demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -20,7 +20,13 @@ from uavsearch import kernels
 from uavsearch.dsf import DsfNode
 from uavsearch.messages import BrainMessage, Cell, DsfMessage, Record, RegionGrant, RegionRequest
 from uavsearch.methods import MethodSpec
-from uavsearch.model import conditional_tables, detection_probability, field_of_view, voronoi_owner
+from uavsearch.model import (
+    conditional_tables,
+    detection_probability,
+    field_of_view,
+    update_window,
+    voronoi_owner,
+)
 from uavsearch.params import SearchParams
 from uavsearch.planning import select_waypoint
 from uavsearch.region import (
@@ -164,8 +170,10 @@ class Brain:
         self.records[rec.id] = rec
         self.records_by_cell.setdefault(rec.cell, []).append(rec)
         lo = self.params.clip
+        i0, i1, j0, j1 = update_window(rec.cell, self.params)
         kernels.belief_update_kernel(
-            self.belief, rec.cell[0], rec.cell[1], rec.z, rec.pd, rec.pf, self._l1, self._l0, lo, 1.0 - lo
+            self.belief, rec.cell[0], rec.cell[1], rec.z, rec.pd, rec.pf, self._l1, self._l0, lo, 1.0 - lo,
+            i0, i1, j0, j1,
         )
         return True
 

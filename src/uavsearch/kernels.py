@@ -23,12 +23,24 @@ def belief_update_kernel(
     l0: np.ndarray,
     lo: float,
     hi: float,
+    i0: int = 0,
+    i1: int = -1,
+    j0: int = 0,
+    j1: int = -1,
 ) -> None:
-    """Algorithm 1 for one event at cell (n, m), in place on p; clipping to [lo, hi] (lo=0, hi=1: none)."""
+    """Algorithm 1 for one event at cell (n, m), in place on p; clipping to [lo, hi] (lo=0, hi=1: none).
+
+    Only rows i0..i1-1 and columns j0..j1-1 are updated (i1 = -1 / j1 = -1: to the end), which is how
+    the kappa-tolerance window of `uavsearch.model.update_window` is applied.
+    """
     rows, cols = p.shape
-    for i in range(rows):
+    if i1 < 0:
+        i1 = rows
+    if j1 < 0:
+        j1 = cols
+    for i in range(i0, i1):
         di = i - n + rows - 1
-        for j in range(cols):
+        for j in range(j0, j1):
             dj = j - m + cols - 1
             a1 = l1[di, dj]
             a0 = l0[di, dj]
@@ -58,18 +70,25 @@ def belief_update_reference(
     l0: np.ndarray,
     lo: float,
     hi: float,
+    i0: int = 0,
+    i1: int = -1,
+    j0: int = 0,
+    j1: int = -1,
 ) -> None:
     """Plain numpy version of `belief_update_kernel` (same signature, in place)."""
     rows, cols = p.shape
-    a1 = l1[rows - 1 - n : 2 * rows - 1 - n, cols - 1 - m : 2 * cols - 1 - m]
-    a0 = l0[rows - 1 - n : 2 * rows - 1 - n, cols - 1 - m : 2 * cols - 1 - m]
+    i1 = rows if i1 < 0 else i1
+    j1 = cols if j1 < 0 else j1
+    a1 = l1[rows - 1 - n + i0 : rows - 1 - n + i1, cols - 1 - m + j0 : cols - 1 - m + j1]
+    a0 = l0[rows - 1 - n + i0 : rows - 1 - n + i1, cols - 1 - m + j0 : cols - 1 - m + j1]
     d1 = a1 * pd + (1.0 - a1) * pf
     d0 = a0 * pd + (1.0 - a0) * pf
     if z == 0:
         d1 = 1.0 - d1
         d0 = 1.0 - d0
-    num = d1 * p
-    np.clip(num / (num + d0 * (1.0 - p)), lo, hi, out=p)
+    u = p[i0:i1, j0:j1]
+    num = d1 * u
+    np.clip(num / (num + d0 * (1.0 - u)), lo, hi, out=u)
 
 
 @njit(cache=True, nogil=True)

@@ -171,6 +171,43 @@ def voronoi_owner(starts: Iterable[tuple[float, float]], grid_size: tuple[int, i
 # --- belief update ------------------------------------------------------------------------------------
 
 
+def kernel_radius(params: SearchParams) -> int | None:
+    """Distance beyond which kappa(d) < params.kernel_tol (None: kernel_tol = 0, update everywhere).
+
+    kappa(d) >= tol  <=>  |d - r| <= sigma sqrt(2 ln(eta / tol)).
+    """
+    tol = params.kernel_tol
+    if tol <= 0.0:
+        return None
+    if tol >= params.eta:
+        return 0
+    return int(math.ceil(params.r + params.sigma * math.sqrt(2.0 * math.log(params.eta / tol))))
+
+
+def update_window(cell: Cell, params: SearchParams) -> tuple[int, int, int, int]:
+    """Rows i0..i1-1 and columns j0..j1-1 that an event at `cell` updates (the whole grid when
+    kernel_tol = 0). Outside the window kappa < kernel_tol, and each skipped cell's posterior odds
+    would have moved by a factor within 1 +- `window_error_bound`."""
+    m, n = params.grid_size
+    rad = kernel_radius(params)
+    if rad is None:
+        return 0, m, 0, n
+    return max(0, cell[0] - rad), min(m, cell[0] + rad + 1), max(0, cell[1] - rad), min(n, cell[1] + rad + 1)
+
+
+def window_error_bound(e: EventLike, params: SearchParams) -> float:
+    """Largest relative change of a skipped cell's odds for an event e when kappa < kernel_tol.
+
+    D_1 - D_0 = (L_1 - L_0)(P_D - P_F) and L_1 - L_0 = kappa / (1 + kappa) < kernel_tol. For z = 1
+    the odds move by D_1 / D_0 with D_0 >= min(P_D, P_F); for z = 0 by (1 - D_1) / (1 - D_0) with
+    1 - D_0 >= (1 - L_0)(1 - P_F) >= (1 - p_b)(1 - P_F).
+    """
+    gap = abs(e.pd - e.pf) * params.kernel_tol
+    if e.z == 1:
+        return gap / max(min(e.pd, e.pf), 1e-300)
+    return gap / max((1.0 - params.p_b) * (1.0 - e.pf), 1e-300)
+
+
 def belief_update(
     p: np.ndarray,
     events: Iterable[EventLike],
@@ -181,7 +218,8 @@ def belief_update(
 ) -> np.ndarray:
     """Algorithm 1: fuse events one after another into belief map p (M x N); returns the updated map.
 
-    Each event updates every cell with the pairwise likelihoods D_1, D_0 of (16); with clip=True
+    Each event updates every cell (or, with params.kernel_tol > 0, the cells of `update_window`)
+    with the pairwise likelihoods D_1, D_0 of (16); with clip=True
     every update is clipped to [params.clip, 1 - params.clip] as the paper does. The result is a new
     array, or `out` (which may be p itself) updated in place.
     """
@@ -201,7 +239,8 @@ def belief_update(
         ci, cj = int(e.cell[0]), int(e.cell[1])
         if not (0 <= ci < m and 0 <= cj < n):
             raise ValueError(f"event cell {e.cell} is outside grid_size {params.grid_size}")
-        kernels.belief_update_kernel(out, ci, cj, int(e.z), float(e.pd), float(e.pf), l1, l0, lo, hi)
+        i0, i1, j0, j1 = update_window((ci, cj), params)
+        kernels.belief_update_kernel(out, ci, cj, int(e.z), float(e.pd), float(e.pf), l1, l0, lo, hi, i0, i1, j0, j1)
     return out
 
 

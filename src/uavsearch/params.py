@@ -57,6 +57,12 @@ class SearchParams(BaseModel):
     n_r: int = Field(2, ge=1, description="N_r, DSF rounds (hop budget) per activation")
     coverage_stop: float = Field(0.8, gt=0, le=1, description="T_end: team coverage threshold")
     clip: float = Field(1e-6, ge=0, lt=0.5, description="beliefs are clipped to [clip, 1-clip]")
+    kernel_tol: float = Field(
+        0.0,
+        ge=0,
+        lt=1,
+        description="update only cells where kappa(d) >= kernel_tol (0: the whole grid, as the paper)",
+    )
     early_balance: bool = Field(
         False,
         description="trigger (40) as chi_nbr & chi_req & (chi_dep | chi_bal) instead of the paper's product",

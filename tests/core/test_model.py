@@ -17,6 +17,7 @@ from uavsearch.model import (
     Event,
     belief_update,
     conditional_tables,
+    correlation_kernel,
     detection_probability,
     field_of_view,
     product_form_posterior,
@@ -208,3 +209,24 @@ def test_bad_config_values_are_refused_naming_the_field(kwargs, field) -> None:
     with pytest.raises(ValidationError) as exc:
         SearchParams(**kwargs)
     assert field in str(exc.value)
+
+
+@settings(max_examples=30, deadline=None)
+@given(events=_events, tol=st.sampled_from([1e-3, 1e-6, 1e-9]), clip=st.booleans())
+def test_kernel_tolerance_window_error_is_bounded(events, tol, clip) -> None:
+    """SPEC section 3: the windowed update (kappa >= tol) stays within the proven bound of the full one."""
+    from uavsearch.model import kernel_radius, window_error_bound
+
+    full = SearchParams(grid_size=(40, 33), n_targets=3)
+    win = full.model_copy(update={"kernel_tol": tol})
+    rad = kernel_radius(win)
+    assert rad is not None and float(correlation_kernel(rad, win)) < tol
+    prior = np.linspace(0.01, 0.7, 40 * 33).reshape(40, 33)
+    evs = [Event(cell=(a * 4, b * 4), z=z, pd=pd, pf=pf) for a, b, z, pd, pf in events]
+    a = belief_update(prior, evs, full, clip=clip)
+    b = belief_update(prior, evs, win, clip=clip)
+    # odds move by at most prod(1 + eps_e); |dp| <= p(1-p) |d log odds| <= |d log odds| / 4
+    bound = 0.25 * sum(math.log1p(window_error_bound(e, win)) for e in evs) + 1e-12
+    assert np.max(np.abs(a - b)) <= bound
+    if rad < 20:
+        assert kernel_radius(full) is None
