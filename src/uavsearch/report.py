@@ -39,15 +39,16 @@ def _ms(d: dict[str, float], fmt: str = ".3f") -> str:
 
 def summary_table(rows: Sequence[tuple[str, dict[str, Any]]]) -> str:
     """Table 5 and 6 style rows: one per (label, summary)."""
-    head = f"{'method':<16} {'C_first':>15} {'C_all':>15} {'P_succ [95% CI]':>22} {'rho_rev':>7} {'L_team':>15} {'N_msg':>13} {'values':>15} {'bytes':>17}"
+    head = (f"{'method':<16} {'C_first':>15} {'C_all':>15} {'P_succ [95% CI]':>20} {'rho_rev':>7} "
+            f"{'L_team':>14} {'N_msg':>13} {'values':>13} {'bytes':>15}")
     lines = [head, "-" * len(head)]
     for label, s in rows:
         ps = s["P_succ"]
+        succ = f"{ps['value']:.2f} [{ps['ci95'][0]:.3f}, {ps['ci95'][1]:.3f}]"
         lines.append(
-            f"{label:<16} {_ms(s['C_first']):>15} {_ms(s['C_all']):>15} "
-            f"{ps['value']:.2f} [{ps['ci95'][0]:.3f}, {ps['ci95'][1]:.3f}]".ljust(0)
-            + f" {s['rho_rev']['mean']:>7.3f} {_ms(s['L_team'], '.1f'):>15} {_ms(s['N_msg'], '.1f'):>13}"
-            f" {_ms(s['payload_values'], '.0f'):>15} {_ms(s['payload_bytes'], '.0f'):>17}"
+            f"{label:<16} {_ms(s['C_first']):>15} {_ms(s['C_all']):>15} {succ:>20} {s['rho_rev']['mean']:>7.3f} "
+            f"{_ms(s['L_team'], '.1f'):>14} {_ms(s['N_msg'], '.1f'):>13} {_ms(s['payload_values'], '.0f'):>13} "
+            f"{_ms(s['payload_bytes'], '.0f'):>15}"
         )
     return "\n".join(lines)
 

@@ -1,0 +1,88 @@
+"""Several brains over a fake link that delivers, drops, duplicates and reorders messages
+(hypothesis stateful, no network). Invariants after every step: no cell has two owners, every
+UAV's record set only grows, beliefs stay in [0, 1], and no fault raises out of a brain."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import settings
+from hypothesis import strategies as st
+from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
+
+from uavsearch.brain import Brain, FlyTo
+from uavsearch.messages import BrainMessage
+from uavsearch.methods import get_method
+from uavsearch.params import SearchParams
+from uavsearch.scenes import MatchedSensor, generate_scene
+
+
+class FaultyTeam(RuleBasedStateMachine):
+    @initialize(seed=st.integers(0, 200), method=st.sampled_from(["proposed", "static-voronoi", "no-dsf"]))
+    def setup(self, seed: int, method: str) -> None:
+        self.params = SearchParams()
+        self.scene = generate_scene("B", seed, self.params)
+        spec = self.scene.mission_spec(self.params)
+        self.brains = [Brain(k, spec, get_method(method)) for k in range(4)]
+        self.sensor = MatchedSensor(self.scene, self.params)
+        self.inflight: list[BrainMessage] = []
+        self.seen = [0] * 4
+        self.rng = np.random.default_rng(seed)
+        self._neighbours()
+
+    def _neighbours(self) -> None:
+        pos = [b.position for b in self.brains]
+        for b in self.brains:
+            b.set_neighbours({j: p for j, p in enumerate(pos) if j != b.uav and np.hypot(*np.subtract(p, b.position)) <= self.params.d_com})
+
+    @rule(uav=st.integers(0, 3), steps=st.integers(1, 30))
+    def sense(self, uav: int, steps: int) -> None:
+        b = self.brains[uav]
+        for _ in range(steps):
+            s = b.next_sense()
+            if s is None:
+                break
+            b.observe(s.cell, self.sensor.sense(uav, s.cell, b.position))
+
+    @rule(uav=st.integers(0, 3))
+    def communicate_and_move(self, uav: int) -> None:
+        b = self.brains[uav]
+        if b.next_sense() is not None:
+            return
+        self.inflight += b.dsf_flush()
+        self.inflight += b.region_requests()
+        act = b.plan()
+        if isinstance(act, FlyTo):
+            b.arrived(act.target, act.heading)
+            self._neighbours()
+
+    @precondition(lambda self: bool(getattr(self, "inflight", None)))
+    @rule(pick=st.integers(0, 10**6), fate=st.sampled_from(["deliver", "deliver", "drop", "duplicate"]))
+    def network(self, pick: int, fate: str) -> None:
+        msg = self.inflight.pop(pick % len(self.inflight))  # any order: reordering
+        if fate == "drop":
+            return
+        if fate == "duplicate":
+            self.inflight.append(msg)
+        self.inflight += self.brains[msg.dst].on_message(msg)
+
+    @invariant()
+    def safe(self) -> None:
+        if not hasattr(self, "brains"):
+            return
+        owners = sum(b.region.astype(int) for b in self.brains)
+        assert owners.max() <= 1
+        for k, b in enumerate(self.brains):
+            assert len(b.records) >= self.seen[k]
+            self.seen[k] = len(b.records)
+            assert np.all((b.belief >= 0) & (b.belief <= 1))
+            # every sensed cell was in the UAV's own region when sensed, so rho_rev stays 0
+        sensed_by: dict[tuple[int, int], set[int]] = {}
+        for b in self.brains:
+            for r in b.records.values():
+                if r.origin == b.uav:
+                    sensed_by.setdefault(r.cell, set()).add(b.uav)
+        assert all(len(s) == 1 for s in sensed_by.values())
+
+
+TestFaultyTeam = FaultyTeam.TestCase
+TestFaultyTeam.settings = settings(max_examples=25, stateful_step_count=40, deadline=None)
