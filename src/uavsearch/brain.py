@@ -114,6 +114,7 @@ class Brain:
         self.stats = BrainStats()
         self._l1, self._l0 = conditional_tables(p)
         self._seq = 0
+        self._sensing: Sense | None = None  # committed sensing action awaiting its outcome
         self._confirm: list[Cell] = []
         self._confirmed: set[Cell] = set()
         self._nonce = 0
@@ -133,19 +134,29 @@ class Brain:
 
     def next_sense(self) -> Sense | None:
         """The next cell of C_k = F_k cap R_k minus D_k in non-increasing p P_D (Theorem 2), the
-        pending confirmation repeat first; None when the detection phase is over."""
+        pending confirmation repeat first; None when the detection phase is over.
+
+        The returned action is committed: until `observe` reports its outcome the same action is
+        returned again, and the cell is never yielded to a requester (an asynchronous runtime may
+        answer requests while the sensor is busy)."""
+        if self._sensing is not None:
+            return self._sensing
         if self._confirm:
-            return Sense(self._confirm.pop(0), attempt=1)
+            self._sensing = Sense(self._confirm.pop(0), attempt=1)
+            return self._sensing
         fi, fj = self._fov_i, self._fov_j
         cand = self.region[fi, fj] & ~self.inspected[fi, fj]
         if not cand.any():
             return None
         score = np.where(cand, self.belief[fi, fj] * self._fov_pd, -1.0)
         k = int(np.argmax(score))
-        return Sense((int(fi[k]), int(fj[k])), attempt=0)
+        self._sensing = Sense((int(fi[k]), int(fj[k])), attempt=0)
+        return self._sensing
 
     def observe(self, cell: Cell, z: int) -> Record:
         """Fuse the outcome of sensing `cell` from the current pose (Algorithm 1); returns the record."""
+        if self._sensing is not None and self._sensing.cell == cell:
+            self._sensing = None
         d = math.hypot(cell[0] - self.position[0], cell[1] - self.position[1])
         rec = Record(
             origin=self.uav, seq=self._seq, cell=cell, z=1 if z else 0,
@@ -238,7 +249,11 @@ class Brain:
         if not self.method.adapt:
             self._reject("adaptation_disabled")
             return []
-        grants = resolve_requests(self.uav, requests, self.region, self.inspected, self.records_by_cell)
+        busy = self.inspected
+        if self._sensing is not None:  # the cell under the sensor is not given away
+            busy = self.inspected.copy()
+            busy[self._sensing.cell] = True
+        grants = resolve_requests(self.uav, requests, self.region, busy, self.records_by_cell)
         changed = False
         for g in grants:
             for c in g.yielded:

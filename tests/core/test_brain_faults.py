@@ -86,3 +86,21 @@ class FaultyTeam(RuleBasedStateMachine):
 
 TestFaultyTeam = FaultyTeam.TestCase
 TestFaultyTeam.settings = settings(max_examples=25, stateful_step_count=40, deadline=None)
+
+
+def test_cell_under_the_sensor_is_never_yielded() -> None:
+    """An asynchronous owner answers requests while sensing: the committed cell stays its own."""
+    from uavsearch.messages import RegionRequest
+
+    params = SearchParams()
+    scene = generate_scene("A", 11, params)
+    spec = scene.mission_spec(params)
+    b = Brain(0, spec, get_method("proposed"))
+    s = b.next_sense()
+    assert s is not None and b.next_sense() == s  # committed until observed
+    other = 1
+    req = RegionRequest(src=other, dst=0, position=(float(s.cell[0]), float(s.cell[1])), cells=(s.cell,), nonce=1)
+    (g,) = b.on_region_requests([req])
+    assert g.yielded == () and b.region[s.cell]
+    b.observe(s.cell, 0)
+    assert b.next_sense() != s
