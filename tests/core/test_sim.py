@@ -133,3 +133,22 @@ def test_changing_hidden_targets_does_not_change_decisions_before_outcomes_diffe
     spec2 = moved.mission_spec(SearchParams())
     np.testing.assert_array_equal(spec.prior, spec2.prior)
     assert spec.starts == spec2.starts and spec.headings == spec2.headings
+
+
+def test_trial_is_identical_with_numba_jit_disabled() -> None:
+    """PySDM's habit: the kernels run as plain Python too (NUMBA_DISABLE_JIT=1) and give the same trial."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import json; from uavsearch.scenes import generate_scene; from uavsearch.sim import run_trial; "
+        "print(json.dumps(run_trial(generate_scene('A', 12), 'proposed').model_dump()))"
+    )
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stderr
+    plain = json.loads(r.stdout)
+    jit = json.loads(json.dumps(run_trial(generate_scene("A", 12), "proposed").model_dump()))
+    assert plain == jit
