@@ -1,0 +1,462 @@
+"""One UAV as one OS process: an unchanged core `Brain` driven asynchronously over Zenoh (SPEC section 8).
+
+Tasks on one asyncio loop:
+- `search`: Algorithm 3 per UAV in wall time — detection phase (one cell per `tau_s/speed` s), DSF
+  session start (`dsf_flush`), region requests (then waits for their grants, bounded), plan, fly
+  (`distance/(v_max*speed)` s), arrive; on Loiter it waits until the region or the neighbourhood
+  changes or a record arrives, retrying the requests at a bounded rate;
+- `intake`: every brain message as it arrives — also while sensing or flying — DSF merge and hop-by-hop
+  forwards (N_r is the hop budget), region requests answered at once, grants adopted;
+- `beacon`: pose beacons; `neighbours`: the set N_k from beacons heard recently within d_com, and
+  departures from Zenoh liveliness;
+- `telemetry`: every sensing action, flight, region change and message goes to the monitor on the
+  unfaulted telemetry plane (`uavsearch.agents.common` lists the events); counters periodically.
+
+The agent shares nothing with the others but its start-up arguments (scene file, UAV index,
+endpoints, profile, speed, mission id). Sensor outcomes are the scene's matched outcomes, so a
+mission is comparable trial by trial with the lockstep simulator.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import signal
+import socket
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import structlog
+from uavsearch.transport import keys
+from uavsearch.transport.bus import Bus, Received
+from uavsearch.transport.faults import load_profile
+from uavsearch.transport.session import SessionSpec, close_session, open_session
+
+from uavsearch.brain import Brain, FlyTo
+from uavsearch.messages import DsfMessage, RegionGrant, RegionRequest
+from uavsearch.methods import get_method
+from uavsearch.region import ProtocolError
+from uavsearch.scenes import MatchedSensor, Scene
+from uavsearch.wire_kinds import Control, PoseBeacon, Telemetry
+
+from . import common as C
+
+log = structlog.get_logger("uavsearch.agent")
+
+CHANNEL_OF_KIND = {"dsf": keys.DSF, "region_request": keys.REGION_REQUEST, "region_grant": keys.REGION_GRANT}
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Start-up arguments of one agent process: the only thing agents share."""
+
+    uav: int
+    scene: Path
+    connect: tuple[str, ...] = (C.DEFAULT_ENDPOINT,)
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
+    mode: str = "peer"
+    zenoh_config: Path | None = None
+    mission: str = C.DEFAULT_MISSION
+    method: str = "proposed"
+    profile: str = "ideal"
+    speed: float = 1.0
+    params_json: str | None = None
+    beacon_period_s: float = 0.5  # mission seconds between pose beacons
+    neighbour_timeout_s: float = 2.0  # mission seconds after which an unheard neighbour is dropped
+    grant_timeout_s: float = 1.0  # mission seconds to wait for the grants of one request round
+    loiter_retry_s: float = 2.0  # mission seconds between request retries while loitering
+    min_wall_s: float = 0.02  # floor of every wall-time period (timers finer than this are noise)
+    drain_timeout_s: float = 20.0  # wall seconds the agent waits for `report` after `stop`
+    start_timeout_s: float = 120.0  # wall seconds the agent waits for `start`
+
+
+@dataclass
+class _Flight:
+    frm: tuple[float, float]
+    to: tuple[float, float]
+    t0: float  # wall (monotonic)
+    duration: float  # wall seconds
+
+
+@dataclass
+class _Counters:
+    protocol_errors: int = 0
+    loiters: int = 0
+    grant_timeouts: int = 0
+    request_rounds: int = 0
+    neighbour_changes: int = 0
+    extra: dict[str, int] = field(default_factory=dict)
+
+
+def session_spec(
+    mode: str, listen: tuple[str, ...], connect: tuple[str, ...], config_file: Path | None
+) -> SessionSpec:
+    """Peer (default): listens on explicit endpoints and connects to the router; client: connects
+    only (what a UAV behind a router on another host uses)."""
+    return SessionSpec(
+        mode=mode,  # type: ignore[arg-type]
+        listen=() if mode == "client" else listen,
+        connect=connect,
+        config_file=config_file,
+    )
+
+
+class Agent:
+    def __init__(self, cfg: AgentConfig) -> None:
+        self.cfg = cfg
+        self.scene = Scene.load(cfg.scene)
+        self.params = C.mission_params(self.scene, cfg.params_json)
+        if not 0 <= cfg.uav < len(self.scene.starts):
+            raise ValueError(f"--uav {cfg.uav}: the scene has UAVs 0..{len(self.scene.starts) - 1}")
+        if cfg.speed <= 0:
+            raise ValueError("--speed must be positive")
+        self.profile = load_profile(cfg.profile)
+        self.spec = self.scene.mission_spec(self.params)
+        self.brain = Brain(cfg.uav, self.spec, get_method(cfg.method))
+        self.sensor = MatchedSensor(self.scene, self.params)  # the only truth reader in the agent
+        self.counters = _Counters()
+        self.heard: dict[int, tuple[tuple[float, float], float]] = {}  # uav -> (position, wall time)
+        self.alive_peers: set[int] = set()
+        self.flight: _Flight | None = None
+        self.t_start: float | None = None  # wall (monotonic) of the start command
+        self.started = asyncio.Event()
+        self.stopping = asyncio.Event()
+        self.report = asyncio.Event()
+        self.exit = asyncio.Event()
+        self.wake = asyncio.Event()  # region / neighbourhood / records changed (ends a loiter)
+        self.grants_answered = asyncio.Event()
+        self.pending_requests: set[tuple[int, int]] = set()  # (owner, nonce) without a grant yet
+        self.bus: Bus | None = None
+        self.stop_reason = ""
+
+    # -- clocks and kinematics -----------------------------------------------------------------
+    def wall(self, mission_s: float) -> float:
+        """Wall seconds for a mission-time span, floored so that timers stay meaningful."""
+        return max(self.cfg.min_wall_s, mission_s / self.cfg.speed)
+
+    def mission_time(self) -> float:
+        if self.t_start is None:
+            return 0.0
+        return (time.monotonic() - self.t_start) * self.cfg.speed
+
+    def position(self) -> tuple[float, float]:
+        f = self.flight
+        if f is None:
+            return self.brain.position
+        a = min(1.0, (time.monotonic() - f.t0) / f.duration) if f.duration > 0 else 1.0
+        return (f.frm[0] + a * (f.to[0] - f.frm[0]), f.frm[1] + a * (f.to[1] - f.frm[1]))
+
+    # -- telemetry -------------------------------------------------------------------------------
+    def tele(self, event: str, **data: Any) -> None:
+        if self.bus is None or self.bus.closed:
+            return
+        data.setdefault("t", round(self.mission_time(), 4))
+        try:
+            self.bus.send_telemetry(Telemetry(src=self.cfg.uav, event=event, data=data))
+        except Exception as exc:  # noqa: BLE001 - telemetry must never kill the UAV
+            log.warning("telemetry_failed", event=event, error=str(exc))
+
+    def tele_region(self, cause: dict[str, Any]) -> None:
+        self.tele(C.EV_REGION, region=C.region_to_hex(self.brain.region), cause=cause)
+
+    # -- sending -----------------------------------------------------------------------------------
+    def send_brain(self, msgs: list[Any]) -> None:
+        assert self.bus is not None
+        for m in msgs:
+            ch = CHANNEL_OF_KIND[m.kind]
+            try:
+                self.bus.send(ch, m, dst=m.dst)
+            except ConnectionError:
+                return
+            self.tele(C.EV_MSG_SENT, kind=m.kind, channel=ch, dst=m.dst, body=m.to_wire())
+
+    # -- neighbourhood ------------------------------------------------------------------------------
+    def refresh_neighbours(self) -> None:
+        """N_k: agents heard within the timeout, alive, and within d_com of the current position."""
+        now = time.monotonic()
+        horizon = self.wall(self.cfg.neighbour_timeout_s)
+        me = self.position()
+        nb = {
+            k: pos
+            for k, (pos, heard) in self.heard.items()
+            if now - heard <= horizon and k in self.alive_peers and math.dist(me, pos) <= self.params.d_com
+        }
+        if set(nb) != set(self.brain.neighbours):
+            self.counters.neighbour_changes += 1
+            self.wake.set()
+        self.brain.set_neighbours(nb)
+
+    # -- tasks ---------------------------------------------------------------------------------------
+    async def intake(self, sub: Any) -> None:
+        async for msg in sub:
+            try:
+                self.on_received(msg)
+            except Exception as exc:  # noqa: BLE001 - a bad message must not kill the loop
+                log.exception("intake_error", uav=self.cfg.uav)
+                self.tele(C.EV_ERROR, what="intake", detail=f"{type(exc).__name__}: {exc}"[:300])
+
+    def on_received(self, msg: Received) -> None:
+        body = msg.body
+        if isinstance(body, PoseBeacon):
+            self.heard[msg.src] = (body.position, time.monotonic())
+            self.refresh_neighbours()
+            return
+        if not isinstance(body, (DsfMessage, RegionRequest, RegionGrant)):
+            return
+        brain = self.brain
+        self.tele(C.EV_MSG_RECV, kind=body.kind, channel=msg.channel, src=msg.src)
+        self.refresh_neighbours()  # forwards go to the neighbours of now
+        changes_before = brain.stats.region_changes
+        records_before = len(brain.records)
+        try:
+            out = brain.on_message(body)
+        except ProtocolError as exc:
+            self.counters.protocol_errors += 1
+            self.tele(C.EV_ERROR, what="protocol", detail=str(exc)[:300])
+            log.warning("protocol_error", uav=self.cfg.uav, error=str(exc))
+            out = []
+        if brain.stats.region_changes != changes_before:
+            if isinstance(body, RegionRequest):
+                cause = {"type": "yield", "peer": body.src, "nonce": body.nonce}
+            else:
+                cause = {"type": "adopt", "peer": body.src, "nonce": body.nonce}
+            self.tele_region(cause)
+            self.wake.set()
+        if isinstance(body, RegionGrant):
+            self.pending_requests.discard((body.src, body.nonce))
+            if not self.pending_requests:
+                self.grants_answered.set()
+        if len(brain.records) != records_before:
+            self.wake.set()
+        self.send_brain(out)
+
+    async def beacon(self) -> None:
+        assert self.bus is not None
+        while True:
+            pos = self.position()
+            f = self.flight
+            heading = math.atan2(f.to[1] - f.frm[1], f.to[0] - f.frm[0]) if f else self.brain.heading
+            speed = self.params.v_max if f else 0.0
+            try:
+                self.bus.send(keys.POSE, PoseBeacon(src=self.cfg.uav, position=pos, heading=heading % (2 * math.pi), speed=speed))
+            except ConnectionError:
+                return
+            self.refresh_neighbours()  # expire the unheard
+            await asyncio.sleep(self.wall(self.cfg.beacon_period_s))
+
+    async def liveliness(self, q: asyncio.Queue[tuple[int, bool]]) -> None:
+        while True:
+            uav, alive = await q.get()
+            if uav == self.cfg.uav or uav >= len(self.scene.starts):
+                continue
+            if alive:
+                self.alive_peers.add(uav)
+            else:
+                self.alive_peers.discard(uav)
+                self.heard.pop(uav, None)
+                self.refresh_neighbours()
+
+    async def control(self, sub: Any) -> None:
+        async for msg in sub:
+            body = msg.body
+            if not isinstance(body, Control) or msg.src != C.MONITOR_ID:
+                continue
+            if body.dst is not None and body.dst != self.cfg.uav:
+                continue
+            if body.command == C.CMD_START and not self.started.is_set():
+                self.t_start = time.monotonic()
+                self.started.set()
+                self.tele(C.EV_STARTED)
+            elif body.command == C.CMD_START:
+                self.tele(C.EV_STARTED)  # the monitor missed our first answer
+            elif body.command == C.CMD_STOP:
+                self.stop_reason = str(body.args.get("reason", ""))
+                self.stopping.set()
+            elif body.command == C.CMD_REPORT:
+                self.stopping.set()
+                self.report.set()
+            elif body.command == C.CMD_EXIT:
+                self.exit.set()
+
+    async def stats(self) -> None:
+        while True:
+            await asyncio.sleep(0.5)
+            self.tele(C.EV_STATS, **self.snapshot())
+
+    def snapshot(self) -> dict[str, Any]:
+        assert self.bus is not None
+        return {
+            "counters": self.bus.counters(),
+            "brain": asdict(self.brain.stats),
+            "agent": asdict(self.counters),
+            "pos": list(self.position()),
+        }
+
+    async def sense_phase(self) -> None:
+        """Detection (section 5.1): candidates one at a time in non-increasing p P_D. `next_sense`
+        commits the action (the brain will not yield that cell while it is under the sensor); the
+        outcome arrives tau_s/speed wall seconds later and is fused at once."""
+        brain = self.brain
+        while (s := brain.next_sense()) is not None:
+            await asyncio.sleep(self.params.tau_s / self.cfg.speed)
+            z = self.sensor.sense(self.cfg.uav, s.cell, brain.position)
+            rec = brain.observe(s.cell, z)
+            self.tele(C.EV_SENSE, cell=list(s.cell), z=int(z), attempt=s.attempt, seq=rec.seq, pos=list(brain.position))
+
+    async def negotiate(self) -> None:
+        """Region requests of this cycle, then wait (bounded) for their grants, as the lockstep
+        cycle adopts before planning."""
+        reqs = self.brain.region_requests()
+        if not reqs:
+            return
+        self.counters.request_rounds += 1
+        self.pending_requests = {(r.dst, r.nonce) for r in reqs}
+        self.grants_answered.clear()
+        self.send_brain(reqs)
+        try:
+            await asyncio.wait_for(self.grants_answered.wait(), self.wall(self.cfg.grant_timeout_s))
+        except TimeoutError:
+            self.counters.grant_timeouts += 1
+        self.pending_requests.clear()
+
+    async def search(self) -> None:
+        brain = self.brain
+        loitering = False
+        while True:
+            await self.sense_phase()
+            self.refresh_neighbours()
+            self.send_brain(brain.dsf_flush())
+            self.wake.clear()
+            await self.negotiate()
+            act = brain.plan()
+            if isinstance(act, FlyTo):
+                if loitering:
+                    loitering = False
+                    self.tele(C.EV_STATE, loiter=False, reason="")
+                frm = brain.position
+                self.tele(C.EV_MOVE, frm=list(frm), to=list(act.target), heading=act.heading, distance=act.distance)
+                duration = act.distance / (self.params.v_max * self.cfg.speed)
+                self.flight = _Flight(frm, act.target, time.monotonic(), duration)
+                await asyncio.sleep(duration)
+                brain.arrived(act.target, act.heading)
+                self.flight = None
+                self.tele(C.EV_ARRIVE, pos=list(act.target))
+                continue
+            if not loitering:
+                loitering = True
+                self.counters.loiters += 1
+                self.tele(C.EV_STATE, loiter=True, reason=act.reason)
+            try:
+                await asyncio.wait_for(self.wake.wait(), self.wall(self.cfg.loiter_retry_s))
+            except TimeoutError:
+                pass
+
+    async def drain(self) -> None:
+        """After `stop`: no more sensing or flying, but records keep flooding (DSF sessions at the
+        current pose) until the monitor asks for the report."""
+        while not self.report.is_set():
+            self.refresh_neighbours()
+            self.send_brain(self.brain.dsf_flush())
+            try:
+                await asyncio.wait_for(self.report.wait(), self.wall(self.cfg.beacon_period_s))
+            except TimeoutError:
+                pass
+
+    # -- lifecycle ---------------------------------------------------------------------------------
+    async def run(self) -> int:
+        cfg = self.cfg
+        session = open_session(session_spec(cfg.mode, cfg.listen, cfg.connect, cfg.zenoh_config))
+        tasks: list[asyncio.Task[Any]] = []
+        rc = 0
+        try:
+            bus = Bus(
+                session, mission=cfg.mission, me=cfg.uav, profile=self.profile,
+                position=self.position, clock=self.mission_time,
+            )
+            async with bus:
+                self.bus = bus
+                sub = bus.subscribe([keys.POSE, keys.DSF, keys.REGION_REQUEST, keys.REGION_GRANT], maxsize=4096)
+                ctl = bus.subscribe([keys.CONTROL], maxsize=64)
+                alive_q = bus.watch_alive()
+                bus.declare_alive()
+                tasks += [
+                    asyncio.create_task(self.intake(sub), name="intake"),
+                    asyncio.create_task(self.control(ctl), name="control"),
+                    asyncio.create_task(self.liveliness(alive_q), name="liveliness"),
+                    asyncio.create_task(self.beacon(), name="beacon"),
+                ]
+                ready = {
+                    "pid": os.getpid(), "host": socket.gethostname(),
+                    "position": list(self.brain.position), "heading": self.brain.heading,
+                    "method": cfg.method, "profile": self.profile.name,
+                }
+                deadline = time.monotonic() + cfg.start_timeout_s
+                while not self.started.is_set():
+                    if time.monotonic() > deadline:
+                        log.error("no_start", uav=cfg.uav, timeout_s=cfg.start_timeout_s)
+                        return 3
+                    self.tele(C.EV_READY, **ready)
+                    try:
+                        await asyncio.wait_for(self.started.wait(), 0.25)
+                    except TimeoutError:
+                        pass
+                self.tele_region({"type": "initial"})
+                tasks.append(asyncio.create_task(self.stats(), name="stats"))
+                search = asyncio.create_task(self.search(), name="search")
+                stop = asyncio.create_task(self.stopping.wait())
+                await asyncio.wait({search, stop}, return_when=asyncio.FIRST_COMPLETED)
+                if search.done() and not stop.done():
+                    search.result()  # the search loop never returns: re-raise its error
+                search.cancel()
+                self.flight = None
+                try:
+                    await asyncio.wait_for(self.drain(), cfg.drain_timeout_s)
+                except TimeoutError:
+                    log.warning("no_report", uav=cfg.uav)
+                    rc = 4
+                final = self.snapshot()
+                final.update(
+                    region=C.region_to_hex(self.brain.region),
+                    dsf_records=sorted([list(k) for k in self.brain.dsf.records]),
+                    stop_reason=self.stop_reason,
+                )
+                self.tele(C.EV_FINAL, **final)
+                try:
+                    await asyncio.wait_for(self.exit.wait(), 10.0)
+                except TimeoutError:
+                    log.warning("no_exit", uav=cfg.uav)
+        except asyncio.CancelledError:
+            rc = 130
+        except Exception as exc:
+            log.exception("agent_failed", uav=cfg.uav)
+            self.tele(C.EV_ERROR, what="crash", detail=f"{type(exc).__name__}: {exc}"[:300])
+            rc = 1
+        finally:
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            if self.bus is not None:
+                self.bus.close()
+            close_session(session)
+        return rc
+
+
+def run_agent(cfg: AgentConfig) -> int:
+    """Run one agent to completion in this process (SIGINT/SIGTERM end it cleanly)."""
+    C.die_with_parent()
+    agent = Agent(cfg)
+
+    async def main() -> int:
+        task = asyncio.current_task()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, task.cancel)  # type: ignore[union-attr]
+        try:
+            return await agent.run()
+        except asyncio.CancelledError:
+            return 130
+
+    return asyncio.run(main())

@@ -1,0 +1,244 @@
+"""Subcommands `mission`, `agent` and `monitor` of `uavsearch` (registered through `register`), and
+the internal `router` of `python -m uavsearch.agents` that the launcher starts.
+
+Each is a thin shell over a function: `run_mission`, `run_agent`, `run_monitor`, `run_router`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from uavsearch.methods import METHODS
+from uavsearch.params import SearchParams
+
+from . import common as C
+
+JSON_SCHEMA_NOTE = (
+    "JSON: the simulator's trial fields (scene_seed, C_first, C_all, success, rho_rev, L_team, N_msg, "
+    "payload_values, payload_bytes, C_end, sensing_actions, targets_found, messages_by_kind) plus "
+    "runtime ('zenoh'), agents [{uav, pid, host, exit}], double_owned_max, orphan_cells_end, "
+    "dsf_consistency, dsf_detail, messages {channel: {sent, arrived, delivered, dropped, duplicated, "
+    "rejected, dropped_by, rejected_by}}, end_reason, failed_agents, failure, protocol_errors, "
+    "mission_time_s, t_end_mission_s, wall_s, out."
+)
+
+
+def _params_json(args: argparse.Namespace) -> str | None:
+    values: dict[str, Any] = {}
+    if getattr(args, "params_json", None):
+        values.update(json.loads(args.params_json))
+    for item in getattr(args, "set", None) or ():
+        name, sep, raw = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--set expects NAME=VALUE, got {item!r}")
+        if name not in SearchParams.model_fields or name in ("grid_size", "n_uavs"):
+            raise SystemExit(f"--set: {name!r} is not a settable SearchParams field (grid and UAV count come from the scene)")
+        values[name] = raw
+    if not values:
+        return None
+    try:
+        SearchParams(**values)
+    except Exception as exc:  # noqa: BLE001 - pydantic names the field
+        raise SystemExit(f"invalid parameters: {exc}") from None
+    return json.dumps(values)
+
+
+def _add_network(p: argparse.ArgumentParser, connect_default: str | None = C.DEFAULT_ENDPOINT) -> None:
+    g = p.add_argument_group("network")
+    g.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help=f"Zenoh endpoint to connect to (repeatable; default {connect_default})")
+    g.add_argument("--listen", action="append", metavar="ENDPOINT",
+                   help="endpoint to listen on in peer mode (repeatable; default tcp/127.0.0.1:0, never tcp/[::]:0)")
+    g.add_argument("--mode", choices=("peer", "client"), default="peer",
+                   help="peer (default; listens and connects explicitly) or client (connects only, e.g. behind a router on another host)")
+    g.add_argument("--zenoh-config", type=Path, metavar="FILE", help="json5 Zenoh config loaded first (TLS, ACL; see deploy/zenoh/)")
+    g.add_argument("--mission-id", default=C.DEFAULT_MISSION, help=f"mission id in every key expression (default {C.DEFAULT_MISSION})")
+
+
+def _add_run(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--method", choices=sorted(METHODS), default="proposed", help="decision method (default proposed)")
+    p.add_argument("--profile", default="ideal", help="fault profile name (ideal, lossy-30, radio, ...) or TOML path (default ideal)")
+    p.add_argument("--speed", type=float, default=1.0, help="time scale: sensing takes tau_s/speed, flight distance/(v_max*speed) wall seconds")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a SearchParams field (repeatable)")
+    p.add_argument("--params-json", help=argparse.SUPPRESS)
+    p.add_argument("--log-level", default="warning", choices=("debug", "info", "warning", "error"), help="structlog level on stderr (default warning)")
+
+
+def _endpoints(values: list[str] | None, default: tuple[str, ...]) -> tuple[str, ...]:
+    return tuple(values) if values else default
+
+
+# -- handlers ------------------------------------------------------------------------------------------
+
+
+def cmd_agent(args: argparse.Namespace) -> int:
+    from .agent import AgentConfig, run_agent
+
+    C.configure_logging(args.log_level)
+    cfg = AgentConfig(
+        uav=args.uav, scene=args.scene, connect=_endpoints(args.connect, (C.DEFAULT_ENDPOINT,)),
+        listen=_endpoints(args.listen, ("tcp/127.0.0.1:0",)), mode=args.mode, zenoh_config=args.zenoh_config,
+        mission=args.mission_id, method=args.method, profile=args.profile, speed=args.speed,
+        params_json=_params_json(args),
+    )
+    return run_agent(cfg)
+
+
+def cmd_monitor(args: argparse.Namespace) -> int:
+    from .monitor import MonitorConfig, run_monitor
+
+    C.configure_logging(args.log_level)
+    cfg = MonitorConfig(
+        scene=args.scene, agents=args.agents, connect=_endpoints(args.connect, (C.DEFAULT_ENDPOINT,)),
+        listen=_endpoints(args.listen, ("tcp/127.0.0.1:0",)), mode=args.mode, zenoh_config=args.zenoh_config,
+        mission=args.mission_id, method=args.method, profile=args.profile, speed=args.speed,
+        params_json=_params_json(args), out=args.out, figures=not args.no_figures,
+        mission_timeout_s=args.mission_timeout, startup_timeout_s=args.startup_timeout,
+    )
+    doc, rc = run_monitor(cfg)
+    _emit(doc, args.json, table=args.table)
+    return rc
+
+
+def cmd_mission(args: argparse.Namespace) -> int:
+    from .launcher import MissionOptions, run_mission
+    from .monitor import format_table
+
+    if args.scene is None and args.seed is None:
+        args.seed = 3
+    opts = MissionOptions(
+        agents=args.agents, panel=args.panel, seed=args.seed, scene=args.scene, method=args.method,
+        profile=args.profile, speed=args.speed, endpoint=args.endpoint, mission_id=args.mission_id,
+        out=args.out, params_json=_params_json(args), progress=not args.quiet, figures=not args.no_figures,
+        mission_timeout_s=args.mission_timeout, log_level=args.log_level,
+    )
+    try:
+        doc, rc = run_mission(opts)
+    except (ValueError, RuntimeError) as exc:
+        print(f"uavsearch mission: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        _write_json(doc, args.json)
+    if args.json != "-":
+        print(format_table(doc))
+        figs = doc.get("figures") or []
+        if figs:
+            print("\nfigures: " + ", ".join(figs))
+        print(f"results: {doc.get('out')}/metrics.json, {doc.get('out')}/telemetry.jsonl")
+    if doc.get("failure"):
+        print(f"uavsearch mission: FAILED: {doc['failure']}", file=sys.stderr)
+    return rc
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from .router import run_router
+
+    return run_router(tuple(args.listen or ("tcp/127.0.0.1:7447",)), tuple(args.connect or ()), args.zenoh_config)
+
+
+def cmd_watch(args: argparse.Namespace) -> int:
+    from .watch import watch
+
+    doc = watch(args.connect or [C.DEFAULT_ENDPOINT], args.seconds, key=args.key, until_pose_sources=args.until_pose_sources)
+    _write_json(doc, args.json or "-")
+    return 0
+
+
+def _write_json(doc: dict[str, Any], path: str) -> None:
+    text = json.dumps(doc, indent=1, default=str) + "\n"
+    if path == "-":
+        sys.stdout.write(text)
+    else:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(text)
+
+
+def _emit(doc: dict[str, Any], json_path: str | None, table: bool) -> None:
+    from .monitor import format_table
+
+    if json_path:
+        _write_json(doc, json_path)
+    if table and json_path != "-":
+        print(format_table(doc))
+
+
+# -- registration ---------------------------------------------------------------------------------------
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "mission",
+        help="run a mission on this host: a Zenoh router, K agent processes and the monitor",
+        description="Start a Zenoh router at --endpoint, the monitor and K agent processes (one OS process "
+        "per UAV), show progress on stderr, print the metrics table, write metrics.json, telemetry.jsonl "
+        "and figures under --out. Exit code 0 on a clean mission, 1 when an agent failed (it is named), "
+        "2 on bad arguments, 130 on Ctrl-C; no process is left behind in any case.",
+        epilog=JSON_SCHEMA_NOTE + " Example: uavsearch mission --agents 4 --panel A --seed 3 --profile radio --speed 50 --out out/demo",
+    )
+    p.add_argument("--agents", type=int, default=4, help="number of agent processes K (panel scenes have 4)")
+    p.add_argument("--panel", choices=("A", "B"), default="A", help="scene panel (default A)")
+    p.add_argument("--seed", type=int, help="scene seed (default 3)")
+    p.add_argument("--scene", type=Path, metavar="FILE", help="scene JSON file instead of --panel/--seed")
+    _add_run(p)
+    p.set_defaults(speed=50.0)
+    p.add_argument("--endpoint", default=C.DEFAULT_ENDPOINT, help=f"the router's endpoint, explicit address (default {C.DEFAULT_ENDPOINT})")
+    p.add_argument("--mission-id", help="mission id (default m<launcher pid>)")
+    p.add_argument("--out", type=Path, help="output directory (default out/mission-<id>)")
+    p.add_argument("--json", metavar="PATH", help="write the metrics document to PATH ('-' for stdout, then no table)")
+    p.add_argument("--mission-timeout", type=float, default=600.0, help="wall seconds before the monitor gives up (default 600)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=cmd_mission)
+
+    p = sub.add_parser(
+        "agent",
+        help="run one UAV agent process (for multi-host runs by hand)",
+        description="One UAV: hosts the core brain, emulated kinematics and sensing clock, talks only "
+        "through Zenoh (fault shim on every agent channel). Waits for the monitor's start command.",
+        epilog="Example: uavsearch agent --uav 2 --scene scene.json --connect tcp/10.0.0.1:7447 --mode client --speed 50",
+    )
+    p.add_argument("--uav", type=int, required=True, help="this UAV's index in the scene")
+    p.add_argument("--scene", type=Path, required=True, metavar="FILE", help="scene JSON (`uavsearch scene` writes one)")
+    _add_network(p)
+    _add_run(p)
+    p.set_defaults(func=cmd_agent)
+
+    p = sub.add_parser(
+        "monitor",
+        help="run the monitor (evaluation observer) for a mission (for multi-host runs by hand)",
+        description="Waits for K agents, starts the mission, computes the metrics from the unfaulted "
+        "telemetry plane, announces T_end, stops the agents, writes metrics.json, telemetry.jsonl and figures.",
+        epilog=JSON_SCHEMA_NOTE,
+    )
+    p.add_argument("--scene", type=Path, required=True, metavar="FILE", help="the mission's scene JSON")
+    p.add_argument("--agents", type=int, default=4, help="number of agents K to wait for (default 4)")
+    p.add_argument("--out", type=Path, help="directory for metrics.json, telemetry.jsonl and figures")
+    p.add_argument("--json", metavar="PATH", help="write the metrics document to PATH ('-' for stdout)")
+    p.add_argument("--table", action="store_true", help="print the metrics table on stdout")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--mission-timeout", type=float, default=600.0, help="wall seconds of mission before giving up")
+    p.add_argument("--startup-timeout", type=float, default=120.0, help="wall seconds to wait for every agent")
+    _add_network(p)
+    _add_run(p)
+    p.set_defaults(func=cmd_monitor)
+
+
+def register_internal(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """`router` and `watch` of `python -m uavsearch.agents` (not in the main CLI: the transport
+    package may register its own `router`)."""
+    p = sub.add_parser("router", help="a Zenoh router in this Python process")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT")
+    p.add_argument("--zenoh-config", type=Path)
+    p.set_defaults(func=cmd_router)
+    p = sub.add_parser("watch", help="a raw Zenoh session that counts the mission's messages per channel and source")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT")
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--key", default="uavsearch/**")
+    p.add_argument("--until-pose-sources", type=int, default=0, help="return early once this many pose sources and a DSF message were seen")
+    p.add_argument("--json", metavar="PATH")
+    p.set_defaults(func=cmd_watch)

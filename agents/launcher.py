@@ -1,0 +1,240 @@
+"""`uavsearch mission`: a Zenoh router, the monitor and K agent processes on this host, supervised.
+
+Every child is a fresh interpreter (`subprocess`, never fork after a Zenoh session exists) in its
+own session so that a terminal Ctrl-C reaches only the launcher, which then stops the children in
+order. Children also carry PR_SET_PDEATHSIG (see `common.die_with_parent`), so a launcher killed
+with SIGKILL still leaves none behind. On every exit path — success, an agent failing, Ctrl-C,
+SIGTERM — every child still running is terminated (SIGTERM), then killed after a grace period.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from uavsearch.params import SearchParams
+from uavsearch.scenes import Scene, generate_scene
+
+from . import common as C
+
+
+class Terminated(Exception):
+    """SIGTERM reached the launcher."""
+
+
+@dataclass
+class MissionOptions:
+    agents: int = 4
+    panel: str | None = "A"
+    seed: int | None = 3
+    scene: Path | None = None
+    method: str = "proposed"
+    profile: str = "ideal"
+    speed: float = 50.0
+    endpoint: str = C.DEFAULT_ENDPOINT
+    mission_id: str | None = None
+    out: Path | None = None
+    params_json: str | None = None
+    progress: bool = True
+    figures: bool = True
+    mission_timeout_s: float = 600.0
+    startup_timeout_s: float = 120.0
+    log_level: str = "warning"
+    extra_agent_args: list[str] = field(default_factory=list)
+
+
+def _endpoint_addr(endpoint: str) -> tuple[str, int]:
+    proto, _, addr = endpoint.partition("/")
+    if proto != "tcp":
+        raise ValueError(f"--endpoint {endpoint!r}: the launcher's router listens on tcp/HOST:PORT")
+    host, _, port = addr.rpartition(":")
+    host = host.strip("[]")
+    if host in ("", "0.0.0.0", "::"):
+        raise ValueError(f"--endpoint {endpoint!r}: give an explicit address such as tcp/127.0.0.1:7447")
+    return host, int(port)
+
+
+def _port_open(host: str, port: int) -> bool:
+    try:
+        with socket.create_connection((host, port), timeout=0.2):
+            return True
+    except OSError:
+        return False
+
+
+class Mission:
+    def __init__(self, opts: MissionOptions) -> None:
+        self.opts = opts
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.t0 = time.monotonic()
+
+    def say(self, text: str) -> None:
+        if self.opts.progress:
+            print(f"[mission {time.monotonic() - self.t0:6.1f}s] {text}", file=sys.stderr, flush=True)
+
+    def spawn(self, name: str, args: list[str]) -> subprocess.Popen[bytes]:
+        env = dict(os.environ)
+        env[C.PARENT_ENV] = str(os.getpid())
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        p = subprocess.Popen(
+            [sys.executable, "-m", "uavsearch.agents", *args],
+            env=env, stdin=subprocess.DEVNULL, start_new_session=True,
+        )
+        self.procs[name] = p
+        self.say(f"started {name} (pid {p.pid})")
+        return p
+
+    def cleanup(self, grace_s: float = 5.0) -> None:
+        """Terminate every child still running, then kill what is left after the grace period."""
+        live = {n: p for n, p in self.procs.items() if p.poll() is None}
+        # agents and monitor first, the router last, so that they can say goodbye through it
+        order = [n for n in live if n != "router"] + [n for n in live if n == "router"]
+        for n in order:
+            try:
+                live[n].send_signal(signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + grace_s
+        for n in order:
+            p = live[n]
+            try:
+                p.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                self.say(f"{n} (pid {p.pid}) ignored SIGTERM: killing it")
+                p.kill()
+                p.wait(5.0)
+
+    def run(self) -> tuple[dict[str, Any], int]:
+        o = self.opts
+        mission = o.mission_id or f"m{os.getpid()}"
+        out = o.out or Path("out") / f"mission-{mission}"
+        out.mkdir(parents=True, exist_ok=True)
+        if o.scene is not None:
+            scene = Scene.load(o.scene)
+        else:
+            if o.panel is None or o.seed is None:
+                raise ValueError("give --scene FILE or --panel A|B with --seed S")
+            base = SearchParams(**(json.loads(o.params_json) if o.params_json else {}))
+            scene = generate_scene(o.panel, o.seed, base)  # type: ignore[arg-type]
+        if o.agents != len(scene.starts):
+            raise ValueError(f"--agents {o.agents}: the scene places {len(scene.starts)} UAVs (panel scenes have 4)")
+        scene_path = out / "scene.json"
+        scene.save(scene_path)
+        host, port = _endpoint_addr(o.endpoint)
+        if _port_open(host, port):
+            raise RuntimeError(f"{o.endpoint} is already in use: choose another --endpoint port")
+        common = ["--mission-id", mission, "--scene", str(scene_path), "--connect", o.endpoint,
+                  "--method", o.method, "--profile", o.profile, "--speed", repr(o.speed), "--log-level", o.log_level]
+        if o.params_json:
+            common += ["--params-json", o.params_json]
+        failed: dict[int, str] = {}
+        rc_monitor: int | None = None
+        interrupted = ""
+
+        def on_term(signum: int, frame: Any) -> None:
+            raise Terminated()
+
+        old_term = signal.signal(signal.SIGTERM, on_term)
+        try:
+            router = self.spawn("router", ["router", "--listen", o.endpoint])
+            deadline = time.monotonic() + 15.0
+            while not _port_open(host, port):
+                if router.poll() is not None:
+                    raise RuntimeError(f"the router exited with code {router.returncode} before listening on {o.endpoint}")
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"the router did not listen on {o.endpoint} within 15 s")
+                time.sleep(0.05)
+            self.say(f"router listening on {o.endpoint}")
+            mon_args = ["monitor", *common, "--agents", str(o.agents), "--out", str(out),
+                        "--mission-timeout", repr(o.mission_timeout_s), "--startup-timeout", repr(o.startup_timeout_s)]
+            if not o.figures:
+                mon_args.append("--no-figures")
+            monitor = self.spawn("monitor", mon_args)
+            agents = {k: self.spawn(f"agent {k}", ["agent", "--uav", str(k), *common, *o.extra_agent_args]) for k in range(o.agents)}
+            (out / "processes.json").write_text(json.dumps({n: p.pid for n, p in self.procs.items()}) + "\n")
+            grace_until: float | None = None
+            while True:
+                rc_monitor = monitor.poll()
+                if rc_monitor is not None:
+                    break
+                for k, p in agents.items():
+                    rc = p.poll()
+                    if rc is not None and rc != 0 and k not in failed:
+                        failed[k] = _describe_exit(rc)
+                        self.say(f"agent {k} (pid {p.pid}) {failed[k]}; waiting for the monitor to end the mission")
+                        grace_until = time.monotonic() + 30.0
+                if router.poll() is not None:
+                    raise RuntimeError(f"the router exited with code {router.returncode} during the mission")
+                if grace_until is not None and time.monotonic() > grace_until:
+                    self.say("the monitor did not end the mission after an agent failed: stopping everything")
+                    break
+                time.sleep(0.1)
+            # the agents exit by themselves after the monitor's `exit`
+            deadline = time.monotonic() + 10.0
+            for k, p in agents.items():
+                try:
+                    rc = p.wait(max(0.0, deadline - time.monotonic()))
+                    if rc != 0 and k not in failed:
+                        failed[k] = _describe_exit(rc)
+                except subprocess.TimeoutExpired:
+                    pass
+        except KeyboardInterrupt:
+            interrupted = "interrupted (SIGINT)"
+        except Terminated:
+            interrupted = "terminated (SIGTERM)"
+        finally:
+            self.cleanup()
+            signal.signal(signal.SIGTERM, old_term)
+        metrics_path = out / "metrics.json"
+        doc: dict[str, Any] = json.loads(metrics_path.read_text()) if metrics_path.exists() and rc_monitor is not None else {}
+        doc.setdefault("runtime", "zenoh")
+        doc["mission"] = mission
+        doc["endpoint"] = o.endpoint
+        doc["out"] = str(out)
+        agents_doc = {a["uav"]: a for a in doc.get("agents", [])}
+        for k in range(o.agents):
+            name = f"agent {k}"
+            p = self.procs.get(name)
+            a = agents_doc.setdefault(k, {"uav": k, "pid": p.pid if p else None, "host": socket.gethostname()})
+            a["pid"] = a.get("pid") or (p.pid if p else None)
+            a["exit"] = _describe_exit(p.returncode) if p is not None and p.returncode is not None else None
+        doc["agents"] = [agents_doc[k] for k in sorted(agents_doc)]
+        mon = self.procs.get("monitor")
+        doc["monitor_exit"] = None if mon is None or mon.returncode is None else _describe_exit(mon.returncode)
+        named = sorted(set(failed) | set(doc.get("failed_agents") or []))
+        doc["failed_agents"] = named
+        if named and not doc.get("failure"):
+            doc["failure"] = "; ".join(f"agent {k} {failed.get(k, 'lost')}" for k in named)
+        if interrupted:
+            doc["failure"] = interrupted
+        doc["wall_s"] = round(time.monotonic() - self.t0, 3)
+        metrics_path.write_text(json.dumps(doc, indent=1) + "\n")
+        leftover = [n for n, p in self.procs.items() if p.poll() is None]
+        if leftover:  # cannot happen after cleanup(); say so loudly if it ever does
+            doc["leftover_processes"] = leftover
+        if interrupted:
+            return doc, 130
+        ok = rc_monitor == 0 and not named
+        return doc, 0 if ok else 1
+
+
+def _describe_exit(rc: int) -> str:
+    if rc < 0:
+        try:
+            return f"killed by {signal.Signals(-rc).name}"
+        except ValueError:
+            return f"killed by signal {-rc}"
+    return f"exited with code {rc}"
+
+
+def run_mission(opts: MissionOptions) -> tuple[dict[str, Any], int]:
+    """Run one mission on this host; returns (metrics document, exit code)."""
+    return Mission(opts).run()
