@@ -186,9 +186,8 @@ def _decode(
     if len(data) > max_bytes:
         return Rejection("oversized", f"{len(data)} bytes > {max_bytes}")
     try:
-        raw = msgpack.unpackb(
-            data, raw=False, use_list=True, strict_map_key=True, max_buffer_size=max_bytes
-        )
+        # the size check above bounds every msgpack length limit (they default to len(data))
+        raw = msgpack.unpackb(bytes(data), raw=False, use_list=True, strict_map_key=True)
     except Exception as exc:  # noqa: BLE001 - msgpack raises many types on garbage
         return Rejection("malformed", f"msgpack: {type(exc).__name__}")
     if not isinstance(raw, list) or len(raw) != len(_FIELDS):

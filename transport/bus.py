@@ -1,0 +1,499 @@
+"""The asyncio bridge: an agent's `Bus` puts envelopes on Zenoh and yields decoded, validated, faulted messages.
+
+Where the shim sits. Faults are applied on the **receiving** side, for every sample of a faulted
+channel, before decoding: a broadcast (pose beacon) is one put but n links, and only the receiver
+can decide per link (src -> me), knows its own position for radio-range gating, and can apply
+partitions and corruption the same way for unicast and broadcast. Since an agent can only obtain
+messages through `Bus.subscribe`, no agent message path bypasses the shim. The telemetry plane
+(`telemetry`, `control`) is the exemption: it carries only telemetry/control bodies (the codec
+refuses brain bodies there and plane bodies elsewhere) and is sent with the clearly named
+`send_telemetry` / `send_control`.
+
+Threading. Zenoh calls the subscriber callbacks on its own threads. A callback only copies the key
+and the payload bytes and hands them to the loop with `loop.call_soon_threadsafe`; at most
+`intake_limit` hand-offs may be pending (beyond that samples are dropped and counted as
+`intake_overflow`), so Zenoh's thread never blocks. Everything else — shim decisions, decoding,
+delayed delivery (`loop.call_later`), replay checks, queueing — runs on the loop. No Zenoh call is
+made from a callback.
+
+Pipeline per received sample on a faulted channel:
+key parse -> shim verdict (partition, loss, rate, duplicate, delay, reorder, corrupt) -> per copy:
+decode (codec rejections counted) -> radio-range gate -> [delay] -> replay guard -> subscription
+queue (bounded; a full queue drops and counts `queue_full`).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import structlog
+import zenoh
+from uavsearch.transport import keys
+from uavsearch.transport.faults import IDEAL, FaultShim, Profile, corrupt_payload
+
+from uavsearch import wire
+
+log = structlog.get_logger("uavsearch.transport")
+
+Position = tuple[float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class Received:
+    """A message as the agent sees it: routing header, validated body, arrival mission time."""
+
+    channel: str
+    src: int
+    dst: int | None
+    seq: int
+    sent_t: float
+    pos: Position | None
+    body: Any
+    received_t: float
+    duplicate: bool = False
+
+
+@dataclass
+class ChannelCounters:
+    """Per-channel counters. `dropped` are the shim's (and radio range's) decisions; `rejected` the
+    codec's and the replay guard's reasons; `overflow` the bridge's bounded queues."""
+
+    sent: int = 0
+    arrived: int = 0
+    delivered: int = 0
+    duplicated: int = 0
+    dropped: Counter[str] = field(default_factory=Counter)
+    rejected: Counter[str] = field(default_factory=Counter)
+    overflow: Counter[str] = field(default_factory=Counter)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "sent": self.sent,
+            "arrived": self.arrived,
+            "delivered": self.delivered,
+            "duplicated": self.duplicated,
+            "dropped": dict(self.dropped),
+            "rejected": dict(self.rejected),
+            "overflow": dict(self.overflow),
+        }
+
+
+class _RejectLog:
+    """Logs the first rejections of each (channel, reason), then every 1000th, so floods stay readable."""
+
+    def __init__(self) -> None:
+        self.seen: Counter[tuple[str, str]] = Counter()
+
+    def __call__(self, channel: str, reason: str, detail: str, src: int | None) -> None:
+        n = self.seen[(channel, reason)] = self.seen[(channel, reason)] + 1
+        if n <= 5 or n % 1000 == 0:
+            log.warning(
+                "message_rejected", channel=channel, reason=reason, detail=detail, src=src, count=n
+            )
+
+
+_CLOSED = object()
+
+
+class Subscription:
+    """Messages of some channels, in a bounded queue; `async for msg in sub` or `await sub.recv()`."""
+
+    def __init__(self, bus: Bus, channels: tuple[str, ...], maxsize: int) -> None:
+        self.bus = bus
+        self.channels = channels
+        self.queue: asyncio.Queue[Any] = asyncio.Queue(maxsize)
+        self._zsubs: list[Any] = []
+        self.closed = False
+
+    async def recv(self) -> Received:
+        """The next message; raises `ConnectionError` once the subscription or the bus is closed."""
+        if self.closed and self.queue.empty():
+            raise ConnectionError("subscription closed")
+        item = await self.queue.get()
+        if item is _CLOSED:
+            self.queue.put_nowait(_CLOSED)  # wake other waiters too
+            raise ConnectionError("subscription closed")
+        return item  # type: ignore[no-any-return]
+
+    def get_nowait(self) -> Received | None:
+        try:
+            item = self.queue.get_nowait()
+        except asyncio.QueueEmpty:
+            return None
+        if item is _CLOSED:
+            self.queue.put_nowait(_CLOSED)
+            return None
+        return item  # type: ignore[no-any-return]
+
+    def __aiter__(self) -> Subscription:
+        return self
+
+    async def __anext__(self) -> Received:
+        try:
+            return await self.recv()
+        except ConnectionError:
+            raise StopAsyncIteration from None
+
+    def _offer(self, msg: Received) -> bool:
+        try:
+            self.queue.put_nowait(msg)
+            return True
+        except asyncio.QueueFull:
+            return False
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        for z in self._zsubs:
+            try:
+                z.undeclare()
+            except Exception:  # noqa: BLE001 - session may already be closed
+                pass
+        self._zsubs.clear()
+        if self.queue.full():
+            self.queue.get_nowait()
+        self.queue.put_nowait(_CLOSED)
+
+
+class Bus:
+    """One agent's view of the mission network (see module docstring).
+
+    `me` is this node's UAV index; `position()` its current planar position (stamped on every
+    envelope and used for radio-range gating; None when unknown); `clock()` the mission time in
+    seconds (partitions and rate limits use it; every agent should share the same origin — default:
+    seconds since the Bus was created); `epoch` this incarnation's id (default: wall time in ns, so
+    a restarted agent is not taken for a replay).
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        *,
+        mission: str,
+        me: int,
+        profile: Profile = IDEAL,
+        position: Callable[[], Position | None] | None = None,
+        clock: Callable[[], float] | None = None,
+        epoch: int | None = None,
+        max_bytes: int = wire.DEFAULT_MAX_BYTES,
+        intake_limit: int = 10_000,
+        express: bool = True,
+        congestion_control: zenoh.CongestionControl = zenoh.CongestionControl.BLOCK,
+    ) -> None:
+        keys.check_mission(mission)
+        self.session = session
+        self.mission = mission
+        self.me = me
+        self.shim = FaultShim(profile)
+        self.position = position or (lambda: None)
+        t0 = time.monotonic()
+        self.clock = clock or (lambda: time.monotonic() - t0)
+        self.epoch = time.time_ns() if epoch is None else epoch
+        self.max_bytes = max_bytes
+        self.express = express
+        self.congestion_control = congestion_control
+        self.replay = wire.ReplayGuard()
+        self.channel_counters: dict[str, ChannelCounters] = {}
+        self._seq: Counter[str] = Counter()
+        self._publishers: dict[str, Any] = {}
+        self._subs: list[Subscription] = []
+        self._timers: set[asyncio.TimerHandle] = set()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._intake_lock = threading.Lock()
+        self._intake_pending = 0
+        self._intake_limit = intake_limit
+        self._intake_overflow: Counter[str] = Counter()
+        self._reject_log = _RejectLog()
+        self._alive: Any = None
+        self.closed = False
+
+    # ------------------------------------------------------------------ lifecycle
+
+    async def __aenter__(self) -> Bus:
+        self._loop = asyncio.get_running_loop()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Undeclare everything this Bus declared and cancel pending deliveries (not the session)."""
+        if self.closed:
+            return
+        self.closed = True
+        for t in self._timers:
+            t.cancel()
+        self._timers.clear()
+        for s in self._subs:
+            s.close()
+        for p in self._publishers.values():
+            try:
+                p.undeclare()
+            except Exception:  # noqa: BLE001
+                pass
+        self._publishers.clear()
+        if self._alive is not None:
+            try:
+                self._alive.undeclare()
+            except Exception:  # noqa: BLE001
+                pass
+            self._alive = None
+
+    def _running_loop(self) -> asyncio.AbstractEventLoop:
+        if self._loop is None:
+            self._loop = asyncio.get_running_loop()
+        return self._loop
+
+    # ------------------------------------------------------------------ sending
+
+    def counters_for(self, channel: str) -> ChannelCounters:
+        c = self.channel_counters.get(channel)
+        if c is None:
+            c = self.channel_counters[channel] = ChannelCounters()
+        return c
+
+    def send(self, channel: str, body: Any, dst: int | None = None) -> int:
+        """Put an agent message (faulted at the receivers); returns its sequence number."""
+        if not keys.is_faulted(channel):
+            raise ValueError(
+                f"channel {channel!r} is the unfaulted telemetry plane: use send_telemetry/send_control"
+            )
+        return self._put(channel, body, dst)
+
+    def send_telemetry(self, body: Any) -> int:
+        """Put a telemetry body on the telemetry plane, which the fault shim never touches."""
+        return self._put(keys.TELEMETRY, body, None)
+
+    def send_control(self, body: Any, dst: int | None = None) -> int:
+        """Put a control body on the control plane, which the fault shim never touches."""
+        return self._put(keys.CONTROL, body, dst)
+
+    def _put(self, channel: str, body: Any, dst: int | None) -> int:
+        if self.closed:
+            raise ConnectionError("bus closed")
+        seq = self._seq[channel]
+        self._seq[channel] = seq + 1
+        data = wire.encode_message(
+            mission=self.mission,
+            channel=channel,
+            src=self.me,
+            dst=dst,
+            seq=seq,
+            epoch=self.epoch,
+            t=self.clock(),
+            pos=self.position(),
+            body=body,
+        )
+        key = keys.data_key(self.mission, channel, self.me, dst)
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self._publishers[key] = self.session.declare_publisher(
+                key, express=self.express, congestion_control=self.congestion_control
+            )
+        pub.put(data)
+        self.counters_for(channel).sent += 1
+        return seq
+
+    # ------------------------------------------------------------------ receiving
+
+    def subscribe(
+        self,
+        channels: Iterable[str],
+        *,
+        maxsize: int = 1024,
+        broadcast: bool = True,
+        addressed: bool = True,
+        everything: bool = False,
+    ) -> Subscription:
+        """Receive messages of `channels`: broadcasts and/or those addressed to `me`.
+
+        `everything=True` (the monitor) receives every message of the channels, whoever it is
+        addressed to; it is allowed only on the unfaulted telemetry plane, because a faulted link
+        needs a receiver.
+        """
+        loop = self._running_loop()
+        chans = tuple(keys.check_channel(c) for c in channels)
+        sub = Subscription(self, chans, maxsize)
+        for ch in chans:
+            if everything:
+                if keys.is_faulted(ch):
+                    raise ValueError(f"everything=True on faulted channel {ch!r}")
+                selectors = [keys.any_selector(self.mission, ch)]
+            else:
+                selectors = []
+                if broadcast:
+                    selectors.append(keys.broadcast_selector(self.mission, ch))
+                if addressed:
+                    selectors.append(keys.addressed_selector(self.mission, ch, self.me))
+            for sel in selectors:
+                sub._zsubs.append(
+                    self.session.declare_subscriber(sel, self._make_callback(loop, sub, ch))
+                )
+        self._subs.append(sub)
+        return sub
+
+    def _make_callback(
+        self, loop: asyncio.AbstractEventLoop, sub: Subscription, channel: str
+    ) -> Callable[[zenoh.Sample], None]:
+        lock = self._intake_lock
+        on_loop = self._on_sample
+
+        def on_sample(sample: zenoh.Sample) -> None:  # runs on a Zenoh thread
+            key = str(sample.key_expr)
+            data = sample.payload.to_bytes()
+            with lock:
+                if self._intake_pending >= self._intake_limit:
+                    self._intake_overflow[channel] += 1
+                    return
+                self._intake_pending += 1
+            try:
+                loop.call_soon_threadsafe(on_loop, sub, key, data)
+            except RuntimeError:  # loop closed during shutdown
+                with lock:
+                    self._intake_pending -= 1
+
+        return on_sample
+
+    def _on_sample(self, sub: Subscription, key: str, data: bytes) -> None:
+        with self._intake_lock:
+            self._intake_pending -= 1
+        if sub.closed or self.closed:
+            return
+        parts = keys.parse_data_key(key)
+        if parts is None:
+            c = self.counters_for("?")
+            c.rejected["bad_key"] += 1
+            self._reject_log("?", "bad_key", key[:100], None)
+            return
+        ch = parts.channel
+        c = self.counters_for(ch)
+        c.arrived += 1
+        if parts.src == self.me:
+            return  # our own broadcast echoed back: not a message to us
+        if not keys.is_faulted(ch):
+            self._accept(sub, ch, c, parts, data, 0.0, False)
+            return
+        verdict = self.shim.decide(ch, parts.src, self.me, self.clock())
+        if verdict.drop is not None:
+            c.dropped[verdict.drop] += 1
+            return
+        for copy in verdict.copies:
+            payload = data
+            if copy.corrupt is not None:
+                n = self.shim.corrupt_bytes_for(ch, parts.src, self.me)
+                payload = corrupt_payload(data, copy.corrupt, n)
+            if copy.duplicate:
+                c.duplicated += 1
+            self._accept(sub, ch, c, parts, payload, copy.delay_s, copy.duplicate)
+
+    def _accept(
+        self,
+        sub: Subscription,
+        ch: str,
+        c: ChannelCounters,
+        parts: keys.KeyParts,
+        payload: bytes,
+        delay_s: float,
+        duplicate: bool,
+    ) -> None:
+        res = wire.decode(
+            payload,
+            max_bytes=self.max_bytes,
+            mission=self.mission,
+            channel=ch,
+            src=parts.src,
+            dst=parts.dst,
+        )
+        if isinstance(res, wire.Rejection):
+            c.rejected[res.reason] += 1
+            self._reject_log(ch, res.reason, res.detail, parts.src)
+            return
+        if keys.is_faulted(ch) and not self.shim.in_range(ch, res.envelope.pos, self.position()):
+            c.dropped["out_of_range"] += 1
+            return
+        if delay_s > 0:
+            loop = self._running_loop()
+            handle: asyncio.TimerHandle | None = None
+
+            def later() -> None:
+                self._timers.discard(handle)  # type: ignore[arg-type]
+                self._deliver(sub, ch, c, res, duplicate)
+
+            handle = loop.call_later(delay_s, later)
+            self._timers.add(handle)
+        else:
+            self._deliver(sub, ch, c, res, duplicate)
+
+    def _deliver(
+        self, sub: Subscription, ch: str, c: ChannelCounters, res: wire.Decoded, duplicate: bool
+    ) -> None:
+        if sub.closed:
+            return
+        env = res.envelope
+        reason = self.replay.check(env.src, ch, env.epoch, env.seq)
+        if reason is not None:
+            c.rejected[reason] += 1
+            if reason != "replayed" or not duplicate:  # shim duplicates are expected, not news
+                self._reject_log(ch, reason, f"seq {env.seq}", env.src)
+            return
+        msg = Received(ch, env.src, env.dst, env.seq, env.t, env.pos, res.body, self.clock(), duplicate)
+        if sub._offer(msg):
+            c.delivered += 1
+        else:
+            c.overflow["queue_full"] += 1
+
+    # ------------------------------------------------------------------ liveliness
+
+    def declare_alive(self) -> None:
+        """Declare this node's liveliness token `uavsearch/<mission>/alive/<me>`."""
+        if self._alive is None:
+            self._alive = self.session.liveliness().declare_token(keys.alive_key(self.mission, self.me))
+
+    def watch_alive(self, maxsize: int = 256) -> asyncio.Queue[tuple[int, bool]]:
+        """A queue of (uav, alive) liveliness changes, starting with the tokens already present."""
+        loop = self._running_loop()
+        q: asyncio.Queue[tuple[int, bool]] = asyncio.Queue(maxsize)
+
+        def offer(item: tuple[int, bool]) -> None:
+            try:
+                q.put_nowait(item)
+            except asyncio.QueueFull:
+                self._intake_overflow["alive"] += 1
+
+        def on_sample(sample: zenoh.Sample) -> None:  # Zenoh thread
+            parsed = keys.parse_alive_key(str(sample.key_expr))
+            if parsed is None or parsed[0] != self.mission:
+                return
+            item = (parsed[1], sample.kind == zenoh.SampleKind.PUT)
+            try:
+                loop.call_soon_threadsafe(offer, item)
+            except RuntimeError:
+                pass
+
+        zsub = self.session.liveliness().declare_subscriber(
+            keys.alive_selector(self.mission), on_sample, history=True
+        )
+        holder = Subscription(self, (keys.ALIVE,), 1)
+        holder._zsubs.append(zsub)
+        self._subs.append(holder)
+        return q
+
+    # ------------------------------------------------------------------ introspection
+
+    def pending_deliveries(self) -> int:
+        """Messages held by the shim's delays and not yet delivered."""
+        return len(self._timers)
+
+    def counters(self) -> dict[str, dict[str, Any]]:
+        """Per-channel counters (see ChannelCounters), plus the bridge's intake overflow."""
+        out = {ch: c.as_dict() for ch, c in self.channel_counters.items()}
+        for ch, n in self._intake_overflow.items():
+            out.setdefault(ch, ChannelCounters().as_dict())["overflow"]["intake_overflow"] = n
+        return out

@@ -1,0 +1,496 @@
+"""The fault shim's decisions, sans-IO: profiles (validated TOML), per-link loss/delay/duplication/reorder/
+corruption/rate models, scheduled partitions and radio-range gating.
+
+Nothing here does I/O or reads a clock. `FaultShim.decide` is told the link (channel, src, dst) and
+the mission time `now` (used only by partitions and the rate limiter) and returns a `Verdict`: a drop
+reason, or the copies to deliver with their delays. `uavsearch.transport.bus` applies verdicts on
+the receiving side (see there for why).
+
+Reproducibility. Every model of every rule of every link has its own `random.Random`, seeded from
+(profile seed, channel, src, dst, rule index, model name) through BLAKE2b, so a decision depends
+only on how many messages that link has carried before, never on wall-clock timing or on traffic of
+other links, and changing one model's parameters does not change the draws of another.
+
+Order for one message on a link: partitions, then each matching rule in file order: loss, rate
+limit, duplication, delay + reorder hold, corruption. Delays of several matching rules add up; any
+rule's drop ends the message with that rule's reason. Radio-range gating needs the stamped sender
+position, so it runs after decoding (`FaultShim.in_range`).
+
+Model definitions:
+- Bernoulli: each message lost with probability p.
+- Gilbert–Elliott (netem `gemodel` p r h k, with h and k the *delivery* probabilities): per message,
+  the loss is drawn in the current state (Good: lost with 1-k; Bad: lost with 1-h), then the state
+  moves Good→Bad with p, Bad→Good with r. Stationary Bad share π_B = p/(p+r); loss rate
+  π_G(1-k) + π_B(1-h); with h = 0, k = 1 loss runs are geometric with mean 1/r.
+- Delay: base_ms + jitter: `constant` (no jitter), `uniform` base ± jitter, `normal` N(base, jitter),
+  `pareto` base + jitter·(U^(-1/α) - 1) (heavy-tailed, α = pareto_alpha); clipped at 0.
+- Reorder: with probability `reorder` a message is held `reorder_gap_ms` longer, so that later
+  messages overtake it (netem's reorder instead sends a share undelayed; holding back works with zero
+  base delay too).
+- Duplicate: with probability `duplicate` a second copy is delivered, with its own delay draw.
+- Corrupt: with probability `corrupt` a copy gets `corrupt_bytes` bytes XOR-ed with non-zero values.
+- Rate: a link carries at most `per_s` messages per second (mission time); at most `queue` messages
+  wait, later ones are dropped (`rate_queue_full`).
+- Partition: inside [start_s, end_s) of mission time, a message between two nodes listed in
+  different groups is dropped; a node listed in no group is not partitioned.
+- Radio: a message whose stamped sender position is farther than d_com from the receiver's current
+  position is dropped (`out_of_range`); messages without a stamped position, or when the receiver
+  does not know its own position, pass.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import random
+import tomllib
+from collections import Counter
+from dataclasses import dataclass, field
+from fnmatch import fnmatchcase
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+_STRICT = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+Prob = Annotated[float, Field(ge=0.0, le=1.0)]
+
+
+class ProfileError(ValueError):
+    """A profile that cannot be loaded; the message names the file and the bad field."""
+
+
+class Bernoulli(BaseModel):
+    model_config = _STRICT
+    model: Literal["bernoulli"]
+    p: Prob
+
+
+class GilbertElliott(BaseModel):
+    model_config = _STRICT
+    model: Literal["gilbert-elliott"]
+    p: Prob = Field(description="P(Good -> Bad) per message")
+    r: Prob = Field(1.0, description="P(Bad -> Good) per message")
+    h: Prob = Field(0.0, description="delivery probability in the Bad state")
+    k: Prob = Field(1.0, description="delivery probability in the Good state")
+
+    @model_validator(mode="after")
+    def _reachable(self) -> GilbertElliott:
+        if self.p + self.r == 0:
+            raise ValueError("p and r cannot both be 0")
+        return self
+
+    @property
+    def bad_share(self) -> float:
+        return self.p / (self.p + self.r)
+
+    @property
+    def loss_rate(self) -> float:
+        pb = self.bad_share
+        return (1 - pb) * (1 - self.k) + pb * (1 - self.h)
+
+
+Loss = Annotated[Bernoulli | GilbertElliott, Field(discriminator="model")]
+
+
+class Delay(BaseModel):
+    model_config = _STRICT
+    base_ms: float = Field(0.0, ge=0.0)
+    jitter_ms: float = Field(0.0, ge=0.0)
+    distribution: Literal["constant", "uniform", "normal", "pareto"] = "uniform"
+    pareto_alpha: float = Field(2.5, gt=0.0)
+
+
+class Rate(BaseModel):
+    model_config = _STRICT
+    per_s: float = Field(gt=0.0)
+    queue: int = Field(100, ge=0)
+
+
+class Rule(BaseModel):
+    model_config = _STRICT
+    channels: list[str] = Field(default_factory=lambda: ["*"], min_length=1)
+    src: list[int] | None = Field(None, description="only links from these senders")
+    dst: list[int] | None = Field(None, description="only links to these receivers")
+    loss: Loss | None = None
+    delay: Delay | None = None
+    duplicate: Prob = 0.0
+    reorder: Prob = 0.0
+    reorder_gap_ms: float = Field(10.0, ge=0.0)
+    corrupt: Prob = 0.0
+    corrupt_bytes: int = Field(1, ge=1)
+    rate: Rate | None = None
+
+    def matches(self, channel: str, src: int, dst: int) -> bool:
+        if self.src is not None and src not in self.src:
+            return False
+        if self.dst is not None and dst not in self.dst:
+            return False
+        return channel_matches(self.channels, channel)
+
+
+class Partition(BaseModel):
+    model_config = _STRICT
+    start_s: float = Field(ge=0.0)
+    end_s: float
+    groups: list[list[Annotated[int, Field(ge=0)]]] = Field(min_length=1)
+    channels: list[str] = Field(default_factory=lambda: ["*"], min_length=1)
+
+    @model_validator(mode="after")
+    def _check(self) -> Partition:
+        if self.end_s <= self.start_s:
+            raise ValueError(f"end_s={self.end_s} must be after start_s={self.start_s}")
+        seen: set[int] = set()
+        for g in self.groups:
+            if seen & set(g):
+                raise ValueError(f"groups overlap on nodes {sorted(seen & set(g))}")
+            seen |= set(g)
+        return self
+
+    def group_of(self, node: int) -> int | None:
+        for i, g in enumerate(self.groups):
+            if node in g:
+                return i
+        return None
+
+    def separates(self, src: int, dst: int, now: float) -> bool:
+        if not self.start_s <= now < self.end_s:
+            return False
+        a, b = self.group_of(src), self.group_of(dst)
+        return a is not None and b is not None and a != b
+
+
+class Radio(BaseModel):
+    model_config = _STRICT
+    d_com: float = Field(15.0, gt=0.0, description="communication radius (cells), SearchParams.d_com")
+    channels: list[str] = Field(default_factory=lambda: ["*"], min_length=1)
+
+
+class Profile(BaseModel):
+    """A fault profile (TOML). `ideal` has no rule, no partition and no radio: it changes nothing."""
+
+    model_config = _STRICT
+    name: str = Field(min_length=1)
+    seed: int = 0
+    description: str = ""
+    rule: list[Rule] = Field(default_factory=list)
+    partition: list[Partition] = Field(default_factory=list)
+    radio: Radio | None = None
+
+    @property
+    def is_ideal(self) -> bool:
+        return all(_rule_is_noop(r) for r in self.rule) and not self.partition and self.radio is None
+
+
+def _rule_is_noop(r: Rule) -> bool:
+    lossless = r.loss is None or (
+        r.loss.p == 0 if isinstance(r.loss, Bernoulli) else r.loss.loss_rate == 0
+    )
+    no_delay = r.delay is None or (
+        r.delay.base_ms == 0 and (r.delay.jitter_ms == 0 or r.delay.distribution == "constant")
+    )
+    return (
+        lossless
+        and no_delay
+        and r.duplicate == 0
+        and r.reorder == 0
+        and r.corrupt == 0
+        and r.rate is None
+    )
+
+
+def channel_matches(patterns: list[str], channel: str) -> bool:
+    """`*` matches every channel; `region` matches `region` and `region/...`; globs are allowed."""
+    for p in patterns:
+        if p == "*" or p == channel or channel.startswith(p + "/") or fnmatchcase(channel, p):
+            return True
+    return False
+
+
+# --------------------------------------------------------------------------- loading
+
+
+PROFILE_PACKAGE = "uavsearch.transport"
+
+
+def builtin_profiles() -> list[str]:
+    """Names of the profiles shipped in the package."""
+    root = resources.files(PROFILE_PACKAGE) / "profiles"
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def parse_profile(text: str, *, origin: str = "<string>", default_name: str = "") -> Profile:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProfileError(f"profile {origin}: not valid TOML: {exc}") from None
+    if default_name and "name" not in data:
+        data["name"] = default_name
+    try:
+        return Profile.model_validate(data)
+    except ValidationError as exc:
+        lines = []
+        for err in exc.errors(include_url=False):
+            lines.append(f"{_loc(err['loc'])}: {err['msg']}")
+        raise ProfileError(f"profile {origin}: " + "; ".join(lines)) from None
+
+
+def _loc(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in ("bernoulli", "gilbert-elliott"):
+            continue  # discriminator tag, not a field the user wrote
+        else:
+            out += f".{part}" if out else str(part)
+    return out or "(top level)"
+
+
+def load_profile(name_or_path: str | Path) -> Profile:
+    """Load a shipped profile by name (`lossy-10`) or any TOML file by path."""
+    s = str(name_or_path)
+    path = Path(s)
+    if s.endswith(".toml") or path.is_file() or "/" in s:
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ProfileError(f"profile {s}: cannot read: {exc.strerror}") from None
+        return parse_profile(text, origin=s, default_name=path.stem)
+    res = resources.files(PROFILE_PACKAGE) / "profiles" / f"{s}.toml"
+    if not res.is_file():
+        raise ProfileError(f"no profile named {s!r}; shipped: {', '.join(builtin_profiles())}")
+    return parse_profile(res.read_text(encoding="utf-8"), origin=f"{s} (shipped)", default_name=s)
+
+
+IDEAL = Profile(name="ideal")
+
+
+# --------------------------------------------------------------------------- decisions
+
+
+def link_seed(seed: int, channel: str, src: int, dst: int, rule: int, model: str) -> int:
+    """Stable 64-bit seed of one model of one rule on one link."""
+    h = hashlib.blake2b(f"{seed}|{channel}|{src}|{dst}|{rule}|{model}".encode(), digest_size=8)
+    return int.from_bytes(h.digest(), "big")
+
+
+@dataclass(frozen=True, slots=True)
+class Copy:
+    """One copy to deliver: after `delay_s`; `corrupt` is a seed for `corrupt_payload` or None."""
+
+    delay_s: float
+    corrupt: int | None = None
+    duplicate: bool = False
+    reordered: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class Verdict:
+    drop: str | None
+    copies: tuple[Copy, ...] = ()
+
+
+_PASS = Verdict(None, (Copy(0.0),))
+
+
+@dataclass
+class LinkCounters:
+    messages: int = 0
+    dropped: Counter[str] = field(default_factory=Counter)
+    duplicated: int = 0
+    corrupted: int = 0
+    reordered: int = 0
+    delayed: int = 0
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "messages": self.messages,
+            "dropped": dict(self.dropped),
+            "duplicated": self.duplicated,
+            "corrupted": self.corrupted,
+            "reordered": self.reordered,
+            "delayed": self.delayed,
+        }
+
+
+class _LossState:
+    __slots__ = ("model", "rng", "bad", "lost")
+
+    def __init__(self, model: Bernoulli | GilbertElliott, seed: int) -> None:
+        self.model = model
+        self.rng = random.Random(seed)
+        self.bad = False
+        self.lost = 0
+
+    def lose(self) -> bool:
+        m = self.model
+        if isinstance(m, Bernoulli):
+            return self.rng.random() < m.p
+        # loss drawn in the current state, then the transition (two draws per message, always)
+        u_loss, u_move = self.rng.random(), self.rng.random()
+        lost = u_loss >= (m.h if self.bad else m.k)
+        if self.bad:
+            if u_move < m.r:
+                self.bad = False
+        elif u_move < m.p:
+            self.bad = True
+        return lost
+
+
+class _RuleState:
+    __slots__ = ("rule", "loss", "delay_rng", "dup_rng", "reorder_rng", "corrupt_rng", "next_free")
+
+    def __init__(self, rule: Rule, seed: int, channel: str, src: int, dst: int, index: int) -> None:
+        def s(model: str) -> int:
+            return link_seed(seed, channel, src, dst, index, model)
+
+        self.rule = rule
+        self.loss = _LossState(rule.loss, s("loss")) if rule.loss is not None else None
+        self.delay_rng = random.Random(s("delay"))
+        self.dup_rng = random.Random(s("duplicate"))
+        self.reorder_rng = random.Random(s("reorder"))
+        self.corrupt_rng = random.Random(s("corrupt"))
+        self.next_free = -math.inf  # rate limiter: mission time the link is free again
+
+
+def draw_delay(d: Delay, rng: random.Random) -> float:
+    """One delay draw in seconds (see module docstring for the distributions)."""
+    base, j = d.base_ms, d.jitter_ms
+    if d.distribution == "constant" or j == 0:
+        ms = base
+    elif d.distribution == "uniform":
+        ms = base + rng.uniform(-j, j)
+    elif d.distribution == "normal":
+        ms = rng.gauss(base, j)
+    else:  # pareto
+        ms = base + j * ((1.0 - rng.random()) ** (-1.0 / d.pareto_alpha) - 1.0)
+    return max(ms, 0.0) / 1000.0
+
+
+class LinkShim:
+    """The fault state of one link (channel, src -> dst): its matching rules and counters."""
+
+    def __init__(self, profile: Profile, channel: str, src: int, dst: int) -> None:
+        self.profile = profile
+        self.channel, self.src, self.dst = channel, src, dst
+        self.rules = [
+            _RuleState(r, profile.seed, channel, src, dst, i)
+            for i, r in enumerate(profile.rule)
+            if r.matches(channel, src, dst)
+        ]
+        self.partitions = [p for p in profile.partition if channel_matches(p.channels, channel)]
+        self.counters = LinkCounters()
+        self._noop = not self.partitions and all(_rule_is_noop(r.rule) for r in self.rules)
+
+    def decide(self, now: float) -> Verdict:
+        c = self.counters
+        c.messages += 1
+        if self._noop:
+            return _PASS
+        for p in self.partitions:
+            if p.separates(self.src, self.dst, now):
+                c.dropped["partition"] += 1
+                return Verdict("partition")
+        delays = [0.0]
+        corrupt: list[int | None] = [None]
+        reordered = [False]
+        for i, st in enumerate(self.rules):
+            r = st.rule
+            if st.loss is not None and st.loss.lose():
+                reason = f"loss:{r.loss.model}" if r.loss is not None else "loss"
+                c.dropped[reason] += 1
+                return Verdict(reason)
+            if r.rate is not None:
+                start = max(now, st.next_free)
+                waiting = (start - now) * r.rate.per_s  # messages queued ahead of this one
+                if waiting > r.rate.queue + 1e-9:
+                    c.dropped["rate_queue_full"] += 1
+                    return Verdict("rate_queue_full")
+                st.next_free = start + 1.0 / r.rate.per_s
+                delays = [d + (start - now) for d in delays]
+            if r.duplicate and st.dup_rng.random() < r.duplicate:
+                delays.append(delays[0])
+                corrupt.append(corrupt[0])
+                reordered.append(reordered[0])
+            for k in range(len(delays)):
+                if r.delay is not None:
+                    delays[k] += draw_delay(r.delay, st.delay_rng)
+                if r.reorder and st.reorder_rng.random() < r.reorder:
+                    delays[k] += r.reorder_gap_ms / 1000.0
+                    reordered[k] = True
+                if r.corrupt and st.corrupt_rng.random() < r.corrupt:
+                    corrupt[k] = st.corrupt_rng.getrandbits(64) ^ (i << 56)
+        copies = tuple(
+            Copy(delay_s=d, corrupt=cs, duplicate=k > 0, reordered=ro)
+            for k, (d, cs, ro) in enumerate(zip(delays, corrupt, reordered, strict=True))
+        )
+        c.duplicated += len(copies) - 1
+        c.corrupted += sum(cp.corrupt is not None for cp in copies)
+        c.reordered += sum(cp.reordered for cp in copies)
+        c.delayed += sum(cp.delay_s > 0 for cp in copies)
+        return Verdict(None, copies)
+
+
+def corrupt_payload(data: bytes, seed: int, n_bytes: int = 1) -> bytes:
+    """Flip `n_bytes` bytes of `data` (XOR with non-zero values) at positions drawn from `seed`."""
+    if not data:
+        return data
+    rng = random.Random(seed)
+    out = bytearray(data)
+    for _ in range(n_bytes):
+        out[rng.randrange(len(out))] ^= rng.randrange(1, 256)
+    return bytes(out)
+
+
+class FaultShim:
+    """All links of one receiver (or of a whole simulated network): `decide`, `in_range`, counters."""
+
+    def __init__(self, profile: Profile) -> None:
+        self.profile = profile
+        self.links: dict[tuple[str, int, int], LinkShim] = {}
+        self.radio_dropped: Counter[str] = Counter()
+
+    @property
+    def is_ideal(self) -> bool:
+        return self.profile.is_ideal
+
+    def link(self, channel: str, src: int, dst: int) -> LinkShim:
+        key = (channel, src, dst)
+        ln = self.links.get(key)
+        if ln is None:
+            ln = self.links[key] = LinkShim(self.profile, channel, src, dst)
+        return ln
+
+    def decide(self, channel: str, src: int, dst: int, now: float) -> Verdict:
+        return self.link(channel, src, dst).decide(now)
+
+    def corrupt_bytes_for(self, channel: str, src: int, dst: int) -> int:
+        n = 1
+        for st in self.link(channel, src, dst).rules:
+            if st.rule.corrupt:
+                n = max(n, st.rule.corrupt_bytes)
+        return n
+
+    def in_range(
+        self,
+        channel: str,
+        sender_pos: tuple[float, float] | None,
+        receiver_pos: tuple[float, float] | None,
+    ) -> bool:
+        """Radio-range gating: False when both positions are known and farther apart than d_com."""
+        radio = self.profile.radio
+        if radio is None or sender_pos is None or receiver_pos is None:
+            return True
+        if not channel_matches(radio.channels, channel):
+            return True
+        d = math.hypot(sender_pos[0] - receiver_pos[0], sender_pos[1] - receiver_pos[1])
+        if d > radio.d_com:
+            self.radio_dropped[channel] += 1
+            return False
+        return True
+
+    def counters(self) -> dict[str, dict[str, Any]]:
+        """Per-link counters keyed `channel:src->dst`."""
+        return {f"{ch}:{s}->{d}": ln.counters.as_dict() for (ch, s, d), ln in self.links.items()}
