@@ -68,7 +68,9 @@ class AgentConfig:
     neighbour_timeout_s: float = 2.0  # mission seconds after which an unheard neighbour is dropped
     grant_timeout_s: float = 1.0  # mission seconds to wait for the grants of one request round
     loiter_retry_s: float = 2.0  # mission seconds between request retries while loitering
-    min_wall_s: float = 0.02  # floor of every wall-time period (timers finer than this are noise)
+    min_wall_s: float = 0.02  # floor of the beacon and loiter periods in wall seconds
+    neighbour_timeout_min_wall_s: float = 0.5  # a loaded host delays beacons: never expire faster
+    grant_timeout_min_wall_s: float = 0.25  # a grant round trip through the router on a loaded host
     drain_timeout_s: float = 20.0  # wall seconds the agent waits for `report` after `stop`
     start_timeout_s: float = 120.0  # wall seconds the agent waits for `start`
 
@@ -177,7 +179,7 @@ class Agent:
     def refresh_neighbours(self) -> None:
         """N_k: agents heard within the timeout, alive, and within d_com of the current position."""
         now = time.monotonic()
-        horizon = self.wall(self.cfg.neighbour_timeout_s)
+        horizon = max(self.cfg.neighbour_timeout_min_wall_s, self.wall(self.cfg.neighbour_timeout_s))
         me = self.position()
         nb = {
             k: pos
@@ -317,7 +319,9 @@ class Agent:
         self.grants_answered.clear()
         self.send_brain(reqs)
         try:
-            await asyncio.wait_for(self.grants_answered.wait(), self.wall(self.cfg.grant_timeout_s))
+            await asyncio.wait_for(
+                self.grants_answered.wait(), max(self.cfg.grant_timeout_min_wall_s, self.wall(self.cfg.grant_timeout_s))
+            )
         except TimeoutError:
             self.counters.grant_timeouts += 1
         self.pending_requests.clear()

@@ -98,6 +98,7 @@ def cmd_monitor(args: argparse.Namespace) -> int:
         mission=args.mission_id, method=args.method, profile=args.profile, speed=args.speed,
         params_json=_params_json(args), out=args.out, figures=not args.no_figures,
         mission_timeout_s=args.mission_timeout, startup_timeout_s=args.startup_timeout,
+        progress=not args.quiet,
     )
     doc, rc = run_monitor(cfg)
     _emit(doc, args.json, table=args.table)
@@ -137,7 +138,8 @@ def cmd_mission(args: argparse.Namespace) -> int:
 def cmd_router(args: argparse.Namespace) -> int:
     from .router import run_router
 
-    return run_router(tuple(args.listen or ("tcp/127.0.0.1:7447",)), tuple(args.connect or ()), args.zenoh_config)
+    return run_router(tuple(args.listen or ("tcp/127.0.0.1:7447",)), tuple(args.connect or ()), args.zenoh_config,
+                      quiet=args.quiet)
 
 
 def cmd_watch(args: argparse.Namespace) -> int:
@@ -146,6 +148,30 @@ def cmd_watch(args: argparse.Namespace) -> int:
     doc = watch(args.connect or [C.DEFAULT_ENDPOINT], args.seconds, key=args.key, until_pose_sources=args.until_pose_sources)
     _write_json(doc, args.json or "-")
     return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from .compare import compare_runtimes, format_rows, summary
+
+    seeds = _seed_list(args.seeds)
+    rows = compare_runtimes(args.panel, seeds, method=args.method, profile=args.profile, speed=args.speed,
+                            out=args.out, progress=not args.quiet)
+    doc = {"panel": args.panel, "method": args.method, "profile": args.profile, "speed": args.speed,
+           "rows": rows, "summary": summary(rows)}
+    if args.json:
+        _write_json(doc, args.json)
+    if args.json != "-":
+        print(format_rows(rows))
+        print(json.dumps(doc["summary"], indent=1))
+    return 0 if all(r["rc"] == 0 for r in rows) else 1
+
+
+def _seed_list(text: str) -> list[int]:
+    out: list[int] = []
+    for part in text.split(","):
+        a, sep, b = part.partition("-")
+        out.extend(range(int(a), int(b) + 1) if sep else [int(a)])
+    return out
 
 
 def _write_json(doc: dict[str, Any], path: str) -> None:
@@ -222,9 +248,26 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--mission-timeout", type=float, default=600.0, help="wall seconds of mission before giving up")
     p.add_argument("--startup-timeout", type=float, default=120.0, help="wall seconds to wait for every agent")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     _add_network(p)
     _add_run(p)
     p.set_defaults(func=cmd_monitor)
+
+    p = sub.add_parser(
+        "mission-compare",
+        help="the same scenes through the lockstep simulator and through Zenoh missions, side by side",
+        description="For each scene seed: run_trial (lockstep, ideal delivery) and a 4-agent Zenoh mission "
+        "with --profile; prints C_first/C_all/success/N_msg of both and the mission's distributed facts.",
+    )
+    p.add_argument("--panel", choices=("A", "B"), default="A")
+    p.add_argument("--seeds", default="0-9", help="scene seeds, e.g. 0-9 or 1,4,7 (default 0-9)")
+    p.add_argument("--method", choices=sorted(METHODS), default="proposed")
+    p.add_argument("--profile", default="ideal")
+    p.add_argument("--speed", type=float, default=50.0)
+    p.add_argument("--out", type=Path, help="directory for the missions' outputs (default a temporary one)")
+    p.add_argument("--json", metavar="PATH", help="write rows and summary as JSON ('-' for stdout)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_compare)
 
 
 def register_internal(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -234,6 +277,7 @@ def register_internal(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("--listen", action="append", metavar="ENDPOINT")
     p.add_argument("--connect", action="append", metavar="ENDPOINT")
     p.add_argument("--zenoh-config", type=Path)
+    p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_router)
     p = sub.add_parser("watch", help="a raw Zenoh session that counts the mission's messages per channel and source")
     p.add_argument("--connect", action="append", metavar="ENDPOINT")

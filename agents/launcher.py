@@ -144,7 +144,8 @@ class Mission:
 
         old_term = signal.signal(signal.SIGTERM, on_term)
         try:
-            router = self.spawn("router", ["router", "--listen", o.endpoint])
+            quiet = [] if o.progress else ["--quiet"]
+            router = self.spawn("router", ["router", "--listen", o.endpoint, *quiet])
             deadline = time.monotonic() + 15.0
             while not _port_open(host, port):
                 if router.poll() is not None:
@@ -157,6 +158,7 @@ class Mission:
                         "--mission-timeout", repr(o.mission_timeout_s), "--startup-timeout", repr(o.startup_timeout_s)]
             if not o.figures:
                 mon_args.append("--no-figures")
+            mon_args += quiet
             monitor = self.spawn("monitor", mon_args)
             agents = {k: self.spawn(f"agent {k}", ["agent", "--uav", str(k), *common, *o.extra_agent_args]) for k in range(o.agents)}
             (out / "processes.json").write_text(json.dumps({n: p.pid for n, p in self.procs.items()}) + "\n")

@@ -13,14 +13,17 @@ from uavsearch.transport.session import SessionSpec, close_session, locators, op
 from . import common as C
 
 
-def run_router(listen: tuple[str, ...], connect: tuple[str, ...] = (), config_file: Path | None = None) -> int:
+def run_router(
+    listen: tuple[str, ...], connect: tuple[str, ...] = (), config_file: Path | None = None, *, quiet: bool = False
+) -> int:
     C.die_with_parent()
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     session = open_session(SessionSpec(mode="router", listen=listen, connect=connect, config_file=config_file))
     try:
-        print(f"router listening on {', '.join(locators(session)) or ', '.join(listen)}", file=sys.stderr, flush=True)
+        if not quiet:
+            print(f"router listening on {', '.join(locators(session)) or ', '.join(listen)}", file=sys.stderr, flush=True)
         while not stop.wait(0.5):
             pass
     finally:

@@ -1,0 +1,104 @@
+"""Sync versus async: the same scenes through the lockstep simulator (`run_trial`) and through a
+Zenoh mission (`run_mission`), side by side, trial by trial (matched sensor outcomes)."""
+
+from __future__ import annotations
+
+import math
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from uavsearch.transport.session import free_port
+
+from uavsearch.params import SearchParams
+from uavsearch.scenes import generate_scene
+from uavsearch.sim import run_trial
+
+from .launcher import MissionOptions, run_mission
+
+FIELDS = ("C_first", "C_all", "success", "rho_rev", "N_msg")
+
+
+def compare_runtimes(
+    panel: str,
+    seeds: list[int],
+    *,
+    method: str = "proposed",
+    profile: str = "ideal",
+    speed: float = 50.0,
+    out: Path | None = None,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    params = SearchParams()
+    rows = []
+    base = out or Path(tempfile.mkdtemp(prefix="uavsearch-compare-"))
+    for s in seeds:
+        scene = generate_scene(panel, s, params)  # type: ignore[arg-type]
+        sim = run_trial(scene, method, params)
+        doc, rc = run_mission(MissionOptions(
+            agents=len(scene.starts), panel=panel, seed=s, method=method, profile=profile, speed=speed,
+            endpoint=f"tcp/127.0.0.1:{free_port()}", mission_id=f"cmp{s}", out=base / f"{panel}{s}-{profile}",
+            progress=False, figures=False,
+        ))
+        row: dict[str, Any] = {"scene_seed": s, "rc": rc}
+        for f in FIELDS:
+            row[f"sim_{f}"] = getattr(sim, f)
+            row[f"zenoh_{f}"] = doc.get(f)
+        for f in ("double_owned_max", "orphan_cells_end", "dsf_consistency", "dsf_coverage", "wall_s", "end_reason", "protocol_errors"):
+            row[f] = doc.get(f)
+        rows.append(row)
+        if progress:
+            print(format_rows([row], header=not rows[:-1]), file=sys.stderr, flush=True)
+    return rows
+
+
+def format_rows(rows: list[dict[str, Any]], header: bool = True) -> str:
+    def f(v: Any, w: int = 7) -> str:
+        if isinstance(v, bool):
+            return f"{'yes' if v else 'no':>{w}}"
+        if isinstance(v, float):
+            return f"{v:>{w}.3f}" if not math.isnan(v) else f"{'nan':>{w}}"
+        return f"{'-' if v is None else v!s:>{w}}"
+
+    lines = []
+    if header:
+        lines.append(
+            f"{'seed':>4} {'C_first':>15} {'C_all':>15} {'success':>9} {'rho_rev':>7} {'N_msg':>9} "
+            f"{'dbl':>4} {'orph':>5} {'dsf_c':>6} {'dsf_cov':>7} {'wall':>6}"
+        )
+        lines.append(f"{'':>4} {'sim / zenoh':>15} {'sim / zenoh':>15} {'sim/zen':>9} {'zenoh':>7} {'sim/zen':>9}")
+    for r in rows:
+        lines.append(
+            f"{r['scene_seed']:>4} {f(r['sim_C_first'])} /{f(r['zenoh_C_first'])} {f(r['sim_C_all'])} /{f(r['zenoh_C_all'])} "
+            f"{f(r['sim_success'], 4)}/{f(r['zenoh_success'], 4)} {f(r['zenoh_rho_rev'])} {f(r['sim_N_msg'], 4)}/{f(r['zenoh_N_msg'], 4)} "
+            f"{f(r['double_owned_max'], 4)} {f(r['orphan_cells_end'], 5)} {f(r['dsf_consistency'], 6)} {f(r['dsf_coverage'], 7)} {f(r['wall_s'], 6)}"
+        )
+    return "\n".join(lines)
+
+
+def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    ok = [r for r in rows if r["zenoh_C_all"] is not None]
+    if not ok:
+        return {}
+    d_first = [abs(r["zenoh_C_first"] - r["sim_C_first"]) for r in ok]
+    d_all = [abs(r["zenoh_C_all"] - r["sim_C_all"]) for r in ok]
+    return {
+        "scenes": len(ok),
+        "mean_abs_dC_first": sum(d_first) / len(ok),
+        "max_abs_dC_first": max(d_first),
+        "mean_abs_dC_all": sum(d_all) / len(ok),
+        "max_abs_dC_all": max(d_all),
+        "mean_C_first": {"sim": _mean(r["sim_C_first"] for r in ok), "zenoh": _mean(r["zenoh_C_first"] for r in ok)},
+        "mean_C_all": {"sim": _mean(r["sim_C_all"] for r in ok), "zenoh": _mean(r["zenoh_C_all"] for r in ok)},
+        "success": {"sim": sum(bool(r["sim_success"]) for r in ok), "zenoh": sum(bool(r["zenoh_success"]) for r in ok)},
+        "double_owned_max": max(int(r["double_owned_max"] or 0) for r in ok),
+        "orphan_cells_end_max": max(int(r["orphan_cells_end"] or 0) for r in ok),
+        "mean_dsf_consistency": _mean(r["dsf_consistency"] for r in ok if r["dsf_consistency"] is not None),
+        "mean_dsf_coverage": _mean(r["dsf_coverage"] for r in ok if r["dsf_coverage"] is not None),
+    }
+
+
+def _mean(xs: Any) -> float:
+    v = list(xs)
+    return sum(v) / len(v) if v else math.nan

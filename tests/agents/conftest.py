@@ -1,0 +1,22 @@
+"""Fixtures of the agent tests."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+from mission_helpers import Launched, pid_alive
+
+
+@pytest.fixture()
+async def cleanup_launched():  # type: ignore[no-untyped-def]
+    """Kill whatever a failed test left running (by the pids the launcher recorded)."""
+    launched: list[Launched] = []
+    yield launched
+    for lm in launched:
+        if lm.proc.returncode is None:
+            lm.proc.kill()
+            await lm.proc.wait()
+        for pid in lm.processes().values():
+            if pid_alive(pid):
+                os.kill(pid, 9)

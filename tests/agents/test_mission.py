@@ -1,0 +1,89 @@
+"""Multi-process missions over Zenoh: one OS process per UAV, the monitor and a router (launcher).
+
+Scene: panel A seed 3, on which the lockstep simulator finds all three targets (C_first 0.004,
+C_all 0.058). Speed x50 keeps each mission near 10 s of wall time on two cores.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import time
+from pathlib import Path
+
+import pytest
+from mission_helpers import launch_mission, pid_alive, wait_until
+from uavsearch.agents.watch import watch
+
+from uavsearch.params import SearchParams
+from uavsearch.scenes import generate_scene
+from uavsearch.sim import run_trial
+
+pytestmark = pytest.mark.timeout(150)
+
+
+def test_lockstep_reference_finds_all_targets_of_the_known_scene() -> None:
+    m = run_trial(generate_scene("A", 3, SearchParams()), "proposed")
+    assert m.success and m.targets_found == 3
+
+
+async def test_four_agents_ideal_find_all_targets_and_an_outside_session_sees_them(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
+    lm = await launch_mission(tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--profile", "ideal", "--speed", "50")
+    cleanup_launched.append(lm)
+    await wait_until(lambda: lm.saw(r"router listening"), 30, "the router")
+    # a raw Zenoh session from outside the mission, connected to the launcher's endpoint
+    seen = await asyncio.to_thread(watch, [lm.endpoint], 60.0, until_pose_sources=4)
+    t0 = time.monotonic()
+    rc = await lm.wait(120)
+    assert rc == 0, "\n".join(lm.stderr[-30:])
+    assert sorted(seen["sources"].get("pose", [])) == [0, 1, 2, 3]
+    assert seen["by_channel"].get("dsf", 0) > 0
+    doc = lm.metrics()
+    assert doc["runtime"] == "zenoh"
+    assert doc["success"] and doc["targets_found"] == 3
+    assert doc["rho_rev"] == 0.0
+    assert doc["double_owned_max"] == 0
+    assert doc["dsf_consistency"] == 1.0
+    assert doc["orphan_cells_end"] == 0
+    assert doc["end_reason"].startswith("T_end")
+    assert doc["wall_s"] < 120
+    assert sorted(a["uav"] for a in doc["agents"]) == [0, 1, 2, 3]
+    assert len({a["pid"] for a in doc["agents"]}) == 4  # four distinct OS processes
+    assert all(a["exit"] == "exited with code 0" for a in doc["agents"])
+    assert doc["messages"]["dsf"]["delivered"] == doc["messages"]["dsf"]["sent"] > 0
+    for name in ("trajectories_regions.png", "inspection_status.png", "telemetry.jsonl"):
+        assert (lm.out / name).stat().st_size > 0
+    assert "rho_rev" in "\n".join(lm.stdout)  # the metrics table
+    procs = lm.processes()
+    assert set(procs) == {"router", "monitor", "agent 0", "agent 1", "agent 2", "agent 3"}
+    await wait_until(lambda: not any(pid_alive(p) for p in procs.values()), 10, "no process left")
+    del t0
+
+
+async def test_killing_one_agent_ends_the_mission_naming_it(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
+    lm = await launch_mission(tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "10", "--no-figures")
+    cleanup_launched.append(lm)
+    await wait_until(lambda: lm.saw(r"mission started"), 60, "the mission start")
+    victim = lm.processes()["agent 2"]
+    os.kill(victim, signal.SIGKILL)
+    rc = await lm.wait(90)
+    assert rc == 1
+    text = "\n".join(lm.stderr + lm.stdout)
+    assert "agent 2" in text and "FAILED" in text
+    doc = lm.metrics()
+    assert 2 in doc["failed_agents"]
+    assert "agent 2" in doc["failure"]
+    procs = lm.processes()
+    await wait_until(lambda: not any(pid_alive(p) for p in procs.values()), 10, "no process left")
+
+
+async def test_sigint_to_the_launcher_leaves_no_process(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
+    lm = await launch_mission(tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "5", "--no-figures")
+    cleanup_launched.append(lm)
+    await wait_until(lambda: lm.saw(r"mission started"), 60, "the mission start")
+    lm.proc.send_signal(signal.SIGINT)
+    rc = await lm.wait(60)
+    assert rc == 130
+    procs = lm.processes()
+    await wait_until(lambda: not any(pid_alive(p) for p in procs.values()), 10, "no process left")
