@@ -1,0 +1,201 @@
+"""The envelope codec: round trips for every kind, each rejection reason, and garbage that never raises."""
+
+from __future__ import annotations
+
+import msgpack
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from uavsearch.transport import keys
+
+from uavsearch import wire
+from uavsearch.messages import DsfMessage, Record, RegionGrant, RegionRequest
+from uavsearch.wire_kinds import Control, PoseBeacon, SelftestProbe, Telemetry
+
+REC = Record(origin=1, seq=4, cell=(3, 5), z=1, pd=0.9, pf=0.03)
+BODIES = [
+    ("dsf", DsfMessage(src=1, dst=2, hop=1, records=(REC,)), 2),
+    ("region/request", RegionRequest(src=1, dst=2, position=(3.5, 4.0), cells=((1, 2), (3, 4)), nonce=7), 2),
+    ("region/grant", RegionGrant(src=1, dst=2, yielded=((1, 2),), records=(REC,), nonce=7), 2),
+    ("pose", PoseBeacon(src=1, position=(1.0, 2.0), heading=0.5, speed=1.0), None),
+    ("telemetry", Telemetry(src=1, event="coverage", data={"c": 0.5, "cells": [[1, 2]]}), None),
+    ("control", Control(src=1, command="stop", args={"why": "t_end"}), None),
+    ("dsf", SelftestProbe(src=1, dst=2, index=3, t_send_ns=10**15, pad=b"xy"), 2),
+]
+
+
+def enc(channel="dsf", body=None, src=1, dst=2, seq=0, epoch=0, mission="m1", **kw):
+    body = body or DsfMessage(src=src, dst=dst if dst is not None else 0, hop=1, records=(REC,))
+    return wire.encode_message(
+        mission=mission, channel=channel, src=src, dst=dst, seq=seq, epoch=epoch, body=body, **kw
+    )
+
+
+@pytest.mark.parametrize("channel, body, dst", BODIES, ids=[b[1].kind for b in BODIES])
+def test_round_trip_every_kind(channel, body, dst):
+    data = enc(channel, body, dst=dst, seq=9, epoch=5, t=12.5, pos=(3.0, 4.0))
+    res = wire.decode(data, mission="m1", channel=channel, src=1, dst=dst)
+    assert isinstance(res, wire.Decoded), res
+    assert res.body == body
+    env = res.envelope
+    assert (env.seq, env.epoch, env.t, env.pos, env.kind) == (9, 5, 12.5, (3.0, 4.0), body.kind)
+
+
+def test_brain_bodies_payload_matches_simulator_count():
+    # the envelope carries exactly the body's to_wire() form that the simulator counts
+    _, body, dst = BODIES[0]
+    raw = msgpack.unpackb(enc("dsf", body, dst=dst))
+    assert len(msgpack.packb(raw[10], use_bin_type=True)) == body.payload_bytes()
+
+
+@pytest.mark.parametrize(
+    "data_fn, reason",
+    [
+        (lambda: b"\x00" * (wire.DEFAULT_MAX_BYTES + 1), "oversized"),
+        (lambda: b"\xc1garbage", "malformed"),
+        (lambda: msgpack.packb({"a": 1}), "malformed"),
+        (lambda: msgpack.packb([2] + msgpack.unpackb(enc())[1:]), "bad_version"),
+        (lambda: msgpack.packb([1, "m1", "dsf", -1, 2, 0, 0, 0.0, None, "dsf", {}]), "bad_envelope"),
+        (lambda: msgpack.packb([1, "m1", "dsf", 1, 2, 0, 0, "t", None, "dsf", {}]), "bad_envelope"),
+        (lambda: msgpack.packb([1, "m1", "dsf", 1, 2, 0, 0, 0.0, [float("nan"), 0.0], "dsf", {}]), "bad_envelope"),
+        (lambda: msgpack.packb([1, "m1", "dsf", 1, 2, 0, 0, 0.0, None, "zzz", {}]), "unknown_kind"),
+        (lambda: msgpack.packb([1, "m1", "dsf", 1, 2, 0, 0, 0.0, None, "dsf", {"h": 0, "r": []}]), "bad_body"),
+        (lambda: msgpack.packb([1, "m1", "dsf", 1, 2, 0, 0, 0.0, None, "dsf", [1]]), "bad_body"),
+        (lambda: msgpack.packb([1, "m1", "dsf", 1, None, 0, 0, 0.0, None, "dsf", {"h": 1, "r": []}]), "bad_envelope"),
+        (lambda: enc("telemetry", dst=None), "kind_not_allowed"),
+        (lambda: enc("dsf", Telemetry(src=1, event="x"), dst=None), "kind_not_allowed"),
+        (lambda: enc(mission="other"), "wrong_mission"),
+        (lambda: enc("pose", PoseBeacon(src=1, position=(0.0, 0.0), heading=0.0), dst=None), "wrong_channel"),
+        (lambda: enc(src=3, body=DsfMessage(src=3, dst=2, hop=1, records=())), "spoofed"),
+        (lambda: enc(dst=4, body=DsfMessage(src=1, dst=4, hop=1, records=())), "wrong_dst"),
+    ],
+)
+def test_rejection_reasons(data_fn, reason):
+    # the key checks only where the case is about them, so that each case hits its own reason
+    expect = {"mission": "m1", "src": 1}
+    if reason == "wrong_channel":
+        expect["channel"] = "dsf"
+    if reason == "wrong_dst":
+        expect["dst"] = 2
+    res = wire.decode(data_fn(), **expect)
+    assert isinstance(res, wire.Rejection)
+    assert res.reason == reason, res
+    assert res.reason in wire.REJECT_REASONS
+
+
+def test_replay_guard():
+    g = wire.ReplayGuard(window=8)
+    assert g.check(1, "dsf", 5, 0) is None
+    assert g.check(1, "dsf", 5, 0) == "replayed"
+    assert g.check(1, "dsf", 5, 3) is None
+    assert g.check(1, "dsf", 5, 2) is None  # reordered inside the window: accepted once
+    assert g.check(1, "dsf", 5, 2) == "replayed"
+    assert g.check(1, "pose", 5, 0) is None  # per channel
+    assert g.check(2, "dsf", 5, 0) is None  # per sender
+    assert g.check(1, "dsf", 5, 20) is None
+    assert g.check(1, "dsf", 5, 12) == "stale"  # fell out of the window
+    assert g.check(1, "dsf", 5, 13) is None
+    assert g.check(1, "dsf", 4, 100) == "stale"  # older incarnation
+    assert g.check(1, "dsf", 6, 0) is None  # the sender restarted
+    g.forget(1)
+    assert g.check(1, "dsf", 1, 0) is None
+
+
+def test_make_envelope_refuses_unknown_kind():
+    class Weird:
+        kind = "weird"
+
+        def to_wire(self):
+            return []
+
+    with pytest.raises(ValueError, match="unknown"):
+        wire.make_envelope(mission="m", channel="dsf", src=0, seq=0, body=Weird())
+
+
+# ----------------------------------------------------------------------------- garbage
+
+GARBAGE = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def _check(res):
+    assert isinstance(res, (wire.Decoded, wire.Rejection))
+    if isinstance(res, wire.Rejection):
+        assert res.reason in wire.REJECT_REASONS
+
+
+@GARBAGE
+@given(st.binary(max_size=512))
+def test_random_bytes_never_raise(data):
+    _check(wire.decode(data, mission="m1", channel="dsf", src=1, dst=2))
+
+
+msgpack_values = st.recursive(
+    st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats() | st.text(max_size=8)
+    | st.binary(max_size=8),
+    lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=4), inner, max_size=4),
+    max_leaves=20,
+)
+
+
+@GARBAGE
+@given(st.lists(msgpack_values, min_size=11, max_size=11), st.booleans())
+def test_structured_garbage_never_raises(fields, keep_header):
+    if keep_header:  # a plausible header with a garbage body reaches the body models
+        fields[:4] = [1, "m1", "dsf", 1]
+        fields[9] = "dsf"
+    data = msgpack.packb(fields, use_bin_type=True)
+    _check(wire.decode(data, mission="m1", channel="dsf", src=1, dst=2))
+
+
+@GARBAGE
+@given(st.sampled_from(range(len(BODIES))), st.data())
+def test_flipped_bytes_never_raise(i, data):
+    channel, body, dst = BODIES[i]
+    raw = bytearray(enc(channel, body, dst=dst, pos=(1.0, 2.0)))
+    for _ in range(data.draw(st.integers(1, 4))):
+        pos = data.draw(st.integers(0, len(raw) - 1))
+        raw[pos] ^= data.draw(st.integers(1, 255))
+    _check(wire.decode(bytes(raw), mission="m1", channel=channel, src=1, dst=dst))
+
+
+@GARBAGE
+@given(st.binary(max_size=64))
+def test_truncated_envelopes_never_raise(suffix):
+    raw = enc(pos=(1.0, 2.0))
+    for cut in range(0, len(raw), 7):
+        _check(wire.decode(raw[:cut] + suffix, mission="m1", channel="dsf", src=1, dst=2))
+
+
+# ----------------------------------------------------------------------------- keys
+
+
+def test_keys_round_trip_and_refuse_bad_parts():
+    k = keys.data_key("m1", keys.REGION_REQUEST, 3, 7)
+    assert k == "uavsearch/m1/region/request/3/7"
+    assert keys.parse_data_key(k) == keys.KeyParts("m1", "region/request", 3, 7)
+    assert keys.parse_data_key(keys.data_key("m1", "pose", 2)) == keys.KeyParts("m1", "pose", 2, None)
+    for bad in [
+        "uavsearch/m1/dsf",
+        "uavsearch/m1/3/4",
+        "uavsearch/m1/dsf/1/2/3",
+        "other/m1/dsf/1",
+        "uavsearch/m1/alive/1",
+        "uavsearch/m1/DSF/1",
+        "uavsearch/m 1/dsf/1",
+        "uavsearch/m1/dsf/١",
+    ]:
+        assert keys.parse_data_key(bad) is None, bad
+    assert keys.broadcast_selector("m1", "dsf") == "uavsearch/m1/dsf/*"
+    assert keys.addressed_selector("m1", "dsf", 4) == "uavsearch/m1/dsf/*/4"
+    assert keys.parse_alive_key(keys.alive_key("m1", 3)) == ("m1", 3)
+    for bad_call in (
+        lambda: keys.data_key("m/1", "dsf", 1),
+        lambda: keys.data_key("m1", "alive", 1),
+        lambda: keys.data_key("m1", "dsf/*", 1),
+        lambda: keys.data_key("m1", "dsf", -1),
+        lambda: keys.data_key("m1", "dsf", True),
+    ):
+        with pytest.raises(ValueError):
+            bad_call()
+    assert not keys.is_faulted("telemetry") and not keys.is_faulted("control")
+    assert all(keys.is_faulted(c) for c in keys.AGENT_CHANNELS)
