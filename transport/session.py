@@ -26,6 +26,7 @@ import zenoh
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+_ZENOH_DEFAULT_LISTEN = (["tcp/[::]:0"], ["tcp/[::]:7447"])
 _ANY_ADDR = re.compile(r"^[a-z]+/(\[::\]|0\.0\.0\.0|\[0:0:0:0:0:0:0:0\])(:|$)")
 
 
@@ -76,8 +77,14 @@ def build_config(spec: SessionSpec) -> zenoh.Config:
     _insert(cfg, "scouting/multicast/enabled", spec.multicast_scouting)
     if spec.listen is not None:
         _insert(cfg, "listen/endpoints", list(spec.listen))
-    elif spec.config_file is None or not _get(cfg, "listen/endpoints"):
-        _insert(cfg, "listen/endpoints", [DEFAULT_LISTEN])
+    else:
+        # a file without listen endpoints leaves zenoh's per-mode defaults ([::]): replace them
+        current = _get(cfg, "listen/endpoints") if spec.config_file is not None else None
+        if isinstance(current, dict):
+            current = current.get(spec.mode)
+        if not current or current in _ZENOH_DEFAULT_LISTEN:
+            current = [DEFAULT_LISTEN]
+        _insert(cfg, "listen/endpoints", list(current))
     if spec.connect is not None:
         _insert(cfg, "connect/endpoints", list(spec.connect))
     for path, value in spec.extra.items():
