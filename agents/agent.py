@@ -134,6 +134,25 @@ class Agent:
         self.bus: Bus | None = None
         self.stop_reason = ""
 
+    def warm_up(self) -> None:
+        """Exercise the brain's kernels on a throwaway copy before reporting ready: numba loads (or
+        compiles) them at first call, which at --speed 50 would otherwise cost tens of mission seconds
+        of the first detection phase and skew the start against the lockstep reference."""
+        spare = Brain(self.cfg.uav, self.spec, self.brain.method)
+        others = {k: (float(x), float(y)) for k, (x, y) in enumerate(self.spec.starts) if k != self.cfg.uav}
+        spare.set_neighbours(others)
+        for z in (1, 0):
+            s = spare.next_sense()
+            if s is None:
+                break
+            spare.observe(s.cell, z)
+        spare.region_requests()
+        spare.dsf_flush()
+        act = spare.plan()
+        if isinstance(act, FlyTo):
+            spare.arrived(act.target, act.heading)
+            spare.next_sense()
+
     # -- clocks and kinematics -----------------------------------------------------------------
     def wall(self, mission_s: float) -> float:
         """Wall seconds for a mission-time span, floored so that timers stay meaningful."""
@@ -372,6 +391,7 @@ class Agent:
     # -- lifecycle ---------------------------------------------------------------------------------
     async def run(self) -> int:
         cfg = self.cfg
+        self.warm_up()
         session = open_session(session_spec(cfg.mode, cfg.listen, cfg.connect, cfg.zenoh_config))
         tasks: list[asyncio.Task[Any]] = []
         rc = 0
@@ -395,7 +415,7 @@ class Agent:
                 ready = {
                     "pid": os.getpid(), "host": socket.gethostname(),
                     "position": list(self.brain.position), "heading": self.brain.heading,
-                    "method": cfg.method, "profile": self.profile.name,
+                    "method": cfg.method, "profile": self.profile.name, "netns": _netns_id(),
                 }
                 deadline = time.monotonic() + cfg.start_timeout_s
                 while not self.started.is_set():
@@ -446,6 +466,14 @@ class Agent:
                 self.bus.close()
             close_session(session)
         return rc
+
+
+def _netns_id() -> int | None:
+    """The inode of this process's network namespace (distinct per virtual host of the test bed)."""
+    try:
+        return os.stat("/proc/self/ns/net").st_ino
+    except OSError:
+        return None
 
 
 def run_agent(cfg: AgentConfig) -> int:

@@ -421,7 +421,7 @@ class Monitor:
         self.double_owned_max = max(self.double_owned_max, int((owners >= 2).sum()))
         consistency, cons_detail = self.dsf_consistency()
         agents = [
-            {"uav": k, "pid": self.ready.get(k, {}).get("pid"), "host": self.ready.get(k, {}).get("host")}
+            {key: self.ready.get(k, {}).get(key) for key in ("pid", "host", "netns")} | {"uav": k}
             for k in range(self.k)
         ]
         failure = self._failure()

@@ -1,0 +1,63 @@
+"""Agents on separate virtual hosts: deploy/netns/testbed.sh puts the router, the monitor and each
+agent in its own Linux network namespace, linked by veth pairs. Runs only as root with `ip netns`;
+otherwise it is skipped with the reason."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import shutil
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import pytest
+
+TESTBED = Path(__file__).resolve().parents[2] / "deploy" / "netns" / "testbed.sh"
+
+
+def _why_not() -> str | None:
+    if not sys.platform.startswith("linux"):
+        return "network namespaces need Linux"
+    if os.geteuid() != 0:
+        return "the netns test bed needs root (ip netns add)"
+    if shutil.which("ip") is None:
+        return "iproute2 `ip` is not installed"
+    probe = f"uavprobe{uuid.uuid4().hex[:6]}"
+    r = subprocess.run(["ip", "netns", "add", probe], capture_output=True, text=True)
+    if r.returncode != 0:
+        return f"`ip netns add` is not permitted here: {r.stderr.strip()}"
+    subprocess.run(["ip", "netns", "del", probe], capture_output=True)
+    return None
+
+
+@pytest.mark.timeout(150)
+async def test_agents_on_separate_network_namespaces(tmp_path: Path) -> None:
+    reason = _why_not()
+    if reason:
+        pytest.skip(reason)
+    prefix = f"uavt{uuid.uuid4().hex[:4]}"
+    out = tmp_path / "netns"
+    proc = await asyncio.create_subprocess_exec(
+        "bash", str(TESTBED), "run", "4", str(out), prefix, "--", "--speed", "50", "--profile", "ideal",
+        env={**os.environ, "PYTHON": sys.executable},
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
+    )
+    try:
+        text, _ = await asyncio.wait_for(proc.communicate(), 140)
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+            await proc.wait()
+        subprocess.run(["bash", str(TESTBED), "down", prefix], capture_output=True)
+    log = text.decode(errors="replace")
+    assert proc.returncode == 0, log + "".join((out / f).read_text()[-2000:] for f in ("monitor.log",) if (out / f).exists())
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["success"] and doc["rho_rev"] == 0.0 and doc["double_owned_max"] == 0
+    assert doc["dsf_consistency"] == 1.0
+    namespaces = {a["netns"] for a in doc["agents"]}
+    assert len(namespaces) == 4 and os.stat("/proc/self/ns/net").st_ino not in namespaces
+    leftover = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    assert prefix not in leftover
