@@ -202,7 +202,8 @@ class Bus:
         self.replay = wire.ReplayGuard()
         self.channel_counters: dict[str, ChannelCounters] = {}
         self._seq: Counter[str] = Counter()
-        self._publishers: dict[str, Any] = {}
+        self._publishers: dict[tuple[str, int | None], Any] = {}
+        self._key_cache: dict[str, keys.KeyParts | None] = {}
         self._subs: list[Subscription] = []
         self._timers: set[asyncio.TimerHandle] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -291,10 +292,10 @@ class Bus:
             pos=self.position(),
             body=body,
         )
-        key = keys.data_key(self.mission, channel, self.me, dst)
-        pub = self._publishers.get(key)
+        pub = self._publishers.get((channel, dst))
         if pub is None:
-            pub = self._publishers[key] = self.session.declare_publisher(
+            key = keys.data_key(self.mission, channel, self.me, dst)
+            pub = self._publishers[(channel, dst)] = self.session.declare_publisher(
                 key, express=self.express, congestion_control=self.congestion_control
             )
         pub.put(data)
@@ -366,7 +367,12 @@ class Bus:
             self._intake_pending -= 1
         if sub.closed or self.closed:
             return
-        parts = keys.parse_data_key(key)
+        try:
+            parts = self._key_cache[key]
+        except KeyError:
+            parts = keys.parse_data_key(key)
+            if len(self._key_cache) < 4096:  # keys are few (channels x peers); bound it anyway
+                self._key_cache[key] = parts
         if parts is None:
             c = self.counters_for("?")
             c.rejected["bad_key"] += 1

@@ -1,6 +1,6 @@
 """Transport self-test and benchmark: a sender and a receiver process over real Zenoh on loopback.
 
-Two paths in one run, same processes, same pacing (interleaved when paced, see below):
+Paths measured in one run, same processes, same pacing (interleaved when paced, see below):
 1. raw: zenoh-python put -> subscriber callback, payload of the same size as a probe envelope,
    no codec, no shim, no asyncio. `raw_zenoh_latency_ms` is taken in the callback;
    `raw_asyncio_latency_ms` when the same sample reaches the receiver's event loop through
@@ -8,6 +8,9 @@ Two paths in one run, same processes, same pacing (interleaved when paced, see b
 2. shim: `Bus.send` of `SelftestProbe` bodies on a faulted channel (default `dsf`, so profiles written
    for agent channels apply) to the receiver's `Bus`, which applies the profile; latency is taken when
    the receiving task gets the message from its subscription.
+3. bridge (optional, `bridge=True`; the benchmark uses it): the Bus's work without the shim — encode,
+   put, callback hand-off, key parse, decode, replay guard, queue, task — so that the shim's own share
+   of the overhead can be told apart from the codec's and asyncio's.
 
 Latency = receiver's `time.monotonic_ns()` minus the sender's stamp; CLOCK_MONOTONIC is system-wide
 on Linux, so this is valid between two processes of one host. The receiver reports (see
@@ -37,6 +40,7 @@ SCHEMA = {
     "latency_ms": {"p50": "", "p99": "", "mean": ""},
     "raw_zenoh_latency_ms": {"p50": "", "p99": "", "mean": ""},
     "raw_asyncio_latency_ms": {"p50": "", "p99": "", "mean": ""},
+    "bridge_latency_ms": "codec + asyncio bridge without the shim (only with bridge=True)",
     "overhead_ratio_p50": "latency_ms.p50 / raw_zenoh_latency_ms.p50",
     "throughput_msgs_per_s": "shim phase, first to last receipt",
     "raw_throughput_msgs_per_s": "raw phase, first to last receipt",
@@ -45,6 +49,7 @@ SCHEMA = {
 }
 
 MISSION = "selftest"
+BRIDGE_CHANNEL = "bridge"
 SENDER, RECEIVER = 0, 1
 _RAW = struct.Struct("<QQ")
 
@@ -145,6 +150,7 @@ async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
     from uavsearch.transport.runtime import open_bus
     from uavsearch.transport.session import SessionSpec
 
+    from uavsearch import wire
     from uavsearch.wire_kinds import Control
 
     profile = load_profile(cfg["profile"])
@@ -178,6 +184,34 @@ async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
         raw_sub = bus.session.declare_subscriber(
             keys.data_key(MISSION, "raw", SENDER, RECEIVER), raw_callback
         )
+
+        # "bridge": what the Bus does minus the shim (key parse, codec, replay guard, queue, task)
+        bridge_q: asyncio.Queue[Any] = asyncio.Queue()
+        bridge_guard = wire.ReplayGuard()
+        bridge_lat: list[float] = []
+
+        def bridge_on_loop(key: str, data: bytes) -> None:
+            parts = keys.parse_data_key(key)
+            if parts is None:
+                return
+            res = wire.decode(data, mission=MISSION, channel=parts.channel, src=parts.src, dst=parts.dst)
+            if isinstance(res, wire.Decoded):
+                env = res.envelope
+                if bridge_guard.check(env.src, env.channel, env.epoch, env.seq) is None:
+                    bridge_q.put_nowait(res.body)
+
+        def bridge_callback(sample: zenoh.Sample) -> None:
+            loop.call_soon_threadsafe(bridge_on_loop, str(sample.key_expr), sample.payload.to_bytes())
+
+        async def bridge_consume() -> None:
+            while True:
+                body = await bridge_q.get()
+                bridge_lat.append((time.monotonic_ns() - body.t_send_ns) / 1e6)
+
+        bridge_sub = bus.session.declare_subscriber(
+            keys.data_key(MISSION, BRIDGE_CHANNEL, SENDER, RECEIVER), bridge_callback
+        )
+        bridge_task = asyncio.create_task(bridge_consume())
         probes = bus.subscribe([cfg["channel"]], maxsize=cfg["messages"] + 16)
         control = bus.subscribe([keys.CONTROL])
         bus.declare_alive()
@@ -200,22 +234,27 @@ async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
                 await _wait_for(lambda: len(raw_cb) >= n_raw, 10.0, "raw samples")
                 bus.send_control(Control(src=RECEIVER, command="go"), dst=SENDER)
             end = (await _next_control(control, "end", cfg["timeout"])).args
-            sent, n_raw = end["sent"], end["raw"]
+            sent, n_raw, n_bridge = end["sent"], end["raw"], end["bridge"]
             # control and probes share one ordered session, so everything not held by the shim's
             # delays has been handed over; wait for the held ones
             await _wait_for(
-                lambda: bus.pending_deliveries() == 0 and probes.queue.empty() and len(raw_cb) >= n_raw,
+                lambda: bus.pending_deliveries() == 0
+                and probes.queue.empty()
+                and len(raw_cb) >= n_raw
+                and len(bridge_lat) >= n_bridge,
                 10.0,
                 "delayed deliveries",
             )
             await asyncio.sleep(0)  # let the consumer record the last item it was handed
         finally:
             raw_sub.undeclare()
-            consumer.cancel()
-            try:
-                await consumer
-            except (asyncio.CancelledError, Exception):  # noqa: BLE001
-                pass
+            bridge_sub.undeclare()
+            for task in (consumer, bridge_task):
+                task.cancel()
+                try:
+                    await task
+                except (asyncio.CancelledError, Exception):  # noqa: BLE001
+                    pass
         stats = summarize(indices, sent)
         counters = bus.counters()
         replayed = counters.get(cfg["channel"], {}).get("rejected", {}).get("replayed", 0)
@@ -238,9 +277,11 @@ async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
         "latency_ms": shim,
         "raw_zenoh_latency_ms": raw,
         "raw_asyncio_latency_ms": latency_summary(raw_loop),
+        "bridge_latency_ms": latency_summary(bridge_lat),
         "overhead_ratio_p50": round(shim["p50"] / raw["p50"], 3) if raw["p50"] else math.nan,
         "throughput_msgs_per_s": throughput(t_recv),
         "raw_messages": len(raw_cb),
+        "bridge_messages": len(bridge_lat),
         "raw_throughput_msgs_per_s": throughput(raw_t),
         "interleaved": bool(cfg["rate"]),
         "counters": counters,
@@ -291,8 +332,26 @@ async def _sender(cfg: dict[str, Any]) -> dict[str, Any]:
         def raw_probe(i: int) -> None:
             pub.put(_RAW.pack(i, time.monotonic_ns()) + pad)
 
+        bridge_pub = bus.session.declare_publisher(
+            keys.data_key(MISSION, BRIDGE_CHANNEL, SENDER, RECEIVER),
+            express=True,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+
+        def bridge_probe(i: int) -> None:
+            t = time.monotonic_ns()
+            bridge_pub.put(
+                wire.encode_message(
+                    mission=MISSION, channel=BRIDGE_CHANNEL, src=SENDER, dst=RECEIVER, seq=i,
+                    epoch=bus.epoch, t=bus.clock(), pos=spos,
+                    body=SelftestProbe(src=SENDER, dst=RECEIVER, index=i, t_send_ns=t),
+                )
+            )
+
+        n_bridge = n_raw if cfg["bridge"] else 0
         if rate:
             period = 1.0 / rate
+            gap = period / (3 if n_bridge else 2)
             t0 = time.monotonic() + period
             for i in range(max(n, n_raw)):
                 slot = t0 + i * period
@@ -300,20 +359,27 @@ async def _sender(cfg: dict[str, Any]) -> dict[str, Any]:
                     _sleep_until(slot)
                     shim_probe(i)
                 if i < n_raw:
-                    _sleep_until(slot + period / 2)
+                    _sleep_until(slot + gap)
                     raw_probe(i)
+                if i < n_bridge:
+                    _sleep_until(slot + 2 * gap)
+                    bridge_probe(i)
                 if i % 256 == 255:
                     await asyncio.sleep(0)
         else:
             for i in range(n_raw):
                 raw_probe(i)
+            for i in range(n_bridge):
+                bridge_probe(i)
             bus.send_control(Control(src=SENDER, command="raw_done", args={"n": n_raw}), dst=RECEIVER)
             await _next_control(control, "go", cfg["timeout"])
             for i in range(n):
                 shim_probe(i)
         pub.undeclare()
+        bridge_pub.undeclare()
         bus.send_control(
-            Control(src=SENDER, command="end", args={"sent": n, "raw": n_raw}), dst=RECEIVER
+            Control(src=SENDER, command="end", args={"sent": n, "raw": n_raw, "bridge": n_bridge}),
+            dst=RECEIVER,
         )
         await _next_control(control, "done", cfg["timeout"])
         return {"sent": n}
@@ -337,6 +403,7 @@ def run_selftest(
     *,
     rate: float | None = 2000.0,
     raw_messages: int | None = None,
+    bridge: bool = False,
     channel: str = "dsf",
     sender_pos: tuple[float, float] = (0.0, 0.0),
     receiver_pos: tuple[float, float] = (0.0, 0.0),
@@ -362,6 +429,7 @@ def run_selftest(
         "profile": str(profile),
         "messages": int(messages),
         "raw_messages": int(min(messages, 5000) if raw_messages is None else raw_messages),
+        "bridge": bool(bridge),
         "rate": rate,
         "channel": channel,
         "port": free_port(),
@@ -409,19 +477,30 @@ def run_selftest(
 
 
 def run_bench(messages: int = 5000, *, rate: float = 2000.0, timeout: float = 60.0) -> dict[str, Any]:
-    """Latency (paced at `rate`) and throughput (unpaced) through the shim with `ideal` vs raw zenoh."""
-    paced = run_selftest("ideal", messages, rate=rate, raw_messages=messages, timeout=timeout)
+    """Latency (paced at `rate`, paths interleaved) and throughput (unpaced) through the shim with
+    `ideal` against raw zenoh-python, plus the codec+bridge path without the shim."""
+    paced = run_selftest("ideal", messages, rate=rate, raw_messages=messages, bridge=True, timeout=timeout)
     flood = run_selftest("ideal", messages, rate=None, raw_messages=messages, timeout=timeout)
+    lat = {
+        "shim_ideal": paced["latency_ms"],
+        "raw_zenoh": paced["raw_zenoh_latency_ms"],
+        "raw_zenoh_asyncio": paced["raw_asyncio_latency_ms"],
+        "bridge_no_shim": paced["bridge_latency_ms"],
+    }
+
+    def ratio(a: float, b: float) -> float:
+        return round(a / b, 3) if b and not math.isnan(b) else math.nan
+
+    thr = {"shim_ideal": flood["throughput_msgs_per_s"], "raw_zenoh": flood["raw_throughput_msgs_per_s"]}
     return {
         "messages": messages,
         "rate": rate,
-        "latency_ms": {"shim_ideal": paced["latency_ms"], "raw_zenoh": paced["raw_zenoh_latency_ms"],
-                       "raw_zenoh_asyncio": paced["raw_asyncio_latency_ms"]},
-        "latency_ratio_p50": paced["overhead_ratio_p50"],
-        "throughput_msgs_per_s": {"shim_ideal": flood["throughput_msgs_per_s"],
-                                  "raw_zenoh": flood["raw_throughput_msgs_per_s"]},
-        "throughput_ratio": round(flood["throughput_msgs_per_s"] / flood["raw_throughput_msgs_per_s"], 3)
-        if flood["raw_throughput_msgs_per_s"] else math.nan,
+        "latency_ms": lat,
+        "latency_ratio_p50": ratio(lat["shim_ideal"]["p50"], lat["raw_zenoh"]["p50"]),
+        "latency_ratio_p50_vs_raw_asyncio": ratio(lat["shim_ideal"]["p50"], lat["raw_zenoh_asyncio"]["p50"]),
+        "latency_ratio_p50_shim_vs_bridge": ratio(lat["shim_ideal"]["p50"], lat["bridge_no_shim"]["p50"]),
+        "throughput_msgs_per_s": thr,
+        "throughput_ratio": ratio(thr["shim_ideal"], thr["raw_zenoh"]),
         "delivered_fraction": {"paced": paced["delivered_fraction"], "unpaced": flood["delivered_fraction"]},
         "elapsed_s": round(paced["elapsed_s"] + flood["elapsed_s"], 2),
     }

@@ -18,9 +18,9 @@ returns a `Rejection` whose `reason` is one of `REJECT_REASONS`, so callers can 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import msgpack
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -60,12 +60,17 @@ REJECT_REASONS = (
 )
 
 
-class Envelope(BaseModel):
-    """The routing header and the body in wire form (see module docstring)."""
+class EnvelopeModel(BaseModel):
+    """The envelope header's schema as a pydantic model (strict types, ranges, finite floats).
+
+    `header_error` applies exactly these rules without building a model, because it runs on every
+    message on the latency path (pydantic construction costs more than the rest of the decode);
+    a property test checks that the two agree. Bodies are validated by their own pydantic models.
+    """
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, strict=True)
 
-    version: int = WIRE_VERSION
+    version: int = Field(WIRE_VERSION, ge=WIRE_VERSION, le=WIRE_VERSION)
     mission: str = Field(min_length=1, max_length=64)
     channel: str = Field(min_length=1, max_length=64)
     src: int = Field(ge=0, lt=2**31)
@@ -77,28 +82,36 @@ class Envelope(BaseModel):
     kind: str = Field(min_length=1, max_length=32)
     body: Any = None
 
+
+class Envelope(NamedTuple):
+    """A checked envelope: the routing header (see EnvelopeModel) and the body in wire form.
+
+    A NamedTuple in wire order, so that decoding builds it in one C call from the unpacked array.
+    """
+
+    version: int
+    mission: str
+    channel: str
+    src: int
+    dst: int | None
+    seq: int
+    epoch: int
+    t: float
+    pos: tuple[float, float] | None
+    kind: str
+    body: Any
+
     def to_list(self) -> list[Any]:
-        pos = None if self.pos is None else [self.pos[0], self.pos[1]]
-        return [
-            self.version,
-            self.mission,
-            self.channel,
-            self.src,
-            self.dst,
-            self.seq,
-            self.epoch,
-            self.t,
-            pos,
-            self.kind,
-            self.body,
-        ]
+        out = list(self)
+        if self.pos is not None:
+            out[8] = [self.pos[0], self.pos[1]]
+        return out
 
 
 _FIELDS = ("version", "mission", "channel", "src", "dst", "seq", "epoch", "t", "pos", "kind", "body")
 
 
-@dataclass(frozen=True, slots=True)
-class Decoded:
+class Decoded(NamedTuple):
     """An accepted message: the envelope and the validated body model."""
 
     envelope: Envelope
@@ -125,26 +138,85 @@ def make_envelope(
     t: float = 0.0,
     pos: tuple[float, float] | None = None,
 ) -> Envelope:
-    """Wrap a body model (anything with `kind` and `to_wire()`) in a validated envelope."""
-    if body.kind not in MESSAGE_KINDS:
-        raise ValueError(f"unknown message kind {body.kind!r}")
-    return Envelope(
-        mission=mission,
-        channel=channel,
-        src=src,
-        dst=dst,
-        seq=seq,
-        epoch=epoch,
-        t=float(t),
-        pos=None if pos is None else (float(pos[0]), float(pos[1])),
-        kind=body.kind,
-        body=body.to_wire(),
+    """Wrap a body model (anything with `kind` and `to_wire()`) in a checked envelope.
+
+    Raises ValueError naming the field when the header breaks EnvelopeModel's rules (a caller bug).
+    """
+    kind = body.kind
+    if kind not in MESSAGE_KINDS:
+        raise ValueError(f"unknown message kind {kind!r}")
+    env = Envelope(
+        WIRE_VERSION,
+        mission,
+        channel,
+        src,
+        dst,
+        seq,
+        epoch,
+        float(t),
+        None if pos is None else (float(pos[0]), float(pos[1])),
+        kind,
+        body.to_wire(),
     )
+    err = header_error(env)
+    if err is not None:
+        raise ValueError(f"bad envelope field {err}: {getattr(env, err)!r}")
+    return env
+
+
+_I_MISSION, _I_CHANNEL, _I_SRC, _I_DST, _I_SEQ, _I_EPOCH, _I_T, _I_POS, _I_KIND = range(1, 10)
+_U31, _U63 = 2**31, 2**63
+
+
+def _is_number(x: Any) -> bool:
+    # pydantic's strict float: a finite float, or an int (never a bool)
+    t = type(x)
+    return t is int or (t is float and math.isfinite(x))
+
+
+def header_error(f: Sequence[Any]) -> str | None:
+    """The name of the first header field (in wire order `f`) that breaks EnvelopeModel's rules, or None.
+
+    The same rules as the pydantic model `EnvelopeModel` (strict types, ranges, finite floats), written
+    out because this runs on every message on the latency path; a property test checks they agree.
+    """
+    v = f[0]
+    if type(v) is not int or v != WIRE_VERSION:
+        return "version"
+    x = f[_I_MISSION]
+    if type(x) is not str or not 1 <= len(x) <= 64:
+        return "mission"
+    x = f[_I_CHANNEL]
+    if type(x) is not str or not 1 <= len(x) <= 64:
+        return "channel"
+    x = f[_I_SRC]
+    if type(x) is not int or not 0 <= x < _U31:
+        return "src"
+    x = f[_I_DST]
+    if x is not None and (type(x) is not int or not 0 <= x < _U31):
+        return "dst"
+    x = f[_I_SEQ]
+    if type(x) is not int or not 0 <= x < _U63:
+        return "seq"
+    x = f[_I_EPOCH]
+    if type(x) is not int or not 0 <= x < _U63:
+        return "epoch"
+    if not _is_number(f[_I_T]):
+        return "t"
+    x = f[_I_POS]
+    if x is not None and (
+        type(x) is not tuple or len(x) != 2 or not (_is_number(x[0]) and _is_number(x[1]))
+    ):
+        return "pos"
+    x = f[_I_KIND]
+    if type(x) is not str or not 1 <= len(x) <= 32:
+        return "kind"
+    return None
 
 
 def encode(envelope: Envelope) -> bytes:
-    """The envelope's msgpack bytes."""
-    return msgpack.packb(envelope.to_list(), use_bin_type=True)
+    """The envelope's msgpack bytes (a tuple packs as an array: no copy to a list)."""
+    return msgpack.packb(envelope, use_bin_type=True)
 
 
 def encode_message(**kwargs: Any) -> bytes:
@@ -194,16 +266,20 @@ def _decode(
         return Rejection("malformed", "not an envelope array")
     if raw[0] != WIRE_VERSION or type(raw[0]) is not int:
         return Rejection("bad_version", f"version {raw[0]!r}")
-    fields = dict(zip(_FIELDS, raw, strict=True))
-    pos = fields["pos"]
-    if isinstance(pos, list):
-        fields["pos"] = tuple(pos)
-    if isinstance(fields["t"], int) and not isinstance(fields["t"], bool):
-        fields["t"] = float(fields["t"])
-    try:
-        env = Envelope(**fields)
-    except ValidationError as exc:
-        return Rejection("bad_envelope", _first_error(exc))
+    pos = raw[_I_POS]
+    if type(pos) is list:
+        raw[_I_POS] = pos = tuple(pos)
+    err = header_error(raw)
+    if err is not None:
+        return Rejection("bad_envelope", f"{err}: {raw[_FIELDS.index(err)]!r}"[:200])
+    try:  # ints are valid numbers (as in pydantic); the envelope holds floats
+        if type(raw[_I_T]) is int:
+            raw[_I_T] = float(raw[_I_T])
+        if pos is not None and (type(pos[0]) is int or type(pos[1]) is int):
+            raw[_I_POS] = (float(pos[0]), float(pos[1]))
+    except OverflowError:
+        return Rejection("bad_envelope", "number too large for a float")
+    env = Envelope(*raw)
     if mission is not None and env.mission != mission:
         return Rejection("wrong_mission", f"{env.mission!r} != {mission!r}")
     if channel is not None and env.channel != channel:

@@ -199,3 +199,44 @@ def test_keys_round_trip_and_refuse_bad_parts():
             bad_call()
     assert not keys.is_faulted("telemetry") and not keys.is_faulted("control")
     assert all(keys.is_faulted(c) for c in keys.AGENT_CHANNELS)
+
+
+header_values = st.one_of(
+    st.none(), st.booleans(), st.integers(-(2**64), 2**64), st.floats(), st.text(max_size=70),
+    st.tuples(st.floats(), st.floats()), st.tuples(st.integers(-(2**64), 2**64), st.floats()),
+    st.tuples(st.booleans(), st.floats()), st.lists(st.floats(), max_size=3).map(tuple),
+    st.just(""), st.just("x" * 64), st.just("x" * 65), st.just(2**31), st.just(2**63),
+)
+VALID_HEADER = [1, "m1", "dsf", 1, 2, 3, 4, 5.0, (1.0, 2.0), "dsf"]
+
+
+@settings(max_examples=1500, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 9), header_values), min_size=1, max_size=2))
+def test_fast_header_check_agrees_with_the_pydantic_model(mutations):
+    # a valid header with one or two fields replaced, so that each field's rule is exercised alone
+    from pydantic import ValidationError
+
+    values = list(VALID_HEADER)
+    for i, v in mutations:
+        values[i] = v
+    fields = dict(zip(wire._FIELDS[:10], values, strict=True))
+    try:
+        wire.EnvelopeModel(**fields, body=None)
+        model_ok = True
+    except ValidationError:
+        model_ok = False
+    assert (wire.header_error(values + [None]) is None) == model_ok, fields
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.integers(0, 2**31 - 1), st.none() | st.integers(0, 2**31 - 1), st.integers(0, 2**63 - 1),
+    st.floats(allow_nan=False, allow_infinity=False),
+    st.none() | st.tuples(st.floats(-1e6, 1e6), st.floats(-1e6, 1e6)),
+)
+def test_header_round_trip(src, dst, seq, t, pos):
+    body = SelftestProbe(src=src, dst=dst, index=1, t_send_ns=2)
+    data = wire.encode_message(mission="m", channel="dsf", src=src, dst=dst, seq=seq, t=t, pos=pos, body=body)
+    res = wire.decode(data, mission="m", channel="dsf", src=src, dst=dst)
+    assert isinstance(res, wire.Decoded)
+    assert (res.envelope.seq, res.envelope.t, res.envelope.pos) == (seq, t, pos)
