@@ -321,6 +321,11 @@ class Bus:
         """
         loop = self._running_loop()
         chans = tuple(keys.check_channel(c) for c in channels)
+        # one subscription per channel: two would each consult the shim, so a link's decisions
+        # would depend on how many subscriptions exist
+        taken = {c for s in self._subs if not s.closed for c in s.channels}
+        if taken & set(chans) or len(set(chans)) != len(chans):
+            raise ValueError(f"channels {sorted(taken & set(chans)) or chans} already subscribed")
         sub = Subscription(self, chans, maxsize)
         for ch in chans:
             if everything:

@@ -51,6 +51,8 @@ def register(sub: Any) -> None:
     st.add_argument("--raw-messages", type=int, default=None,
                     help="probes in the raw phase (default min(messages, 5000))")
     st.add_argument("--channel", default="dsf", help="faulted channel the probes use (default dsf)")
+    st.add_argument("--distance", type=float, default=0.0,
+                    help="cells between the sender's stamped position and the receiver's (radio profiles)")
     st.add_argument("--timeout", type=float, default=60.0, help="seconds before giving up (default 60)")
     st.add_argument("--json", dest="json_path", default=None, metavar="PATH|-",
                     help="write the report as JSON to PATH, or to stdout with -")
@@ -93,7 +95,8 @@ def _cmd_selftest(args: argparse.Namespace) -> int:
     configure_logging()
     try:
         r = run_selftest(args.profile, args.messages, rate=args.rate or None,
-                         raw_messages=args.raw_messages, channel=args.channel, timeout=args.timeout)
+                         raw_messages=args.raw_messages, channel=args.channel, timeout=args.timeout,
+                         receiver_pos=(args.distance, 0.0))
     except (ProfileError, ValueError, RuntimeError) as exc:
         print(f"uavsearch transport selftest: {exc}", file=sys.stderr)
         return 2

@@ -232,3 +232,12 @@ async def test_restarted_sender_is_not_a_replay(fake_net):
         Bus(fake_net.session(), mission=M, me=0, epoch=2).send(keys.DSF, dsf(0, 1), dst=1)
         got = await collect(sub, 2)
         assert [m.seq for m in got] == [0, 0]
+
+
+async def test_a_channel_is_subscribed_once(fake_net):
+    async with Bus(fake_net.session(), mission=M, me=1) as b:
+        b.subscribe([keys.DSF, keys.POSE])
+        with pytest.raises(ValueError, match="already subscribed"):
+            b.subscribe([keys.DSF])
+        with pytest.raises(ValueError, match="already subscribed"):
+            b.subscribe([keys.CONTROL, keys.CONTROL])

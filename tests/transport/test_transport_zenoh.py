@@ -254,3 +254,37 @@ def test_selftest_cli_json_schema(tmp_path):
         capture_output=True, text=True, timeout=30, env=_env(),
     )
     assert bad.returncode == 2 and "no profile named" in bad.stderr
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_cancels_and_closes_the_session(sig):
+    code = textwrap.dedent("""
+        import asyncio
+        from uavsearch.transport import keys
+        from uavsearch.transport.runtime import open_bus, run
+        from uavsearch.transport.session import SessionSpec
+
+        async def main():
+            try:
+                async with open_bus(SessionSpec(), mission="sig", me=0) as bus:
+                    bus.subscribe([keys.DSF])
+                    print("ready", flush=True)
+                    await asyncio.Event().wait()
+            finally:
+                print("closed", bus.closed, bus.session.is_closed(), flush=True)
+
+        try:
+            run(main)
+        except asyncio.CancelledError:
+            print("cancelled", flush=True)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=_env())
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        proc.send_signal(sig)  # our own child, by its pid
+        out, err = proc.communicate(timeout=15)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert "closed True True" in out and "cancelled" in out, (out, err)
