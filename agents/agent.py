@@ -271,6 +271,14 @@ class Agent:
     async def liveliness(self, q: asyncio.Queue[tuple[int, bool]]) -> None:
         while True:
             uav, alive = await q.get()
+            if uav == C.MONITOR_ID and not alive and self.started.is_set():
+                # the monitor is gone (crashed host, Ctrl-C on it): nobody will stop or read us
+                log.warning("monitor_lost", uav=self.cfg.uav)
+                self.stop_reason = "monitor lost"
+                self.stopping.set()
+                self.report.set()
+                self.exit.set()
+                continue
             if uav == self.cfg.uav or uav >= len(self.scene.starts):
                 continue
             if alive:

@@ -15,6 +15,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -142,7 +143,10 @@ class Mission:
         def on_term(signum: int, frame: Any) -> None:
             raise Terminated()
 
-        old_term = signal.signal(signal.SIGTERM, on_term)
+        # signal handlers belong to the main thread; from another thread (a library caller) the
+        # caller owns signals and the finally-cleanup still runs on every exception
+        in_main = threading.current_thread() is threading.main_thread()
+        old_term = signal.signal(signal.SIGTERM, on_term) if in_main else None
         try:
             quiet = [] if o.progress else ["--quiet"]
             router = self.spawn("router", ["router", "--listen", o.endpoint, *quiet])
@@ -194,7 +198,8 @@ class Mission:
             interrupted = "terminated (SIGTERM)"
         finally:
             self.cleanup()
-            signal.signal(signal.SIGTERM, old_term)
+            if in_main:
+                signal.signal(signal.SIGTERM, old_term)
         metrics_path = out / "metrics.json"
         doc: dict[str, Any] = json.loads(metrics_path.read_text()) if metrics_path.exists() and rc_monitor is not None else {}
         doc.setdefault("runtime", "zenoh")

@@ -306,6 +306,7 @@ class Monitor:
                 self.bus = bus
                 sub = bus.subscribe([keys.TELEMETRY], everything=True, maxsize=100_000)
                 alive_q = bus.watch_alive()
+                bus.declare_alive()  # agents stop by themselves if the monitor disappears
                 tasks += [
                     asyncio.create_task(self._telemetry(sub)),
                     asyncio.create_task(self._liveliness(alive_q)),

@@ -1,0 +1,39 @@
+"""The lockstep simulator and the Zenoh runtime on the same matched scenes under `ideal`.
+
+Tolerances, from measurements on this machine (panel A, proposed, speed x50; see the report table):
+- The async runtime is not lockstep: a UAV plans with the records that have arrived, not after a
+  team-wide barrier, and a UAV with short flights runs more cycles per second than one with long
+  flights. Repeated missions on one scene therefore differ from each other, and C_all most: whether a
+  target is caught on the first pass depends on the distance it is sensed from (P_D 0.95 at 6 cells,
+  0.54 at 8), which the schedule changes. Three repeats of scene 8 gave C_all 0.30-0.80, of scene 5
+  0.16-0.50, against 0.18 and 0.16 in the simulator.
+- C_first is steady on scenes whose first detection falls in the first detection phases: on scenes
+  1, 2 and 5 the async repeats stayed within 0.04 of each other and within 0.03 of the simulator
+  (scene 1: within 0.04). So per scene |C_first(sim) - C_first(zenoh)| <= 0.1.
+- C_all is compared on the mean over the three scenes, |mean difference| <= 0.2: one outlier of the
+  size measured (+0.34 on scene 5) still passes, a runtime that breaks DSF or region negotiation (C_all
+  near 0.8, targets missed) does not.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+import pytest
+from uavsearch.agents.compare import compare_runtimes
+
+SEEDS = [1, 2, 5]
+
+
+@pytest.mark.timeout(150)
+async def test_simulator_and_zenoh_runtime_agree_on_matched_scenes(tmp_path: Path) -> None:
+    rows = await asyncio.to_thread(compare_runtimes, "A", SEEDS, profile="ideal", speed=50.0, out=tmp_path, progress=False)
+    for r in rows:
+        assert r["rc"] == 0, r
+        assert r["sim_success"], r  # the reference finds all targets on these scenes
+        assert r["zenoh_rho_rev"] == 0.0 and r["double_owned_max"] == 0 and r["dsf_consistency"] == 1.0, r
+        assert abs(r["zenoh_C_first"] - r["sim_C_first"]) <= 0.1, r
+    d_all = sum(r["zenoh_C_all"] - r["sim_C_all"] for r in rows) / len(rows)
+    assert abs(d_all) <= 0.2, rows
+    assert sum(bool(r["zenoh_success"]) for r in rows) >= 2, rows
