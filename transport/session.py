@@ -180,8 +180,13 @@ def loopback_endpoint(port: int | None = None) -> str:
 
 
 def locators(session: zenoh.Session) -> list[str]:
-    """The endpoints the session actually listens on (with the OS-chosen ports)."""
+    """The endpoints the session listens on, where zenoh-python exposes them (`SessionInfo.locators`
+    is absent from some 1.x releases, e.g. 1.10): an empty list otherwise, so callers fall back to
+    the endpoints they configured. Prefer explicit ports over port 0 when others must connect."""
+    fn = getattr(session.info, "locators", None)
+    if fn is None:
+        return []
     try:
-        return [str(x) for x in session.info.locators()]  # zenoh >= 1.1
+        return [str(x) for x in fn()]
     except Exception:  # noqa: BLE001
         return []
