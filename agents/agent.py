@@ -382,6 +382,9 @@ class Agent:
                 self.tele(C.EV_STATE, loiter=True, reason=act.reason)
             try:
                 await asyncio.wait_for(self.wake.wait(), self.wall(self.cfg.loiter_retry_s))
+                # debounce: a burst of wake-ups (records, beacons) retries once, so a loitering UAV
+                # sends at most one request round per min_wall_s
+                await asyncio.sleep(self.cfg.min_wall_s)
             except TimeoutError:
                 pass
 

@@ -1,0 +1,43 @@
+"""The agent subcommands' shells: help texts, argument errors, registration in `uavsearch`."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from uavsearch.cli import build_parser
+
+
+def run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "uavsearch.agents", *args], capture_output=True, text=True, timeout=60)
+
+
+@pytest.mark.parametrize("command", ["mission", "agent", "monitor", "mission-compare"])
+def test_help(command: str) -> None:
+    r = run(command, "--help")
+    assert r.returncode == 0 and "--" in r.stdout
+
+
+def test_registered_in_the_main_cli() -> None:
+    parser = build_parser()
+    args = parser.parse_args(["mission", "--agents", "4", "--panel", "A", "--seed", "3", "--profile", "radio"])
+    assert args.command == "mission" and args.speed == 50.0 and args.profile == "radio"
+    args = parser.parse_args(["agent", "--uav", "1", "--scene", "s.json", "--connect", "tcp/127.0.0.1:7447"])
+    assert args.uav == 1 and args.connect == ["tcp/127.0.0.1:7447"]
+
+
+def test_mission_refuses_a_wrong_agent_count(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    r = run("mission", "--agents", "3", "--panel", "A", "--seed", "3", "--out", str(tmp_path), "--endpoint", "tcp/127.0.0.1:1")
+    assert r.returncode == 2 and "--agents 3" in r.stderr
+
+
+def test_mission_refuses_an_any_interface_endpoint(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    r = run("mission", "--endpoint", "tcp/0.0.0.0:7447", "--out", str(tmp_path))
+    assert r.returncode == 2 and "explicit address" in r.stderr
+
+
+def test_bad_parameter_is_named(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    r = run("mission", "--set", "d_com=-1", "--out", str(tmp_path))
+    assert r.returncode != 0 and "d_com" in r.stderr
