@@ -1,15 +1,19 @@
 """The wire envelope: pure msgpack encode/decode of every runtime message, with counted rejection reasons.
 
-An envelope is a msgpack array, version first so that a future version can change the rest:
+An envelope is a msgpack array, version first so that a future version can change the rest,
+followed by the big-endian CRC-32 of the array's bytes:
 
-    [version, mission, channel, src, dst|nil, seq, epoch, t, [x, y]|nil, kind, body]
+    msgpack([version, mission, channel, src, dst|nil, seq, epoch, t, [x, y]|nil, kind, body]) + crc32
 
 - `seq` is the sender's sequence number per channel (one counter for all destinations);
 - `epoch` identifies the sender's incarnation (e.g. its start time in ns, chosen by the caller) so that
   a restarted sender is not mistaken for a replay;
 - `t` is the send time in the sender's mission clock (seconds), `pos` its planar position when sent
   (radio-range gating uses it);
-- `body` is the body's `to_wire()` form; `kind` selects the model that validates it.
+- `body` is the body's `to_wire()` form; `kind` selects the model that validates it;
+- the CRC stands for the link-layer checksum real radios have: the fault shim's byte flips are
+  then refused as `checksum` instead of passing as plausible messages whose corrupted `seq` or `epoch`
+  would poison the receiver's replay window for that sender.
 
 Nothing here does I/O, reads a clock or draws randomness. `decode` never raises: every failure
 returns a `Rejection` whose `reason` is one of `REJECT_REASONS`, so callers can count reasons.
@@ -18,6 +22,8 @@ returns a `Rejection` whose `reason` is one of `REJECT_REASONS`, so callers can 
 from __future__ import annotations
 
 import math
+import struct
+import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -45,6 +51,7 @@ _NEEDS_DST = frozenset(BRAIN_MESSAGE_KINDS)
 
 REJECT_REASONS = (
     "oversized",  # more bytes than max_bytes, refused before unpacking
+    "checksum",  # the CRC-32 trailer does not match (corrupted in flight)
     "malformed",  # not msgpack, or not an array of the envelope's arity
     "bad_version",  # version field is not WIRE_VERSION
     "bad_envelope",  # an envelope field has the wrong type or range
@@ -214,9 +221,17 @@ def header_error(f: Sequence[Any]) -> str | None:
     return None
 
 
+_CRC = struct.Struct(">I")
+
+
+def seal(packed: bytes) -> bytes:
+    """Append the CRC-32 trailer to msgpack bytes (what `encode` does; tools and tests use it)."""
+    return packed + _CRC.pack(zlib.crc32(packed))
+
+
 def encode(envelope: Envelope) -> bytes:
-    """The envelope's msgpack bytes (a tuple packs as an array: no copy to a list)."""
-    return msgpack.packb(envelope, use_bin_type=True)
+    """The envelope's wire bytes: msgpack (a tuple packs as an array, no copy) + CRC-32."""
+    return seal(msgpack.packb(envelope, use_bin_type=True))
 
 
 def encode_message(**kwargs: Any) -> bytes:
@@ -257,9 +272,15 @@ def _decode(
         return Rejection("malformed", f"payload is {type(data).__name__}, not bytes")
     if len(data) > max_bytes:
         return Rejection("oversized", f"{len(data)} bytes > {max_bytes}")
+    data = bytes(data)
+    if len(data) < 5:
+        return Rejection("malformed", f"{len(data)} bytes is too short")
+    packed = data[:-4]
+    if zlib.crc32(packed) != _CRC.unpack_from(data, len(data) - 4)[0]:
+        return Rejection("checksum", "CRC-32 mismatch")
     try:
         # the size check above bounds every msgpack length limit (they default to len(data))
-        raw = msgpack.unpackb(bytes(data), raw=False, use_list=True, strict_map_key=True)
+        raw = msgpack.unpackb(packed, raw=False, use_list=True, strict_map_key=True)
     except Exception as exc:  # noqa: BLE001 - msgpack raises many types on garbage
         return Rejection("malformed", f"msgpack: {type(exc).__name__}")
     if not isinstance(raw, list) or len(raw) != len(_FIELDS):

@@ -107,7 +107,7 @@ async def test_spoofed_garbage_and_replayed_are_counted_and_logged(fake_net):
         good = wire.encode_message(mission=M, channel=keys.DSF, src=0, dst=1, seq=0, body=dsf(0, 1))
         with capture_logs() as logs:
             fake_net.put(keys.data_key(M, keys.DSF, 3, 1), good)  # key says 3, payload says 0
-            fake_net.put(keys.data_key(M, keys.DSF, 0, 1), b"\x93garbage")
+            fake_net.put(keys.data_key(M, keys.DSF, 0, 1), wire.seal(b"\x93garbage"))
             fake_net.put(keys.data_key(M, keys.DSF, 0, 1), good)
             fake_net.put(keys.data_key(M, keys.DSF, 0, 1), good)  # replay
             await collect(sub, 1)
@@ -128,8 +128,9 @@ async def test_corruption_exercises_the_decoder_and_never_raises(fake_net):
         c = lambda: b.counters().get(keys.DSF, {})  # noqa: E731
         await until(lambda: c().get("arrived", 0) == n)
         await until(lambda: c()["delivered"] + sum(c()["rejected"].values()) == n)
-        assert sum(c()["rejected"].values()) > n // 2  # most flips break the envelope
-        assert set(c()["rejected"]) <= set(wire.REJECT_REASONS)
+        assert c()["rejected"] == {"checksum": n}  # every flip is caught, none poisons replay state
+        a.send(keys.DSF, dsf(0, 1), dst=1)
+        await until(lambda: c().get("arrived", 0) == n + 1)
 
 
 async def test_duplicates_are_counted_and_refused_by_the_replay_guard(fake_net):

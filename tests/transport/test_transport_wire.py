@@ -24,6 +24,15 @@ BODIES = [
 ]
 
 
+def pk(obj) -> bytes:
+    """msgpack + the CRC trailer: garbage that passes the checksum reaches the deeper checks."""
+    return wire.seal(msgpack.packb(obj, use_bin_type=True))
+
+
+def unpk(data: bytes):
+    return msgpack.unpackb(data[:-4])
+
+
 def enc(channel="dsf", body=None, src=1, dst=2, seq=0, epoch=0, mission="m1", **kw):
     body = body or DsfMessage(src=src, dst=dst if dst is not None else 0, hop=1, records=(REC,))
     return wire.encode_message(
@@ -44,7 +53,7 @@ def test_round_trip_every_kind(channel, body, dst):
 def test_brain_bodies_payload_matches_simulator_count():
     # the envelope carries exactly the body's to_wire() form that the simulator counts
     _, body, dst = BODIES[0]
-    raw = msgpack.unpackb(enc("dsf", body, dst=dst))
+    raw = unpk(enc("dsf", body, dst=dst))
     assert len(msgpack.packb(raw[10], use_bin_type=True)) == body.payload_bytes()
 
 
@@ -52,16 +61,19 @@ def test_brain_bodies_payload_matches_simulator_count():
     "data_fn, reason",
     [
         (lambda: b"\x00" * (wire.DEFAULT_MAX_BYTES + 1), "oversized"),
-        (lambda: b"\xc1garbage", "malformed"),
-        (lambda: msgpack.packb({"a": 1}), "malformed"),
-        (lambda: msgpack.packb([2] + msgpack.unpackb(enc())[1:]), "bad_version"),
-        (lambda: msgpack.packb([1, "m1", "dsf", -1, 2, 0, 0, 0.0, None, "dsf", {}]), "bad_envelope"),
-        (lambda: msgpack.packb([1, "m1", "dsf", 1, 2, 0, 0, "t", None, "dsf", {}]), "bad_envelope"),
-        (lambda: msgpack.packb([1, "m1", "dsf", 1, 2, 0, 0, 0.0, [float("nan"), 0.0], "dsf", {}]), "bad_envelope"),
-        (lambda: msgpack.packb([1, "m1", "dsf", 1, 2, 0, 0, 0.0, None, "zzz", {}]), "unknown_kind"),
-        (lambda: msgpack.packb([1, "m1", "dsf", 1, 2, 0, 0, 0.0, None, "dsf", {"h": 0, "r": []}]), "bad_body"),
-        (lambda: msgpack.packb([1, "m1", "dsf", 1, 2, 0, 0, 0.0, None, "dsf", [1]]), "bad_body"),
-        (lambda: msgpack.packb([1, "m1", "dsf", 1, None, 0, 0, 0.0, None, "dsf", {"h": 1, "r": []}]), "bad_envelope"),
+        (lambda: wire.seal(b"\xc1garbage"), "malformed"),
+        (lambda: b"\x01\x02", "malformed"),
+        (lambda: enc()[:-1] + bytes([enc()[-1] ^ 1]), "checksum"),
+        (lambda: bytes([enc()[0] ^ 0x10]) + enc()[1:], "checksum"),
+        (lambda: pk({"a": 1}), "malformed"),
+        (lambda: pk([2] + unpk(enc())[1:]), "bad_version"),
+        (lambda: pk([1, "m1", "dsf", -1, 2, 0, 0, 0.0, None, "dsf", {}]), "bad_envelope"),
+        (lambda: pk([1, "m1", "dsf", 1, 2, 0, 0, "t", None, "dsf", {}]), "bad_envelope"),
+        (lambda: pk([1, "m1", "dsf", 1, 2, 0, 0, 0.0, [float("nan"), 0.0], "dsf", {}]), "bad_envelope"),
+        (lambda: pk([1, "m1", "dsf", 1, 2, 0, 0, 0.0, None, "zzz", {}]), "unknown_kind"),
+        (lambda: pk([1, "m1", "dsf", 1, 2, 0, 0, 0.0, None, "dsf", {"h": 0, "r": []}]), "bad_body"),
+        (lambda: pk([1, "m1", "dsf", 1, 2, 0, 0, 0.0, None, "dsf", [1]]), "bad_body"),
+        (lambda: pk([1, "m1", "dsf", 1, None, 0, 0, 0.0, None, "dsf", {"h": 1, "r": []}]), "bad_envelope"),
         (lambda: enc("telemetry", dst=None), "kind_not_allowed"),
         (lambda: enc("dsf", Telemetry(src=1, event="x"), dst=None), "kind_not_allowed"),
         (lambda: enc(mission="other"), "wrong_mission"),
@@ -143,27 +155,34 @@ def test_structured_garbage_never_raises(fields, keep_header):
     if keep_header:  # a plausible header with a garbage body reaches the body models
         fields[:4] = [1, "m1", "dsf", 1]
         fields[9] = "dsf"
-    data = msgpack.packb(fields, use_bin_type=True)
-    _check(wire.decode(data, mission="m1", channel="dsf", src=1, dst=2))
+    _check(wire.decode(pk(fields), mission="m1", channel="dsf", src=1, dst=2))
 
 
 @GARBAGE
-@given(st.sampled_from(range(len(BODIES))), st.data())
-def test_flipped_bytes_never_raise(i, data):
+@given(st.sampled_from(range(len(BODIES))), st.data(), st.booleans())
+def test_flipped_bytes_never_raise(i, data, reseal):
     channel, body, dst = BODIES[i]
-    raw = bytearray(enc(channel, body, dst=dst, pos=(1.0, 2.0)))
+    raw = bytearray(enc(channel, body, dst=dst, pos=(1.0, 2.0))[:-4])
     for _ in range(data.draw(st.integers(1, 4))):
         pos = data.draw(st.integers(0, len(raw) - 1))
         raw[pos] ^= data.draw(st.integers(1, 255))
-    _check(wire.decode(bytes(raw), mission="m1", channel=channel, src=1, dst=dst))
+    if reseal:  # as if the flip happened before the checksum: the decoder's own checks must hold
+        res = wire.decode(wire.seal(bytes(raw)), mission="m1", channel=channel, src=1, dst=dst)
+        _check(res)
+    else:  # flipped in flight: always caught by the CRC
+        good = enc(channel, body, dst=dst, pos=(1.0, 2.0))
+        res = wire.decode(bytes(raw) + good[-4:], mission="m1", channel=channel, src=1, dst=dst)
+        if bytes(raw) != good[:-4]:  # flips at one position can cancel out
+            assert isinstance(res, wire.Rejection) and res.reason == "checksum"
 
 
 @GARBAGE
 @given(st.binary(max_size=64))
 def test_truncated_envelopes_never_raise(suffix):
-    raw = enc(pos=(1.0, 2.0))
+    raw = enc(pos=(1.0, 2.0))[:-4]
     for cut in range(0, len(raw), 7):
         _check(wire.decode(raw[:cut] + suffix, mission="m1", channel="dsf", src=1, dst=2))
+        _check(wire.decode(wire.seal(raw[:cut] + suffix), mission="m1", channel="dsf", src=1, dst=2))
 
 
 # ----------------------------------------------------------------------------- keys
