@@ -28,7 +28,9 @@ Model definitions:
   messages overtake it (netem's reorder instead sends a share undelayed; holding back works with zero
   base delay too).
 - Duplicate: with probability `duplicate` a second copy is delivered, with its own delay draw.
-- Corrupt: with probability `corrupt` a copy gets `corrupt_bytes` bytes XOR-ed with non-zero values.
+- Corrupt: with probability `corrupt` a copy gets `corrupt_bytes` bytes XOR-ed with non-zero values
+  before decoding; the envelope's CRC-32 makes the decoder refuse it (`checksum`), as a radio's
+  frame check would.
 - Rate: a link carries at most `per_s` messages per second (mission time); at most `queue` messages
   wait, later ones are dropped (`rate_queue_full`).
 - Partition: inside [start_s, end_s) of mission time, a message between two nodes listed in
