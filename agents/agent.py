@@ -120,7 +120,8 @@ class Agent:
         self.brain = Brain(cfg.uav, self.spec, get_method(cfg.method))
         self.sensor = MatchedSensor(self.scene, self.params)  # the only truth reader in the agent
         self.counters = _Counters()
-        self.heard: dict[int, tuple[tuple[float, float], float]] = {}  # uav -> (position, wall time)
+        self.heard: dict[int, PoseBeacon] = {}  # uav -> its latest beacon
+        self.heard_at: dict[int, float] = {}  # uav -> wall time of that beacon
         self.alive_peers: set[int] = set()
         self.flight: _Flight | None = None
         self.t_start: float | None = None  # wall (monotonic) of the start command
@@ -196,15 +197,23 @@ class Agent:
 
     # -- neighbourhood ------------------------------------------------------------------------------
     def refresh_neighbours(self) -> None:
-        """N_k: agents heard within the timeout, alive, and within d_com of the current position."""
+        """N_k: agents heard within the timeout, alive, and within d_com of the current position.
+
+        A neighbour's position is dead-reckoned from its latest beacon (heading and speed), capped at
+        one beacon period ahead: beacons from beyond radio range never arrive, and a UAV flying away
+        must not stay a neighbour at the last position it was heard from."""
         now = time.monotonic()
         horizon = max(self.cfg.neighbour_timeout_min_wall_s, self.wall(self.cfg.neighbour_timeout_s))
         me = self.position()
-        nb = {
-            k: pos
-            for k, (pos, heard) in self.heard.items()
-            if now - heard <= horizon and k in self.alive_peers and math.dist(me, pos) <= self.params.d_com
-        }
+        nb: dict[int, tuple[float, float]] = {}
+        for k, b in self.heard.items():
+            age = now - self.heard_at[k]
+            if age > horizon or k not in self.alive_peers:
+                continue
+            step = b.speed * min(age, 2 * self.wall(self.cfg.beacon_period_s)) * self.cfg.speed
+            pos = (b.position[0] + step * math.cos(b.heading), b.position[1] + step * math.sin(b.heading))
+            if math.dist(me, pos) <= self.params.d_com:
+                nb[k] = pos
         if set(nb) != set(self.brain.neighbours):
             self.counters.neighbour_changes += 1
             self.wake.set()
@@ -222,7 +231,8 @@ class Agent:
     def on_received(self, msg: Received) -> None:
         body = msg.body
         if isinstance(body, PoseBeacon):
-            self.heard[msg.src] = (body.position, time.monotonic())
+            self.heard[msg.src] = body
+            self.heard_at[msg.src] = time.monotonic()
             self.refresh_neighbours()
             return
         if not isinstance(body, (DsfMessage, RegionRequest, RegionGrant)):
@@ -286,6 +296,7 @@ class Agent:
             else:
                 self.alive_peers.discard(uav)
                 self.heard.pop(uav, None)
+                self.heard_at.pop(uav, None)
                 self.refresh_neighbours()
 
     async def control(self, sub: Any) -> None:
