@@ -221,7 +221,7 @@ async def test_close_ends_iteration_and_stops_delivery(fake_net):
         await asyncio.sleep(0.01)
     assert await asyncio.wait_for(task, 2) == []
     assert b.pending_deliveries() == 0
-    assert fake_net.subs == []  # every subscriber undeclared
+    assert fake_net.subscriber_count() == 0  # every subscriber undeclared
     with pytest.raises(ConnectionError):
         b.send(keys.DSF, dsf(1, 0), dst=0)
 
