@@ -9,6 +9,7 @@ Modules (import them directly; this package imports nothing so that `uavsearch -
 | `bus`      | `Bus` (send / subscribe / counters / liveliness), `Subscription`, `Received`         |
 | `faults`   | profiles (`load_profile`, `Profile`), the sans-IO shim (`FaultShim`, `LinkShim`)     |
 | `runtime`  | `open_bus` (session + Bus closed on every exit path), `run` (signals -> cancellation)|
+| `memory`   | `MemoryNetwork`: in-memory stand-in for a Zenoh network (tests, experiments)         |
 | `router`   | `serve_router`, `run_router` (`uavsearch router`)                                    |
 | `selftest` | `run_selftest`, `run_bench` (`uavsearch transport selftest|bench`)                   |
 
