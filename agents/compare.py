@@ -45,12 +45,42 @@ def compare_runtimes(
         for f in FIELDS:
             row[f"sim_{f}"] = getattr(sim, f)
             row[f"zenoh_{f}"] = doc.get(f)
-        for f in ("double_owned_max", "orphan_cells_end", "dsf_consistency", "dsf_coverage", "wall_s", "end_reason", "protocol_errors"):
+        for f in ("double_owned_max", "orphan_cells_end", "dsf_consistency", "dsf_coverage", "wall_s", "end_reason",
+                  "protocol_errors", "agent_counters", "messages", "targets_found"):
             row[f] = doc.get(f)
+        row["sim_dsf_coverage"] = _sim_dsf_coverage(scene, method, params)
         rows.append(row)
         if progress:
             print(format_rows([row], header=not rows[:-1]), file=sys.stderr, flush=True)
     return rows
+
+
+def _sim_dsf_coverage(scene: Any, method: str, params: SearchParams) -> float | None:
+    """The lockstep run's share of (UAV, positive record) pairs held at T_end, comparable with the
+    mission's dsf_coverage. run_trial keeps its brains to itself, so this replays the same trial
+    with a recording subclass of Brain (the simulator is deterministic: the replay is the trial)."""
+    import uavsearch.sim as sim_module
+    from uavsearch.brain import Brain
+
+    brains: list[Brain] = []
+
+    class Recording(Brain):
+        def __init__(self, *a: Any, **k: Any) -> None:
+            super().__init__(*a, **k)
+            brains.append(self)
+
+    saved = sim_module.Brain
+    sim_module.Brain = Recording  # type: ignore[misc]
+    try:
+        sim_module.run_trial(scene, method, params)
+    finally:
+        sim_module.Brain = saved  # type: ignore[misc]
+    if not brains or not brains[0].method.dsf:
+        return None
+    positives = {rid for b in brains for rid, r in b.dsf.records.items() if r.origin == b.uav}
+    if not positives:
+        return 1.0
+    return sum(len(set(b.dsf.records) & positives) for b in brains) / (len(brains) * len(positives))
 
 
 def format_rows(rows: list[dict[str, Any]], header: bool = True) -> str:
@@ -65,14 +95,14 @@ def format_rows(rows: list[dict[str, Any]], header: bool = True) -> str:
     if header:
         lines.append(
             f"{'seed':>4} {'C_first':>15} {'C_all':>15} {'success':>9} {'rho_rev':>7} {'N_msg':>9} "
-            f"{'dbl':>4} {'orph':>5} {'dsf_c':>6} {'dsf_cov':>7} {'wall':>6}"
+            f"{'dbl':>4} {'orph':>5} {'dsf_c':>6} {'dsf_cov':>13} {'wall':>6}"
         )
-        lines.append(f"{'':>4} {'sim / zenoh':>15} {'sim / zenoh':>15} {'sim/zen':>9} {'zenoh':>7} {'sim/zen':>9}")
+        lines.append(f"{'':>4} {'sim / zenoh':>15} {'sim / zenoh':>15} {'sim/zen':>9} {'zenoh':>7} {'sim/zen':>9} {'':>4} {'':>5} {'':>6} {'sim / zenoh':>13}")
     for r in rows:
         lines.append(
             f"{r['scene_seed']:>4} {f(r['sim_C_first'])} /{f(r['zenoh_C_first'])} {f(r['sim_C_all'])} /{f(r['zenoh_C_all'])} "
             f"{f(r['sim_success'], 4)}/{f(r['zenoh_success'], 4)} {f(r['zenoh_rho_rev'])} {f(r['sim_N_msg'], 4)}/{f(r['zenoh_N_msg'], 4)} "
-            f"{f(r['double_owned_max'], 4)} {f(r['orphan_cells_end'], 5)} {f(r['dsf_consistency'], 6)} {f(r['dsf_coverage'], 7)} {f(r['wall_s'], 6)}"
+            f"{f(r['double_owned_max'], 4)} {f(r['orphan_cells_end'], 5)} {f(r['dsf_consistency'], 6)} {f(r.get('sim_dsf_coverage'), 6)}/{f(r['dsf_coverage'], 6)} {f(r['wall_s'], 6)}"
         )
     return "\n".join(lines)
 
@@ -95,7 +125,13 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "double_owned_max": max(int(r["double_owned_max"] or 0) for r in ok),
         "orphan_cells_end_max": max(int(r["orphan_cells_end"] or 0) for r in ok),
         "mean_dsf_consistency": _mean(r["dsf_consistency"] for r in ok if r["dsf_consistency"] is not None),
-        "mean_dsf_coverage": _mean(r["dsf_coverage"] for r in ok if r["dsf_coverage"] is not None),
+        "mean_dsf_coverage": {
+            "sim": _mean(r["sim_dsf_coverage"] for r in ok if r.get("sim_dsf_coverage") is not None),
+            "zenoh": _mean(r["dsf_coverage"] for r in ok if r["dsf_coverage"] is not None),
+        },
+        "orphan_cells_end_mean": _mean(int(r["orphan_cells_end"] or 0) for r in ok),
+        "protocol_errors": sum(sum((r.get("protocol_errors") or {}).values()) for r in ok),
+        "grant_timeouts": sum(int((r.get("agent_counters") or {}).get("grant_timeouts", 0)) for r in ok),
     }
 
 

@@ -209,10 +209,10 @@ class Mission:
         agents_doc = {a["uav"]: a for a in doc.get("agents", [])}
         for k in range(o.agents):
             name = f"agent {k}"
-            p = self.procs.get(name)
-            a = agents_doc.setdefault(k, {"uav": k, "pid": p.pid if p else None, "host": socket.gethostname()})
-            a["pid"] = a.get("pid") or (p.pid if p else None)
-            a["exit"] = _describe_exit(p.returncode) if p is not None and p.returncode is not None else None
+            child = self.procs.get(name)
+            a = agents_doc.setdefault(k, {"uav": k, "pid": child.pid if child else None, "host": socket.gethostname()})
+            a["pid"] = a.get("pid") or (child.pid if child else None)
+            a["exit"] = _describe_exit(child.returncode) if child is not None and child.returncode is not None else None
         doc["agents"] = [agents_doc[k] for k in sorted(agents_doc)]
         mon = self.procs.get("monitor")
         doc["monitor_exit"] = None if mon is None or mon.returncode is None else _describe_exit(mon.returncode)

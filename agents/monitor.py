@@ -98,7 +98,9 @@ class Monitor:
         self.ev = Evaluator(self.scene.truth.targets, self.grid, self.params.coverage_stop)  # type: ignore[arg-type]
         self.initial_owner = spec.initial_owner.copy()
         self.regions: dict[int, np.ndarray] = {k: self.initial_owner == k for k in range(self.k)}
-        self.paths: dict[int, list[tuple[float, float]]] = {k: [tuple(map(float, spec.starts[k]))] for k in range(self.k)}
+        self.paths: dict[int, list[tuple[float, float]]] = {
+            k: [(float(spec.starts[k][0]), float(spec.starts[k][1]))] for k in range(self.k)
+        }
         self.queues: dict[int, deque[tuple[str, dict[str, Any], float]]] = {k: deque() for k in range(self.k)}
         self.yields_seen: set[tuple[int, int, int]] = set()  # (owner, requester, nonce)
         self.causal_waits = 0
@@ -243,7 +245,7 @@ class Monitor:
 
     def set_region(self, src: int, region: np.ndarray) -> None:
         self.regions[src] = region
-        owners = sum(r.astype(np.int16) for r in self.regions.values())
+        owners = self.owner_count()
         self.double_owned_max = max(self.double_owned_max, int((owners >= 2).sum()))
 
     # -- helpers ---------------------------------------------------------------------------------------
@@ -415,9 +417,23 @@ class Monitor:
         }
         return (held / len(could) if could else 1.0), detail
 
+    def _summed(self, section: str) -> dict[str, int]:
+        """Integer counters of one section of the agents' final (or last) snapshots, summed."""
+        total: Counter[str] = Counter()
+        for k in range(self.k):
+            snap = self.finals.get(k) or self.last_stats.get(k) or {}
+            for name, v in dict(snap.get(section, {})).items():
+                if isinstance(v, int) and not isinstance(v, bool):
+                    total[name] += v
+        return dict(total)
+
+    def owner_count(self) -> np.ndarray:
+        """How many UAVs own each cell, in the monitor's causal view of the regions."""
+        return np.sum(np.stack([r.astype(np.int16) for r in self.regions.values()]), axis=0)
+
     def finish(self, *, started: bool) -> dict[str, Any]:
         cfg = self.cfg
-        owners = sum(r.astype(np.int16) for r in self.regions.values())
+        owners = self.owner_count()
         orphans = int((owners == 0).sum())
         self.double_owned_max = max(self.double_owned_max, int((owners >= 2).sum()))
         consistency, cons_detail = self.dsf_consistency()
@@ -455,6 +471,8 @@ class Monitor:
             mission_time_s=self.mission_t,
             cells_transferred=sum(int(f.get("brain", {}).get("cells_adopted", 0)) for f in self.finals.values()),
             reported=sorted(self.finals),
+            agent_counters=self._summed("agent"),
+            brain_stats=self._summed("brain"),
             started=started,
             wall_s=round(time.monotonic() - (self.wall_start or time.monotonic()), 3),
         )
