@@ -93,6 +93,10 @@ def _cmd_selftest(args: argparse.Namespace) -> int:
     from uavsearch.transport.selftest import run_selftest
 
     configure_logging()
+    if args.rate:
+        eta = max(args.messages, args.raw_messages or min(args.messages, 5000)) / args.rate
+        print(f"selftest: {args.messages} probes through profile {args.profile} at {args.rate:g}/s, "
+              f"about {eta + 2:.0f} s", file=sys.stderr, flush=True)
     try:
         r = run_selftest(args.profile, args.messages, rate=args.rate or None,
                          raw_messages=args.raw_messages, channel=args.channel, timeout=args.timeout,
