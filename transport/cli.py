@@ -14,9 +14,10 @@ many need nothing but this package. Listens on --listen (default tcp/127.0.0.1:7
 scouting stays off unless --multicast. --config loads a json5 zenoh config first (TLS/mTLS and
 access control live there; see deploy/zenoh/). Stops on SIGINT/SIGTERM, closing the session."""
 
-SELFTEST_HELP = """Start a sender and a receiver as two processes over real Zenoh on loopback, first raw
-zenoh-python (no codec, no shim), then through the fault shim with --profile, and report what the
-receiver measured: sent, received, delivered_fraction (distinct sequence numbers / sent), loss_runs
+SELFTEST_HELP = """Start a sender and a receiver as two processes over real Zenoh on loopback and
+send probes through the Bus and the fault shim with --profile, interleaved with raw zenoh-python puts
+(no codec, no shim, no asyncio; with --rate 0 the raw probes go first), and report what the receiver
+measured: sent, received, delivered_fraction (distinct sequence numbers / sent), loss_runs
 {count, mean_length} (maximal runs of consecutive missing numbers), duplicates, reordered,
 latency_ms {p50, p99}, raw_zenoh_latency_ms {p50, p99} and the p50 overhead ratio."""
 
