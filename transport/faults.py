@@ -71,7 +71,7 @@ class Bernoulli(BaseModel):
 
 class GilbertElliott(BaseModel):
     model_config = _STRICT
-    model: Literal["gilbert-elliott"]
+    model: Literal["gilbert-elliott", "gilbert_elliott", "gemodel"]  # netem calls it gemodel
     p: Prob = Field(description="P(Good -> Bad) per message")
     r: Prob = Field(1.0, description="P(Bad -> Good) per message")
     h: Prob = Field(0.0, description="delivery probability in the Bad state")
@@ -243,7 +243,7 @@ def _loc(loc: tuple[Any, ...]) -> str:
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
-        elif part in ("bernoulli", "gilbert-elliott"):
+        elif part in ("bernoulli", "gilbert-elliott", "gilbert_elliott", "gemodel"):
             continue  # discriminator tag, not a field the user wrote
         else:
             out += f".{part}" if out else str(part)
@@ -401,7 +401,7 @@ class LinkShim:
         for i, st in enumerate(self.rules):
             r = st.rule
             if st.loss is not None and st.loss.lose():
-                reason = f"loss:{r.loss.model}" if r.loss is not None else "loss"
+                reason = "loss:bernoulli" if isinstance(r.loss, Bernoulli) else "loss:gilbert-elliott"
                 c.dropped[reason] += 1
                 return Verdict(reason)
             if r.rate is not None:

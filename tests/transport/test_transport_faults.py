@@ -324,3 +324,11 @@ def test_bad_profile_files():
         load_profile("/nonexistent/x.toml")
     with pytest.raises(ProfileError, match="not valid TOML"):
         profile("name = ")
+
+
+def test_gilbert_elliott_aliases_and_reason():
+    for tag in ("gilbert-elliott", "gilbert_elliott", "gemodel"):
+        p = profile(f'name="x"\n[[rule]]\nloss={{model="{tag}", p=1.0, r=0.0}}')
+        ln = LinkShim(p, "dsf", 0, 1)
+        ln.decide(0)  # the first message is drawn in Good, then the chain moves to Bad for good
+        assert ln.decide(0).drop == "loss:gilbert-elliott"
