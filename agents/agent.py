@@ -281,6 +281,9 @@ class Agent:
     async def liveliness(self, q: asyncio.Queue[tuple[int, bool]]) -> None:
         while True:
             uav, alive = await q.get()
+            if uav == C.MONITOR_ID and not alive and self.report.is_set():
+                self.exit.set()  # the monitor finished before its `exit` reached us
+                continue
             if uav == C.MONITOR_ID and not alive and self.started.is_set():
                 # the monitor is gone (crashed host, Ctrl-C on it): nobody will stop or read us
                 log.warning("monitor_lost", uav=self.cfg.uav)

@@ -219,8 +219,11 @@ class Monitor:
             kind = str(data["kind"])
             if kind == "dsf":
                 dst = int(data["dst"])
-                for r in data["body"].get("r", ()):
-                    self.offered.add((dst, (int(r[0]), int(r[1]))))
+                if dst in self.finals:  # offered after the receiver reported: it cannot hold it
+                    self.after_t_end["dsf_offers_after_final"] += 1
+                else:
+                    for r in data["body"].get("r", ()):
+                        self.offered.add((dst, (int(r[0]), int(r[1]))))
             model = BRAIN_MESSAGE_KINDS.get(kind)
             if model is None:
                 return

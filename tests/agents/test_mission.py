@@ -87,3 +87,18 @@ async def test_sigint_to_the_launcher_leaves_no_process(tmp_path: Path, cleanup_
     assert rc == 130
     procs = lm.processes()
     await wait_until(lambda: not any(pid_alive(p) for p in procs.values()), 10, "no process left")
+
+
+async def test_agents_stop_by_themselves_when_the_monitor_dies(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
+    lm = await launch_mission(tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "5", "--no-figures")
+    cleanup_launched.append(lm)
+    await wait_until(lambda: lm.saw(r"mission started"), 60, "the mission start")
+    procs = lm.processes()
+    os.kill(procs["monitor"], signal.SIGKILL)
+    rc = await lm.wait(60)
+    assert rc == 1
+    # the agents left on their own (liveliness of the monitor), not by the launcher's SIGTERM
+    assert not lm.saw(r"ignored SIGTERM")
+    text = "\n".join(lm.stderr)
+    assert "monitor_lost" in text
+    await wait_until(lambda: not any(pid_alive(p) for p in procs.values()), 10, "no process left")
