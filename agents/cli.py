@@ -269,6 +269,24 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_compare)
 
+    register_watch(sub, "mission-watch")
+
+
+def register_watch(sub: argparse._SubParsersAction, name: str) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        name,
+        help="a raw Zenoh session that counts a mission's messages per channel and source",
+        description="Connects (client mode, no listener) to a mission's endpoint and counts the samples "
+        "under uavsearch/** by channel and source key, bypassing the Bus, codec and shim. Prints JSON.",
+        epilog="Example: uavsearch mission-watch --connect tcp/127.0.0.1:7447 --seconds 10",
+    )
+    p.add_argument("--connect", action="append", metavar="ENDPOINT", help=f"endpoint (default {C.DEFAULT_ENDPOINT})")
+    p.add_argument("--seconds", type=float, default=10.0, help="how long to listen (default 10)")
+    p.add_argument("--key", default="uavsearch/**", help="key expression to subscribe to (default uavsearch/**)")
+    p.add_argument("--until-pose-sources", type=int, default=0, help="return early once this many pose sources and a DSF message were seen")
+    p.add_argument("--json", metavar="PATH", help="write the counts to PATH (default stdout)")
+    p.set_defaults(func=cmd_watch)
+
 
 def register_internal(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """`router` and `watch` of `python -m uavsearch.agents` (not in the main CLI: the transport
@@ -279,10 +297,4 @@ def register_internal(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("--zenoh-config", type=Path)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_router)
-    p = sub.add_parser("watch", help="a raw Zenoh session that counts the mission's messages per channel and source")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT")
-    p.add_argument("--seconds", type=float, default=10.0)
-    p.add_argument("--key", default="uavsearch/**")
-    p.add_argument("--until-pose-sources", type=int, default=0, help="return early once this many pose sources and a DSF message were seen")
-    p.add_argument("--json", metavar="PATH")
-    p.set_defaults(func=cmd_watch)
+    register_watch(sub, "watch")
