@@ -235,10 +235,19 @@ async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
                 bus.send_control(Control(src=RECEIVER, command="go"), dst=SENDER)
             end = (await _next_control(control, "end", cfg["timeout"])).args
             sent, n_raw, n_bridge = end["sent"], end["raw"], end["bridge"]
-            # control and probes share one ordered session, so everything not held by the shim's
-            # delays has been handed over; wait for the held ones
+            # samples of different subscribers may reach the loop out of order, so "end" can
+            # overtake the last probes: wait until every probe has reached the Bus (Zenoh is
+            # reliable here; the shim counts each arrival, dropped or not), then for the ones
+            # the shim's delays still hold
+            ch = cfg["channel"]
+
+            def arrived() -> int:
+                c = bus.counters().get(ch, {})
+                return int(c.get("arrived", 0)) + int(c.get("overflow", {}).get("intake_overflow", 0))
+
             await _wait_for(
-                lambda: bus.pending_deliveries() == 0
+                lambda: arrived() >= sent
+                and bus.pending_deliveries() == 0
                 and probes.queue.empty()
                 and len(raw_cb) >= n_raw
                 and len(bridge_lat) >= n_bridge,
