@@ -11,7 +11,8 @@ not see:
   change. Region telemetry is applied in causal order: an adoption waits for the owner's matching
   yield (same peer and nonce), so a reordering of telemetry between two agents cannot fake a double
   ownership (a yield always precedes its grant);
-- `orphan_cells_end`: cells owned by nobody in the final regions;
+- `orphan_cells_end`: cells owned by no surviving UAV in the final regions (the part that belonged
+  to a failed agent is also given as `orphan_cells_of_failed_agents`);
 - `dsf_consistency`: of all (UAV, positive record) pairs that could be held at the end, the share
   actually held (the agents report their DSF record sets after a drain in which floods may
   complete). A pair "could be held" when the UAV sensed the record itself or some DSF message
@@ -437,7 +438,14 @@ class Monitor:
     def finish(self, *, started: bool) -> dict[str, Any]:
         cfg = self.cfg
         owners = self.owner_count()
-        orphans = int((owners == 0).sum())
+        # a failed agent's region has no surviving owner: orphaned too, and counted apart
+        gone = set(self.lost) | set(self.crashed)
+        alive_owners = np.sum(
+            np.stack([r.astype(np.int16) for k, r in self.regions.items() if k not in gone] or [np.zeros(self.grid, np.int16)]),
+            axis=0,
+        )
+        orphans = int((alive_owners == 0).sum())
+        orphans_protocol = int((owners == 0).sum())
         self.double_owned_max = max(self.double_owned_max, int((owners >= 2).sum()))
         consistency, cons_detail = self.dsf_consistency()
         agents = [
@@ -456,6 +464,7 @@ class Monitor:
             agents=agents,
             double_owned_max=self.double_owned_max,
             orphan_cells_end=orphans,
+            orphan_cells_of_failed_agents=orphans - orphans_protocol,
             dsf_consistency=consistency,
             dsf_coverage=cons_detail.get("dsf_coverage"),
             dsf_detail=cons_detail,

@@ -74,6 +74,8 @@ async def test_killing_one_agent_ends_the_mission_naming_it(tmp_path: Path, clea
     doc = lm.metrics()
     assert 2 in doc["failed_agents"]
     assert "agent 2" in doc["failure"]
+    # nobody took over the dead UAV's region: the monitor says so
+    assert doc["orphan_cells_end"] >= doc["orphan_cells_of_failed_agents"] > 0
     procs = lm.processes()
     await wait_until(lambda: not any(pid_alive(p) for p in procs.values()), 10, "no process left")
 
