@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/uavsearch demo-sim --out out/demo
+	$(BIN)/uavsearch mission --agents 4 --panel A --seed 3 --profile radio --speed 50 --out out/demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -48,39 +48,11 @@ def compare_runtimes(
         for f in ("double_owned_max", "orphan_cells_end", "dsf_consistency", "dsf_coverage", "wall_s", "end_reason",
                   "protocol_errors", "agent_counters", "messages", "targets_found"):
             row[f] = doc.get(f)
-        row["sim_dsf_coverage"] = _sim_dsf_coverage(scene, method, params)
+        row["sim_dsf_coverage"] = getattr(sim, "dsf_coverage", None)
         rows.append(row)
         if progress:
             print(format_rows([row], header=not rows[:-1]), file=sys.stderr, flush=True)
     return rows
-
-
-def _sim_dsf_coverage(scene: Any, method: str, params: SearchParams) -> float | None:
-    """The lockstep run's share of (UAV, positive record) pairs held at T_end, comparable with the
-    mission's dsf_coverage. run_trial keeps its brains to itself, so this replays the same trial
-    with a recording subclass of Brain (the simulator is deterministic: the replay is the trial)."""
-    import uavsearch.sim as sim_module
-    from uavsearch.brain import Brain
-
-    brains: list[Brain] = []
-
-    class Recording(Brain):
-        def __init__(self, *a: Any, **k: Any) -> None:
-            super().__init__(*a, **k)
-            brains.append(self)
-
-    saved = sim_module.Brain
-    sim_module.Brain = Recording  # type: ignore[misc]
-    try:
-        sim_module.run_trial(scene, method, params)
-    finally:
-        sim_module.Brain = saved  # type: ignore[misc]
-    if not brains or not brains[0].method.dsf:
-        return None
-    positives = {rid for b in brains for rid, r in b.dsf.records.items() if r.origin == b.uav}
-    if not positives:
-        return 1.0
-    return sum(len(set(b.dsf.records) & positives) for b in brains) / (len(brains) * len(positives))
 
 
 def format_rows(rows: list[dict[str, Any]], header: bool = True) -> str:

@@ -125,12 +125,20 @@ def run_trial(
         trace.final_owner = owner
         trace.inspectors = {c: set(s) for c, s in ev.inspectors.items()}
     double = int(sum(b.region.astype(int) for b in brains).max())
+    dsf_coverage = None
+    if method.dsf:  # share of (UAV, positive record) pairs held at the end, as the monitor reports it
+        positives = {rid for b in brains for rid, r in b.dsf.records.items() if r.origin == b.uav}
+        dsf_coverage = (
+            sum(len(positives.intersection(b.dsf.records)) for b in brains) / (len(brains) * len(positives))
+            if positives else 1.0
+        )
     return ev.result(
         scene.seed,
         cycles=cycles,
         mission_time_s=mission_time,
         max_owners_per_cell=double,
         cells_transferred=sum(b.stats.cells_adopted for b in brains),
+        dsf_coverage=dsf_coverage,
     )
 
 
