@@ -143,9 +143,14 @@ def cmd_router(args: argparse.Namespace) -> int:
 
 
 def cmd_watch(args: argparse.Namespace) -> int:
-    from .watch import watch
+    from .watch import WatchError, watch
 
-    doc = watch(args.connect or [C.DEFAULT_ENDPOINT], args.seconds, key=args.key, until_pose_sources=args.until_pose_sources)
+    try:
+        doc = watch(args.connect or [C.DEFAULT_ENDPOINT], args.seconds, key=args.key,
+                    until_pose_sources=args.until_pose_sources)
+    except WatchError as exc:
+        print(f"mission-watch: {exc}", file=sys.stderr)
+        return 1
     _write_json(doc, args.json or "-")
     return 0
 

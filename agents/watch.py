@@ -4,7 +4,6 @@ a user checks from another terminal (or host) that agents really talk over Zenoh
 
 from __future__ import annotations
 
-import json
 import threading
 import time
 from collections import Counter
@@ -12,15 +11,30 @@ from typing import Any
 
 import zenoh
 from uavsearch.transport.keys import parse_data_key
+from uavsearch.transport.session import SessionSpec, close_session, open_session
+
+
+class WatchError(RuntimeError):
+    """No mission endpoint could be reached within the watch time."""
+
+
+def _open_when_reachable(connect: list[str], deadline: float) -> zenoh.Session:
+    """A client session to `connect`, retried until `deadline` (the mission may not be up yet)."""
+    spec = SessionSpec(mode="client", listen=(), connect=tuple(connect))
+    delay = 0.05
+    while True:
+        try:
+            return open_session(spec)
+        except zenoh.ZError as exc:
+            if time.monotonic() + delay > deadline:
+                raise WatchError(f"no Zenoh router or peer answered at {', '.join(connect)} "
+                                 f"(is a mission running there?): {str(exc).split(' at ')[0]}") from None
+            time.sleep(delay)  # a back-off between connection attempts, not a synchronisation
+            delay = min(0.5, delay * 2)
 
 
 def watch(connect: list[str], seconds: float, *, key: str = "uavsearch/**", until_pose_sources: int = 0) -> dict[str, Any]:
     """Listen for `seconds` (or until `until_pose_sources` pose sources and one DSF message were seen)."""
-    cfg = zenoh.Config()
-    cfg.insert_json5("mode", json.dumps("client"))
-    cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    cfg.insert_json5("listen/endpoints", json.dumps([]))
-    cfg.insert_json5("scouting/multicast/enabled", "false")
     lock = threading.Lock()
     by_channel: Counter[str] = Counter()
     sources: dict[str, set[int]] = {}
@@ -40,13 +54,13 @@ def watch(connect: list[str], seconds: float, *, key: str = "uavsearch/**", unti
                 done.set()
 
     t0 = time.monotonic()
-    session = zenoh.open(cfg)
+    session = _open_when_reachable(list(connect), t0 + seconds)
     try:
         sub = session.declare_subscriber(key, on_sample)
-        done.wait(seconds)
+        done.wait(max(0.0, seconds - (time.monotonic() - t0)))
         sub.undeclare()
     finally:
-        session.close()
+        close_session(session)
     with lock:
         return {
             "connect": list(connect),
