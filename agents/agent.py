@@ -49,21 +49,11 @@ log = structlog.get_logger("uavsearch.agent")
 CHANNEL_OF_KIND = {"dsf": keys.DSF, "region_request": keys.REGION_REQUEST, "region_grant": keys.REGION_GRANT}
 
 
-@dataclass(frozen=True)
-class AgentConfig:
+@dataclass(frozen=True, kw_only=True)
+class AgentConfig(C.ProcessConfig):
     """Start-up arguments of one agent process: the only thing agents share."""
 
     uav: int
-    scene: Path
-    connect: tuple[str, ...] = (C.DEFAULT_ENDPOINT,)
-    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
-    mode: str = "peer"
-    zenoh_config: Path | None = None
-    mission: str = C.DEFAULT_MISSION
-    method: str = "proposed"
-    profile: str = "ideal"
-    speed: float = 1.0
-    params_json: str | None = None
     beacon_period_s: float = 0.5  # mission seconds between pose beacons
     neighbour_timeout_s: float = 2.0  # mission seconds after which an unheard neighbour is dropped
     grant_timeout_s: float = 1.0  # mission seconds to wait for the grants of one request round

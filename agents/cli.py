@@ -75,16 +75,21 @@ def _endpoints(values: list[str] | None, default: tuple[str, ...]) -> tuple[str,
 # -- handlers ------------------------------------------------------------------------------------------
 
 
-def cmd_agent(args: argparse.Namespace) -> int:
-    from .agent import AgentConfig, run_agent
-
-    C.configure_logging(args.log_level)
-    cfg = AgentConfig(
-        uav=args.uav, scene=args.scene, connect=_endpoints(args.connect, (C.DEFAULT_ENDPOINT,)),
+def _process_config(args: argparse.Namespace) -> dict[str, Any]:
+    """The `ProcessConfig` fields from the shared network and run options."""
+    return dict(
+        scene=args.scene, connect=_endpoints(args.connect, (C.DEFAULT_ENDPOINT,)),
         listen=_endpoints(args.listen, ("tcp/127.0.0.1:0",)), mode=args.mode, zenoh_config=args.zenoh_config,
         mission=args.mission_id, method=args.method, profile=args.profile, speed=args.speed,
         params_json=_params_json(args),
     )
+
+
+def cmd_agent(args: argparse.Namespace) -> int:
+    from .agent import AgentConfig, run_agent
+
+    C.configure_logging(args.log_level)
+    cfg = AgentConfig(uav=args.uav, **_process_config(args))
     return run_agent(cfg)
 
 
@@ -93,10 +98,7 @@ def cmd_monitor(args: argparse.Namespace) -> int:
 
     C.configure_logging(args.log_level)
     cfg = MonitorConfig(
-        scene=args.scene, agents=args.agents, connect=_endpoints(args.connect, (C.DEFAULT_ENDPOINT,)),
-        listen=_endpoints(args.listen, ("tcp/127.0.0.1:0",)), mode=args.mode, zenoh_config=args.zenoh_config,
-        mission=args.mission_id, method=args.method, profile=args.profile, speed=args.speed,
-        params_json=_params_json(args), out=args.out, figures=not args.no_figures,
+        agents=args.agents, **_process_config(args), out=args.out, figures=not args.no_figures,
         mission_timeout_s=args.mission_timeout, startup_timeout_s=args.startup_timeout,
         progress=not args.quiet,
     )

@@ -29,6 +29,8 @@ import logging
 import os
 import signal
 import sys
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -41,6 +43,23 @@ from uavsearch.scenes import Scene
 MONITOR_ID = 9999
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_MISSION = "m1"
+
+
+@dataclass(frozen=True, kw_only=True)
+class ProcessConfig:
+    """Start-up arguments every mission process (agent, monitor) takes: the scene, the Zenoh
+    endpoints and mode, the mission id, the method, the fault profile and the speed-up."""
+
+    scene: Path
+    connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
+    mode: str = "peer"
+    zenoh_config: Path | None = None
+    mission: str = DEFAULT_MISSION
+    method: str = "proposed"
+    profile: str = "ideal"
+    speed: float = 1.0
+    params_json: str | None = None
 
 EV_READY = "ready"
 EV_STARTED = "started"

@@ -58,19 +58,9 @@ from .agent import session_spec
 log = structlog.get_logger("uavsearch.monitor")
 
 
-@dataclass(frozen=True)
-class MonitorConfig:
-    scene: Path
+@dataclass(frozen=True, kw_only=True)
+class MonitorConfig(C.ProcessConfig):
     agents: int
-    connect: tuple[str, ...] = (C.DEFAULT_ENDPOINT,)
-    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
-    mode: str = "peer"
-    zenoh_config: Path | None = None
-    mission: str = C.DEFAULT_MISSION
-    method: str = "proposed"
-    profile: str = "ideal"
-    speed: float = 1.0
-    params_json: str | None = None
     out: Path | None = None
     figures: bool = True
     progress: bool = True
