@@ -7,6 +7,7 @@ counts `payload_bytes` (msgpack-encoded size) and `payload_values` (scalar count
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from typing import Any, ClassVar, Literal
 
 import msgpack
@@ -42,14 +43,15 @@ class Record(BaseModel):
         return cls(origin=o, seq=s, cell=(i, j), z=z, pd=pd, pf=pf)
 
 
-class _Body(BaseModel):
+class _Body(BaseModel, ABC):
     model_config = ConfigDict(frozen=True, extra="forbid")
     kind: ClassVar[str]
     src: int = Field(ge=0)
     dst: int = Field(ge=0)
 
-    def to_wire(self) -> dict[str, Any]:  # pragma: no cover - overridden
-        raise NotImplementedError
+    @abstractmethod
+    def to_wire(self) -> dict[str, Any]:
+        """The compact msgpack-ready form of the body (routing src/dst excluded)."""
 
     def payload_bytes(self) -> int:
         """Application-layer payload as actually msgpack-encoded (routing src/dst excluded)."""
