@@ -105,7 +105,7 @@ class Agent:
             raise ValueError(f"--uav {cfg.uav}: the scene has UAVs 0..{len(self.scene.starts) - 1}")
         if cfg.speed <= 0:
             raise ValueError("--speed must be positive")
-        self.profile = load_profile(cfg.profile)
+        self.profile = load_profile(cfg.profile).for_mission(self.params.d_com)
         self.spec = self.scene.mission_spec(self.params)
         self.brain = Brain(cfg.uav, self.spec, get_method(cfg.method))
         self.sensor = MatchedSensor(self.scene, self.params)  # the only truth reader in the agent

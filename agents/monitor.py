@@ -95,6 +95,7 @@ class Monitor:
         self.queues: dict[int, deque[tuple[str, dict[str, Any], float]]] = {k: deque() for k in range(self.k)}
         self.yields_seen: set[tuple[int, int, int]] = set()  # (owner, requester, nonce)
         self.causal_waits = 0
+        self.bad_telemetry: Counter[str] = Counter()
         self.causal_timeouts = 0
         self.double_owned_max = 0
         self.region_changes = 0
@@ -136,7 +137,7 @@ class Monitor:
         if event != C.EV_REGION:
             return False
         cause = data.get("cause") or {}
-        if cause.get("type") != "adopt":
+        if not isinstance(cause, dict) or cause.get("type") != "adopt":
             return False
         if (cause.get("peer"), src, cause.get("nonce")) in self.yields_seen:
             return False
@@ -158,8 +159,17 @@ class Monitor:
                             self.causal_waits += 1
                         break
                     q.popleft()
-                    self.apply(src, event, data)
+                    self.apply_safely(src, event, data)
                     progress = True
+
+    def apply_safely(self, src: int, event: str, data: dict[str, Any]) -> None:
+        """`apply`, but a malformed telemetry event is counted and logged, never raised: one bad
+        event must not stop the instrument."""
+        try:
+            self.apply(src, event, data)
+        except Exception as exc:  # noqa: BLE001 - telemetry is decoded data of any shape
+            self.bad_telemetry[event] += 1
+            log.warning("bad_telemetry", src=src, telemetry_event=event, error=f"{type(exc).__name__}: {exc}"[:200])
 
     def apply(self, src: int, event: str, data: dict[str, Any]) -> None:
         t = float(data.get("t", 0.0))
@@ -468,6 +478,7 @@ class Monitor:
             protocol_errors=dict(self.protocol_errors),
             region_changes=self.region_changes,
             causal_waits=self.causal_waits,
+            bad_telemetry=dict(self.bad_telemetry),
             causal_timeouts=self.causal_timeouts,
             t_end_mission_s=self.t_end_mission,
             mission_time_s=self.mission_t,

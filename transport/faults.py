@@ -163,9 +163,14 @@ class Partition(BaseModel):
         return a is not None and b is not None and a != b
 
 
+DEFAULT_D_COM = 15.0  # SearchParams.d_com's default (Table 3)
+
+
 class Radio(BaseModel):
     model_config = _STRICT
-    d_com: float = Field(15.0, gt=0.0, description="communication radius (cells), SearchParams.d_com")
+    d_com: float | None = Field(
+        None, gt=0.0, description="communication radius (cells); unset: the mission's SearchParams.d_com"
+    )
     channels: list[str] = Field(default_factory=lambda: ["*"], min_length=1)
 
 
@@ -183,6 +188,12 @@ class Profile(BaseModel):
     @property
     def is_ideal(self) -> bool:
         return all(_rule_is_noop(r) for r in self.rule) and not self.partition and self.radio is None
+
+    def for_mission(self, d_com: float) -> Profile:
+        """This profile with an unset radio range taken from the mission's SearchParams.d_com."""
+        if self.radio is None or self.radio.d_com is not None:
+            return self
+        return self.model_copy(update={"radio": self.radio.model_copy(update={"d_com": float(d_com)})})
 
 
 def _rule_is_noop(r: Rule) -> bool:
@@ -488,7 +499,7 @@ class FaultShim:
         if not channel_matches(radio.channels, channel):
             return True
         d = math.hypot(sender_pos[0] - receiver_pos[0], sender_pos[1] - receiver_pos[1])
-        if d > radio.d_com:
+        if d > (radio.d_com if radio.d_com is not None else DEFAULT_D_COM):
             self.radio_dropped[channel] += 1
             return False
         return True

@@ -14,6 +14,7 @@ import itertools
 import queue
 import re
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -75,9 +76,18 @@ class MemoryNetwork:
         with self._lock:
             return len(self._subs) + len(self._alive_subs)
 
-    def drain(self, timeout: float | None = None) -> None:
-        """Block until every put so far has been handed to the callbacks."""
-        self._q.join()
+    def drain(self, timeout: float | None = 5.0) -> None:
+        """Block until every put so far has been handed to the callbacks (at most `timeout` s)."""
+        if timeout is None:
+            self._q.join()
+            return
+        deadline = time.monotonic() + timeout
+        with self._q.all_tasks_done:
+            while self._q.unfinished_tasks:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"memory network not drained within {timeout} s")
+                self._q.all_tasks_done.wait(left)
 
     def stop(self) -> None:
         self._q.put(None)

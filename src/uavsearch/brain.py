@@ -200,6 +200,9 @@ class Brain:
         if msg.dst != self.uav:
             self._reject("wrong_destination")
             return []
+        if not self._cells_on_grid(msg):
+            self._reject("cell_outside_grid")
+            return []
         if isinstance(msg, DsfMessage):
             return list(self.on_dsf(msg))
         if isinstance(msg, RegionRequest):
@@ -209,6 +212,17 @@ class Brain:
             return []
         self._reject("unknown_kind")
         return []
+
+    def _cells_on_grid(self, msg: BrainMessage) -> bool:
+        """Every cell a message names lies on the grid (a peer's bad cell must not reach a kernel)."""
+        m, n = self.params.grid_size
+        if isinstance(msg, DsfMessage):
+            cells = [r.cell for r in msg.records]
+        elif isinstance(msg, RegionRequest):
+            cells = list(msg.cells)
+        else:
+            cells = [*msg.yielded, *(r.cell for r in msg.records)]
+        return all(0 <= i < m and 0 <= j < n for i, j in cells)
 
     def on_dsf(self, msg: DsfMessage) -> list[DsfMessage]:
         if not self.method.dsf:
@@ -257,7 +271,7 @@ class Brain:
         changed = False
         for g in grants:
             for c in g.yielded:
-                transition(Ownership.MINE, "yield")
+                transition(Ownership.MINE if self.region[c] else Ownership.NOT_MINE, "yield")
                 self.region[c] = False
                 self.owner_view[c] = g.dst
                 changed = True
@@ -276,9 +290,10 @@ class Brain:
         for c in grant.yielded:
             if c not in asked_set:
                 raise ProtocolError(f"UAV {grant.src} yielded cell {c} that UAV {self.uav} did not request")
-            if self.region[c]:
-                raise ProtocolError(f"cell {c} granted to UAV {self.uav}, which already owns it")
-            transition(Ownership.NOT_MINE, "adopt")
+            try:
+                transition(Ownership.MINE if self.region[c] else Ownership.NOT_MINE, "adopt")
+            except ProtocolError:
+                raise ProtocolError(f"cell {c} granted to UAV {self.uav}, which already owns it") from None
         for c in grant.yielded:
             self.region[c] = True
             self.owner_view[c] = self.uav

@@ -28,6 +28,7 @@ class DsfNode:
         self.sent_to: dict[int, set[RecordId]] = {}
         self.received_from: dict[int, set[RecordId]] = {}
         self.innovations: dict[RecordId, Record] = {}  # Delta E_k: held but not yet offered
+        self.refused_negative = 0
 
     # -- local side ----------------------------------------------------------------------------
     def add_local(self, record: Record) -> None:
@@ -58,6 +59,9 @@ class DsfNode:
         hist = self.received_from.setdefault(src, set())
         new: list[Record] = []
         for rec in msg.records:
+            if rec.z != 1:  # negative records stay local (section 4): never merged or forwarded
+                self.refused_negative += 1
+                continue
             hist.add(rec.id)
             if rec.id not in self.records:
                 self.records[rec.id] = rec

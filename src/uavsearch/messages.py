@@ -19,14 +19,14 @@ Cell = tuple[int, int]
 class Record(BaseModel):
     """One detection event e = (cell, z, P_D, P_F) with a unique id (origin UAV, origin sequence)."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     origin: int = Field(ge=0)
     seq: int = Field(ge=0)
     cell: Cell
     z: Literal[0, 1]
     pd: float = Field(ge=0.0, le=1.0)
-    pf: float = Field(ge=0.0, le=1.0)
+    pf: float = Field(gt=0.0, lt=1.0, description="0 < P_F < 1 keeps every update of Algorithm 1 finite")
 
     @property
     def id(self) -> tuple[int, int]:
@@ -44,7 +44,7 @@ class Record(BaseModel):
 
 
 class _Body(BaseModel, ABC):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
     kind: ClassVar[str]
     src: int = Field(ge=0)
     dst: int = Field(ge=0)

@@ -26,7 +26,7 @@ class Event(BaseModel):
     cell: Cell
     z: Literal[0, 1]
     pd: float = Field(ge=0.0, le=1.0)
-    pf: float = Field(ge=0.0, le=1.0)
+    pf: float = Field(gt=0.0, lt=1.0, description="0 < P_F < 1 keeps every update finite")
 
 
 class EventLike(Protocol):
@@ -131,6 +131,7 @@ def _fov_template(
     dist = np.hypot(rx, ry)
     inner = rx * math.cos(heading) + ry * math.sin(heading)
     vis = (dist <= r_max + _EPS) & (inner >= dist * math.cos(theta / 2.0) - _EPS)
+    vis |= (di == 0) & (dj == 0)  # the cell under the UAV is visible wherever in it the UAV is
     return di[vis].astype(np.int64), dj[vis].astype(np.int64), dist[vis]
 
 

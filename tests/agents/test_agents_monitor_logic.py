@@ -70,3 +70,14 @@ def test_evaluator_replay_and_consistency(monitor: Monitor) -> None:
     doc = monitor.finish(started=True)
     assert doc["runtime"] == "zenoh" and doc["orphan_cells_end"] == 0
     assert "dsf_consistency" in format_table(doc)
+
+
+def test_malformed_telemetry_is_counted_not_raised(monitor: Monitor) -> None:
+    """One bad telemetry event must not stop the instrument: it is counted and the next one applies."""
+    target = monitor.scene.truth.targets[0]
+    monitor.push(0, C.EV_SENSE, {"t": 0.1, "cell": [1], "z": 1, "attempt": 0, "seq": 0, "pos": [0, 0]})
+    monitor.push(0, C.EV_SENSE, {"t": "x", "cell": [1, 2], "z": 1, "attempt": 0, "seq": 1, "pos": [0, 0]})
+    monitor.push(0, C.EV_REGION, {"t": 1.0, "region": "zz", "cause": {"type": "initial"}})
+    assert sum(monitor.bad_telemetry.values()) == 3
+    monitor.push(0, C.EV_SENSE, {"t": 0.2, "cell": list(target), "z": 1, "attempt": 0, "seq": 2, "pos": [0, 0]})
+    assert monitor.ev.c_first is not None

@@ -104,3 +104,33 @@ def test_cell_under_the_sensor_is_never_yielded() -> None:
     assert g.yielded == () and b.region[s.cell]
     b.observe(s.cell, 0)
     assert b.next_sense() != s
+
+
+def test_bad_peer_messages_are_dropped_and_counted_not_raised() -> None:
+    """A peer's cell off the grid (which would index outside the numba kernel), a negative record
+    in a DSF message, or an unsolicited grant are refused, counted, and change nothing."""
+    import pytest
+    from pydantic import ValidationError
+
+    from uavsearch.messages import DsfMessage, Record, RegionGrant, RegionRequest
+
+    params = SearchParams()
+    spec = generate_scene("A", 11, params).mission_spec(params)
+    b = Brain(0, spec, get_method("proposed"))
+    b.set_neighbours({1: (0.0, 0.0)})
+    before = b.belief.copy()
+    far = Record(origin=1, seq=0, cell=(100000, 100000), z=1, pd=0.9, pf=0.03)
+    neg = Record(origin=1, seq=1, cell=(-1, -1), z=1, pd=0.9, pf=0.03)
+    assert b.on_message(DsfMessage(src=1, dst=0, hop=1, records=(far,))) == []
+    assert b.on_message(DsfMessage(src=1, dst=0, hop=1, records=(neg,))) == []
+    assert b.on_message(RegionRequest(src=1, dst=0, position=(0.0, 0.0), cells=((40, 0),))) == []
+    assert b.on_message(RegionGrant(src=1, dst=0, yielded=((39, 39),), records=())) == []
+    assert b.stats.rejected == {"cell_outside_grid": 3, "unsolicited_grant": 1}
+    z0 = Record(origin=1, seq=2, cell=(5, 5), z=0, pd=0.9, pf=0.03)
+    assert b.on_message(DsfMessage(src=1, dst=0, hop=1, records=(z0,))) == []
+    assert b.dsf.refused_negative == 1 and not b.records and not b.inspected.any()
+    np.testing.assert_array_equal(b.belief, before)
+    with pytest.raises(ValidationError, match="pf"):
+        Record(origin=1, seq=3, cell=(5, 5), z=1, pd=0.0, pf=0.0)
+    with pytest.raises(ValidationError):
+        RegionRequest(src=1, dst=0, position=(float("nan"), 0.0), cells=())

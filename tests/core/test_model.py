@@ -185,6 +185,8 @@ def test_field_of_view_is_the_sector_of_eq6(x, y, psi) -> None:
             brute.add((a, b))
     assert cells == brute
     np.testing.assert_allclose(d, np.hypot(i - x, j - y))
+    fi, fj, _ = field_of_view((x + 0.4, y - 0.3), psi + math.pi, p)  # off-centre, facing away
+    assert (x, y) in set(zip(fi.tolist(), fj.tolist(), strict=True))
 
 
 def test_voronoi_regions_partition_the_grid() -> None:

@@ -124,9 +124,9 @@ def test_brain_cannot_reach_ground_truth() -> None:
         assert not {"asyncio", "zenoh", "time", "random"} & imported, mod
 
 
-def test_changing_hidden_targets_does_not_change_decisions_before_outcomes_differ() -> None:
-    """Two scenes that differ only in their targets make the brains choose identically as long as
-    every sensor outcome is the same."""
+def test_what_brains_are_built_from_does_not_depend_on_hidden_targets() -> None:
+    """Two scenes that differ only in their targets give the brains the same mission specification
+    (prior, starts, headings); with the import check above, a brain has no way to the targets."""
     scene = generate_scene("A", 3)
     moved = scene.model_copy(update={"truth": scene.truth.model_copy(update={"targets": ((0, 0), (0, 1), (1, 0))})})
     spec = scene.mission_spec(SearchParams())

@@ -58,7 +58,7 @@ async def test_ideal_unicast_and_broadcast(fake_net):
         m = next(m for m in got if m.channel == keys.DSF)
         assert (m.src, m.dst, m.seq, m.pos, m.body) == (0, 1, 0, (1.0, 2.0), dsf(0, 1))
         fake_net.drain()
-        await asyncio.sleep(0.01)
+        await until(lambda: a.counters().get(keys.POSE, {}).get("arrived", 0) >= 1)  # the echo reached a
         assert sub_a.get_nowait() is None  # own broadcast is not a message to self
         assert a.counters()[keys.DSF]["sent"] == 1
         assert b.counters()[keys.DSF]["delivered"] == 1
@@ -80,7 +80,8 @@ async def test_loss_applies_on_every_agent_channel_but_not_telemetry_plane(fake_
         got = await collect(plane, 2)
         assert {m.channel for m in got} == {keys.CONTROL, keys.TELEMETRY}
         fake_net.drain()
-        await asyncio.sleep(0.01)
+        await until(lambda: all(b.counters().get(ch, {}).get("arrived", 0) >= 5
+                                for ch in (keys.DSF, keys.POSE, keys.REGION_REQUEST)))
         assert agent.get_nowait() is None
         c = b.counters()
         for ch in (keys.DSF, keys.POSE, keys.REGION_REQUEST):
