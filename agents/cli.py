@@ -278,6 +278,43 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
     register_watch(sub, "mission-watch")
 
+    p = sub.add_parser(
+        "figures",
+        help="the paper's Fig. 7/8 for one scene from the lockstep simulator, one pair per method",
+        description="Runs each method on one scene in the lockstep simulator and draws its trajectories over "
+        "the initial and final regions (Fig. 7) and its inspection-status map (Fig. 8) as PNG files "
+        "METHOD-trajectories_regions.png and METHOD-inspection_status.png under --out.",
+        epilog="Example: uavsearch figures --panel A --seed 3 --methods proposed static-voronoi no-dsf --out out/fig",
+    )
+    p.add_argument("--panel", choices=("A", "B"), default="A")
+    p.add_argument("--seed", type=int, default=3, help="scene seed (default 3)")
+    p.add_argument("--scene", type=Path, metavar="FILE", help="a scene JSON instead of --panel/--seed")
+    p.add_argument("--methods", nargs="+", choices=sorted(METHODS), default=["proposed", "static-voronoi", "no-dsf"])
+    p.add_argument("--out", type=Path, default=Path("out/figures"), help="output folder (default out/figures)")
+    p.set_defaults(func=cmd_figures)
+
+
+def cmd_figures(args: argparse.Namespace) -> int:
+    """Lockstep trials with a Trace, drawn by the same code as a mission's figures."""
+    import numpy as np
+
+    from uavsearch.params import SearchParams
+    from uavsearch.scenes import Scene, generate_scene
+    from uavsearch.sim import Trace, run_trial
+
+    from .figures import FigureData, draw_figures
+
+    params = SearchParams()
+    scene = Scene.load(args.scene) if args.scene else generate_scene(args.panel, args.seed, params)
+    args.out.mkdir(parents=True, exist_ok=True)
+    for m in args.methods:
+        trace = Trace(paths=[], initial_owner=np.zeros(1))
+        t = run_trial(scene, m, params, trace=trace)
+        files = draw_figures(FigureData.from_trace(scene, trace, m), args.out, prefix=f"{m}-")
+        print(f"{m:<15} C_first={t.C_first:.3f} C_all={t.C_all:.3f} success={'yes' if t.success else 'no'} "
+              f"rho_rev={t.rho_rev:.3f} -> {', '.join(str(f) for f in files)}")
+    return 0
+
 
 def register_watch(sub: argparse._SubParsersAction, name: str) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(

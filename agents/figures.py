@@ -1,15 +1,21 @@
-"""The monitor's figures (matplotlib, Agg): trajectories over the initial and final responsibility
+"""Mission figures (matplotlib, Agg): trajectories over the initial and final responsibility
 regions (as the paper's Fig. 7) and the inspection-status map (as Fig. 8: black uninspected, blue
-inspected by one UAV, red inspected by two or more)."""
+inspected by one UAV, red inspected by two or more). Drawn from a `FigureData`, which the monitor
+(Zenoh missions) and the lockstep simulator's `Trace` both provide."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
+    from uavsearch.scenes import Scene
+    from uavsearch.sim import Trace
+
     from .monitor import Monitor
 
 UAV_COLOURS = ("tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
@@ -40,25 +46,57 @@ def _regions_panel(ax, owner: np.ndarray, k: int, title: str) -> None:  # type: 
     ax.set_aspect("equal")
 
 
-def draw_figures(mon: Monitor, out: Path) -> list[Path]:
+@dataclass(frozen=True)
+class FigureData:
+    """What the two figures show: evaluation-layer facts (targets are drawn, never planned with)."""
+
+    grid: tuple[int, int]
+    targets: Sequence[tuple[int, int]]
+    initial_owner: np.ndarray
+    regions: Mapping[int, np.ndarray]  # final region of each UAV
+    paths: Mapping[int, Sequence[tuple[float, float]]]
+    inspectors: Mapping[tuple[int, int], set[int]]
+    label: str
+
+    @classmethod
+    def from_monitor(cls, mon: Monitor) -> FigureData:
+        sc = mon.scene
+        return cls(
+            grid=mon.grid, targets=list(sc.truth.targets), initial_owner=mon.initial_owner,
+            regions=mon.regions, paths=mon.paths, inspectors=mon.ev.inspectors,
+            label=f"panel {sc.panel} seed {sc.seed}, {mon.cfg.method}, profile {mon.cfg.profile}",
+        )
+
+    @classmethod
+    def from_trace(cls, scene: Scene, trace: Trace, method: str) -> FigureData:
+        final = trace.final_owner if trace.final_owner is not None else trace.initial_owner
+        return cls(
+            grid=tuple(scene.grid_size), targets=list(scene.truth.targets), initial_owner=trace.initial_owner,
+            regions={i: final == i for i in range(len(trace.paths))},
+            paths=dict(enumerate(trace.paths)), inspectors=trace.inspectors,
+            label=f"panel {scene.panel} seed {scene.seed}, {method}, lockstep simulator",
+        )
+
+
+def draw_figures(data: FigureData, out: Path, prefix: str = "") -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    shape = mon.grid
-    k = mon.k
-    targets = list(mon.scene.truth.targets)
-    label = f"panel {mon.scene.panel} seed {mon.scene.seed}, {mon.cfg.method}, profile {mon.cfg.profile}"
+    shape = data.grid
+    k = len(data.paths)
+    targets = list(data.targets)
+    label = data.label
     paths_out: list[Path] = []
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 5.4))
-    initial = {i: mon.initial_owner == i for i in range(k)}
+    initial = {i: data.initial_owner == i for i in range(k)}
     _regions_panel(axes[0], _owner_map(initial, shape), k, "initial regions (Voronoi) and starts")
-    _regions_panel(axes[1], _owner_map(mon.regions, shape), k, "final regions and trajectories")
+    _regions_panel(axes[1], _owner_map(dict(data.regions), shape), k, "final regions and trajectories")
     for i in range(k):
         c = UAV_COLOURS[i % len(UAV_COLOURS)]
-        p = np.asarray(mon.paths[i])
+        p = np.asarray(data.paths[i])
         axes[0].plot(p[0, 0], p[0, 1], "o", color=c, ms=8, mec="black", label=f"UAV {i}")
         axes[1].plot(p[:, 0], p[:, 1], "-", color=c, lw=1.4)
         axes[1].plot(p[0, 0], p[0, 1], "o", color=c, ms=7, mec="black")
@@ -72,7 +110,7 @@ def draw_figures(mon: Monitor, out: Path) -> list[Path]:
     axes[0].legend(loc="upper right", fontsize=7)
     fig.suptitle(f"Trajectories and responsibility regions — {label}", fontsize=11)
     fig.tight_layout()
-    p1 = out / "trajectories_regions.png"
+    p1 = out / f"{prefix}trajectories_regions.png"
     fig.savefig(p1, dpi=110)
     plt.close(fig)
     paths_out.append(p1)
@@ -80,7 +118,7 @@ def draw_figures(mon: Monitor, out: Path) -> list[Path]:
     from matplotlib.colors import ListedColormap
 
     status = np.zeros(shape, dtype=int)
-    for cell, who in mon.ev.inspectors.items():
+    for cell, who in data.inspectors.items():
         status[cell] = 1 if len(who) == 1 else 2
     fig, ax = plt.subplots(figsize=(5.6, 5.4))
     ax.imshow(status.T, origin="lower", cmap=ListedColormap(["black", "tab:blue", "red"]), vmin=0, vmax=2,
@@ -91,7 +129,7 @@ def draw_figures(mon: Monitor, out: Path) -> list[Path]:
     ax.set_xlabel("x (cells)")
     ax.set_ylabel("y (cells)")
     fig.tight_layout()
-    p2 = out / "inspection_status.png"
+    p2 = out / f"{prefix}inspection_status.png"
     fig.savefig(p2, dpi=110)
     plt.close(fig)
     paths_out.append(p2)

@@ -493,10 +493,10 @@ class Monitor:
         if cfg.out is not None:
             (cfg.out / "metrics.json").write_text(json.dumps(doc, indent=1) + "\n")
             if cfg.figures and started:
-                from .figures import draw_figures
+                from .figures import FigureData, draw_figures
 
                 try:
-                    doc["figures"] = [str(p) for p in draw_figures(self, cfg.out)]
+                    doc["figures"] = [str(p) for p in draw_figures(FigureData.from_monitor(self), cfg.out)]
                     (cfg.out / "metrics.json").write_text(json.dumps(doc, indent=1) + "\n")
                 except Exception as exc:  # noqa: BLE001 - figures must not lose the metrics
                     log.warning("figures_failed", error=str(exc))

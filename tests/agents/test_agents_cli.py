@@ -41,3 +41,15 @@ def test_mission_refuses_an_any_interface_endpoint(tmp_path) -> None:  # type: i
 def test_bad_parameter_is_named(tmp_path) -> None:  # type: ignore[no-untyped-def]
     r = run("mission", "--set", "d_com=-1", "--out", str(tmp_path))
     assert r.returncode != 0 and "d_com" in r.stderr
+
+
+def test_figures_command_draws_lockstep_figures(tmp_path) -> None:
+    """`uavsearch figures` runs the lockstep simulator with a Trace and writes Fig. 7/8 per method."""
+    from uavsearch.cli import main
+
+    out = tmp_path / "fig"
+    assert main(["figures", "--panel", "A", "--seed", "3", "--methods", "proposed", "no-dsf", "--out", str(out)]) == 0
+    for m in ("proposed", "no-dsf"):
+        for name in ("trajectories_regions", "inspection_status"):
+            png = out / f"{m}-{name}.png"
+            assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
