@@ -160,31 +160,4 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--trials", type=int, default=10, help="Proposed trials timed (default 10)")
     p.add_argument("--json", metavar="PATH", help="write figures as JSON to PATH ('-' for stdout)")
     p.set_defaults(func=cmd_bench)
-    register_demo(sub)
 
-
-def cmd_demo(args: argparse.Namespace) -> int:
-    """The lockstep part of the demo: a small Monte Carlo of the three region methods."""
-    from pathlib import Path
-
-    from uavsearch.metrics import summarize
-    from uavsearch.report import experiment_document, summary_table, write_json
-    from uavsearch.sim import run_experiment
-
-    out = Path(args.out)
-    rows = []
-    for m in METHODS:
-        trials = run_experiment(m, "A", args.scenes, args.seed, SearchParams(), progress=_progress(True, m))
-        write_json(experiment_document(m, "A", args.scenes, args.seed, trials), str(out / f"simulate-{m}.json"))
-        rows.append((m, summarize(trials)))
-    print(f"lockstep simulator, panel A, {args.scenes} scenes from seed {args.seed} (results in {out}/)")
-    print(summary_table(rows))
-    return 0
-
-
-def register_demo(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("demo-sim", help="lockstep Monte Carlo of the three region methods (part of `make demo`)")
-    p.add_argument("--scenes", type=int, default=20)
-    p.add_argument("--seed", type=int, default=11)
-    p.add_argument("--out", default="out/demo", help="folder for the JSON results (default out/demo)")
-    p.set_defaults(func=cmd_demo)

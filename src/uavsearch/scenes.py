@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import hashlib
 import itertools
-import json
 import math
 import struct
 from pathlib import Path
@@ -190,6 +189,3 @@ class MatchedSensor:
             return int(u < float(detection_probability(d, self.params)))
         return int(u < self.params.p_fa)
 
-
-def scene_to_json(scene: Scene) -> str:
-    return json.dumps(scene.model_dump(mode="json"), indent=1)
