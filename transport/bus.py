@@ -170,6 +170,10 @@ class Bus:
     seconds (partitions and rate limits use it; every agent should share the same origin — default:
     seconds since the Bus was created); `epoch` this incarnation's id (default: wall time in ns, so
     a restarted agent is not taken for a replay).
+
+    `apply_shim=False` exists for one purpose: the self-test's A/B measurement of what the shim
+    itself costs, by running this same receive path without it. Agents never pass it (the agent
+    runtime builds its Bus with the default, and a test checks that faults reach agents).
     """
 
     def __init__(
@@ -186,12 +190,14 @@ class Bus:
         intake_limit: int = 10_000,
         express: bool = True,
         congestion_control: zenoh.CongestionControl = zenoh.CongestionControl.BLOCK,
+        apply_shim: bool = True,
     ) -> None:
         keys.check_mission(mission)
         self.session = session
         self.mission = mission
         self.me = me
         self.shim = FaultShim(profile)
+        self.apply_shim = apply_shim
         self.position = position or (lambda: None)
         t0 = time.monotonic()
         self.clock = clock or (lambda: time.monotonic() - t0)
@@ -388,8 +394,8 @@ class Bus:
         c.arrived += 1
         if parts.src == self.me:
             return  # our own broadcast echoed back: not a message to us
-        if not keys.is_faulted(ch):
-            self._accept(sub, ch, c, parts, data, 0.0, False)
+        if not (self.apply_shim and keys.is_faulted(ch)):
+            self._accept(sub, ch, c, parts, data, 0.0, False, False)
             return
         verdict = self.shim.decide(ch, parts.src, self.me, self.clock())
         if verdict.drop is not None:
@@ -402,7 +408,7 @@ class Bus:
                 payload = corrupt_payload(data, copy.corrupt, n)
             if copy.duplicate:
                 c.duplicated += 1
-            self._accept(sub, ch, c, parts, payload, copy.delay_s, copy.duplicate)
+            self._accept(sub, ch, c, parts, payload, copy.delay_s, copy.duplicate, True)
 
     def _accept(
         self,
@@ -413,6 +419,7 @@ class Bus:
         payload: bytes,
         delay_s: float,
         duplicate: bool,
+        faulted: bool,
     ) -> None:
         res = wire.decode(
             payload,
@@ -426,7 +433,7 @@ class Bus:
             c.rejected[res.reason] += 1
             self._reject_log(ch, res.reason, res.detail, parts.src)
             return
-        if keys.is_faulted(ch) and not self.shim.in_range(ch, res.envelope.pos, self.position()):
+        if faulted and not self.shim.in_range(ch, res.envelope.pos, self.position()):
             c.dropped["out_of_range"] += 1
             return
         if delay_s > 0:

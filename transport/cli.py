@@ -15,14 +15,18 @@ scouting stays off unless --multicast. --config loads a json5 zenoh config first
 access control live there; see deploy/zenoh/). Stops on SIGINT/SIGTERM, closing the session."""
 
 SELFTEST_HELP = """Start a sender and a receiver as two processes over real Zenoh on loopback and
-send probes through the Bus and the fault shim with --profile, interleaved with raw zenoh-python puts
-(no codec, no shim, no asyncio; with --rate 0 the raw probes go first), and report what the receiver
-measured: sent, received, delivered_fraction (distinct sequence numbers / sent), loss_runs
-{count, mean_length} (maximal runs of consecutive missing numbers), duplicates, reordered,
-latency_ms {p50, p99}, raw_zenoh_latency_ms {p50, p99} and the p50 overhead ratio."""
+send probes through the Bus and the fault shim with --profile, interleaved with probes through the
+same Bus code without the shim (the A/B path) and with raw zenoh-python puts (no codec, no shim, no
+asyncio; with --rate 0 the raw and A/B probes go first), and report what the receiver measured:
+sent, received, delivered_fraction (distinct sequence numbers / sent), loss_runs {count,
+mean_length} (maximal runs of consecutive missing numbers), duplicates, reordered, latency_ms {p50,
+p99}, raw_zenoh_latency_ms {p50, p99}, what the shim added (median of the paired per-slot
+differences against the A/B path, also as a fraction of raw Zenoh's p50) and the end-to-end ratio
+to raw Zenoh."""
 
 BENCH_HELP = """Latency p50/p99 (paced) and messages per second (unpaced) through the shim with the
-`ideal` profile against raw zenoh-python, measured in the same run; prints the ratios."""
+`ideal` profile, against the same Bus path without the shim and against raw zenoh-python, all
+measured in the same run; prints the ratios."""
 
 
 def register(sub: Any) -> None:
@@ -48,9 +52,10 @@ def register(sub: Any) -> None:
     st.add_argument("--profile", default="ideal", help="shipped profile name or path to a TOML file")
     st.add_argument("--messages", type=int, default=2000, help="probes through the shim (default 2000)")
     st.add_argument("--rate", type=float, default=2000.0,
-                    help="messages per second, both phases (default 2000; 0 = unpaced)")
+                    help="slots per second; each slot carries one probe per path (default 2000; 0 = unpaced)")
     st.add_argument("--raw-messages", type=int, default=None,
-                    help="probes in the raw phase (default min(messages, 5000))")
+                    help="raw zenoh probes, and as many through the same Bus path without the shim "
+                         "(default: --messages)")
     st.add_argument("--channel", default="dsf", help="faulted channel the probes use (default dsf)")
     st.add_argument("--distance", type=float, default=0.0,
                     help="cells between the sender's stamped position and the receiver's (radio profiles)")
@@ -61,9 +66,11 @@ def register(sub: Any) -> None:
 
     bench = tsub.add_parser("bench", help="shim (ideal) vs raw zenoh latency and throughput",
                             description=BENCH_HELP)
-    bench.add_argument("--messages", type=int, default=5000)
-    bench.add_argument("--rate", type=float, default=2000.0, help="paced rate for the latency run")
-    bench.add_argument("--json", dest="json_path", default=None, metavar="PATH|-")
+    bench.add_argument("--messages", type=int, default=5000, help="probes per path (default 5000)")
+    bench.add_argument("--rate", type=float, default=2000.0,
+                       help="slots per second of the paced latency run (default 2000)")
+    bench.add_argument("--json", dest="json_path", default=None, metavar="PATH|-",
+                       help="write the report as JSON to PATH, or to stdout with -")
     bench.set_defaults(func=_cmd_bench)
 
     prof = tsub.add_parser("profiles", help="list shipped fault profiles or validate one",
@@ -95,7 +102,7 @@ def _cmd_selftest(args: argparse.Namespace) -> int:
 
     configure_logging()
     if args.rate:
-        eta = max(args.messages, args.raw_messages or min(args.messages, 5000)) / args.rate
+        eta = max(args.messages, args.raw_messages or args.messages) / args.rate
         print(f"selftest: {args.messages} probes through profile {args.profile} at {args.rate:g}/s, "
               f"about {eta + 2:.0f} s", file=sys.stderr, flush=True)
     try:
@@ -105,7 +112,7 @@ def _cmd_selftest(args: argparse.Namespace) -> int:
     except (ProfileError, ValueError, RuntimeError) as exc:
         print(f"uavsearch transport selftest: {exc}", file=sys.stderr)
         return 2
-    lat, raw = r["latency_ms"], r["raw_zenoh_latency_ms"]
+    lat, raw, ab = r["latency_ms"], r["raw_zenoh_latency_ms"], r["no_shim_latency_ms"]
     _emit(r, args.json_path, [
         ("profile", r["profile"]),
         ("sent", r["sent"]),
@@ -115,8 +122,10 @@ def _cmd_selftest(args: argparse.Namespace) -> int:
         ("duplicates", r["duplicates"]),
         ("reordered", r["reordered"]),
         ("latency_ms p50 / p99", f"{lat['p50']:.3f} / {lat['p99']:.3f}"),
+        ("same path without shim p50 / p99", f"{ab['p50']:.3f} / {ab['p99']:.3f}"),
         ("raw zenoh p50 / p99", f"{raw['p50']:.3f} / {raw['p99']:.3f}"),
-        ("overhead ratio p50", r["overhead_ratio_p50"]),
+        ("shim added p50 (paired)", _added(r)),
+        ("end-to-end ratio p50 (vs raw zenoh)", r["end_to_end_ratio_p50"]),
         ("elapsed_s", r["elapsed_s"]),
     ])
     return 0
@@ -133,21 +142,39 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         print(f"uavsearch transport bench: {exc}", file=sys.stderr)
         return 2
     lat, thr = r["latency_ms"], r["throughput_msgs_per_s"]
+
+    def row(path: str) -> str:
+        return f"{lat[path]['p50']:.3f} / {lat[path]['p99']:.3f}"
+
     _emit(r, args.json_path, [
         ("messages", r["messages"]),
-        ("latency p50/p99 ms, shim ideal", f"{lat['shim_ideal']['p50']:.3f} / {lat['shim_ideal']['p99']:.3f}"),
-        ("latency p50/p99 ms, raw zenoh", f"{lat['raw_zenoh']['p50']:.3f} / {lat['raw_zenoh']['p99']:.3f}"),
-        ("latency p50/p99 ms, raw+asyncio", f"{lat['raw_zenoh_asyncio']['p50']:.3f} / {lat['raw_zenoh_asyncio']['p99']:.3f}"),
-        ("latency p50/p99 ms, bridge no shim", f"{lat['bridge_no_shim']['p50']:.3f} / {lat['bridge_no_shim']['p99']:.3f}"),
-        ("latency ratio p50 (shim/raw)", r["latency_ratio_p50"]),
+        ("latency p50/p99 ms, shim ideal", row("shim_ideal")),
+        ("latency p50/p99 ms, same path no shim", row("no_shim")),
+        ("latency p50/p99 ms, raw zenoh+asyncio", row("raw_zenoh_asyncio")),
+        ("latency p50/p99 ms, raw zenoh", row("raw_zenoh")),
+        ("shim added p50 (paired)", _added(r)),
+        ("latency ratio p50 (shim/no shim)", r["latency_ratio_p50_shim_vs_no_shim"]),
         ("latency ratio p50 (shim/raw+asyncio)", r["latency_ratio_p50_vs_raw_asyncio"]),
-        ("latency ratio p50 (shim/bridge)", r["latency_ratio_p50_shim_vs_bridge"]),
+        ("latency ratio p50 (shim/raw zenoh)", r["end_to_end_ratio_p50"]),
         ("msgs/s, shim ideal", thr["shim_ideal"]),
+        ("msgs/s, same path no shim", thr["no_shim"]),
         ("msgs/s, raw zenoh", thr["raw_zenoh"]),
-        ("throughput ratio (shim/raw)", r["throughput_ratio"]),
+        ("throughput ratio (shim/no shim)", r["throughput_ratio_shim_vs_no_shim"]),
+        ("throughput ratio (shim/raw zenoh)", r["throughput_ratio_shim_vs_raw"]),
         ("elapsed_s", r["elapsed_s"]),
     ])
     return 0
+
+
+def _added(r: dict[str, Any]) -> str:
+    """'+0.004 ms [-0.001, +0.009] = +1.6% of raw zenoh p50': the paired median, its 95% interval,
+    and the median as a share of raw Zenoh's p50."""
+    added, frac = r["shim_added_ms"], r["shim_overhead_p50"]
+    lo, hi = added["ci95"]
+    text = f"{added['p50']:+.3f} ms [{lo:+.3f}, {hi:+.3f}]"
+    if isinstance(frac, float) and math.isnan(frac):
+        return text
+    return f"{text} = {100 * frac:+.1f}% of raw zenoh p50"
 
 
 def _cmd_profiles(args: argparse.Namespace) -> int:

@@ -1,22 +1,31 @@
 """Transport self-test and benchmark: a sender and a receiver process over real Zenoh on loopback.
 
-Paths measured in one run, same processes, same pacing (interleaved when paced, see below):
-1. raw: zenoh-python put -> subscriber callback, payload of the same size as a probe envelope,
-   no codec, no shim, no asyncio. `raw_zenoh_latency_ms` is taken in the callback;
+Three paths are measured in one run, by the same processes, at the same pacing:
+1. shim: `Bus.send` of `SelftestProbe` bodies on a faulted channel (default `dsf`, so profiles
+   written for agent channels apply) to the receiver's `Bus`, which applies the profile; latency is
+   taken when the receiving task gets the message from its subscription (what an agent sees).
+2. no shim (the A/B path): the same `Bus.send` on channel `NO_SHIM_CHANNEL` to a second `Bus` on
+   the receiver's session built with `apply_shim=False` — the identical receive code (key parse,
+   codec, replay guard, bounded queue, task) minus the shim. The difference between paths 1 and 2,
+   paired slot by slot, is what the shim adds (`shim_added_ms`); `shim_overhead_p50` expresses its
+   median as a fraction of raw Zenoh's p50.
+3. raw: zenoh-python put -> subscriber callback, payload of the same size as a probe envelope, no
+   codec, no shim, no asyncio. `raw_zenoh_latency_ms` is taken in the callback;
    `raw_asyncio_latency_ms` when the same sample reaches the receiver's event loop through
-   `call_soon_threadsafe` (what any asyncio program pays).
-2. shim: `Bus.send` of `SelftestProbe` bodies on a faulted channel (default `dsf`, so profiles written
-   for agent channels apply) to the receiver's `Bus`, which applies the profile; latency is taken when
-   the receiving task gets the message from its subscription.
-3. bridge (optional, `bridge=True`; the benchmark uses it): the Bus's work without the shim — encode,
-   put, callback hand-off, key parse, decode, replay guard, queue, task — so that the shim's own share
-   of the overhead can be told apart from the codec's and asyncio's.
+   `call_soon_threadsafe` (what any asyncio program pays). `end_to_end_ratio_p50` is path 1 over
+   the raw callback: codec, asyncio hand-off and shim together.
 
-Latency = receiver's `time.monotonic_ns()` minus the sender's stamp; CLOCK_MONOTONIC is system-wide
-on Linux, so this is valid between two processes of one host. The receiver reports (see
-`summarize`): distinct probe indices received over those sent, maximal runs of consecutive missing
-indices, duplicates (copies refused by the replay guard plus any repeats the application saw),
-reordered arrivals (an index below one seen before), latency quantiles and throughput.
+Paced runs give slot i (period 1/rate) three sub-slots a third of a period apart: the shim and the
+A/B probe take turns going first, raw goes in the middle, so all paths see the same load and none
+queues behind another. Unpaced runs (throughput) send all raw probes, then all A/B probes, then
+all shim probes, each phase starting once the receiver has drained the one before.
+
+Latency = receiver's `time.monotonic_ns()` minus the sender's stamp (taken before `Bus.send`, so
+encoding counts); CLOCK_MONOTONIC is system-wide on Linux, so this is valid between two processes of
+one host. The receiver reports (see `summarize`): distinct probe indices received over those sent,
+maximal runs of consecutive missing indices, duplicates (copies refused by the replay guard plus any
+repeats the application saw), reordered arrivals (an index below one seen before), latency
+quantiles and throughput.
 """
 
 from __future__ import annotations
@@ -40,16 +49,24 @@ SCHEMA = {
     "latency_ms": {"p50": "", "p99": "", "mean": ""},
     "raw_zenoh_latency_ms": {"p50": "", "p99": "", "mean": ""},
     "raw_asyncio_latency_ms": {"p50": "", "p99": "", "mean": ""},
-    "bridge_latency_ms": "codec + asyncio bridge without the shim (only with bridge=True)",
-    "overhead_ratio_p50": "latency_ms.p50 / raw_zenoh_latency_ms.p50",
+    "no_shim_latency_ms": "the same Bus path without the shim (the A/B path)",
+    "shim_added_ms": {
+        "p50": "median over slots of (shim latency - A/B latency)",
+        "ci95": "distribution-free 95% interval of that median",
+        "mean": "",
+        "pairs": "slots both paths delivered",
+    },
+    "shim_overhead_p50": "shim_added_ms.p50 / raw_zenoh_latency_ms.p50",
+    "end_to_end_ratio_p50": "latency_ms.p50 / raw_zenoh_latency_ms.p50 (codec + asyncio + shim)",
     "throughput_msgs_per_s": "shim phase, first to last receipt",
     "raw_throughput_msgs_per_s": "raw phase, first to last receipt",
+    "no_shim_throughput_msgs_per_s": "A/B phase, first to last receipt",
     "counters": "receiving Bus counters per channel",
     "elapsed_s": "wall time of the whole self-test",
 }
 
 MISSION = "selftest"
-BRIDGE_CHANNEL = "bridge"
+NO_SHIM_CHANNEL = "noshim-ab"
 SENDER, RECEIVER = 0, 1
 _RAW = struct.Struct("<QQ")
 
@@ -71,6 +88,19 @@ def latency_summary(ms: Sequence[float]) -> dict[str, float]:
         "p99": round(percentile(ms, 0.99), 4),
         "mean": round(sum(ms) / len(ms), 4) if ms else math.nan,
     }
+
+
+def median_ci(xs: Sequence[float], z: float = 1.96) -> tuple[float, float]:
+    """Distribution-free ~95% confidence interval of the median: the order statistics at ranks
+    n/2 -+ z*sqrt(n)/2 (the binomial(n, 1/2) count of values below the median). NaN for < 2 values."""
+    n = len(xs)
+    if n < 2:
+        return (math.nan, math.nan)
+    s = sorted(xs)
+    half = z * math.sqrt(n) / 2
+    lo = max(0, int(math.floor(n / 2 - half)))
+    hi = min(n - 1, int(math.ceil(n / 2 + half)) - 1)
+    return (s[lo], s[hi])
 
 
 def summarize(indices: Sequence[int], sent: int) -> dict[str, Any]:
@@ -146,23 +176,19 @@ async def _next_control(sub: Any, command: str, timeout: float) -> Any:
 async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
     import zenoh
     from uavsearch.transport import keys
+    from uavsearch.transport.bus import Bus
     from uavsearch.transport.faults import load_profile
     from uavsearch.transport.runtime import open_bus
     from uavsearch.transport.session import SessionSpec
 
-    from uavsearch import wire
     from uavsearch.wire_kinds import Control
 
     profile = load_profile(cfg["profile"])
     spec = SessionSpec(listen=(f"tcp/127.0.0.1:{cfg['port']}",), connect=())
     rpos = tuple(cfg["receiver_pos"])
+    intake = max(10_000, cfg["messages"] + 2 * cfg["raw_messages"] + 100)
     async with open_bus(
-        spec,
-        mission=MISSION,
-        me=RECEIVER,
-        profile=profile,
-        position=lambda: rpos,
-        intake_limit=max(10_000, cfg["messages"] + cfg["raw_messages"] + 100),
+        spec, mission=MISSION, me=RECEIVER, profile=profile, position=lambda: rpos, intake_limit=intake
     ) as bus:
         loop = asyncio.get_running_loop()
         raw_cb: list[float] = []
@@ -184,57 +210,26 @@ async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
         raw_sub = bus.session.declare_subscriber(
             keys.data_key(MISSION, "raw", SENDER, RECEIVER), raw_callback
         )
-
-        # "bridge": what the Bus does minus the shim (key parse, codec, replay guard, queue, task)
-        bridge_q: asyncio.Queue[Any] = asyncio.Queue()
-        bridge_guard = wire.ReplayGuard()
-        bridge_lat: list[float] = []
-
-        def bridge_on_loop(key: str, data: bytes) -> None:
-            parts = keys.parse_data_key(key)
-            if parts is None:
-                return
-            res = wire.decode(data, mission=MISSION, channel=parts.channel, src=parts.src, dst=parts.dst)
-            if isinstance(res, wire.Decoded):
-                env = res.envelope
-                if bridge_guard.check(env.src, env.channel, env.epoch, env.seq) is None:
-                    bridge_q.put_nowait(res.body)
-
-        def bridge_callback(sample: zenoh.Sample) -> None:
-            loop.call_soon_threadsafe(bridge_on_loop, str(sample.key_expr), sample.payload.to_bytes())
-
-        async def bridge_consume() -> None:
-            while True:
-                body = await bridge_q.get()
-                bridge_lat.append((time.monotonic_ns() - body.t_send_ns) / 1e6)
-
-        bridge_sub = bus.session.declare_subscriber(
-            keys.data_key(MISSION, BRIDGE_CHANNEL, SENDER, RECEIVER), bridge_callback
-        )
-        bridge_task = asyncio.create_task(bridge_consume())
+        # the A/B path: this same Bus class on the same session, without the shim
+        ab_bus = Bus(bus.session, mission=MISSION, me=RECEIVER, apply_shim=False,
+                     position=lambda: rpos, intake_limit=intake)
+        ab_probes = ab_bus.subscribe([NO_SHIM_CHANNEL], maxsize=cfg["raw_messages"] + 16)
         probes = bus.subscribe([cfg["channel"]], maxsize=cfg["messages"] + 16)
         control = bus.subscribe([keys.CONTROL])
         bus.declare_alive()
 
-        indices: list[int] = []
-        lat: list[float] = []
-        t_recv: list[int] = []
-
-        async def consume() -> None:
-            async for msg in probes:
-                now = time.monotonic_ns()
-                indices.append(msg.body.index)
-                lat.append((now - msg.body.t_send_ns) / 1e6)
-                t_recv.append(now)
-
-        consumer = asyncio.create_task(consume())
+        shim_log = _ProbeLog()
+        ab_log = _ProbeLog()
+        consumers = [asyncio.create_task(shim_log.consume(probes)),
+                     asyncio.create_task(ab_log.consume(ab_probes))]
         try:
-            if not cfg["rate"]:
-                n_raw = (await _next_control(control, "raw_done", cfg["timeout"])).args["n"]
-                await _wait_for(lambda: len(raw_cb) >= n_raw, 10.0, "raw samples")
-                bus.send_control(Control(src=RECEIVER, command="go"), dst=SENDER)
+            if not cfg["rate"]:  # raw, then A/B, each drained before the next phase starts
+                for got in (raw_cb, ab_log.indices):
+                    n_phase = (await _next_control(control, "phase_done", cfg["timeout"])).args["n"]
+                    await _wait_for(lambda: len(got) >= n_phase, 10.0, "the phase's probes")  # noqa: B023
+                    bus.send_control(Control(src=RECEIVER, command="go"), dst=SENDER)
             end = (await _next_control(control, "end", cfg["timeout"])).args
-            sent, n_raw, n_bridge = end["sent"], end["raw"], end["bridge"]
+            sent, n_raw = end["sent"], end["raw"]
             # samples of different subscribers may reach the loop out of order, so "end" can
             # overtake the last probes: wait until every probe has reached the Bus (Zenoh is
             # reliable here; the shim counts each arrival, dropped or not), then for the ones
@@ -250,21 +245,21 @@ async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
                 and bus.pending_deliveries() == 0
                 and probes.queue.empty()
                 and len(raw_cb) >= n_raw
-                and len(bridge_lat) >= n_bridge,
+                and len(ab_log.indices) >= n_raw,
                 10.0,
                 "delayed deliveries",
             )
-            await asyncio.sleep(0)  # let the consumer record the last item it was handed
+            await asyncio.sleep(0)  # let the consumers record the last items they were handed
         finally:
             raw_sub.undeclare()
-            bridge_sub.undeclare()
-            for task in (consumer, bridge_task):
+            ab_bus.close()
+            for task in consumers:
                 task.cancel()
                 try:
                     await task
                 except (asyncio.CancelledError, Exception):  # noqa: BLE001
                     pass
-        stats = summarize(indices, sent)
+        stats = summarize(shim_log.indices, sent)
         counters = bus.counters()
         replayed = counters.get(cfg["channel"], {}).get("rejected", {}).get("replayed", 0)
         bus.send_control(Control(src=RECEIVER, command="done"), dst=SENDER)
@@ -274,8 +269,10 @@ async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
             return math.nan
         return round((len(ts) - 1) / ((ts[-1] - ts[0]) / 1e9), 1)
 
-    shim = latency_summary(lat)
+    shim = latency_summary(shim_log.latency)
     raw = latency_summary(raw_cb)
+    no_shim = latency_summary(ab_log.latency)
+    added = shim_log.paired_difference(ab_log)
     return {
         "sent": sent,
         "received": stats["received"],
@@ -286,15 +283,51 @@ async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
         "latency_ms": shim,
         "raw_zenoh_latency_ms": raw,
         "raw_asyncio_latency_ms": latency_summary(raw_loop),
-        "bridge_latency_ms": latency_summary(bridge_lat),
-        "overhead_ratio_p50": round(shim["p50"] / raw["p50"], 3) if raw["p50"] else math.nan,
-        "throughput_msgs_per_s": throughput(t_recv),
+        "no_shim_latency_ms": no_shim,
+        "shim_added_ms": added,
+        "shim_overhead_p50": round(added["p50"] / raw["p50"], 4) if raw["p50"] else math.nan,
+        "end_to_end_ratio_p50": round(shim["p50"] / raw["p50"], 3) if raw["p50"] else math.nan,
+        "throughput_msgs_per_s": throughput(shim_log.t_recv),
         "raw_messages": len(raw_cb),
-        "bridge_messages": len(bridge_lat),
+        "no_shim_messages": len(ab_log.indices),
         "raw_throughput_msgs_per_s": throughput(raw_t),
+        "no_shim_throughput_msgs_per_s": throughput(ab_log.t_recv),
         "interleaved": bool(cfg["rate"]),
         "counters": counters,
     }
+
+
+class _ProbeLog:
+    """What a receiving task saw of one path: indices in arrival order, latencies, receipt times."""
+
+    def __init__(self) -> None:
+        self.indices: list[int] = []
+        self.latency: list[float] = []
+        self.t_recv: list[int] = []
+        self.first: dict[int, float] = {}  # index -> latency of its first copy
+
+    async def consume(self, sub: Any) -> None:
+        async for msg in sub:
+            now = time.monotonic_ns()
+            i = msg.body.index
+            ms = (now - msg.body.t_send_ns) / 1e6
+            self.indices.append(i)
+            self.latency.append(ms)
+            self.t_recv.append(now)
+            self.first.setdefault(i, ms)
+
+    def paired_difference(self, other: _ProbeLog) -> dict[str, Any]:
+        """Median and mean of (this path's latency - other's) over the slots both delivered.
+
+        The two probes of a slot were sent a third of a period apart, in alternating order, so the
+        pairing cancels the machine's slow drifts and any advantage of going first."""
+        d = sorted(ms - other.first[i] for i, ms in self.first.items() if i in other.first)
+        return {
+            "p50": round(percentile(d, 0.5), 4),
+            "ci95": [round(x, 4) for x in median_ci(d)],
+            "mean": round(sum(d) / len(d), 4) if d else math.nan,
+            "pairs": len(d),
+        }
 
 
 async def _sender(cfg: dict[str, Any]) -> dict[str, Any]:
@@ -334,62 +367,44 @@ async def _sender(cfg: dict[str, Any]) -> dict[str, Any]:
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
 
-        def shim_probe(i: int) -> None:
+        def probe(channel: str, i: int) -> None:  # the same Bus.send for the shim and A/B paths
             t = time.monotonic_ns()
-            bus.send(ch, SelftestProbe(src=SENDER, dst=RECEIVER, index=i, t_send_ns=t), dst=RECEIVER)
+            bus.send(channel, SelftestProbe(src=SENDER, dst=RECEIVER, index=i, t_send_ns=t), dst=RECEIVER)
 
         def raw_probe(i: int) -> None:
             pub.put(_RAW.pack(i, time.monotonic_ns()) + pad)
 
-        bridge_pub = bus.session.declare_publisher(
-            keys.data_key(MISSION, BRIDGE_CHANNEL, SENDER, RECEIVER),
-            express=True,
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        )
-
-        def bridge_probe(i: int) -> None:
-            t = time.monotonic_ns()
-            bridge_pub.put(
-                wire.encode_message(
-                    mission=MISSION, channel=BRIDGE_CHANNEL, src=SENDER, dst=RECEIVER, seq=i,
-                    epoch=bus.epoch, t=bus.clock(), pos=spos,
-                    body=SelftestProbe(src=SENDER, dst=RECEIVER, index=i, t_send_ns=t),
-                )
-            )
-
-        n_bridge = n_raw if cfg["bridge"] else 0
         if rate:
             period = 1.0 / rate
-            gap = period / (3 if n_bridge else 2)
+            gap = period / 3
             t0 = time.monotonic() + period
             for i in range(max(n, n_raw)):
                 slot = t0 + i * period
-                if i < n:
-                    _sleep_until(slot)
-                    shim_probe(i)
-                if i < n_raw:
-                    _sleep_until(slot + gap)
-                    raw_probe(i)
-                if i < n_bridge:
-                    _sleep_until(slot + 2 * gap)
-                    bridge_probe(i)
+                # the shim and A/B probes take turns going first; raw always goes in the middle
+                first, last = (ch, NO_SHIM_CHANNEL) if i % 2 == 0 else (NO_SHIM_CHANNEL, ch)
+                for k, channel in enumerate((first, "raw", last)):
+                    if channel == "raw" or channel == NO_SHIM_CHANNEL:
+                        if i >= n_raw:
+                            continue
+                    elif i >= n:
+                        continue
+                    _sleep_until(slot + k * gap)
+                    if channel == "raw":
+                        raw_probe(i)
+                    else:
+                        probe(channel, i)
                 if i % 256 == 255:
                     await asyncio.sleep(0)
         else:
-            for i in range(n_raw):
-                raw_probe(i)
-            for i in range(n_bridge):
-                bridge_probe(i)
-            bus.send_control(Control(src=SENDER, command="raw_done", args={"n": n_raw}), dst=RECEIVER)
-            await _next_control(control, "go", cfg["timeout"])
+            for send_one in (raw_probe, lambda i: probe(NO_SHIM_CHANNEL, i)):
+                for i in range(n_raw):
+                    send_one(i)
+                bus.send_control(Control(src=SENDER, command="phase_done", args={"n": n_raw}), dst=RECEIVER)
+                await _next_control(control, "go", cfg["timeout"])
             for i in range(n):
-                shim_probe(i)
+                probe(ch, i)
         pub.undeclare()
-        bridge_pub.undeclare()
-        bus.send_control(
-            Control(src=SENDER, command="end", args={"sent": n, "raw": n_raw, "bridge": n_bridge}),
-            dst=RECEIVER,
-        )
+        bus.send_control(Control(src=SENDER, command="end", args={"sent": n, "raw": n_raw}), dst=RECEIVER)
         await _next_control(control, "done", cfg["timeout"])
         return {"sent": n}
 
@@ -412,7 +427,6 @@ def run_selftest(
     *,
     rate: float | None = 2000.0,
     raw_messages: int | None = None,
-    bridge: bool = False,
     channel: str = "dsf",
     sender_pos: tuple[float, float] = (0.0, 0.0),
     receiver_pos: tuple[float, float] = (0.0, 0.0),
@@ -420,8 +434,8 @@ def run_selftest(
 ) -> dict[str, Any]:
     """Run the two-process self-test and return the receiver's report (see SCHEMA).
 
-    `rate` is messages per second for both phases (None: as fast as possible, for throughput);
-    `raw_messages` defaults to min(messages, 5000). Raises `RuntimeError` if a process fails or
+    `rate` is slots per second (None: as fast as possible, for throughput); `raw_messages` is the
+    number of raw and of A/B probes, default `messages`, so that all paths cover the same slots. Raises `RuntimeError` if a process fails or
     the run exceeds `timeout` seconds; both processes are always reaped.
     """
     from uavsearch.transport import keys
@@ -432,13 +446,14 @@ def run_selftest(
     keys.check_channel(channel)
     if not keys.is_faulted(channel):
         raise ValueError(f"channel {channel!r} is not faulted; the self-test needs an agent channel")
+    if channel == NO_SHIM_CHANNEL:
+        raise ValueError(f"channel {channel!r} is the self-test's own A/B channel; pick another")
     if messages < 1:
         raise ValueError("messages must be >= 1")
     cfg = {
         "profile": str(profile),
         "messages": int(messages),
-        "raw_messages": int(min(messages, 5000) if raw_messages is None else raw_messages),
-        "bridge": bool(bridge),
+        "raw_messages": int(messages if raw_messages is None else raw_messages),
         "rate": rate,
         "channel": channel,
         "port": free_port(),
@@ -487,29 +502,36 @@ def run_selftest(
 
 def run_bench(messages: int = 5000, *, rate: float = 2000.0, timeout: float = 60.0) -> dict[str, Any]:
     """Latency (paced at `rate`, paths interleaved) and throughput (unpaced) through the shim with
-    `ideal` against raw zenoh-python, plus the codec+bridge path without the shim."""
-    paced = run_selftest("ideal", messages, rate=rate, raw_messages=messages, bridge=True, timeout=timeout)
+    `ideal`, against the same Bus path without the shim and against raw zenoh-python."""
+    paced = run_selftest("ideal", messages, rate=rate, raw_messages=messages, timeout=timeout)
     flood = run_selftest("ideal", messages, rate=None, raw_messages=messages, timeout=timeout)
     lat = {
         "shim_ideal": paced["latency_ms"],
+        "no_shim": paced["no_shim_latency_ms"],
         "raw_zenoh": paced["raw_zenoh_latency_ms"],
         "raw_zenoh_asyncio": paced["raw_asyncio_latency_ms"],
-        "bridge_no_shim": paced["bridge_latency_ms"],
     }
 
     def ratio(a: float, b: float) -> float:
         return round(a / b, 3) if b and not math.isnan(b) else math.nan
 
-    thr = {"shim_ideal": flood["throughput_msgs_per_s"], "raw_zenoh": flood["raw_throughput_msgs_per_s"]}
+    thr = {
+        "shim_ideal": flood["throughput_msgs_per_s"],
+        "no_shim": flood["no_shim_throughput_msgs_per_s"],
+        "raw_zenoh": flood["raw_throughput_msgs_per_s"],
+    }
     return {
         "messages": messages,
         "rate": rate,
         "latency_ms": lat,
-        "latency_ratio_p50": ratio(lat["shim_ideal"]["p50"], lat["raw_zenoh"]["p50"]),
+        "shim_added_ms": paced["shim_added_ms"],
+        "shim_overhead_p50": paced["shim_overhead_p50"],
+        "latency_ratio_p50_shim_vs_no_shim": ratio(lat["shim_ideal"]["p50"], lat["no_shim"]["p50"]),
         "latency_ratio_p50_vs_raw_asyncio": ratio(lat["shim_ideal"]["p50"], lat["raw_zenoh_asyncio"]["p50"]),
-        "latency_ratio_p50_shim_vs_bridge": ratio(lat["shim_ideal"]["p50"], lat["bridge_no_shim"]["p50"]),
+        "end_to_end_ratio_p50": paced["end_to_end_ratio_p50"],
         "throughput_msgs_per_s": thr,
-        "throughput_ratio": ratio(thr["shim_ideal"], thr["raw_zenoh"]),
+        "throughput_ratio_shim_vs_no_shim": ratio(thr["shim_ideal"], thr["no_shim"]),
+        "throughput_ratio_shim_vs_raw": ratio(thr["shim_ideal"], thr["raw_zenoh"]),
         "delivered_fraction": {"paced": paced["delivered_fraction"], "unpaced": flood["delivered_fraction"]},
         "elapsed_s": round(paced["elapsed_s"] + flood["elapsed_s"], 2),
     }

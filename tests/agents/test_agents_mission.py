@@ -61,6 +61,23 @@ async def test_four_agents_ideal_find_all_targets_and_an_outside_session_sees_th
     del t0
 
 
+async def test_agents_get_their_messages_through_the_fault_shim(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
+    # lossy-30 drops 30% of every agent channel at the receivers; the telemetry plane is exempt
+    lm = await launch_mission(tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--profile", "lossy-30",
+                              "--speed", "50", "--no-figures")
+    cleanup_launched.append(lm)
+    rc = await lm.wait(120)
+    assert rc == 0, "\n".join(lm.stderr[-30:])
+    msgs = lm.metrics()["messages"]
+    for ch in ("pose", "dsf"):
+        assert msgs[ch]["dropped_by"].get("loss:bernoulli", 0) > 0, msgs[ch]
+    pose = msgs["pose"]
+    # ~1600 pose beacons reach other agents: 30% +- 0.06 is more than five standard deviations
+    assert abs(pose["dropped"] / (pose["dropped"] + pose["delivered"]) - 0.30) < 0.06, pose
+    for ch in ("control", "telemetry"):
+        assert msgs[ch]["dropped"] == 0, msgs[ch]
+
+
 async def test_killing_one_agent_ends_the_mission_naming_it(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
     lm = await launch_mission(tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "10", "--no-figures")
     cleanup_launched.append(lm)

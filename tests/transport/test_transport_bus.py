@@ -92,6 +92,20 @@ async def test_loss_applies_on_every_agent_channel_but_not_telemetry_plane(fake_
             b.subscribe([keys.DSF], everything=True)
 
 
+async def test_apply_shim_false_is_the_same_path_without_faults(fake_net):
+    # the self-test's A/B path: identical receive code, no shim (no loss, no radio gate)
+    drop_all = prof('[[rule]]\nloss={model="bernoulli", p=1.0}\n[radio]\nd_com=1.0')
+    async with Bus(fake_net.session(), mission=M, me=0, position=lambda: (50.0, 0.0)) as a, Bus(
+        fake_net.session(), mission=M, me=1, profile=drop_all, apply_shim=False, position=lambda: (0.0, 0.0)
+    ) as b:
+        sub = b.subscribe([keys.DSF])
+        for _ in range(3):
+            a.send(keys.DSF, dsf(0, 1), dst=1)
+        got = await collect(sub, 3)
+        assert [m.seq for m in got] == [0, 1, 2]
+        assert b.counters()[keys.DSF]["dropped"] == {}
+
+
 async def test_brain_body_on_telemetry_plane_is_refused(fake_net):
     async with Bus(fake_net.session(), mission=M, me=1) as b:
         plane = b.subscribe([keys.CONTROL])

@@ -206,7 +206,9 @@ def test_selftest_ideal_delivers_everything_once_in_order():
     assert r["delivered_fraction"] == 1.0
     assert r["duplicates"] == 0 and r["reordered"] == 0
     assert r["loss_runs"] == {"count": 0, "mean_length": 0.0}
-    assert r["raw_messages"] == 1500
+    assert r["raw_messages"] == r["no_shim_messages"] == 1500
+    # ideal adds nothing measurable: the paired median against the same path without the shim
+    assert r["shim_added_ms"]["pairs"] == 1500 and r["shim_added_ms"]["p50"] < 1.0, r["shim_added_ms"]
     c = r["counters"]["dsf"]
     assert c["delivered"] == 1500 and not c["dropped"] and not c["rejected"] and not c["overflow"]
     assert r["elapsed_s"] < 60
@@ -231,6 +233,9 @@ def test_selftest_constant_delay_done_when(tmp_path):
     f.write_text('name = "d30"\n[[rule]]\nchannels = ["*"]\ndelay = { base_ms = 30, jitter_ms = 0 }\n')
     r = run_selftest(str(f), 2000, rate=2000, timeout=60)
     assert 30.0 <= r["latency_ms"]["p50"] <= 45.0, r["latency_ms"]
+    # the A/B measurement sees what the shim adds: the 30 ms, not the transport's own latency
+    assert 29.5 <= r["shim_added_ms"]["p50"] <= 40.0, r["shim_added_ms"]
+    assert r["no_shim_latency_ms"]["p50"] < 15.0, r["no_shim_latency_ms"]
     assert r["delivered_fraction"] == 1.0
     assert r["elapsed_s"] < 60
 
