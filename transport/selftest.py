@@ -226,7 +226,7 @@ async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
             if not cfg["rate"]:  # raw, then A/B, each drained before the next phase starts
                 for got in (raw_cb, ab_log.indices):
                     n_phase = (await _next_control(control, "phase_done", cfg["timeout"])).args["n"]
-                    await _wait_for(lambda: len(got) >= n_phase, 10.0, "the phase's probes")  # noqa: B023
+                    await _wait_for(lambda got=got, k=n_phase: len(got) >= k, 10.0, "the phase's probes")
                     bus.send_control(Control(src=RECEIVER, command="go"), dst=SENDER)
             end = (await _next_control(control, "end", cfg["timeout"])).args
             sent, n_raw = end["sent"], end["raw"]
@@ -381,12 +381,9 @@ async def _sender(cfg: dict[str, Any]) -> dict[str, Any]:
             for i in range(max(n, n_raw)):
                 slot = t0 + i * period
                 # the shim and A/B probes take turns going first; raw always goes in the middle
-                first, last = (ch, NO_SHIM_CHANNEL) if i % 2 == 0 else (NO_SHIM_CHANNEL, ch)
-                for k, channel in enumerate((first, "raw", last)):
-                    if channel == "raw" or channel == NO_SHIM_CHANNEL:
-                        if i >= n_raw:
-                            continue
-                    elif i >= n:
+                order = (ch, "raw", NO_SHIM_CHANNEL) if i % 2 == 0 else (NO_SHIM_CHANNEL, "raw", ch)
+                for k, channel in enumerate(order):
+                    if i >= (n if channel == ch else n_raw):
                         continue
                     _sleep_until(slot + k * gap)
                     if channel == "raw":
@@ -435,8 +432,9 @@ def run_selftest(
     """Run the two-process self-test and return the receiver's report (see SCHEMA).
 
     `rate` is slots per second (None: as fast as possible, for throughput); `raw_messages` is the
-    number of raw and of A/B probes, default `messages`, so that all paths cover the same slots. Raises `RuntimeError` if a process fails or
-    the run exceeds `timeout` seconds; both processes are always reaped.
+    number of raw and of A/B probes, default `messages`, so that all paths cover the same slots.
+    Raises `RuntimeError` if a process fails or the run exceeds `timeout` seconds; both processes
+    are always reaped.
     """
     from uavsearch.transport import keys
     from uavsearch.transport.faults import load_profile
