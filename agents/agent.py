@@ -10,7 +10,7 @@ Tasks on one asyncio loop:
 - `beacon`: pose beacons; `neighbours`: the set N_k from beacons heard recently within d_com, and
   departures from Zenoh liveliness;
 - `telemetry`: every sensing action, flight, region change and message goes to the monitor on the
-  unfaulted telemetry plane (`uavsearch.agents.common` lists the events); counters periodically.
+  unfaulted telemetry plane (`uavsearch.agents.telemetry` lists the events); counters periodically.
 
 The agent shares nothing with the others but its start-up arguments (scene file, UAV index,
 endpoints, profile, speed, mission id). Sensor outcomes are the scene's matched outcomes, so a
@@ -30,19 +30,21 @@ from pathlib import Path
 from typing import Any
 
 import structlog
-from uavsearch.transport import keys
-from uavsearch.transport.bus import Bus, Received
-from uavsearch.transport.faults import load_profile
-from uavsearch.transport.session import SessionSpec, close_session, open_session
 
 from uavsearch.brain import Brain, FlyTo
 from uavsearch.messages import DsfMessage, RegionGrant, RegionRequest
 from uavsearch.methods import get_method
 from uavsearch.region import ProtocolError
-from uavsearch.scenes import MatchedSensor, Scene
-from uavsearch.wire_kinds import Control, PoseBeacon, Telemetry
+from uavsearch.sim.scenes import MatchedSensor, Scene
+from uavsearch.transport import keys
+from uavsearch.transport.bus import Bus, Received
+from uavsearch.transport.faults import load_profile
+from uavsearch.transport.process import die_with_parent
+from uavsearch.transport.session import SessionSpec, close_session, open_session
+from uavsearch.transport.wire_kinds import Control, PoseBeacon, Telemetry
 
-from . import common as C
+from . import telemetry as tm
+from .config import ProcessConfig, mission_params
 
 log = structlog.get_logger("uavsearch.agent")
 
@@ -50,7 +52,7 @@ CHANNEL_OF_KIND = {"dsf": keys.DSF, "region_request": keys.REGION_REQUEST, "regi
 
 
 @dataclass(frozen=True, kw_only=True)
-class AgentConfig(C.ProcessConfig):
+class AgentConfig(ProcessConfig):
     """Start-up arguments of one agent process: the only thing agents share."""
 
     uav: int
@@ -100,7 +102,7 @@ class Agent:
     def __init__(self, cfg: AgentConfig) -> None:
         self.cfg = cfg
         self.scene = Scene.load(cfg.scene)
-        self.params = C.mission_params(self.scene, cfg.params_json)
+        self.params = mission_params(self.scene, cfg.params_json)
         if not 0 <= cfg.uav < len(self.scene.starts):
             raise ValueError(f"--uav {cfg.uav}: the scene has UAVs 0..{len(self.scene.starts) - 1}")
         if cfg.speed <= 0:
@@ -172,7 +174,7 @@ class Agent:
             log.warning("telemetry_failed", event=event, error=str(exc))
 
     def tele_region(self, cause: dict[str, Any]) -> None:
-        self.tele(C.EV_REGION, region=C.region_to_hex(self.brain.region), cause=cause)
+        self.tele(tm.EV_REGION, region=tm.region_to_hex(self.brain.region), cause=cause)
 
     # -- sending -----------------------------------------------------------------------------------
     def send_brain(self, msgs: list[Any]) -> None:
@@ -183,7 +185,7 @@ class Agent:
                 self.bus.send(ch, m, dst=m.dst)
             except ConnectionError:
                 return
-            self.tele(C.EV_MSG_SENT, kind=m.kind, channel=ch, dst=m.dst, body=m.to_wire())
+            self.tele(tm.EV_MSG_SENT, kind=m.kind, channel=ch, dst=m.dst, body=m.to_wire())
 
     # -- neighbourhood ------------------------------------------------------------------------------
     def refresh_neighbours(self) -> None:
@@ -216,7 +218,7 @@ class Agent:
                 self.on_received(msg)
             except Exception as exc:  # noqa: BLE001 - a bad message must not kill the loop
                 log.exception("intake_error", uav=self.cfg.uav)
-                self.tele(C.EV_ERROR, what="intake", detail=f"{type(exc).__name__}: {exc}"[:300])
+                self.tele(tm.EV_ERROR, what="intake", detail=f"{type(exc).__name__}: {exc}"[:300])
 
     def on_received(self, msg: Received) -> None:
         body = msg.body
@@ -228,7 +230,7 @@ class Agent:
         if not isinstance(body, (DsfMessage, RegionRequest, RegionGrant)):
             return
         brain = self.brain
-        self.tele(C.EV_MSG_RECV, kind=body.kind, channel=msg.channel, src=msg.src)
+        self.tele(tm.EV_MSG_RECV, kind=body.kind, channel=msg.channel, src=msg.src)
         self.refresh_neighbours()  # forwards go to the neighbours of now
         changes_before = brain.stats.region_changes
         records_before = len(brain.records)
@@ -236,7 +238,7 @@ class Agent:
             out = brain.on_message(body)
         except ProtocolError as exc:
             self.counters.protocol_errors += 1
-            self.tele(C.EV_ERROR, what="protocol", detail=str(exc)[:300])
+            self.tele(tm.EV_ERROR, what="protocol", detail=str(exc)[:300])
             log.warning("protocol_error", uav=self.cfg.uav, error=str(exc))
             out = []
         if brain.stats.region_changes != changes_before:
@@ -271,10 +273,10 @@ class Agent:
     async def liveliness(self, q: asyncio.Queue[tuple[int, bool]]) -> None:
         while True:
             uav, alive = await q.get()
-            if uav == C.MONITOR_ID and not alive and self.report.is_set():
+            if uav == tm.MONITOR_ID and not alive and self.report.is_set():
                 self.exit.set()  # the monitor finished before its `exit` reached us
                 continue
-            if uav == C.MONITOR_ID and not alive and self.started.is_set():
+            if uav == tm.MONITOR_ID and not alive and self.started.is_set():
                 # the monitor is gone (crashed host, Ctrl-C on it): nobody will stop or read us
                 log.warning("monitor_lost", uav=self.cfg.uav)
                 self.stop_reason = "monitor lost"
@@ -295,29 +297,29 @@ class Agent:
     async def control(self, sub: Any) -> None:
         async for msg in sub:
             body = msg.body
-            if not isinstance(body, Control) or msg.src != C.MONITOR_ID:
+            if not isinstance(body, Control) or msg.src != tm.MONITOR_ID:
                 continue
             if body.dst is not None and body.dst != self.cfg.uav:
                 continue
-            if body.command == C.CMD_START and not self.started.is_set():
+            if body.command == tm.CMD_START and not self.started.is_set():
                 self.t_start = time.monotonic()
                 self.started.set()
-                self.tele(C.EV_STARTED)
-            elif body.command == C.CMD_START:
-                self.tele(C.EV_STARTED)  # the monitor missed our first answer
-            elif body.command == C.CMD_STOP:
+                self.tele(tm.EV_STARTED)
+            elif body.command == tm.CMD_START:
+                self.tele(tm.EV_STARTED)  # the monitor missed our first answer
+            elif body.command == tm.CMD_STOP:
                 self.stop_reason = str(body.args.get("reason", ""))
                 self.stopping.set()
-            elif body.command == C.CMD_REPORT:
+            elif body.command == tm.CMD_REPORT:
                 self.stopping.set()
                 self.report.set()
-            elif body.command == C.CMD_EXIT:
+            elif body.command == tm.CMD_EXIT:
                 self.exit.set()
 
     async def stats(self) -> None:
         while True:
             await asyncio.sleep(0.5)
-            self.tele(C.EV_STATS, **self.snapshot())
+            self.tele(tm.EV_STATS, **self.snapshot())
 
     def snapshot(self) -> dict[str, Any]:
         assert self.bus is not None
@@ -337,7 +339,7 @@ class Agent:
             await asyncio.sleep(self.params.tau_s / self.cfg.speed)
             z = self.sensor.sense(self.cfg.uav, s.cell, brain.position)
             rec = brain.observe(s.cell, z)
-            self.tele(C.EV_SENSE, cell=list(s.cell), z=int(z), attempt=s.attempt, seq=rec.seq, pos=list(brain.position))
+            self.tele(tm.EV_SENSE, cell=list(s.cell), z=int(z), attempt=s.attempt, seq=rec.seq, pos=list(brain.position))
 
     async def negotiate(self) -> None:
         """Region requests of this cycle, then wait (bounded) for their grants, as the lockstep
@@ -370,20 +372,20 @@ class Agent:
             if isinstance(act, FlyTo):
                 if loitering:
                     loitering = False
-                    self.tele(C.EV_STATE, loiter=False, reason="")
+                    self.tele(tm.EV_STATE, loiter=False, reason="")
                 frm = brain.position
-                self.tele(C.EV_MOVE, frm=list(frm), to=list(act.target), heading=act.heading, distance=act.distance)
+                self.tele(tm.EV_MOVE, frm=list(frm), to=list(act.target), heading=act.heading, distance=act.distance)
                 duration = act.distance / (self.params.v_max * self.cfg.speed)
                 self.flight = _Flight(frm, act.target, time.monotonic(), duration)
                 await asyncio.sleep(duration)
                 brain.arrived(act.target, act.heading)
                 self.flight = None
-                self.tele(C.EV_ARRIVE, pos=list(act.target))
+                self.tele(tm.EV_ARRIVE, pos=list(act.target))
                 continue
             if not loitering:
                 loitering = True
                 self.counters.loiters += 1
-                self.tele(C.EV_STATE, loiter=True, reason=act.reason)
+                self.tele(tm.EV_STATE, loiter=True, reason=act.reason)
             try:
                 await asyncio.wait_for(self.wake.wait(), self.wall(self.cfg.loiter_retry_s))
                 # debounce: a burst of wake-ups (records, beacons) retries once, so a loitering UAV
@@ -437,7 +439,7 @@ class Agent:
                     if time.monotonic() > deadline:
                         log.error("no_start", uav=cfg.uav, timeout_s=cfg.start_timeout_s)
                         return 3
-                    self.tele(C.EV_READY, **ready)
+                    self.tele(tm.EV_READY, **ready)
                     try:
                         await asyncio.wait_for(self.started.wait(), 0.25)
                     except TimeoutError:
@@ -458,11 +460,11 @@ class Agent:
                     rc = 4
                 final = self.snapshot()
                 final.update(
-                    region=C.region_to_hex(self.brain.region),
+                    region=tm.region_to_hex(self.brain.region),
                     dsf_records=sorted([list(k) for k in self.brain.dsf.records]),
                     stop_reason=self.stop_reason,
                 )
-                self.tele(C.EV_FINAL, **final)
+                self.tele(tm.EV_FINAL, **final)
                 try:
                     await asyncio.wait_for(self.exit.wait(), 10.0)
                 except TimeoutError:
@@ -471,7 +473,7 @@ class Agent:
             rc = 130
         except Exception as exc:
             log.exception("agent_failed", uav=cfg.uav)
-            self.tele(C.EV_ERROR, what="crash", detail=f"{type(exc).__name__}: {exc}"[:300])
+            self.tele(tm.EV_ERROR, what="crash", detail=f"{type(exc).__name__}: {exc}"[:300])
             rc = 1
         finally:
             for t in tasks:
@@ -493,7 +495,7 @@ def _netns_id() -> int | None:
 
 def run_agent(cfg: AgentConfig) -> int:
     """Run one agent to completion in this process (SIGINT/SIGTERM end it cleanly)."""
-    C.die_with_parent()
+    die_with_parent()
     agent = Agent(cfg)
 
     async def main() -> int:

@@ -14,8 +14,9 @@ from typing import Any
 
 from uavsearch.methods import METHODS
 from uavsearch.params import SearchParams
+from uavsearch.transport.logs import configure_logging
 
-from . import common as C
+from .config import DEFAULT_ENDPOINT, DEFAULT_MISSION
 
 JSON_SCHEMA_NOTE = (
     "JSON: the simulator's trial fields (scene_seed, C_first, C_all, success, rho_rev, L_team, N_msg, "
@@ -47,7 +48,7 @@ def _params_json(args: argparse.Namespace) -> str | None:
     return json.dumps(values)
 
 
-def _add_network(p: argparse.ArgumentParser, connect_default: str | None = C.DEFAULT_ENDPOINT) -> None:
+def _add_network(p: argparse.ArgumentParser, connect_default: str | None = DEFAULT_ENDPOINT) -> None:
     g = p.add_argument_group("network")
     g.add_argument("--connect", action="append", metavar="ENDPOINT",
                    help=f"Zenoh endpoint to connect to (repeatable; default {connect_default})")
@@ -56,7 +57,7 @@ def _add_network(p: argparse.ArgumentParser, connect_default: str | None = C.DEF
     g.add_argument("--mode", choices=("peer", "client"), default="peer",
                    help="peer (default; listens and connects explicitly) or client (connects only, e.g. behind a router on another host)")
     g.add_argument("--zenoh-config", type=Path, metavar="FILE", help="json5 Zenoh config loaded first (TLS, ACL; see deploy/zenoh/)")
-    g.add_argument("--mission-id", default=C.DEFAULT_MISSION, help=f"mission id in every key expression (default {C.DEFAULT_MISSION})")
+    g.add_argument("--mission-id", default=DEFAULT_MISSION, help=f"mission id in every key expression (default {DEFAULT_MISSION})")
 
 
 def _add_run(p: argparse.ArgumentParser) -> None:
@@ -78,7 +79,7 @@ def _endpoints(values: list[str] | None, default: tuple[str, ...]) -> tuple[str,
 def _process_config(args: argparse.Namespace) -> dict[str, Any]:
     """The `ProcessConfig` fields from the shared network and run options."""
     return dict(
-        scene=args.scene, connect=_endpoints(args.connect, (C.DEFAULT_ENDPOINT,)),
+        scene=args.scene, connect=_endpoints(args.connect, (DEFAULT_ENDPOINT,)),
         listen=_endpoints(args.listen, ("tcp/127.0.0.1:0",)), mode=args.mode, zenoh_config=args.zenoh_config,
         mission=args.mission_id, method=args.method, profile=args.profile, speed=args.speed,
         params_json=_params_json(args),
@@ -88,7 +89,7 @@ def _process_config(args: argparse.Namespace) -> dict[str, Any]:
 def cmd_agent(args: argparse.Namespace) -> int:
     from .agent import AgentConfig, run_agent
 
-    C.configure_logging(args.log_level)
+    configure_logging(args.log_level)
     cfg = AgentConfig(uav=args.uav, **_process_config(args))
     return run_agent(cfg)
 
@@ -96,7 +97,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
 def cmd_monitor(args: argparse.Namespace) -> int:
     from .monitor import MonitorConfig, run_monitor
 
-    C.configure_logging(args.log_level)
+    configure_logging(args.log_level)
     cfg = MonitorConfig(
         agents=args.agents, **_process_config(args), out=args.out, figures=not args.no_figures,
         mission_timeout_s=args.mission_timeout, startup_timeout_s=args.startup_timeout,
@@ -138,17 +139,23 @@ def cmd_mission(args: argparse.Namespace) -> int:
 
 
 def cmd_router(args: argparse.Namespace) -> int:
-    from .router import run_router
+    from uavsearch.transport.process import die_with_parent
+    from uavsearch.transport.router import run_router
+    from uavsearch.transport.session import SessionSpec
 
-    return run_router(tuple(args.listen or ("tcp/127.0.0.1:7447",)), tuple(args.connect or ()), args.zenoh_config,
-                      quiet=args.quiet)
+    die_with_parent()
+    spec = SessionSpec(
+        mode="router", listen=tuple(args.listen or ("tcp/127.0.0.1:7447",)), connect=tuple(args.connect or ()),
+        config_file=args.zenoh_config,
+    )
+    return run_router(spec, quiet=args.quiet)
 
 
 def cmd_watch(args: argparse.Namespace) -> int:
-    from .watch import WatchError, watch
+    from .tools.watch import WatchError, watch
 
     try:
-        doc = watch(args.connect or [C.DEFAULT_ENDPOINT], args.seconds, key=args.key,
+        doc = watch(args.connect or [DEFAULT_ENDPOINT], args.seconds, key=args.key,
                     until_pose_sources=args.until_pose_sources)
     except WatchError as exc:
         print(f"mission-watch: {exc}", file=sys.stderr)
@@ -158,7 +165,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from .compare import compare_runtimes, format_rows, summary
+    from .tools.compare import compare_runtimes, format_rows, summary
 
     seeds = _seed_list(args.seeds)
     rows = compare_runtimes(args.panel, seeds, method=args.method, profile=args.profile, speed=args.speed,
@@ -218,7 +225,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--scene", type=Path, metavar="FILE", help="scene JSON file instead of --panel/--seed")
     _add_run(p)
     p.set_defaults(speed=50.0)
-    p.add_argument("--endpoint", default=C.DEFAULT_ENDPOINT, help=f"the router's endpoint, explicit address (default {C.DEFAULT_ENDPOINT})")
+    p.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help=f"the router's endpoint, explicit address (default {DEFAULT_ENDPOINT})")
     p.add_argument("--mission-id", help="mission id (default m<launcher pid>)")
     p.add_argument("--out", type=Path, help="output directory (default out/mission-<id>)")
     p.add_argument("--json", metavar="PATH", help="write the metrics document to PATH ('-' for stdout, then no table)")
@@ -299,10 +306,10 @@ def cmd_figures(args: argparse.Namespace) -> int:
     import numpy as np
 
     from uavsearch.params import SearchParams
-    from uavsearch.scenes import Scene, generate_scene
-    from uavsearch.sim import Trace, run_trial
+    from uavsearch.sim.lockstep import Trace, run_trial
+    from uavsearch.sim.scenes import Scene, generate_scene
 
-    from .figures import FigureData, draw_figures
+    from .tools.figures import FigureData, draw_figures
 
     params = SearchParams()
     scene = Scene.load(args.scene) if args.scene else generate_scene(args.panel, args.seed, params)
@@ -324,7 +331,7 @@ def register_watch(sub: argparse._SubParsersAction, name: str) -> None:  # type:
         "under uavsearch/** by channel and source key, bypassing the Bus, codec and shim. Prints JSON.",
         epilog="Example: uavsearch mission-watch --connect tcp/127.0.0.1:7447 --seconds 10",
     )
-    p.add_argument("--connect", action="append", metavar="ENDPOINT", help=f"endpoint (default {C.DEFAULT_ENDPOINT})")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT", help=f"endpoint (default {DEFAULT_ENDPOINT})")
     p.add_argument("--seconds", type=float, default=10.0, help="how long to listen (default 10)")
     p.add_argument("--key", default="uavsearch/**", help="key expression to subscribe to (default uavsearch/**)")
     p.add_argument("--until-pose-sources", type=int, default=0, help="return early once this many pose sources and a DSF message were seen")

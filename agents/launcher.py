@@ -22,9 +22,10 @@ from pathlib import Path
 from typing import Any
 
 from uavsearch.params import SearchParams
-from uavsearch.scenes import Scene, generate_scene
+from uavsearch.sim.scenes import Scene, generate_scene
+from uavsearch.transport.process import PARENT_ENV
 
-from . import common as C
+from .config import DEFAULT_ENDPOINT
 
 
 class Terminated(Exception):
@@ -40,7 +41,7 @@ class MissionOptions:
     method: str = "proposed"
     profile: str = "ideal"
     speed: float = 50.0
-    endpoint: str = C.DEFAULT_ENDPOINT
+    endpoint: str = DEFAULT_ENDPOINT
     mission_id: str | None = None
     out: Path | None = None
     params_json: str | None = None
@@ -83,7 +84,7 @@ class Mission:
 
     def spawn(self, name: str, args: list[str]) -> subprocess.Popen[bytes]:
         env = dict(os.environ)
-        env[C.PARENT_ENV] = str(os.getpid())
+        env[PARENT_ENV] = str(os.getpid())
         env.setdefault("PYTHONUNBUFFERED", "1")
         p = subprocess.Popen(
             [sys.executable, "-m", "uavsearch.agents", *args],

@@ -24,7 +24,7 @@ not see:
 - per-channel message counters (sent, arrived, delivered, dropped, duplicated, rejected) summed
   from the agents' transport counters.
 
-It writes `metrics.json`, `telemetry.jsonl` and the figures (see `uavsearch.agents.figures`).
+It writes `metrics.json`, `telemetry.jsonl` and the figures (see `uavsearch.agents.tools.figures`).
 """
 
 from __future__ import annotations
@@ -42,24 +42,26 @@ from typing import Any, TextIO
 
 import numpy as np
 import structlog
-from uavsearch.transport import keys
-from uavsearch.transport.bus import Bus
-from uavsearch.transport.session import close_session, open_session
 
 from uavsearch.messages import BRAIN_MESSAGE_KINDS
 from uavsearch.methods import get_method
-from uavsearch.metrics import Evaluator
-from uavsearch.scenes import Scene
-from uavsearch.wire_kinds import Control, Telemetry
+from uavsearch.sim.metrics import Evaluator
+from uavsearch.sim.scenes import Scene
+from uavsearch.transport import keys
+from uavsearch.transport.bus import Bus
+from uavsearch.transport.process import die_with_parent
+from uavsearch.transport.session import close_session, open_session
+from uavsearch.transport.wire_kinds import Control, Telemetry
 
-from . import common as C
+from . import telemetry as tm
 from .agent import session_spec
+from .config import ProcessConfig, mission_params
 
 log = structlog.get_logger("uavsearch.monitor")
 
 
 @dataclass(frozen=True, kw_only=True)
-class MonitorConfig(C.ProcessConfig):
+class MonitorConfig(ProcessConfig):
     agents: int
     out: Path | None = None
     figures: bool = True
@@ -78,7 +80,7 @@ class Monitor:
     def __init__(self, cfg: MonitorConfig) -> None:
         self.cfg = cfg
         self.scene = Scene.load(cfg.scene)
-        self.params = C.mission_params(self.scene, cfg.params_json)
+        self.params = mission_params(self.scene, cfg.params_json)
         if cfg.agents != len(self.scene.starts):
             raise ValueError(f"--agents {cfg.agents}: the scene has {len(self.scene.starts)} UAVs")
         spec = self.scene.mission_spec(self.params)
@@ -134,7 +136,7 @@ class Monitor:
         self.pump()
 
     def _blocked(self, src: int, event: str, data: dict[str, Any], since: float) -> bool:
-        if event != C.EV_REGION:
+        if event != tm.EV_REGION:
             return False
         cause = data.get("cause") or {}
         if not isinstance(cause, dict) or cause.get("type") != "adopt":
@@ -175,11 +177,11 @@ class Monitor:
         t = float(data.get("t", 0.0))
         self.mission_t = max(self.mission_t, t)
         ev = self.ev
-        if event == C.EV_READY:
+        if event == tm.EV_READY:
             self.ready[src] = data
-        elif event == C.EV_STARTED:
+        elif event == tm.EV_STARTED:
             self.started.add(src)
-        elif event == C.EV_SENSE:
+        elif event == tm.EV_SENSE:
             cell = (int(data["cell"][0]), int(data["cell"][1]))
             z = int(data["z"])
             if z:
@@ -194,25 +196,25 @@ class Monitor:
             if ev.ended:
                 self.t_end_mission = t
                 self.t_end_wall = time.monotonic()
-        elif event == C.EV_MOVE:
+        elif event == tm.EV_MOVE:
             self.paths[src].append((float(data["to"][0]), float(data["to"][1])))
             self.last_activity = time.monotonic()
             if ev.ended:
                 self.after_t_end["move"] += 1
             else:
                 ev.on_move(float(data["distance"]))
-        elif event == C.EV_STATE:
+        elif event == tm.EV_STATE:
             self.loiter[src] = bool(data.get("loiter"))
             self.last_activity = time.monotonic()
-        elif event == C.EV_REGION:
-            self.set_region(src, C.region_from_hex(data["region"], self.grid))  # type: ignore[arg-type]
+        elif event == tm.EV_REGION:
+            self.set_region(src, tm.region_from_hex(data["region"], self.grid))  # type: ignore[arg-type]
             cause = data.get("cause") or {}
             if cause.get("type") == "yield":
                 self.yields_seen.add((src, int(cause["peer"]), int(cause["nonce"])))
             if cause.get("type") in ("yield", "adopt"):
                 self.region_changes += 1
                 self.last_activity = time.monotonic()
-        elif event == C.EV_MSG_SENT:
+        elif event == tm.EV_MSG_SENT:
             ch = str(data["channel"])
             self.sent_by_channel[ch] += 1
             if ch == keys.DSF:
@@ -232,20 +234,20 @@ class Monitor:
                 self.after_t_end[f"msg_{kind}"] += 1
                 return
             ev.on_message(model.from_wire(src, int(data["dst"]), data["body"]))  # type: ignore[attr-defined]
-        elif event == C.EV_MSG_RECV:
+        elif event == tm.EV_MSG_RECV:
             self.recv_by_channel[str(data["channel"])] += 1
             if data.get("channel") == keys.DSF:
                 self.last_dsf_wall = time.monotonic()
-        elif event == C.EV_ERROR:
+        elif event == tm.EV_ERROR:
             if data.get("what") == "protocol":
                 self.protocol_errors[src] += 1
             else:
                 self.crashed[src] = str(data.get("detail", ""))
-        elif event == C.EV_STATS:
+        elif event == tm.EV_STATS:
             self.last_stats[src] = data
-        elif event == C.EV_FINAL:
+        elif event == tm.EV_FINAL:
             self.finals[src] = data
-            self.set_region(src, C.region_from_hex(data["region"], self.grid))  # type: ignore[arg-type]
+            self.set_region(src, tm.region_from_hex(data["region"], self.grid))  # type: ignore[arg-type]
 
     def set_region(self, src: int, region: np.ndarray) -> None:
         self.regions[src] = region
@@ -255,7 +257,7 @@ class Monitor:
     # -- helpers ---------------------------------------------------------------------------------------
     def control(self, command: str, **args: Any) -> None:
         assert self.bus is not None
-        self.bus.send_control(Control(src=C.MONITOR_ID, command=command, args=args))
+        self.bus.send_control(Control(src=tm.MONITOR_ID, command=command, args=args))
 
     def progress(self, text: str) -> None:
         if self.cfg.progress:
@@ -308,7 +310,7 @@ class Monitor:
         tasks: list[asyncio.Task[Any]] = []
         self.wall_start = time.monotonic()
         try:
-            async with Bus(session, mission=cfg.mission, me=C.MONITOR_ID) as bus:
+            async with Bus(session, mission=cfg.mission, me=tm.MONITOR_ID) as bus:
                 self.bus = bus
                 sub = bus.subscribe([keys.TELEMETRY], everything=True, maxsize=100_000)
                 alive_q = bus.watch_alive()
@@ -329,13 +331,13 @@ class Monitor:
                 # start barrier: resend until every agent confirms
                 t_start = time.monotonic()
                 while len(self.started) < self.k and time.monotonic() - t_start < 10.0 and not self._failure():
-                    self.control(C.CMD_START)
+                    self.control(tm.CMD_START)
                     await self._until(lambda: len(self.started) == self.k, 0.5)
                 self.progress(f"mission started: {self.k} agents, profile {cfg.profile}, speed x{cfg.speed:g}")
                 self.wall_start = time.monotonic()
                 self.end_reason = await self._supervise()
                 self.progress(f"stopping: {self.end_reason}")
-                self.control(C.CMD_STOP, reason=self.end_reason)
+                self.control(tm.CMD_STOP, reason=self.end_reason)
                 t_stop = time.monotonic()
                 await self._until(
                     lambda: time.monotonic() - max(self.last_dsf_wall, t_stop) > cfg.drain_quiet_s,
@@ -344,9 +346,9 @@ class Monitor:
                 expected = lambda: set(range(self.k)) - set(self.lost) - set(self.crashed)  # noqa: E731
                 t_rep = time.monotonic()
                 while time.monotonic() - t_rep < cfg.report_timeout_s and not expected() <= set(self.finals):
-                    self.control(C.CMD_REPORT)
+                    self.control(tm.CMD_REPORT)
                     await self._until(lambda: expected() <= set(self.finals), 1.0)
-                self.control(C.CMD_EXIT)
+                self.control(tm.CMD_EXIT)
                 await asyncio.sleep(0)  # let the put leave before the summary work
                 return self.finish(started=True)
         finally:
@@ -493,7 +495,7 @@ class Monitor:
         if cfg.out is not None:
             (cfg.out / "metrics.json").write_text(json.dumps(doc, indent=1) + "\n")
             if cfg.figures and started:
-                from .figures import FigureData, draw_figures
+                from .tools.figures import FigureData, draw_figures
 
                 try:
                     doc["figures"] = [str(p) for p in draw_figures(FigureData.from_monitor(self), cfg.out)]
@@ -508,7 +510,7 @@ def run_monitor(cfg: MonitorConfig) -> tuple[dict[str, Any], int]:
 
     Exit codes: 0 the mission ended normally (T_end or every UAV loitering); 2 an agent failed or
     was lost (named in `failure`); 3 the mission never started; 4 timeout."""
-    C.die_with_parent()
+    die_with_parent()
     mon = Monitor(cfg)
 
     async def main() -> dict[str, Any]:

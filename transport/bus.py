@@ -34,10 +34,9 @@ from typing import Any
 
 import structlog
 import zenoh
-from uavsearch.transport import keys
-from uavsearch.transport.faults import IDEAL, FaultShim, Profile, corrupt_payload
 
-from uavsearch import wire
+from uavsearch.transport import keys, wire
+from uavsearch.transport.faults import IDEAL, FaultShim, Profile, corrupt_payload
 
 log = structlog.get_logger("uavsearch.transport")
 

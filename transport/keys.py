@@ -22,7 +22,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from uavsearch.wire import TELEMETRY_PLANE_CHANNELS
+from uavsearch.transport.wire import TELEMETRY_PLANE_CHANNELS
 
 ROOT = "uavsearch"
 ALIVE = "alive"

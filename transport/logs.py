@@ -8,10 +8,15 @@ import sys
 import structlog
 
 
-def configure_logging(level: int = logging.WARNING, *, force: bool = False) -> None:
-    """Configure structlog once (unless `force`), leaving a configuration made by the caller alone."""
+def configure_logging(level: int | str = logging.WARNING, *, force: bool = False) -> None:
+    """Configure structlog once (unless `force`), leaving a configuration made by the caller alone.
+
+    `level` is a logging level or its name (`"warning"`, `"info"`, ...). The one logging set-up of
+    every process: agents, monitor, launcher, router, self-test."""
     if structlog.is_configured() and not force:
         return
+    if isinstance(level, str):
+        level = getattr(logging, level.upper(), logging.WARNING)
     renderer: structlog.types.Processor = (
         structlog.dev.ConsoleRenderer() if sys.stderr.isatty() else structlog.processors.JSONRenderer()
     )

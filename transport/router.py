@@ -6,13 +6,14 @@ import asyncio
 import sys
 
 import structlog
-from uavsearch.transport.runtime import run
+
+from uavsearch.transport.process import run
 from uavsearch.transport.session import SessionSpec, close_session, open_session
 
 log = structlog.get_logger("uavsearch.transport")
 
 
-async def serve_router(spec: SessionSpec, duration: float | None = None) -> None:
+async def serve_router(spec: SessionSpec, duration: float | None = None, *, quiet: bool = False) -> None:
     """Open a router session and keep it until cancelled (or `duration` seconds)."""
     if spec.mode != "router":
         spec = spec.model_copy(update={"mode": "router"})
@@ -20,7 +21,8 @@ async def serve_router(spec: SessionSpec, duration: float | None = None) -> None
     try:
         zid = str(session.zid())
         log.info("router_started", zid=zid, listen=list(spec.listen or ()))
-        print(f"router {zid} listening on {', '.join(spec.listen or ('(config file)',))}", flush=True)
+        if not quiet:
+            print(f"router {zid} listening on {', '.join(spec.listen or ('(config file)',))}", flush=True)
         if duration is None:
             await asyncio.Event().wait()
         else:
@@ -30,9 +32,11 @@ async def serve_router(spec: SessionSpec, duration: float | None = None) -> None
         log.info("router_stopped")
 
 
-def run_router(spec: SessionSpec, duration: float | None = None) -> int:
+def run_router(spec: SessionSpec, duration: float | None = None, *, quiet: bool = False) -> int:
+    """Route until SIGINT/SIGTERM (or `duration` seconds); the launcher's router and `uavsearch router`."""
     try:
-        run(lambda: serve_router(spec, duration))
+        run(lambda: serve_router(spec, duration, quiet=quiet))
     except asyncio.CancelledError:  # SIGINT / SIGTERM
-        print("router stopped", file=sys.stderr)
+        if not quiet:
+            print("router stopped", file=sys.stderr)
     return 0

@@ -175,13 +175,13 @@ async def _next_control(sub: Any, command: str, timeout: float) -> Any:
 
 async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
     import zenoh
+
     from uavsearch.transport import keys
     from uavsearch.transport.bus import Bus
     from uavsearch.transport.faults import load_profile
-    from uavsearch.transport.runtime import open_bus
+    from uavsearch.transport.process import open_bus
     from uavsearch.transport.session import SessionSpec
-
-    from uavsearch.wire_kinds import Control
+    from uavsearch.transport.wire_kinds import Control
 
     profile = load_profile(cfg["profile"])
     spec = SessionSpec(listen=(f"tcp/127.0.0.1:{cfg['port']}",), connect=())
@@ -332,12 +332,11 @@ class _ProbeLog:
 
 async def _sender(cfg: dict[str, Any]) -> dict[str, Any]:
     import zenoh
-    from uavsearch.transport import keys
-    from uavsearch.transport.runtime import open_bus
-    from uavsearch.transport.session import SessionSpec
 
-    from uavsearch import wire
-    from uavsearch.wire_kinds import Control, SelftestProbe
+    from uavsearch.transport import keys, wire
+    from uavsearch.transport.process import open_bus
+    from uavsearch.transport.session import SessionSpec
+    from uavsearch.transport.wire_kinds import Control, SelftestProbe
 
     spec = SessionSpec(listen=("tcp/127.0.0.1:0",), connect=(f"tcp/127.0.0.1:{cfg['port']}",))
     spos = tuple(cfg["sender_pos"])
@@ -408,7 +407,7 @@ async def _sender(cfg: dict[str, Any]) -> dict[str, Any]:
 
 def _process_main(role: str, cfg: dict[str, Any], results: Any) -> None:
     from uavsearch.transport.logs import configure_logging
-    from uavsearch.transport.runtime import run
+    from uavsearch.transport.process import run
 
     configure_logging()
     try:

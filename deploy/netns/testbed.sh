@@ -86,7 +86,7 @@ run() {
     tries=$((tries + 1)); [ $tries -gt 100 ] && die "router did not come up"; sleep 0.1
   done
   local scene="$out/scene.json"
-  "$PY" -c "from uavsearch.scenes import generate_scene; generate_scene('${PANEL:-A}', ${SEED:-3}).save('$scene')"
+  "$PY" -c "from uavsearch.sim.scenes import generate_scene; generate_scene('${PANEL:-A}', ${SEED:-3}).save('$scene')"
   local common=(--scene "$scene" --mode client --mission-id "$p" "$@")
   ip netns exec "$p-m" "$PY" -m uavsearch.agents monitor --agents "$k" --out "$out" --json "$out/metrics.json" \
     --connect "tcp/10.250.$k.1:$PORT" "${common[@]}" >"$out/monitor.log" 2>&1 &

@@ -1,7 +1,7 @@
 """uavsearch: distributed event-driven Bayesian multi-UAV search (Niu, Yi, Hong, Sensors 2026).
 
 The stable public API: `SearchParams` here; `uavsearch.model` (Event, belief_update,
-detection_probability, ...); `uavsearch.brain.Brain`; `uavsearch.scenes`; `uavsearch.sim`.
+detection_probability, ...); `uavsearch.brain.Brain`; `uavsearch.sim.scenes`; `uavsearch.sim`.
 """
 
 from uavsearch.params import SearchParams

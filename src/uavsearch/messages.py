@@ -1,7 +1,7 @@
 """Application-layer messages between brains (DSF records, region negotiation) and their wire form.
 
 Bodies are pydantic models; `to_wire()` gives the compact msgpack-ready structure that both runtimes
-send (the Zenoh runtime wraps it in an envelope, see `uavsearch.wire`), and the lockstep simulator
+send (the Zenoh runtime wraps it in an envelope, see `uavsearch.transport.wire`), and the lockstep simulator
 counts `payload_bytes` (msgpack-encoded size) and `payload_values` (scalar count) from the same form.
 """
 

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import pytest
 from mission_helpers import launch_mission, pid_alive, wait_until
-from uavsearch.agents.watch import watch
 
+from uavsearch.agents.tools.watch import watch
 from uavsearch.params import SearchParams
-from uavsearch.scenes import generate_scene
-from uavsearch.sim import run_trial
+from uavsearch.sim.lockstep import run_trial
+from uavsearch.sim.scenes import generate_scene
 
 pytestmark = pytest.mark.timeout(150)
 

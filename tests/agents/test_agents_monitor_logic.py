@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from uavsearch.agents import common as C
-from uavsearch.agents.monitor import Monitor, MonitorConfig, format_table
 
+from uavsearch.agents import telemetry as C
+from uavsearch.agents.monitor import Monitor, MonitorConfig, format_table
 from uavsearch.params import SearchParams
-from uavsearch.scenes import generate_scene
+from uavsearch.sim.scenes import generate_scene
 
 
 @pytest.fixture()

@@ -21,7 +21,8 @@ import asyncio
 from pathlib import Path
 
 import pytest
-from uavsearch.agents.compare import compare_runtimes
+
+from uavsearch.agents.tools.compare import compare_runtimes
 
 SEEDS = [1, 2, 5]
 

@@ -13,7 +13,7 @@ from uavsearch.brain import Brain, FlyTo
 from uavsearch.messages import BrainMessage
 from uavsearch.methods import get_method
 from uavsearch.params import SearchParams
-from uavsearch.scenes import MatchedSensor, generate_scene
+from uavsearch.sim.scenes import MatchedSensor, generate_scene
 
 
 class FaultyTeam(RuleBasedStateMachine):

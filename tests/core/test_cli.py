@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from uavsearch.cli import main
-from uavsearch.scenes import Scene
+from uavsearch.sim.scenes import Scene
 
 
 def test_simulate_json_schema(capsys) -> None:

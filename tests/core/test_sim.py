@@ -12,11 +12,11 @@ import pytest
 
 import uavsearch
 from uavsearch.brain import MissionSpec
-from uavsearch.metrics import Evaluator, summarize, wilson_interval
 from uavsearch.model import voronoi_owner
 from uavsearch.params import SearchParams
-from uavsearch.scenes import MatchedSensor, Scene, generate_scene, outcome_uniform
-from uavsearch.sim import Trace, run_experiment, run_trial
+from uavsearch.sim.lockstep import Trace, run_experiment, run_trial
+from uavsearch.sim.metrics import Evaluator, summarize, wilson_interval
+from uavsearch.sim.scenes import MatchedSensor, Scene, generate_scene, outcome_uniform
 
 
 @pytest.mark.parametrize("panel", ["A", "B"])
@@ -120,7 +120,7 @@ def test_brain_cannot_reach_ground_truth() -> None:
         imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} | {
             a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
         }
-        assert not {"uavsearch.scenes", "uavsearch.metrics", "uavsearch.sim"} & imported, mod
+        assert not {"uavsearch.sim.scenes", "uavsearch.sim.metrics", "uavsearch.sim"} & imported, mod
         assert not {"asyncio", "zenoh", "time", "random"} & imported, mod
 
 
@@ -143,7 +143,7 @@ def test_trial_is_identical_with_numba_jit_disabled() -> None:
     import sys
 
     code = (
-        "import json; from uavsearch.scenes import generate_scene; from uavsearch.sim import run_trial; "
+        "import json; from uavsearch.sim.scenes import generate_scene; from uavsearch.sim.lockstep import run_trial; "
         "print(json.dumps(run_trial(generate_scene('A', 12), 'proposed').model_dump()))"
     )
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")

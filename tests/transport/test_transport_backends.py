@@ -11,13 +11,13 @@ import time
 import weakref
 
 import pytest
+
+from uavsearch.messages import DsfMessage
 from uavsearch.transport import keys
 from uavsearch.transport.bus import Bus
 from uavsearch.transport.faults import parse_profile
 from uavsearch.transport.session import close_session
-
-from uavsearch.messages import DsfMessage
-from uavsearch.wire_kinds import Control, PoseBeacon, Telemetry
+from uavsearch.transport.wire_kinds import Control, PoseBeacon, Telemetry
 
 M = "be"
 

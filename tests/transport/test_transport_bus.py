@@ -7,13 +7,12 @@ import time
 
 import pytest
 from structlog.testing import capture_logs
-from uavsearch.transport import keys
+
+from uavsearch.messages import DsfMessage, Record
+from uavsearch.transport import keys, wire
 from uavsearch.transport.bus import Bus
 from uavsearch.transport.faults import parse_profile
-
-from uavsearch import wire
-from uavsearch.messages import DsfMessage, Record
-from uavsearch.wire_kinds import Control, PoseBeacon, Telemetry
+from uavsearch.transport.wire_kinds import Control, PoseBeacon, Telemetry
 
 M = "m1"
 REC = Record(origin=0, seq=1, cell=(2, 3), z=1, pd=0.8, pf=0.03)

@@ -6,6 +6,7 @@ import math
 from statistics import NormalDist
 
 import pytest
+
 from uavsearch.transport.faults import (
     Delay,
     FaultShim,

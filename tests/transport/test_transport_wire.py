@@ -6,11 +6,10 @@ import msgpack
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from uavsearch.transport import keys
 
-from uavsearch import wire
 from uavsearch.messages import DsfMessage, Record, RegionGrant, RegionRequest
-from uavsearch.wire_kinds import Control, PoseBeacon, SelftestProbe, Telemetry
+from uavsearch.transport import keys, wire
+from uavsearch.transport.wire_kinds import Control, PoseBeacon, SelftestProbe, Telemetry
 
 REC = Record(origin=1, seq=4, cell=(3, 5), z=1, pd=0.9, pf=0.03)
 BODIES = [

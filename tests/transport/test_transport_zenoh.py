@@ -14,6 +14,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from uavsearch.messages import DsfMessage
 from uavsearch.transport import keys
 from uavsearch.transport.bus import Bus
 from uavsearch.transport.selftest import run_selftest
@@ -25,9 +27,7 @@ from uavsearch.transport.session import (
     free_port,
     open_session,
 )
-
-from uavsearch.messages import DsfMessage
-from uavsearch.wire_kinds import PoseBeacon
+from uavsearch.transport.wire_kinds import PoseBeacon
 
 ROOT = Path(__file__).resolve().parents[2]
 DEPLOY = ROOT / "deploy" / "zenoh"
@@ -266,7 +266,7 @@ def test_signal_cancels_and_closes_the_session(sig):
     code = textwrap.dedent("""
         import asyncio
         from uavsearch.transport import keys
-        from uavsearch.transport.runtime import open_bus, run
+        from uavsearch.transport.process import open_bus, run
         from uavsearch.transport.session import SessionSpec
 
         async def main():

@@ -22,7 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
         "Zenoh transport and agent runtime.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    from uavsearch import commands
+    from uavsearch.cli import commands
 
     commands.register(sub)
     for name in _PLUGINS:

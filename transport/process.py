@@ -1,4 +1,5 @@
-"""Process plumbing for Zenoh programs: a Bus with its session, closed on every exit path; signal-aware run.
+"""Process plumbing for Zenoh programs: a Bus with its session, closed on every exit path; signal-aware
+run; children that die with the launcher (`die_with_parent`).
 
 `open_bus` opens the session, yields a started `Bus`, and on leaving — normally, by exception, by
 task cancellation — closes the Bus and then the session. `run` executes a coroutine under
@@ -10,7 +11,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ctypes
+import os
 import signal
+import sys
 from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Any, TypeVar
 
@@ -56,3 +60,21 @@ def run(main: Callable[[], Awaitable[T]]) -> T:
                 loop.remove_signal_handler(sig)
 
     return asyncio.run(wrapper())
+
+
+PARENT_ENV = "UAVSEARCH_PARENT_PID"
+
+
+def die_with_parent() -> None:
+    """When started by the launcher, ask Linux to SIGTERM this process if the launcher dies
+    (PR_SET_PDEATHSIG), so that even a SIGKILLed launcher leaves no agent behind."""
+    parent = os.environ.get(PARENT_ENV)
+    if not parent or not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except OSError:
+        return
+    if os.getppid() != int(parent):  # the launcher died before prctl took effect
+        os.kill(os.getpid(), signal.SIGTERM)

@@ -13,10 +13,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
-    from uavsearch.scenes import Scene
-    from uavsearch.sim import Trace
+    from uavsearch.sim.lockstep import Trace
+    from uavsearch.sim.scenes import Scene
 
-    from .monitor import Monitor
+    from ..monitor import Monitor
 
 UAV_COLOURS = ("tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
 

@@ -15,9 +15,9 @@ from uavsearch.brain import Brain, FlyTo
 from uavsearch.dsf import coalesce_round
 from uavsearch.messages import BrainMessage, DsfMessage, RegionRequest
 from uavsearch.methods import MethodSpec, get_method
-from uavsearch.metrics import Evaluator, TrialMetrics
 from uavsearch.params import SearchParams
-from uavsearch.scenes import MatchedSensor, Scene, generate_scene
+from uavsearch.sim.metrics import Evaluator, TrialMetrics
+from uavsearch.sim.scenes import MatchedSensor, Scene, generate_scene
 
 MAX_CYCLES = 20_000
 

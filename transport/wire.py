@@ -32,7 +32,7 @@ import msgpack
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from uavsearch.messages import BRAIN_MESSAGE_KINDS
-from uavsearch.wire_kinds import RUNTIME_MESSAGE_KINDS
+from uavsearch.transport.wire_kinds import RUNTIME_MESSAGE_KINDS
 
 WIRE_VERSION = 1
 DEFAULT_MAX_BYTES = 64 * 1024

@@ -9,13 +9,12 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from uavsearch.params import SearchParams
+from uavsearch.sim.lockstep import run_trial
+from uavsearch.sim.scenes import generate_scene
 from uavsearch.transport.session import free_port
 
-from uavsearch.params import SearchParams
-from uavsearch.scenes import generate_scene
-from uavsearch.sim import run_trial
-
-from .launcher import MissionOptions, run_mission
+from ..launcher import MissionOptions, run_mission
 
 FIELDS = ("C_first", "C_all", "success", "rho_rev", "N_msg")
 

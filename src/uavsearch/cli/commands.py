@@ -60,8 +60,8 @@ def _progress(enabled: bool, label: str):  # type: ignore[no-untyped-def]
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from uavsearch.report import experiment_document, summary_table, trials_table, write_json
-    from uavsearch.sim import run_experiment
+    from uavsearch.cli.report import experiment_document, summary_table, trials_table, write_json
+    from uavsearch.sim.lockstep import run_experiment
 
     params = _params_from_args(args)
     t0 = time.monotonic()
@@ -80,9 +80,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from uavsearch.metrics import summarize
-    from uavsearch.report import experiment_document, paired_table, summary_table, write_json
-    from uavsearch.sim import run_experiment
+    from uavsearch.cli.report import experiment_document, paired_table, summary_table, write_json
+    from uavsearch.sim.lockstep import run_experiment
+    from uavsearch.sim.metrics import summarize
 
     params = _params_from_args(args)
     methods = args.methods or list(METHODS)
@@ -101,7 +101,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_scene(args: argparse.Namespace) -> int:
-    from uavsearch.scenes import generate_scene
+    from uavsearch.sim.scenes import generate_scene
 
     params = _params_from_args(args)
     scene = generate_scene(args.panel, args.seed, params)
@@ -122,7 +122,7 @@ def cmd_params(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from uavsearch.bench import run_bench
+    from uavsearch.cli.bench import run_bench
 
     run_bench(json_dest=args.json, repeats=args.repeats, trials=args.trials)
     return 0

@@ -8,7 +8,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from uavsearch.metrics import TrialMetrics, paired_difference, summarize
+from uavsearch.sim.metrics import TrialMetrics, paired_difference, summarize
 
 TRIAL_FIELDS = ("scene_seed", "C_first", "C_all", "success", "rho_rev", "L_team", "N_msg", "payload_values", "payload_bytes")
 

@@ -2,7 +2,7 @@
 
 They follow the same interface as the brain bodies of `uavsearch.messages` (a `kind` class variable,
 `to_wire()` giving a compact msgpack-ready structure, `from_wire(src, dst, v)` rebuilding the model) so
-that `uavsearch.wire` can carry every body through one registry.
+that `uavsearch.transport.wire` can carry every body through one registry.
 """
 
 from __future__ import annotations

@@ -10,6 +10,7 @@ from collections import Counter
 from typing import Any
 
 import zenoh
+
 from uavsearch.transport.keys import parse_data_key
 from uavsearch.transport.session import SessionSpec, close_session, open_session
 

@@ -33,9 +33,9 @@ def _time_update(fn: Any, params: SearchParams, repeats: int, batches: int = 5) 
 
 
 def run_bench(json_dest: str | None = None, repeats: int = 200, trials: int = 10) -> dict[str, Any]:
-    from uavsearch.report import write_json
-    from uavsearch.scenes import generate_scene
-    from uavsearch.sim import run_trial
+    from uavsearch.cli.report import write_json
+    from uavsearch.sim.lockstep import run_trial
+    from uavsearch.sim.scenes import generate_scene
 
     out: dict[str, Any] = {"belief_update": []}
     for size in ((40, 40), (200, 200)):
