@@ -48,7 +48,11 @@ from .config import ProcessConfig, mission_params
 
 log = structlog.get_logger("uavsearch.agent")
 
-CHANNEL_OF_KIND = {"dsf": keys.DSF, "region_request": keys.REGION_REQUEST, "region_grant": keys.REGION_GRANT}
+CHANNEL_OF_KIND = {
+    "dsf": keys.DSF,
+    "region_request": keys.REGION_REQUEST,
+    "region_grant": keys.REGION_GRANT,
+}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -203,7 +207,10 @@ class Agent:
             if age > horizon or k not in self.alive_peers:
                 continue
             step = b.speed * min(age, 2 * self.wall(self.cfg.beacon_period_s)) * self.cfg.speed
-            pos = (b.position[0] + step * math.cos(b.heading), b.position[1] + step * math.sin(b.heading))
+            pos = (
+                b.position[0] + step * math.cos(b.heading),
+                b.position[1] + step * math.sin(b.heading),
+            )
             if math.dist(me, pos) <= self.params.d_com:
                 nb[k] = pos
         if set(nb) != set(self.brain.neighbours):
@@ -264,7 +271,10 @@ class Agent:
             heading = math.atan2(f.to[1] - f.frm[1], f.to[0] - f.frm[0]) if f else self.brain.heading
             speed = self.params.v_max if f else 0.0
             try:
-                self.bus.send(keys.POSE, PoseBeacon(src=self.cfg.uav, position=pos, heading=heading % (2 * math.pi), speed=speed))
+                self.bus.send(
+                    keys.POSE,
+                    PoseBeacon(src=self.cfg.uav, position=pos, heading=heading % (2 * math.pi), speed=speed),
+                )
             except ConnectionError:
                 return
             self.refresh_neighbours()  # expire the unheard
@@ -339,7 +349,14 @@ class Agent:
             await asyncio.sleep(self.params.tau_s / self.cfg.speed)
             z = self.sensor.sense(self.cfg.uav, s.cell, brain.position)
             rec = brain.observe(s.cell, z)
-            self.tele(tm.EV_SENSE, cell=list(s.cell), z=int(z), attempt=s.attempt, seq=rec.seq, pos=list(brain.position))
+            self.tele(
+                tm.EV_SENSE,
+                cell=list(s.cell),
+                z=int(z),
+                attempt=s.attempt,
+                seq=rec.seq,
+                pos=list(brain.position),
+            )
 
     async def negotiate(self) -> None:
         """Region requests of this cycle, then wait (bounded) for their grants, as the lockstep
@@ -353,7 +370,8 @@ class Agent:
         self.send_brain(reqs)
         try:
             await asyncio.wait_for(
-                self.grants_answered.wait(), max(self.cfg.grant_timeout_min_wall_s, self.wall(self.cfg.grant_timeout_s))
+                self.grants_answered.wait(),
+                max(self.cfg.grant_timeout_min_wall_s, self.wall(self.cfg.grant_timeout_s)),
             )
         except TimeoutError:
             self.counters.grant_timeouts += 1
@@ -374,7 +392,13 @@ class Agent:
                     loitering = False
                     self.tele(tm.EV_STATE, loiter=False, reason="")
                 frm = brain.position
-                self.tele(tm.EV_MOVE, frm=list(frm), to=list(act.target), heading=act.heading, distance=act.distance)
+                self.tele(
+                    tm.EV_MOVE,
+                    frm=list(frm),
+                    to=list(act.target),
+                    heading=act.heading,
+                    distance=act.distance,
+                )
                 duration = act.distance / (self.params.v_max * self.cfg.speed)
                 self.flight = _Flight(frm, act.target, time.monotonic(), duration)
                 await asyncio.sleep(duration)
@@ -414,12 +438,18 @@ class Agent:
         rc = 0
         try:
             bus = Bus(
-                session, mission=cfg.mission, me=cfg.uav, profile=self.profile,
-                position=self.position, clock=self.mission_time,
+                session,
+                mission=cfg.mission,
+                me=cfg.uav,
+                profile=self.profile,
+                position=self.position,
+                clock=self.mission_time,
             )
             async with bus:
                 self.bus = bus
-                sub = bus.subscribe([keys.POSE, keys.DSF, keys.REGION_REQUEST, keys.REGION_GRANT], maxsize=4096)
+                sub = bus.subscribe(
+                    [keys.POSE, keys.DSF, keys.REGION_REQUEST, keys.REGION_GRANT], maxsize=4096
+                )
                 ctl = bus.subscribe([keys.CONTROL], maxsize=64)
                 alive_q = bus.watch_alive()
                 bus.declare_alive()
@@ -430,9 +460,13 @@ class Agent:
                     asyncio.create_task(self.beacon(), name="beacon"),
                 ]
                 ready = {
-                    "pid": os.getpid(), "host": socket.gethostname(),
-                    "position": list(self.brain.position), "heading": self.brain.heading,
-                    "method": cfg.method, "profile": self.profile.name, "netns": _netns_id(),
+                    "pid": os.getpid(),
+                    "host": socket.gethostname(),
+                    "position": list(self.brain.position),
+                    "heading": self.brain.heading,
+                    "method": cfg.method,
+                    "profile": self.profile.name,
+                    "netns": _netns_id(),
                 }
                 deadline = time.monotonic() + cfg.start_timeout_s
                 while not self.started.is_set():

@@ -37,7 +37,9 @@ def _params_json(args: argparse.Namespace) -> str | None:
         if not sep:
             raise SystemExit(f"--set expects NAME=VALUE, got {item!r}")
         if name not in SearchParams.model_fields or name in ("grid_size", "n_uavs"):
-            raise SystemExit(f"--set: {name!r} is not a settable SearchParams field (grid and UAV count come from the scene)")
+            raise SystemExit(
+                f"--set: {name!r} is not a settable SearchParams field (grid and UAV count come from the scene)"
+            )
         values[name] = raw
     if not values:
         return None
@@ -50,23 +52,68 @@ def _params_json(args: argparse.Namespace) -> str | None:
 
 def _add_network(p: argparse.ArgumentParser, connect_default: str | None = DEFAULT_ENDPOINT) -> None:
     g = p.add_argument_group("network")
-    g.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help=f"Zenoh endpoint to connect to (repeatable; default {connect_default})")
-    g.add_argument("--listen", action="append", metavar="ENDPOINT",
-                   help="endpoint to listen on in peer mode (repeatable; default tcp/127.0.0.1:0, never tcp/[::]:0)")
-    g.add_argument("--mode", choices=("peer", "client"), default="peer",
-                   help="peer (default; listens and connects explicitly) or client (connects only, e.g. behind a router on another host)")
-    g.add_argument("--zenoh-config", type=Path, metavar="FILE", help="json5 Zenoh config loaded first (TLS, ACL; see deploy/zenoh/)")
-    g.add_argument("--mission-id", default=DEFAULT_MISSION, help=f"mission id in every key expression (default {DEFAULT_MISSION})")
+    g.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"Zenoh endpoint to connect to (repeatable; default {connect_default})",
+    )
+    g.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help="endpoint to listen on in peer mode (repeatable; default tcp/127.0.0.1:0, never tcp/[::]:0)",
+    )
+    g.add_argument(
+        "--mode",
+        choices=("peer", "client"),
+        default="peer",
+        help="peer (default; listens and connects explicitly) or client (connects only, e.g. behind a router on another host)",
+    )
+    g.add_argument(
+        "--zenoh-config",
+        type=Path,
+        metavar="FILE",
+        help="json5 Zenoh config loaded first (TLS, ACL; see deploy/zenoh/)",
+    )
+    g.add_argument(
+        "--mission-id",
+        default=DEFAULT_MISSION,
+        help=f"mission id in every key expression (default {DEFAULT_MISSION})",
+    )
 
 
 def _add_run(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--method", choices=sorted(METHODS), default="proposed", help="decision method (default proposed)")
-    p.add_argument("--profile", default="ideal", help="fault profile name (ideal, lossy-30, radio, ...) or TOML path (default ideal)")
-    p.add_argument("--speed", type=float, default=1.0, help="time scale: sensing takes tau_s/speed, flight distance/(v_max*speed) wall seconds")
-    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a SearchParams field (repeatable)")
+    p.add_argument(
+        "--method",
+        choices=sorted(METHODS),
+        default="proposed",
+        help="decision method (default proposed)",
+    )
+    p.add_argument(
+        "--profile",
+        default="ideal",
+        help="fault profile name (ideal, lossy-30, radio, ...) or TOML path (default ideal)",
+    )
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="time scale: sensing takes tau_s/speed, flight distance/(v_max*speed) wall seconds",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="override a SearchParams field (repeatable)",
+    )
     p.add_argument("--params-json", help=argparse.SUPPRESS)
-    p.add_argument("--log-level", default="warning", choices=("debug", "info", "warning", "error"), help="structlog level on stderr (default warning)")
+    p.add_argument(
+        "--log-level",
+        default="warning",
+        choices=("debug", "info", "warning", "error"),
+        help="structlog level on stderr (default warning)",
+    )
 
 
 def _endpoints(values: list[str] | None, default: tuple[str, ...]) -> tuple[str, ...]:
@@ -79,9 +126,15 @@ def _endpoints(values: list[str] | None, default: tuple[str, ...]) -> tuple[str,
 def _process_config(args: argparse.Namespace) -> dict[str, Any]:
     """The `ProcessConfig` fields from the shared network and run options."""
     return dict(
-        scene=args.scene, connect=_endpoints(args.connect, (DEFAULT_ENDPOINT,)),
-        listen=_endpoints(args.listen, ("tcp/127.0.0.1:0",)), mode=args.mode, zenoh_config=args.zenoh_config,
-        mission=args.mission_id, method=args.method, profile=args.profile, speed=args.speed,
+        scene=args.scene,
+        connect=_endpoints(args.connect, (DEFAULT_ENDPOINT,)),
+        listen=_endpoints(args.listen, ("tcp/127.0.0.1:0",)),
+        mode=args.mode,
+        zenoh_config=args.zenoh_config,
+        mission=args.mission_id,
+        method=args.method,
+        profile=args.profile,
+        speed=args.speed,
         params_json=_params_json(args),
     )
 
@@ -99,8 +152,12 @@ def cmd_monitor(args: argparse.Namespace) -> int:
 
     configure_logging(args.log_level)
     cfg = MonitorConfig(
-        agents=args.agents, **_process_config(args), out=args.out, figures=not args.no_figures,
-        mission_timeout_s=args.mission_timeout, startup_timeout_s=args.startup_timeout,
+        agents=args.agents,
+        **_process_config(args),
+        out=args.out,
+        figures=not args.no_figures,
+        mission_timeout_s=args.mission_timeout,
+        startup_timeout_s=args.startup_timeout,
         progress=not args.quiet,
     )
     doc, rc = run_monitor(cfg)
@@ -115,10 +172,21 @@ def cmd_mission(args: argparse.Namespace) -> int:
     if args.scene is None and args.seed is None:
         args.seed = 3
     opts = MissionOptions(
-        agents=args.agents, panel=args.panel, seed=args.seed, scene=args.scene, method=args.method,
-        profile=args.profile, speed=args.speed, endpoint=args.endpoint, mission_id=args.mission_id,
-        out=args.out, params_json=_params_json(args), progress=not args.quiet, figures=not args.no_figures,
-        mission_timeout_s=args.mission_timeout, log_level=args.log_level,
+        agents=args.agents,
+        panel=args.panel,
+        seed=args.seed,
+        scene=args.scene,
+        method=args.method,
+        profile=args.profile,
+        speed=args.speed,
+        endpoint=args.endpoint,
+        mission_id=args.mission_id,
+        out=args.out,
+        params_json=_params_json(args),
+        progress=not args.quiet,
+        figures=not args.no_figures,
+        mission_timeout_s=args.mission_timeout,
+        log_level=args.log_level,
     )
     try:
         doc, rc = run_mission(opts)
@@ -145,7 +213,9 @@ def cmd_router(args: argparse.Namespace) -> int:
 
     die_with_parent()
     spec = SessionSpec(
-        mode="router", listen=tuple(args.listen or ("tcp/127.0.0.1:7447",)), connect=tuple(args.connect or ()),
+        mode="router",
+        listen=tuple(args.listen or ("tcp/127.0.0.1:7447",)),
+        connect=tuple(args.connect or ()),
         config_file=args.zenoh_config,
     )
     return run_router(spec, quiet=args.quiet)
@@ -155,8 +225,12 @@ def cmd_watch(args: argparse.Namespace) -> int:
     from .tools.watch import WatchError, watch
 
     try:
-        doc = watch(args.connect or [DEFAULT_ENDPOINT], args.seconds, key=args.key,
-                    until_pose_sources=args.until_pose_sources)
+        doc = watch(
+            args.connect or [DEFAULT_ENDPOINT],
+            args.seconds,
+            key=args.key,
+            until_pose_sources=args.until_pose_sources,
+        )
     except WatchError as exc:
         print(f"mission-watch: {exc}", file=sys.stderr)
         return 1
@@ -168,10 +242,23 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .tools.compare import compare_runtimes, format_rows, summary
 
     seeds = _seed_list(args.seeds)
-    rows = compare_runtimes(args.panel, seeds, method=args.method, profile=args.profile, speed=args.speed,
-                            out=args.out, progress=not args.quiet)
-    doc = {"panel": args.panel, "method": args.method, "profile": args.profile, "speed": args.speed,
-           "rows": rows, "summary": summary(rows)}
+    rows = compare_runtimes(
+        args.panel,
+        seeds,
+        method=args.method,
+        profile=args.profile,
+        speed=args.speed,
+        out=args.out,
+        progress=not args.quiet,
+    )
+    doc = {
+        "panel": args.panel,
+        "method": args.method,
+        "profile": args.profile,
+        "speed": args.speed,
+        "rows": rows,
+        "summary": summary(rows),
+    }
     if args.json:
         _write_json(doc, args.json)
     if args.json != "-":
@@ -217,7 +304,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "per UAV), show progress on stderr, print the metrics table, write metrics.json, telemetry.jsonl "
         "and figures under --out. Exit code 0 on a clean mission, 1 when an agent failed (it is named), "
         "2 on bad arguments, 130 on Ctrl-C; no process is left behind in any case.",
-        epilog=JSON_SCHEMA_NOTE + " Example: uavsearch mission --agents 4 --panel A --seed 3 --profile radio --speed 50 --out out/demo",
+        epilog=JSON_SCHEMA_NOTE
+        + " Example: uavsearch mission --agents 4 --panel A --seed 3 --profile radio --speed 50 --out out/demo",
     )
     p.add_argument("--agents", type=int, default=4, help="number of agent processes K (panel scenes have 4)")
     p.add_argument("--panel", choices=("A", "B"), default="A", help="scene panel (default A)")
@@ -225,11 +313,24 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--scene", type=Path, metavar="FILE", help="scene JSON file instead of --panel/--seed")
     _add_run(p)
     p.set_defaults(speed=50.0)
-    p.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help=f"the router's endpoint, explicit address (default {DEFAULT_ENDPOINT})")
+    p.add_argument(
+        "--endpoint",
+        default=DEFAULT_ENDPOINT,
+        help=f"the router's endpoint, explicit address (default {DEFAULT_ENDPOINT})",
+    )
     p.add_argument("--mission-id", help="mission id (default m<launcher pid>)")
     p.add_argument("--out", type=Path, help="output directory (default out/mission-<id>)")
-    p.add_argument("--json", metavar="PATH", help="write the metrics document to PATH ('-' for stdout, then no table)")
-    p.add_argument("--mission-timeout", type=float, default=600.0, help="wall seconds before the monitor gives up (default 600)")
+    p.add_argument(
+        "--json",
+        metavar="PATH",
+        help="write the metrics document to PATH ('-' for stdout, then no table)",
+    )
+    p.add_argument(
+        "--mission-timeout",
+        type=float,
+        default=600.0,
+        help="wall seconds before the monitor gives up (default 600)",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=cmd_mission)
@@ -242,7 +343,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         epilog="Example: uavsearch agent --uav 2 --scene scene.json --connect tcp/10.0.0.1:7447 --mode client --speed 50",
     )
     p.add_argument("--uav", type=int, required=True, help="this UAV's index in the scene")
-    p.add_argument("--scene", type=Path, required=True, metavar="FILE", help="scene JSON (`uavsearch scene` writes one)")
+    p.add_argument(
+        "--scene",
+        type=Path,
+        required=True,
+        metavar="FILE",
+        help="scene JSON (`uavsearch scene` writes one)",
+    )
     _add_network(p)
     _add_run(p)
     p.set_defaults(func=cmd_agent)
@@ -260,8 +367,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--json", metavar="PATH", help="write the metrics document to PATH ('-' for stdout)")
     p.add_argument("--table", action="store_true", help="print the metrics table on stdout")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    p.add_argument("--mission-timeout", type=float, default=600.0, help="wall seconds of mission before giving up")
-    p.add_argument("--startup-timeout", type=float, default=120.0, help="wall seconds to wait for every agent")
+    p.add_argument(
+        "--mission-timeout",
+        type=float,
+        default=600.0,
+        help="wall seconds of mission before giving up",
+    )
+    p.add_argument(
+        "--startup-timeout", type=float, default=120.0, help="wall seconds to wait for every agent"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     _add_network(p)
     _add_run(p)
@@ -296,8 +410,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--panel", choices=("A", "B"), default="A")
     p.add_argument("--seed", type=int, default=3, help="scene seed (default 3)")
     p.add_argument("--scene", type=Path, metavar="FILE", help="a scene JSON instead of --panel/--seed")
-    p.add_argument("--methods", nargs="+", choices=sorted(METHODS), default=["proposed", "static-voronoi", "no-dsf"])
-    p.add_argument("--out", type=Path, default=Path("out/figures"), help="output folder (default out/figures)")
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        choices=sorted(METHODS),
+        default=["proposed", "static-voronoi", "no-dsf"],
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("out/figures"), help="output folder (default out/figures)"
+    )
     p.set_defaults(func=cmd_figures)
 
 
@@ -318,8 +439,10 @@ def cmd_figures(args: argparse.Namespace) -> int:
         trace = Trace(paths=[], initial_owner=np.zeros(1))
         t = run_trial(scene, m, params, trace=trace)
         files = draw_figures(FigureData.from_trace(scene, trace, m), args.out, prefix=f"{m}-")
-        print(f"{m:<15} C_first={t.C_first:.3f} C_all={t.C_all:.3f} success={'yes' if t.success else 'no'} "
-              f"rho_rev={t.rho_rev:.3f} -> {', '.join(str(f) for f in files)}")
+        print(
+            f"{m:<15} C_first={t.C_first:.3f} C_all={t.C_all:.3f} success={'yes' if t.success else 'no'} "
+            f"rho_rev={t.rho_rev:.3f} -> {', '.join(str(f) for f in files)}"
+        )
     return 0
 
 
@@ -331,10 +454,24 @@ def register_watch(sub: argparse._SubParsersAction, name: str) -> None:  # type:
         "under uavsearch/** by channel and source key, bypassing the Bus, codec and shim. Prints JSON.",
         epilog="Example: uavsearch mission-watch --connect tcp/127.0.0.1:7447 --seconds 10",
     )
-    p.add_argument("--connect", action="append", metavar="ENDPOINT", help=f"endpoint (default {DEFAULT_ENDPOINT})")
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"endpoint (default {DEFAULT_ENDPOINT})",
+    )
     p.add_argument("--seconds", type=float, default=10.0, help="how long to listen (default 10)")
-    p.add_argument("--key", default="uavsearch/**", help="key expression to subscribe to (default uavsearch/**)")
-    p.add_argument("--until-pose-sources", type=int, default=0, help="return early once this many pose sources and a DSF message were seen")
+    p.add_argument(
+        "--key",
+        default="uavsearch/**",
+        help="key expression to subscribe to (default uavsearch/**)",
+    )
+    p.add_argument(
+        "--until-pose-sources",
+        type=int,
+        default=0,
+        help="return early once this many pose sources and a DSF message were seen",
+    )
     p.add_argument("--json", metavar="PATH", help="write the counts to PATH (default stdout)")
     p.set_defaults(func=cmd_watch)
 

@@ -88,7 +88,9 @@ class Mission:
         env.setdefault("PYTHONUNBUFFERED", "1")
         p = subprocess.Popen(
             [sys.executable, "-m", "uavsearch.agents", *args],
-            env=env, stdin=subprocess.DEVNULL, start_new_session=True,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
         )
         self.procs[name] = p
         self.say(f"started {name} (pid {p.pid})")
@@ -127,14 +129,30 @@ class Mission:
             base = SearchParams(**(json.loads(o.params_json) if o.params_json else {}))
             scene = generate_scene(o.panel, o.seed, base)  # type: ignore[arg-type]
         if o.agents != len(scene.starts):
-            raise ValueError(f"--agents {o.agents}: the scene places {len(scene.starts)} UAVs (panel scenes have 4)")
+            raise ValueError(
+                f"--agents {o.agents}: the scene places {len(scene.starts)} UAVs (panel scenes have 4)"
+            )
         scene_path = out / "scene.json"
         scene.save(scene_path)
         host, port = _endpoint_addr(o.endpoint)
         if _port_open(host, port):
             raise RuntimeError(f"{o.endpoint} is already in use: choose another --endpoint port")
-        common = ["--mission-id", mission, "--scene", str(scene_path), "--connect", o.endpoint,
-                  "--method", o.method, "--profile", o.profile, "--speed", repr(o.speed), "--log-level", o.log_level]
+        common = [
+            "--mission-id",
+            mission,
+            "--scene",
+            str(scene_path),
+            "--connect",
+            o.endpoint,
+            "--method",
+            o.method,
+            "--profile",
+            o.profile,
+            "--speed",
+            repr(o.speed),
+            "--log-level",
+            o.log_level,
+        ]
         if o.params_json:
             common += ["--params-json", o.params_json]
         failed: dict[int, str] = {}
@@ -154,18 +172,33 @@ class Mission:
             deadline = time.monotonic() + 15.0
             while not _port_open(host, port):
                 if router.poll() is not None:
-                    raise RuntimeError(f"the router exited with code {router.returncode} before listening on {o.endpoint}")
+                    raise RuntimeError(
+                        f"the router exited with code {router.returncode} before listening on {o.endpoint}"
+                    )
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"the router did not listen on {o.endpoint} within 15 s")
                 time.sleep(0.05)
             self.say(f"router listening on {o.endpoint}")
-            mon_args = ["monitor", *common, "--agents", str(o.agents), "--out", str(out),
-                        "--mission-timeout", repr(o.mission_timeout_s), "--startup-timeout", repr(o.startup_timeout_s)]
+            mon_args = [
+                "monitor",
+                *common,
+                "--agents",
+                str(o.agents),
+                "--out",
+                str(out),
+                "--mission-timeout",
+                repr(o.mission_timeout_s),
+                "--startup-timeout",
+                repr(o.startup_timeout_s),
+            ]
             if not o.figures:
                 mon_args.append("--no-figures")
             mon_args += quiet
             monitor = self.spawn("monitor", mon_args)
-            agents = {k: self.spawn(f"agent {k}", ["agent", "--uav", str(k), *common, *o.extra_agent_args]) for k in range(o.agents)}
+            agents = {
+                k: self.spawn(f"agent {k}", ["agent", "--uav", str(k), *common, *o.extra_agent_args])
+                for k in range(o.agents)
+            }
             (out / "processes.json").write_text(json.dumps({n: p.pid for n, p in self.procs.items()}) + "\n")
             grace_until: float | None = None
             while True:
@@ -176,7 +209,9 @@ class Mission:
                     rc = p.poll()
                     if rc is not None and rc != 0 and k not in failed:
                         failed[k] = _describe_exit(rc)
-                        self.say(f"agent {k} (pid {p.pid}) {failed[k]}; waiting for the monitor to end the mission")
+                        self.say(
+                            f"agent {k} (pid {p.pid}) {failed[k]}; waiting for the monitor to end the mission"
+                        )
                         grace_until = time.monotonic() + 30.0
                 if router.poll() is not None:
                     raise RuntimeError(f"the router exited with code {router.returncode} during the mission")
@@ -202,7 +237,9 @@ class Mission:
             if in_main:
                 signal.signal(signal.SIGTERM, old_term)
         metrics_path = out / "metrics.json"
-        doc: dict[str, Any] = json.loads(metrics_path.read_text()) if metrics_path.exists() and rc_monitor is not None else {}
+        doc: dict[str, Any] = (
+            json.loads(metrics_path.read_text()) if metrics_path.exists() and rc_monitor is not None else {}
+        )
         doc.setdefault("runtime", "zenoh")
         doc["mission"] = mission
         doc["endpoint"] = o.endpoint
@@ -211,12 +248,20 @@ class Mission:
         for k in range(o.agents):
             name = f"agent {k}"
             child = self.procs.get(name)
-            a = agents_doc.setdefault(k, {"uav": k, "pid": child.pid if child else None, "host": socket.gethostname()})
+            a = agents_doc.setdefault(
+                k, {"uav": k, "pid": child.pid if child else None, "host": socket.gethostname()}
+            )
             a["pid"] = a.get("pid") or (child.pid if child else None)
-            a["exit"] = _describe_exit(child.returncode) if child is not None and child.returncode is not None else None
+            a["exit"] = (
+                _describe_exit(child.returncode)
+                if child is not None and child.returncode is not None
+                else None
+            )
         doc["agents"] = [agents_doc[k] for k in sorted(agents_doc)]
         mon = self.procs.get("monitor")
-        doc["monitor_exit"] = None if mon is None or mon.returncode is None else _describe_exit(mon.returncode)
+        doc["monitor_exit"] = (
+            None if mon is None or mon.returncode is None else _describe_exit(mon.returncode)
+        )
         named = sorted(set(failed) | set(doc.get("failed_agents") or []))
         doc["failed_agents"] = named
         if named and not doc.get("failure"):

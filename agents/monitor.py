@@ -129,7 +129,9 @@ class Monitor:
     # -- telemetry intake -----------------------------------------------------------------------------
     def push(self, src: int, event: str, data: dict[str, Any]) -> None:
         if self.telemetry_file is not None:
-            self.telemetry_file.write(json.dumps({"wall": round(time.time(), 4), "src": src, "event": event, "data": data}) + "\n")
+            self.telemetry_file.write(
+                json.dumps({"wall": round(time.time(), 4), "src": src, "event": event, "data": data}) + "\n"
+            )
         if not 0 <= src < self.k:
             return
         self.queues[src].append((event, data, time.monotonic()))
@@ -171,7 +173,12 @@ class Monitor:
             self.apply(src, event, data)
         except Exception as exc:  # noqa: BLE001 - telemetry is decoded data of any shape
             self.bad_telemetry[event] += 1
-            log.warning("bad_telemetry", src=src, telemetry_event=event, error=f"{type(exc).__name__}: {exc}"[:200])
+            log.warning(
+                "bad_telemetry",
+                src=src,
+                telemetry_event=event,
+                error=f"{type(exc).__name__}: {exc}"[:200],
+            )
 
     def apply(self, src: int, event: str, data: dict[str, Any]) -> None:
         t = float(data.get("t", 0.0))
@@ -261,7 +268,11 @@ class Monitor:
 
     def progress(self, text: str) -> None:
         if self.cfg.progress:
-            print(f"[monitor {time.monotonic() - (self.wall_start or time.monotonic()):6.1f}s] {text}", file=sys.stderr, flush=True)
+            print(
+                f"[monitor {time.monotonic() - (self.wall_start or time.monotonic()):6.1f}s] {text}",
+                file=sys.stderr,
+                flush=True,
+            )
 
     async def _telemetry(self, sub: Any) -> None:
         async for msg in sub:
@@ -321,19 +332,27 @@ class Monitor:
                 ]
                 self.progress(f"waiting for {self.k} agents on mission {cfg.mission!r}")
                 ok = await self._until(
-                    lambda: len(self.ready) == self.k and len(self.alive) == self.k or self._failure() is not None,
+                    lambda: (
+                        len(self.ready) == self.k and len(self.alive) == self.k or self._failure() is not None
+                    ),
                     cfg.startup_timeout_s,
                 )
                 if not ok or self._failure():
                     missing = sorted(set(range(self.k)) - set(self.ready))
-                    self.end_reason = self._failure() or f"agents {missing} not ready within {cfg.startup_timeout_s:.0f}s"
+                    self.end_reason = (
+                        self._failure() or f"agents {missing} not ready within {cfg.startup_timeout_s:.0f}s"
+                    )
                     return self.finish(started=False)
                 # start barrier: resend until every agent confirms
                 t_start = time.monotonic()
-                while len(self.started) < self.k and time.monotonic() - t_start < 10.0 and not self._failure():
+                while (
+                    len(self.started) < self.k and time.monotonic() - t_start < 10.0 and not self._failure()
+                ):
                     self.control(tm.CMD_START)
                     await self._until(lambda: len(self.started) == self.k, 0.5)
-                self.progress(f"mission started: {self.k} agents, profile {cfg.profile}, speed x{cfg.speed:g}")
+                self.progress(
+                    f"mission started: {self.k} agents, profile {cfg.profile}, speed x{cfg.speed:g}"
+                )
                 self.wall_start = time.monotonic()
                 self.end_reason = await self._supervise()
                 self.progress(f"stopping: {self.end_reason}")
@@ -391,7 +410,19 @@ class Monitor:
             if not snap:
                 continue
             for ch, c in snap.get("counters", {}).items():
-                t = total.setdefault(ch, {"sent": 0, "arrived": 0, "delivered": 0, "duplicated": 0, "dropped": 0, "rejected": 0, "dropped_by": {}, "rejected_by": {}})
+                t = total.setdefault(
+                    ch,
+                    {
+                        "sent": 0,
+                        "arrived": 0,
+                        "delivered": 0,
+                        "duplicated": 0,
+                        "dropped": 0,
+                        "rejected": 0,
+                        "dropped_by": {},
+                        "rejected_by": {},
+                    },
+                )
                 for f in ("sent", "arrived", "delivered", "duplicated"):
                     t[f] += int(c.get(f, 0))
                 for f, by in (("dropped", "dropped_by"), ("rejected", "rejected_by")):
@@ -408,7 +439,11 @@ class Monitor:
         """(dsf_consistency, detail with dsf_coverage); see the module docstring."""
         holders = [k for k in range(self.k) if k in self.finals]
         if not holders or not self.cfg_dsf:
-            return None, {"positives": len(self.positives), "holders": len(holders), "dsf_coverage": None}
+            return None, {
+                "positives": len(self.positives),
+                "holders": len(holders),
+                "dsf_coverage": None,
+            }
         have = {k: {(int(x[0]), int(x[1])) for x in self.finals[k].get("dsf_records", [])} for k in holders}
         could = [(k, rid) for (k, rid) in self.offered if k in have and rid in self.positives]
         held = sum(1 for k, rid in could if rid in have[k])
@@ -443,7 +478,10 @@ class Monitor:
         # a failed agent's region has no surviving owner: orphaned too, and counted apart
         gone = set(self.lost) | set(self.crashed)
         alive_owners = np.sum(
-            np.stack([r.astype(np.int16) for k, r in self.regions.items() if k not in gone] or [np.zeros(self.grid, np.int16)]),
+            np.stack(
+                [r.astype(np.int16) for k, r in self.regions.items() if k not in gone]
+                or [np.zeros(self.grid, np.int16)]
+            ),
             axis=0,
         )
         orphans = int((alive_owners == 0).sum())
@@ -484,7 +522,9 @@ class Monitor:
             causal_timeouts=self.causal_timeouts,
             t_end_mission_s=self.t_end_mission,
             mission_time_s=self.mission_t,
-            cells_transferred=sum(int(f.get("brain", {}).get("cells_adopted", 0)) for f in self.finals.values()),
+            cells_transferred=sum(
+                int(f.get("brain", {}).get("cells_adopted", 0)) for f in self.finals.values()
+            ),
             reported=sorted(self.finals),
             agent_counters=self._summed("agent"),
             brain_stats=self._summed("brain"),
@@ -535,6 +575,7 @@ def run_monitor(cfg: MonitorConfig) -> tuple[dict[str, Any], int]:
 
 def format_table(doc: dict[str, Any]) -> str:
     """The readable metrics table the launcher prints."""
+
     def f(v: Any) -> str:
         if isinstance(v, float):
             return f"{v:.4g}" if not math.isnan(v) else "nan"
@@ -542,7 +583,10 @@ def format_table(doc: dict[str, Any]) -> str:
 
     rows = [
         ("scene", f"panel {doc.get('panel')} seed {doc.get('scene_seed')}"),
-        ("method / profile", f"{doc.get('method')} / {doc.get('profile')} (speed x{doc.get('speed')})"),
+        (
+            "method / profile",
+            f"{doc.get('method')} / {doc.get('profile')} (speed x{doc.get('speed')})",
+        ),
         ("end", doc.get("end_reason")),
         ("C_first", doc.get("C_first")),
         ("C_all", doc.get("C_all")),
@@ -551,7 +595,10 @@ def format_table(doc: dict[str, Any]) -> str:
         ("rho_rev", doc.get("rho_rev")),
         ("L_team (cells)", doc.get("L_team")),
         ("N_msg", doc.get("N_msg")),
-        ("payload bytes / values x8", f"{doc.get('payload_bytes')} / {8 * int(doc.get('payload_values') or 0)}"),
+        (
+            "payload bytes / values x8",
+            f"{doc.get('payload_bytes')} / {8 * int(doc.get('payload_values') or 0)}",
+        ),
         ("double_owned_max", doc.get("double_owned_max")),
         ("orphan_cells_end", doc.get("orphan_cells_end")),
         ("dsf_consistency", doc.get("dsf_consistency")),
@@ -565,7 +612,9 @@ def format_table(doc: dict[str, Any]) -> str:
     msgs = doc.get("messages") or {}
     if msgs:
         lines.append("")
-        lines.append(f"{'channel':<16}{'sent':>8}{'arrived':>9}{'delivered':>10}{'dropped':>9}{'dup':>6}{'rejected':>9}")
+        lines.append(
+            f"{'channel':<16}{'sent':>8}{'arrived':>9}{'delivered':>10}{'dropped':>9}{'dup':>6}{'rejected':>9}"
+        )
         for ch, c in msgs.items():
             lines.append(
                 f"{ch:<16}{c['sent']:>8}{c['arrived']:>9}{c['delivered']:>10}{c['dropped']:>9}{c['duplicated']:>6}{c['rejected']:>9}"

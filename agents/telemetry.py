@@ -57,5 +57,3 @@ def region_from_hex(text: str, grid_size: tuple[int, int]) -> np.ndarray:
     m, n = grid_size
     bits = np.unpackbits(np.frombuffer(bytes.fromhex(text), dtype=np.uint8))[: m * n]
     return bits.reshape(m, n).astype(bool)
-
-

@@ -92,9 +92,7 @@ class _RejectLog:
     def __call__(self, channel: str, reason: str, detail: str, src: int | None) -> None:
         n = self.seen[(channel, reason)] = self.seen[(channel, reason)] + 1
         if n <= 5 or n % 1000 == 0:
-            log.warning(
-                "message_rejected", channel=channel, reason=reason, detail=detail, src=src, count=n
-            )
+            log.warning("message_rejected", channel=channel, reason=reason, detail=detail, src=src, count=n)
 
 
 _CLOSED = object()
@@ -344,9 +342,7 @@ class Bus:
                 if addressed:
                     selectors.append(keys.addressed_selector(self.mission, ch, self.me))
             for sel in selectors:
-                sub._zsubs.append(
-                    self.session.declare_subscriber(sel, self._make_callback(loop, sub, ch))
-                )
+                sub._zsubs.append(self.session.declare_subscriber(sel, self._make_callback(loop, sub, ch)))
         self._subs.append(sub)
         return sub
 

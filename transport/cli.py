@@ -31,50 +31,102 @@ measured in the same run; prints the ratios."""
 
 def register(sub: Any) -> None:
     router = sub.add_parser("router", help="run a Zenoh router in this process", description=ROUTER_HELP)
-    router.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
-                        help="endpoint to listen on (repeatable; default tcp/127.0.0.1:7447)")
-    router.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
-                        help="other router to connect to (repeatable)")
+    router.add_argument(
+        "--listen",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="endpoint to listen on (repeatable; default tcp/127.0.0.1:7447)",
+    )
+    router.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help="other router to connect to (repeatable)",
+    )
     router.add_argument("--config", type=Path, default=None, help="json5 zenoh config file loaded first")
     router.add_argument("--multicast", action="store_true", help="enable multicast scouting (off by default)")
-    router.add_argument("--allow-any-interface", action="store_true",
-                        help="allow listening on [::] / 0.0.0.0 (refused by default)")
-    router.add_argument("--duration", type=float, default=None,
-                        help="stop after this many seconds (default: run until a signal)")
+    router.add_argument(
+        "--allow-any-interface",
+        action="store_true",
+        help="allow listening on [::] / 0.0.0.0 (refused by default)",
+    )
+    router.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="stop after this many seconds (default: run until a signal)",
+    )
     router.set_defaults(func=_cmd_router)
 
-    transport = sub.add_parser("transport", help="transport self-test, benchmark and fault profiles",
-                               description="Zenoh transport tools.")
+    transport = sub.add_parser(
+        "transport",
+        help="transport self-test, benchmark and fault profiles",
+        description="Zenoh transport tools.",
+    )
     tsub = transport.add_subparsers(dest="transport_command", metavar="SUBCOMMAND", required=True)
 
-    st = tsub.add_parser("selftest", help="two-process delivery test through the fault shim",
-                         description=SELFTEST_HELP)
+    st = tsub.add_parser(
+        "selftest",
+        help="two-process delivery test through the fault shim",
+        description=SELFTEST_HELP,
+    )
     st.add_argument("--profile", default="ideal", help="shipped profile name or path to a TOML file")
     st.add_argument("--messages", type=int, default=2000, help="probes through the shim (default 2000)")
-    st.add_argument("--rate", type=float, default=2000.0,
-                    help="slots per second; each slot carries one probe per path (default 2000; 0 = unpaced)")
-    st.add_argument("--raw-messages", type=int, default=None,
-                    help="raw zenoh probes, and as many through the same Bus path without the shim "
-                         "(default: --messages)")
+    st.add_argument(
+        "--rate",
+        type=float,
+        default=2000.0,
+        help="slots per second; each slot carries one probe per path (default 2000; 0 = unpaced)",
+    )
+    st.add_argument(
+        "--raw-messages",
+        type=int,
+        default=None,
+        help="raw zenoh probes, and as many through the same Bus path without the shim (default: --messages)",
+    )
     st.add_argument("--channel", default="dsf", help="faulted channel the probes use (default dsf)")
-    st.add_argument("--distance", type=float, default=0.0,
-                    help="cells between the sender's stamped position and the receiver's (radio profiles)")
+    st.add_argument(
+        "--distance",
+        type=float,
+        default=0.0,
+        help="cells between the sender's stamped position and the receiver's (radio profiles)",
+    )
     st.add_argument("--timeout", type=float, default=60.0, help="seconds before giving up (default 60)")
-    st.add_argument("--json", dest="json_path", default=None, metavar="PATH|-",
-                    help="write the report as JSON to PATH, or to stdout with -")
+    st.add_argument(
+        "--json",
+        dest="json_path",
+        default=None,
+        metavar="PATH|-",
+        help="write the report as JSON to PATH, or to stdout with -",
+    )
     st.set_defaults(func=_cmd_selftest)
 
-    bench = tsub.add_parser("bench", help="shim (ideal) vs raw zenoh latency and throughput",
-                            description=BENCH_HELP)
+    bench = tsub.add_parser(
+        "bench", help="shim (ideal) vs raw zenoh latency and throughput", description=BENCH_HELP
+    )
     bench.add_argument("--messages", type=int, default=5000, help="probes per path (default 5000)")
-    bench.add_argument("--rate", type=float, default=2000.0,
-                       help="slots per second of the paced latency run (default 2000)")
-    bench.add_argument("--json", dest="json_path", default=None, metavar="PATH|-",
-                       help="write the report as JSON to PATH, or to stdout with -")
+    bench.add_argument(
+        "--rate",
+        type=float,
+        default=2000.0,
+        help="slots per second of the paced latency run (default 2000)",
+    )
+    bench.add_argument(
+        "--json",
+        dest="json_path",
+        default=None,
+        metavar="PATH|-",
+        help="write the report as JSON to PATH, or to stdout with -",
+    )
     bench.set_defaults(func=_cmd_bench)
 
-    prof = tsub.add_parser("profiles", help="list shipped fault profiles or validate one",
-                           description="List the shipped profiles, or validate --check NAME|PATH.")
+    prof = tsub.add_parser(
+        "profiles",
+        help="list shipped fault profiles or validate one",
+        description="List the shipped profiles, or validate --check NAME|PATH.",
+    )
     prof.add_argument("--check", default=None, metavar="NAME|PATH")
     prof.set_defaults(func=_cmd_profiles)
 
@@ -103,31 +155,48 @@ def _cmd_selftest(args: argparse.Namespace) -> int:
     configure_logging()
     if args.rate:
         eta = max(args.messages, args.raw_messages or args.messages) / args.rate
-        print(f"selftest: {args.messages} probes through profile {args.profile} at {args.rate:g}/s, "
-              f"about {eta + 2:.0f} s", file=sys.stderr, flush=True)
+        print(
+            f"selftest: {args.messages} probes through profile {args.profile} at {args.rate:g}/s, "
+            f"about {eta + 2:.0f} s",
+            file=sys.stderr,
+            flush=True,
+        )
     try:
-        r = run_selftest(args.profile, args.messages, rate=args.rate or None,
-                         raw_messages=args.raw_messages, channel=args.channel, timeout=args.timeout,
-                         receiver_pos=(args.distance, 0.0))
+        r = run_selftest(
+            args.profile,
+            args.messages,
+            rate=args.rate or None,
+            raw_messages=args.raw_messages,
+            channel=args.channel,
+            timeout=args.timeout,
+            receiver_pos=(args.distance, 0.0),
+        )
     except (ProfileError, ValueError, RuntimeError) as exc:
         print(f"uavsearch transport selftest: {exc}", file=sys.stderr)
         return 2
     lat, raw, ab = r["latency_ms"], r["raw_zenoh_latency_ms"], r["no_shim_latency_ms"]
-    _emit(r, args.json_path, [
-        ("profile", r["profile"]),
-        ("sent", r["sent"]),
-        ("received", r["received"]),
-        ("delivered_fraction", f"{r['delivered_fraction']:.4f}"),
-        ("loss_runs", f"{r['loss_runs']['count']} runs, mean length {r['loss_runs']['mean_length']:.3f}"),
-        ("duplicates", r["duplicates"]),
-        ("reordered", r["reordered"]),
-        ("latency_ms p50 / p99", f"{lat['p50']:.3f} / {lat['p99']:.3f}"),
-        ("same path without shim p50 / p99", f"{ab['p50']:.3f} / {ab['p99']:.3f}"),
-        ("raw zenoh p50 / p99", f"{raw['p50']:.3f} / {raw['p99']:.3f}"),
-        ("shim added p50 (paired)", _added(r)),
-        ("end-to-end ratio p50 (vs raw zenoh)", r["end_to_end_ratio_p50"]),
-        ("elapsed_s", r["elapsed_s"]),
-    ])
+    _emit(
+        r,
+        args.json_path,
+        [
+            ("profile", r["profile"]),
+            ("sent", r["sent"]),
+            ("received", r["received"]),
+            ("delivered_fraction", f"{r['delivered_fraction']:.4f}"),
+            (
+                "loss_runs",
+                f"{r['loss_runs']['count']} runs, mean length {r['loss_runs']['mean_length']:.3f}",
+            ),
+            ("duplicates", r["duplicates"]),
+            ("reordered", r["reordered"]),
+            ("latency_ms p50 / p99", f"{lat['p50']:.3f} / {lat['p99']:.3f}"),
+            ("same path without shim p50 / p99", f"{ab['p50']:.3f} / {ab['p99']:.3f}"),
+            ("raw zenoh p50 / p99", f"{raw['p50']:.3f} / {raw['p99']:.3f}"),
+            ("shim added p50 (paired)", _added(r)),
+            ("end-to-end ratio p50 (vs raw zenoh)", r["end_to_end_ratio_p50"]),
+            ("elapsed_s", r["elapsed_s"]),
+        ],
+    )
     return 0
 
 
@@ -146,23 +215,27 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     def row(path: str) -> str:
         return f"{lat[path]['p50']:.3f} / {lat[path]['p99']:.3f}"
 
-    _emit(r, args.json_path, [
-        ("messages", r["messages"]),
-        ("latency p50/p99 ms, shim ideal", row("shim_ideal")),
-        ("latency p50/p99 ms, same path no shim", row("no_shim")),
-        ("latency p50/p99 ms, raw zenoh+asyncio", row("raw_zenoh_asyncio")),
-        ("latency p50/p99 ms, raw zenoh", row("raw_zenoh")),
-        ("shim added p50 (paired)", _added(r)),
-        ("latency ratio p50 (shim/no shim)", r["latency_ratio_p50_shim_vs_no_shim"]),
-        ("latency ratio p50 (shim/raw+asyncio)", r["latency_ratio_p50_vs_raw_asyncio"]),
-        ("latency ratio p50 (shim/raw zenoh)", r["end_to_end_ratio_p50"]),
-        ("msgs/s, shim ideal", thr["shim_ideal"]),
-        ("msgs/s, same path no shim", thr["no_shim"]),
-        ("msgs/s, raw zenoh", thr["raw_zenoh"]),
-        ("throughput ratio (shim/no shim)", r["throughput_ratio_shim_vs_no_shim"]),
-        ("throughput ratio (shim/raw zenoh)", r["throughput_ratio_shim_vs_raw"]),
-        ("elapsed_s", r["elapsed_s"]),
-    ])
+    _emit(
+        r,
+        args.json_path,
+        [
+            ("messages", r["messages"]),
+            ("latency p50/p99 ms, shim ideal", row("shim_ideal")),
+            ("latency p50/p99 ms, same path no shim", row("no_shim")),
+            ("latency p50/p99 ms, raw zenoh+asyncio", row("raw_zenoh_asyncio")),
+            ("latency p50/p99 ms, raw zenoh", row("raw_zenoh")),
+            ("shim added p50 (paired)", _added(r)),
+            ("latency ratio p50 (shim/no shim)", r["latency_ratio_p50_shim_vs_no_shim"]),
+            ("latency ratio p50 (shim/raw+asyncio)", r["latency_ratio_p50_vs_raw_asyncio"]),
+            ("latency ratio p50 (shim/raw zenoh)", r["end_to_end_ratio_p50"]),
+            ("msgs/s, shim ideal", thr["shim_ideal"]),
+            ("msgs/s, same path no shim", thr["no_shim"]),
+            ("msgs/s, raw zenoh", thr["raw_zenoh"]),
+            ("throughput ratio (shim/no shim)", r["throughput_ratio_shim_vs_no_shim"]),
+            ("throughput ratio (shim/raw zenoh)", r["throughput_ratio_shim_vs_raw"]),
+            ("elapsed_s", r["elapsed_s"]),
+        ],
+    )
     return 0
 
 
@@ -186,8 +259,10 @@ def _cmd_profiles(args: argparse.Namespace) -> int:
         except ProfileError as exc:
             print(exc, file=sys.stderr)
             return 2
-        print(f"{p.name}: ok ({len(p.rule)} rules, {len(p.partition)} partitions, "
-              f"radio {'d_com=' + str(p.radio.d_com) if p.radio else 'off'})")
+        print(
+            f"{p.name}: ok ({len(p.rule)} rules, {len(p.partition)} partitions, "
+            f"radio {'d_com=' + str(p.radio.d_com) if p.radio else 'off'})"
+        )
         return 0
     for name in builtin_profiles():
         print(f"{name:<14} {load_profile(name).description}")
@@ -202,10 +277,14 @@ def _cmd_router(args: argparse.Namespace) -> int:
     configure_logging()
     listen = tuple(args.listen) if args.listen else (None if args.config else ("tcp/127.0.0.1:7447",))
     try:
-        spec = SessionSpec(mode="router", listen=listen,
-                           connect=tuple(args.connect) if args.connect else None,
-                           config_file=args.config, multicast_scouting=args.multicast,
-                           allow_any_interface=args.allow_any_interface)
+        spec = SessionSpec(
+            mode="router",
+            listen=listen,
+            connect=tuple(args.connect) if args.connect else None,
+            config_file=args.config,
+            multicast_scouting=args.multicast,
+            allow_any_interface=args.allow_any_interface,
+        )
         return run_router(spec, duration=args.duration)
     except SessionError as exc:
         print(f"uavsearch router: {exc}", file=sys.stderr)

@@ -169,7 +169,9 @@ DEFAULT_D_COM = 15.0  # SearchParams.d_com's default (Table 3)
 class Radio(BaseModel):
     model_config = _STRICT
     d_com: float | None = Field(
-        None, gt=0.0, description="communication radius (cells); unset: the mission's SearchParams.d_com"
+        None,
+        gt=0.0,
+        description="communication radius (cells); unset: the mission's SearchParams.d_com",
     )
     channels: list[str] = Field(default_factory=lambda: ["*"], min_length=1)
 
@@ -197,20 +199,11 @@ class Profile(BaseModel):
 
 
 def _rule_is_noop(r: Rule) -> bool:
-    lossless = r.loss is None or (
-        r.loss.p == 0 if isinstance(r.loss, Bernoulli) else r.loss.loss_rate == 0
-    )
+    lossless = r.loss is None or (r.loss.p == 0 if isinstance(r.loss, Bernoulli) else r.loss.loss_rate == 0)
     no_delay = r.delay is None or (
         r.delay.base_ms == 0 and (r.delay.jitter_ms == 0 or r.delay.distribution == "constant")
     )
-    return (
-        lossless
-        and no_delay
-        and r.duplicate == 0
-        and r.reorder == 0
-        and r.corrupt == 0
-        and r.rate is None
-    )
+    return lossless and no_delay and r.duplicate == 0 and r.reorder == 0 and r.corrupt == 0 and r.rate is None
 
 
 def channel_matches(patterns: list[str], channel: str) -> bool:

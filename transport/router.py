@@ -22,7 +22,10 @@ async def serve_router(spec: SessionSpec, duration: float | None = None, *, quie
         zid = str(session.zid())
         log.info("router_started", zid=zid, listen=list(spec.listen or ()))
         if not quiet:
-            print(f"router {zid} listening on {', '.join(spec.listen or ('(config file)',))}", flush=True)
+            print(
+                f"router {zid} listening on {', '.join(spec.listen or ('(config file)',))}",
+                flush=True,
+            )
         if duration is None:
             await asyncio.Event().wait()
         else:

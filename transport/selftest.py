@@ -188,7 +188,12 @@ async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
     rpos = tuple(cfg["receiver_pos"])
     intake = max(10_000, cfg["messages"] + 2 * cfg["raw_messages"] + 100)
     async with open_bus(
-        spec, mission=MISSION, me=RECEIVER, profile=profile, position=lambda: rpos, intake_limit=intake
+        spec,
+        mission=MISSION,
+        me=RECEIVER,
+        profile=profile,
+        position=lambda: rpos,
+        intake_limit=intake,
     ) as bus:
         loop = asyncio.get_running_loop()
         raw_cb: list[float] = []
@@ -211,8 +216,14 @@ async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
             keys.data_key(MISSION, "raw", SENDER, RECEIVER), raw_callback
         )
         # the A/B path: this same Bus class on the same session, without the shim
-        ab_bus = Bus(bus.session, mission=MISSION, me=RECEIVER, apply_shim=False,
-                     position=lambda: rpos, intake_limit=intake)
+        ab_bus = Bus(
+            bus.session,
+            mission=MISSION,
+            me=RECEIVER,
+            apply_shim=False,
+            position=lambda: rpos,
+            intake_limit=intake,
+        )
         ab_probes = ab_bus.subscribe([NO_SHIM_CHANNEL], maxsize=cfg["raw_messages"] + 16)
         probes = bus.subscribe([cfg["channel"]], maxsize=cfg["messages"] + 16)
         control = bus.subscribe([keys.CONTROL])
@@ -220,8 +231,10 @@ async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
 
         shim_log = _ProbeLog()
         ab_log = _ProbeLog()
-        consumers = [asyncio.create_task(shim_log.consume(probes)),
-                     asyncio.create_task(ab_log.consume(ab_probes))]
+        consumers = [
+            asyncio.create_task(shim_log.consume(probes)),
+            asyncio.create_task(ab_log.consume(ab_probes)),
+        ]
         try:
             if not cfg["rate"]:  # raw, then A/B, each drained before the next phase starts
                 for got in (raw_cb, ab_log.indices):
@@ -241,11 +254,13 @@ async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
                 return int(c.get("arrived", 0)) + int(c.get("overflow", {}).get("intake_overflow", 0))
 
             await _wait_for(
-                lambda: arrived() >= sent
-                and bus.pending_deliveries() == 0
-                and probes.queue.empty()
-                and len(raw_cb) >= n_raw
-                and len(ab_log.indices) >= n_raw,
+                lambda: (
+                    arrived() >= sent
+                    and bus.pending_deliveries() == 0
+                    and probes.queue.empty()
+                    and len(raw_cb) >= n_raw
+                    and len(ab_log.indices) >= n_raw
+                ),
                 10.0,
                 "delayed deliveries",
             )
@@ -354,8 +369,14 @@ async def _sender(cfg: dict[str, Any]) -> dict[str, Any]:
         # the raw payload has the size of a probe envelope, so both paths move the same bytes
         probe_size = len(
             wire.encode_message(
-                mission=MISSION, channel=ch, src=SENDER, dst=RECEIVER, seq=n, epoch=bus.epoch,
-                t=1.0, pos=spos,
+                mission=MISSION,
+                channel=ch,
+                src=SENDER,
+                dst=RECEIVER,
+                seq=n,
+                epoch=bus.epoch,
+                t=1.0,
+                pos=spos,
                 body=SelftestProbe(src=SENDER, dst=RECEIVER, index=n, t_send_ns=time.monotonic_ns()),
             )
         )
@@ -479,7 +500,9 @@ def run_selftest(
             except Exception:  # noqa: BLE001 - queue.Empty
                 dead = [r for r, p in procs.items() if r not in got and p.exitcode not in (None, 0)]
                 if dead:
-                    raise RuntimeError(f"self-test {dead[0]} died with exit code {procs[dead[0]].exitcode}") from None
+                    raise RuntimeError(
+                        f"self-test {dead[0]} died with exit code {procs[dead[0]].exitcode}"
+                    ) from None
                 continue
             got[role] = (status, out)
             if status != "ok":
@@ -529,6 +552,9 @@ def run_bench(messages: int = 5000, *, rate: float = 2000.0, timeout: float = 60
         "throughput_msgs_per_s": thr,
         "throughput_ratio_shim_vs_no_shim": ratio(thr["shim_ideal"], thr["no_shim"]),
         "throughput_ratio_shim_vs_raw": ratio(thr["shim_ideal"], thr["raw_zenoh"]),
-        "delivered_fraction": {"paced": paced["delivered_fraction"], "unpaced": flood["delivered_fraction"]},
+        "delivered_fraction": {
+            "paced": paced["delivered_fraction"],
+            "unpaced": flood["delivered_fraction"],
+        },
         "elapsed_s": round(paced["elapsed_s"] + flood["elapsed_s"], 2),
     }

@@ -115,7 +115,19 @@ class Envelope(NamedTuple):
         return out
 
 
-_FIELDS = ("version", "mission", "channel", "src", "dst", "seq", "epoch", "t", "pos", "kind", "body")
+_FIELDS = (
+    "version",
+    "mission",
+    "channel",
+    "src",
+    "dst",
+    "seq",
+    "epoch",
+    "t",
+    "pos",
+    "kind",
+    "body",
+)
 
 
 class Decoded(NamedTuple):
@@ -211,9 +223,7 @@ def header_error(f: Sequence[Any]) -> str | None:
     if not _is_number(f[_I_T]):
         return "t"
     x = f[_I_POS]
-    if x is not None and (
-        type(x) is not tuple or len(x) != 2 or not (_is_number(x[0]) and _is_number(x[1]))
-    ):
+    if x is not None and (type(x) is not tuple or len(x) != 2 or not (_is_number(x[0]) and _is_number(x[1]))):
         return "pos"
     x = f[_I_KIND]
     if type(x) is not str or not 1 <= len(x) <= 32:

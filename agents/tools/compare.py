@@ -35,17 +35,37 @@ def compare_runtimes(
     for s in seeds:
         scene = generate_scene(panel, s, params)  # type: ignore[arg-type]
         sim = run_trial(scene, method, params)
-        doc, rc = run_mission(MissionOptions(
-            agents=len(scene.starts), panel=panel, seed=s, method=method, profile=profile, speed=speed,
-            endpoint=f"tcp/127.0.0.1:{free_port()}", mission_id=f"cmp{s}", out=base / f"{panel}{s}-{profile}",
-            progress=False, figures=False,
-        ))
+        doc, rc = run_mission(
+            MissionOptions(
+                agents=len(scene.starts),
+                panel=panel,
+                seed=s,
+                method=method,
+                profile=profile,
+                speed=speed,
+                endpoint=f"tcp/127.0.0.1:{free_port()}",
+                mission_id=f"cmp{s}",
+                out=base / f"{panel}{s}-{profile}",
+                progress=False,
+                figures=False,
+            )
+        )
         row: dict[str, Any] = {"scene_seed": s, "rc": rc}
         for f in FIELDS:
             row[f"sim_{f}"] = getattr(sim, f)
             row[f"zenoh_{f}"] = doc.get(f)
-        for f in ("double_owned_max", "orphan_cells_end", "dsf_consistency", "dsf_coverage", "wall_s", "end_reason",
-                  "protocol_errors", "agent_counters", "messages", "targets_found"):
+        for f in (
+            "double_owned_max",
+            "orphan_cells_end",
+            "dsf_consistency",
+            "dsf_coverage",
+            "wall_s",
+            "end_reason",
+            "protocol_errors",
+            "agent_counters",
+            "messages",
+            "targets_found",
+        ):
             row[f] = doc.get(f)
         row["sim_dsf_coverage"] = getattr(sim, "dsf_coverage", None)
         rows.append(row)
@@ -68,7 +88,9 @@ def format_rows(rows: list[dict[str, Any]], header: bool = True) -> str:
             f"{'seed':>4} {'C_first':>15} {'C_all':>15} {'success':>9} {'rho_rev':>7} {'N_msg':>9} "
             f"{'dbl':>4} {'orph':>5} {'dsf_c':>6} {'dsf_cov':>13} {'wall':>6}"
         )
-        lines.append(f"{'':>4} {'sim / zenoh':>15} {'sim / zenoh':>15} {'sim/zen':>9} {'zenoh':>7} {'sim/zen':>9} {'':>4} {'':>5} {'':>6} {'sim / zenoh':>13}")
+        lines.append(
+            f"{'':>4} {'sim / zenoh':>15} {'sim / zenoh':>15} {'sim/zen':>9} {'zenoh':>7} {'sim/zen':>9} {'':>4} {'':>5} {'':>6} {'sim / zenoh':>13}"
+        )
     for r in rows:
         lines.append(
             f"{r['scene_seed']:>4} {f(r['sim_C_first'])} /{f(r['zenoh_C_first'])} {f(r['sim_C_all'])} /{f(r['zenoh_C_all'])} "
@@ -90,9 +112,18 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "max_abs_dC_first": max(d_first),
         "mean_abs_dC_all": sum(d_all) / len(ok),
         "max_abs_dC_all": max(d_all),
-        "mean_C_first": {"sim": _mean(r["sim_C_first"] for r in ok), "zenoh": _mean(r["zenoh_C_first"] for r in ok)},
-        "mean_C_all": {"sim": _mean(r["sim_C_all"] for r in ok), "zenoh": _mean(r["zenoh_C_all"] for r in ok)},
-        "success": {"sim": sum(bool(r["sim_success"]) for r in ok), "zenoh": sum(bool(r["zenoh_success"]) for r in ok)},
+        "mean_C_first": {
+            "sim": _mean(r["sim_C_first"] for r in ok),
+            "zenoh": _mean(r["zenoh_C_first"] for r in ok),
+        },
+        "mean_C_all": {
+            "sim": _mean(r["sim_C_all"] for r in ok),
+            "zenoh": _mean(r["zenoh_C_all"] for r in ok),
+        },
+        "success": {
+            "sim": sum(bool(r["sim_success"]) for r in ok),
+            "zenoh": sum(bool(r["zenoh_success"]) for r in ok),
+        },
         "double_owned_max": max(int(r["double_owned_max"] or 0) for r in ok),
         "orphan_cells_end_max": max(int(r["orphan_cells_end"] or 0) for r in ok),
         "mean_dsf_consistency": _mean(r["dsf_consistency"] for r in ok if r["dsf_consistency"] is not None),

@@ -18,7 +18,16 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from ..monitor import Monitor
 
-UAV_COLOURS = ("tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
+UAV_COLOURS = (
+    "tab:orange",
+    "tab:green",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+    "tab:gray",
+)
 
 
 def _owner_map(regions: dict[int, np.ndarray], shape: tuple[int, int]) -> np.ndarray:
@@ -38,8 +47,16 @@ def _regions_panel(ax, owner: np.ndarray, k: int, title: str) -> None:  # type: 
     colours = ["white", "black"] + [UAV_COLOURS[i % len(UAV_COLOURS)] for i in range(k)]
     cmap = ListedColormap(colours)
     # cell (i, j) is centred at (i, j): x = i, y = j
-    ax.imshow((owner + 2).T, origin="lower", cmap=cmap, vmin=0, vmax=k + 1, alpha=0.35,
-              extent=(-0.5, owner.shape[0] - 0.5, -0.5, owner.shape[1] - 0.5), interpolation="nearest")
+    ax.imshow(
+        (owner + 2).T,
+        origin="lower",
+        cmap=cmap,
+        vmin=0,
+        vmax=k + 1,
+        alpha=0.35,
+        extent=(-0.5, owner.shape[0] - 0.5, -0.5, owner.shape[1] - 0.5),
+        interpolation="nearest",
+    )
     ax.set_title(title, fontsize=10)
     ax.set_xlim(-0.5, owner.shape[0] - 0.5)
     ax.set_ylim(-0.5, owner.shape[1] - 0.5)
@@ -62,8 +79,12 @@ class FigureData:
     def from_monitor(cls, mon: Monitor) -> FigureData:
         sc = mon.scene
         return cls(
-            grid=mon.grid, targets=list(sc.truth.targets), initial_owner=mon.initial_owner,
-            regions=mon.regions, paths=mon.paths, inspectors=mon.ev.inspectors,
+            grid=mon.grid,
+            targets=list(sc.truth.targets),
+            initial_owner=mon.initial_owner,
+            regions=mon.regions,
+            paths=mon.paths,
+            inspectors=mon.ev.inspectors,
             label=f"panel {sc.panel} seed {sc.seed}, {mon.cfg.method}, profile {mon.cfg.profile}",
         )
 
@@ -71,9 +92,12 @@ class FigureData:
     def from_trace(cls, scene: Scene, trace: Trace, method: str) -> FigureData:
         final = trace.final_owner if trace.final_owner is not None else trace.initial_owner
         return cls(
-            grid=tuple(scene.grid_size), targets=list(scene.truth.targets), initial_owner=trace.initial_owner,
+            grid=tuple(scene.grid_size),
+            targets=list(scene.truth.targets),
+            initial_owner=trace.initial_owner,
             regions={i: final == i for i in range(len(trace.paths))},
-            paths=dict(enumerate(trace.paths)), inspectors=trace.inspectors,
+            paths=dict(enumerate(trace.paths)),
+            inspectors=trace.inspectors,
             label=f"panel {scene.panel} seed {scene.seed}, {method}, lockstep simulator",
         )
 
@@ -121,8 +145,15 @@ def draw_figures(data: FigureData, out: Path, prefix: str = "") -> list[Path]:
     for cell, who in data.inspectors.items():
         status[cell] = 1 if len(who) == 1 else 2
     fig, ax = plt.subplots(figsize=(5.6, 5.4))
-    ax.imshow(status.T, origin="lower", cmap=ListedColormap(["black", "tab:blue", "red"]), vmin=0, vmax=2,
-              extent=(-0.5, shape[0] - 0.5, -0.5, shape[1] - 0.5), interpolation="nearest")
+    ax.imshow(
+        status.T,
+        origin="lower",
+        cmap=ListedColormap(["black", "tab:blue", "red"]),
+        vmin=0,
+        vmax=2,
+        extent=(-0.5, shape[0] - 0.5, -0.5, shape[1] - 0.5),
+        interpolation="nearest",
+    )
     ax.plot([t[0] for t in targets], [t[1] for t in targets], "*", color="yellow", ms=12, mec="black")
     n1, n2 = int((status == 1).sum()), int((status == 2).sum())
     ax.set_title(f"inspection status at T_end: {n1} once (blue), {n2} by >=2 UAVs (red)\n{label}", fontsize=9)

@@ -28,13 +28,17 @@ def _open_when_reachable(connect: list[str], deadline: float) -> zenoh.Session:
             return open_session(spec)
         except zenoh.ZError as exc:
             if time.monotonic() + delay > deadline:
-                raise WatchError(f"no Zenoh router or peer answered at {', '.join(connect)} "
-                                 f"(is a mission running there?): {str(exc).split(' at ')[0]}") from None
+                raise WatchError(
+                    f"no Zenoh router or peer answered at {', '.join(connect)} "
+                    f"(is a mission running there?): {str(exc).split(' at ')[0]}"
+                ) from None
             time.sleep(delay)  # a back-off between connection attempts, not a synchronisation
             delay = min(0.5, delay * 2)
 
 
-def watch(connect: list[str], seconds: float, *, key: str = "uavsearch/**", until_pose_sources: int = 0) -> dict[str, Any]:
+def watch(
+    connect: list[str], seconds: float, *, key: str = "uavsearch/**", until_pose_sources: int = 0
+) -> dict[str, Any]:
     """Listen for `seconds` (or until `until_pose_sources` pose sources and one DSF message were seen)."""
     lock = threading.Lock()
     by_channel: Counter[str] = Counter()
@@ -51,7 +55,11 @@ def watch(connect: list[str], seconds: float, *, key: str = "uavsearch/**", unti
                 return
             by_channel[parts.channel] += 1
             sources.setdefault(parts.channel, set()).add(parts.src)
-            if until_pose_sources and len(sources.get("pose", ())) >= until_pose_sources and by_channel["dsf"] > 0:
+            if (
+                until_pose_sources
+                and len(sources.get("pose", ())) >= until_pose_sources
+                and by_channel["dsf"] > 0
+            ):
                 done.set()
 
     t0 = time.monotonic()

@@ -102,7 +102,10 @@ class Brain:
         self.params = p = spec.params
         self.method = method
         self.belief = np.array(spec.prior, dtype=float, order="C", copy=True)
-        self.position: tuple[float, float] = (float(spec.starts[uav][0]), float(spec.starts[uav][1]))
+        self.position: tuple[float, float] = (
+            float(spec.starts[uav][0]),
+            float(spec.starts[uav][1]),
+        )
         self.heading = float(spec.headings[uav])
         self.owner_view = np.array(spec.initial_owner, copy=True)  # who this UAV believes owns what
         self.region = self.owner_view == uav  # R_k
@@ -159,8 +162,12 @@ class Brain:
             self._sensing = None
         d = math.hypot(cell[0] - self.position[0], cell[1] - self.position[1])
         rec = Record(
-            origin=self.uav, seq=self._seq, cell=cell, z=1 if z else 0,
-            pd=float(detection_probability(d, self.params)), pf=self.params.p_fa,
+            origin=self.uav,
+            seq=self._seq,
+            cell=cell,
+            z=1 if z else 0,
+            pd=float(detection_probability(d, self.params)),
+            pf=self.params.p_fa,
         )
         self._seq += 1
         self._fuse(rec)
@@ -183,8 +190,20 @@ class Brain:
         lo = self.params.clip
         i0, i1, j0, j1 = update_window(rec.cell, self.params)
         kernels.belief_update_kernel(
-            self.belief, rec.cell[0], rec.cell[1], rec.z, rec.pd, rec.pf, self._l1, self._l0, lo, 1.0 - lo,
-            i0, i1, j0, j1,
+            self.belief,
+            rec.cell[0],
+            rec.cell[1],
+            rec.z,
+            rec.pd,
+            rec.pf,
+            self._l1,
+            self._l0,
+            lo,
+            1.0 - lo,
+            i0,
+            i1,
+            j0,
+            j1,
         )
         return True
 
@@ -242,8 +261,13 @@ class Brain:
             return []
         high = high_value_set(self.belief, self.inspected, self.region, self.params)
         req = request_set(
-            self.belief, self.inspected, self.region, self.position, self.owner_view,
-            self.neighbours.keys(), self.params,
+            self.belief,
+            self.inspected,
+            self.region,
+            self.position,
+            self.owner_view,
+            self.neighbours.keys(),
+            self.params,
         )
         if not adaptation_trigger(self.belief, high, req, bool(self.neighbours), self.params):
             return []
@@ -253,7 +277,9 @@ class Brain:
         out = []
         for nb in sorted(self.neighbours):
             self._open_requests[(nb, self._nonce)] = cells
-            out.append(RegionRequest(src=self.uav, dst=nb, position=self.position, cells=cells, nonce=self._nonce))
+            out.append(
+                RegionRequest(src=self.uav, dst=nb, position=self.position, cells=cells, nonce=self._nonce)
+            )
         self.stats.requests_sent += len(out)
         return out
 

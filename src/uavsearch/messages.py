@@ -130,9 +130,7 @@ class RegionGrant(_Body):
 
 
 BrainMessage = DsfMessage | RegionRequest | RegionGrant
-BRAIN_MESSAGE_KINDS: dict[str, type[_Body]] = {
-    m.kind: m for m in (DsfMessage, RegionRequest, RegionGrant)
-}
+BRAIN_MESSAGE_KINDS: dict[str, type[_Body]] = {m.kind: m for m in (DsfMessage, RegionRequest, RegionGrant)}
 
 
 def _count_scalars(v: Any) -> int:

@@ -20,9 +20,24 @@ class MethodSpec:
 METHODS: dict[str, MethodSpec] = {
     m.name: m
     for m in (
-        MethodSpec("proposed", dsf=True, adapt=True, summary="Bayesian update, DSF, dynamic regions, detection-gain waypoints"),
-        MethodSpec("static-voronoi", dsf=True, adapt=False, summary="as proposed, with the initial Voronoi regions fixed"),
-        MethodSpec("no-dsf", dsf=False, adapt=True, summary="as proposed, without flooding positive records"),
+        MethodSpec(
+            "proposed",
+            dsf=True,
+            adapt=True,
+            summary="Bayesian update, DSF, dynamic regions, detection-gain waypoints",
+        ),
+        MethodSpec(
+            "static-voronoi",
+            dsf=True,
+            adapt=False,
+            summary="as proposed, with the initial Voronoi regions fixed",
+        ),
+        MethodSpec(
+            "no-dsf",
+            dsf=False,
+            adapt=True,
+            summary="as proposed, without flooding positive records",
+        ),
     )
 }
 

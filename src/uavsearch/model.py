@@ -193,7 +193,12 @@ def update_window(cell: Cell, params: SearchParams) -> tuple[int, int, int, int]
     rad = kernel_radius(params)
     if rad is None:
         return 0, m, 0, n
-    return max(0, cell[0] - rad), min(m, cell[0] + rad + 1), max(0, cell[1] - rad), min(n, cell[1] + rad + 1)
+    return (
+        max(0, cell[0] - rad),
+        min(m, cell[0] + rad + 1),
+        max(0, cell[1] - rad),
+        min(n, cell[1] + rad + 1),
+    )
 
 
 def window_error_bound(e: EventLike, params: SearchParams) -> float:
@@ -241,7 +246,9 @@ def belief_update(
         if not (0 <= ci < m and 0 <= cj < n):
             raise ValueError(f"event cell {e.cell} is outside grid_size {params.grid_size}")
         i0, i1, j0, j1 = update_window((ci, cj), params)
-        kernels.belief_update_kernel(out, ci, cj, int(e.z), float(e.pd), float(e.pf), l1, l0, lo, hi, i0, i1, j0, j1)
+        kernels.belief_update_kernel(
+            out, ci, cj, int(e.z), float(e.pd), float(e.pf), l1, l0, lo, hi, i0, i1, j0, j1
+        )
     return out
 
 

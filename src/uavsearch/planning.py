@@ -43,7 +43,9 @@ def _templates(params: SearchParams) -> FovTemplates:
     hs = heading_grid(params)
     ii, jj, pp, starts = [], [], [], [0]
     for h in hs:
-        di, dj, dist = _fov_template(round(float(h) % (2 * math.pi), 12), params.r_max, params.theta, (0.0, 0.0))
+        di, dj, dist = _fov_template(
+            round(float(h) % (2 * math.pi), 12), params.r_max, params.theta, (0.0, 0.0)
+        )
         ii.append(di)
         jj.append(dj)
         pp.append(np.asarray(detection_probability(dist, params), dtype=float))
@@ -89,7 +91,14 @@ def select_waypoint(
     wx, wy, wd = ci[order], cj[order], dist[order]
     t = fov_templates(params)
     no_det = kernels.no_detection_kernel(
-        np.ascontiguousarray(belief), np.ascontiguousarray(active), wx, wy, t.off_i, t.off_j, t.off_pd, t.starts
+        np.ascontiguousarray(belief),
+        np.ascontiguousarray(active),
+        wx,
+        wy,
+        t.off_i,
+        t.off_j,
+        t.off_pd,
+        t.starts,
     )
     best_h = np.argmin(no_det, axis=1)  # first heading among ties
     p_hat = no_det[np.arange(k), best_h]

@@ -52,7 +52,9 @@ def chebyshev_dilate(mask: np.ndarray, a: int) -> np.ndarray:
     return out
 
 
-def high_value_set(belief: np.ndarray, inspected: np.ndarray, region: np.ndarray, params: SearchParams) -> np.ndarray:
+def high_value_set(
+    belief: np.ndarray, inspected: np.ndarray, region: np.ndarray, params: SearchParams
+) -> np.ndarray:
     """(37): H_k = {c in U_k : p_c >= eps_d}, U_k = R_k minus D_k (33)."""
     return region & ~inspected & (belief >= params.eps_d)
 
@@ -83,7 +85,11 @@ def request_set(
 
 
 def adaptation_trigger(
-    belief: np.ndarray, high: np.ndarray, requested: np.ndarray, has_neighbour: bool, params: SearchParams
+    belief: np.ndarray,
+    high: np.ndarray,
+    requested: np.ndarray,
+    has_neighbour: bool,
+    params: SearchParams,
 ) -> bool:
     """(40)-(41): chi_adp. Default: the paper's product chi_nbr chi_dep chi_req chi_bal; with
     params.early_balance: chi_nbr AND chi_req AND (chi_dep OR chi_bal) (SPEC section 4)."""
@@ -128,6 +134,12 @@ def resolve_requests(
             else:
                 yielded.append(c)
         grants.append(
-            RegionGrant(src=owner, dst=req.src, yielded=tuple(yielded), records=tuple(returned), nonce=req.nonce)
+            RegionGrant(
+                src=owner,
+                dst=req.src,
+                yielded=tuple(yielded),
+                records=tuple(returned),
+                nonce=req.nonce,
+            )
         )
     return grants

@@ -70,13 +70,24 @@ async def launch_mission(tmp: Path, *args: str, echo: bool = False) -> Launched:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     out = tmp / "mission"
     proc = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "uavsearch.agents", "mission", "--endpoint", endpoint, "--out", str(out), *args,
-        stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
+        sys.executable,
+        "-m",
+        "uavsearch.agents",
+        "mission",
+        "--endpoint",
+        endpoint,
+        "--out",
+        str(out),
+        *args,
+        stdin=asyncio.subprocess.DEVNULL,
+        stdout=asyncio.subprocess.PIPE,
+        stderr=asyncio.subprocess.PIPE,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
     lm = Launched(proc, out, endpoint)
     assert proc.stdout is not None and proc.stderr is not None
-    lm.readers = [asyncio.create_task(_pump(proc.stdout, lm.stdout, echo)), asyncio.create_task(_pump(proc.stderr, lm.stderr, echo))]
+    lm.readers = [
+        asyncio.create_task(_pump(proc.stdout, lm.stdout, echo)),
+        asyncio.create_task(_pump(proc.stderr, lm.stderr, echo)),
+    ]
     return lm
-
-

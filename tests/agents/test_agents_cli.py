@@ -11,7 +11,12 @@ from uavsearch.cli import build_parser
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "uavsearch.agents", *args], capture_output=True, text=True, timeout=60)
+    return subprocess.run(
+        [sys.executable, "-m", "uavsearch.agents", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
 
 
 @pytest.mark.parametrize("command", ["mission", "agent", "monitor", "mission-compare"])
@@ -22,14 +27,28 @@ def test_help(command: str) -> None:
 
 def test_registered_in_the_main_cli() -> None:
     parser = build_parser()
-    args = parser.parse_args(["mission", "--agents", "4", "--panel", "A", "--seed", "3", "--profile", "radio"])
+    args = parser.parse_args(
+        ["mission", "--agents", "4", "--panel", "A", "--seed", "3", "--profile", "radio"]
+    )
     assert args.command == "mission" and args.speed == 50.0 and args.profile == "radio"
     args = parser.parse_args(["agent", "--uav", "1", "--scene", "s.json", "--connect", "tcp/127.0.0.1:7447"])
     assert args.uav == 1 and args.connect == ["tcp/127.0.0.1:7447"]
 
 
 def test_mission_refuses_a_wrong_agent_count(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    r = run("mission", "--agents", "3", "--panel", "A", "--seed", "3", "--out", str(tmp_path), "--endpoint", "tcp/127.0.0.1:1")
+    r = run(
+        "mission",
+        "--agents",
+        "3",
+        "--panel",
+        "A",
+        "--seed",
+        "3",
+        "--out",
+        str(tmp_path),
+        "--endpoint",
+        "tcp/127.0.0.1:1",
+    )
     assert r.returncode == 2 and "--agents 3" in r.stderr
 
 
@@ -48,7 +67,23 @@ def test_figures_command_draws_lockstep_figures(tmp_path) -> None:
     from uavsearch.cli import main
 
     out = tmp_path / "fig"
-    assert main(["figures", "--panel", "A", "--seed", "3", "--methods", "proposed", "no-dsf", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "figures",
+                "--panel",
+                "A",
+                "--seed",
+                "3",
+                "--methods",
+                "proposed",
+                "no-dsf",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     for m in ("proposed", "no-dsf"):
         for name in ("trajectories_regions", "inspection_status"):
             png = out / f"{m}-{name}.png"

@@ -28,8 +28,22 @@ def test_lockstep_reference_finds_all_targets_of_the_known_scene() -> None:
     assert m.success and m.targets_found == 3
 
 
-async def test_four_agents_ideal_find_all_targets_and_an_outside_session_sees_them(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
-    lm = await launch_mission(tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--profile", "ideal", "--speed", "50")
+async def test_four_agents_ideal_find_all_targets_and_an_outside_session_sees_them(
+    tmp_path: Path, cleanup_launched
+) -> None:  # type: ignore[no-untyped-def]
+    lm = await launch_mission(
+        tmp_path,
+        "--agents",
+        "4",
+        "--panel",
+        "A",
+        "--seed",
+        "3",
+        "--profile",
+        "ideal",
+        "--speed",
+        "50",
+    )
     cleanup_launched.append(lm)
     await wait_until(lambda: lm.saw(r"router listening"), 30, "the router")
     # a raw Zenoh session from outside the mission, connected to the launcher's endpoint
@@ -63,8 +77,20 @@ async def test_four_agents_ideal_find_all_targets_and_an_outside_session_sees_th
 
 async def test_agents_get_their_messages_through_the_fault_shim(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
     # lossy-30 drops 30% of every agent channel at the receivers; the telemetry plane is exempt
-    lm = await launch_mission(tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--profile", "lossy-30",
-                              "--speed", "50", "--no-figures")
+    lm = await launch_mission(
+        tmp_path,
+        "--agents",
+        "4",
+        "--panel",
+        "A",
+        "--seed",
+        "3",
+        "--profile",
+        "lossy-30",
+        "--speed",
+        "50",
+        "--no-figures",
+    )
     cleanup_launched.append(lm)
     rc = await lm.wait(120)
     assert rc == 0, "\n".join(lm.stderr[-30:])
@@ -79,7 +105,9 @@ async def test_agents_get_their_messages_through_the_fault_shim(tmp_path: Path, 
 
 
 async def test_killing_one_agent_ends_the_mission_naming_it(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
-    lm = await launch_mission(tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "10", "--no-figures")
+    lm = await launch_mission(
+        tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "10", "--no-figures"
+    )
     cleanup_launched.append(lm)
     await wait_until(lambda: lm.saw(r"mission started"), 60, "the mission start")
     victim = lm.processes()["agent 2"]
@@ -98,7 +126,9 @@ async def test_killing_one_agent_ends_the_mission_naming_it(tmp_path: Path, clea
 
 
 async def test_sigint_to_the_launcher_leaves_no_process(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
-    lm = await launch_mission(tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "5", "--no-figures")
+    lm = await launch_mission(
+        tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "5", "--no-figures"
+    )
     cleanup_launched.append(lm)
     await wait_until(lambda: lm.saw(r"mission started"), 60, "the mission start")
     lm.proc.send_signal(signal.SIGINT)
@@ -109,7 +139,9 @@ async def test_sigint_to_the_launcher_leaves_no_process(tmp_path: Path, cleanup_
 
 
 async def test_agents_stop_by_themselves_when_the_monitor_dies(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
-    lm = await launch_mission(tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "5", "--no-figures")
+    lm = await launch_mission(
+        tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "5", "--no-figures"
+    )
     cleanup_launched.append(lm)
     await wait_until(lambda: lm.saw(r"mission started"), 60, "the mission start")
     procs = lm.processes()

@@ -37,10 +37,26 @@ def test_adoption_waits_for_its_yield(monitor: Monitor) -> None:
     r1 = monitor.regions[1].copy()
     r0[cell] = False
     r1[cell] = True
-    monitor.push(1, C.EV_REGION, {"t": 1.0, "region": C.region_to_hex(r1), "cause": {"type": "adopt", "peer": 0, "nonce": 7}})
+    monitor.push(
+        1,
+        C.EV_REGION,
+        {
+            "t": 1.0,
+            "region": C.region_to_hex(r1),
+            "cause": {"type": "adopt", "peer": 0, "nonce": 7},
+        },
+    )
     assert monitor.double_owned_max == 0 and monitor.causal_waits == 1
     assert not monitor.regions[1][cell]  # not applied yet
-    monitor.push(0, C.EV_REGION, {"t": 1.0, "region": C.region_to_hex(r0), "cause": {"type": "yield", "peer": 1, "nonce": 7}})
+    monitor.push(
+        0,
+        C.EV_REGION,
+        {
+            "t": 1.0,
+            "region": C.region_to_hex(r0),
+            "cause": {"type": "yield", "peer": 1, "nonce": 7},
+        },
+    )
     assert monitor.regions[1][cell] and not monitor.regions[0][cell]
     assert monitor.double_owned_max == 0
     assert monitor.region_changes == 2
@@ -54,13 +70,35 @@ def test_real_double_ownership_is_counted(monitor: Monitor) -> None:
 
 def test_evaluator_replay_and_consistency(monitor: Monitor) -> None:
     target = monitor.scene.truth.targets[0]
-    monitor.push(0, C.EV_SENSE, {"t": 0.1, "cell": list(target), "z": 1, "attempt": 0, "seq": 0, "pos": [0, 0]})
-    monitor.push(0, C.EV_MSG_SENT, {"t": 0.2, "kind": "dsf", "channel": "dsf", "dst": 1,
-                                    "body": {"h": 1, "r": [[0, 0, target[0], target[1], 1, 0.9, 0.03]]}})
+    monitor.push(
+        0,
+        C.EV_SENSE,
+        {"t": 0.1, "cell": list(target), "z": 1, "attempt": 0, "seq": 0, "pos": [0, 0]},
+    )
+    monitor.push(
+        0,
+        C.EV_MSG_SENT,
+        {
+            "t": 0.2,
+            "kind": "dsf",
+            "channel": "dsf",
+            "dst": 1,
+            "body": {"h": 1, "r": [[0, 0, target[0], target[1], 1, 0.9, 0.03]]},
+        },
+    )
     assert monitor.ev.c_first is not None and monitor.ev.n_msg == 1
     for k in range(4):
         held = [[0, 0]] if k in (0, 1) else []
-        monitor.push(k, C.EV_FINAL, {"t": 1.0, "region": C.region_to_hex(monitor.regions[k]), "dsf_records": held, "counters": {}})
+        monitor.push(
+            k,
+            C.EV_FINAL,
+            {
+                "t": 1.0,
+                "region": C.region_to_hex(monitor.regions[k]),
+                "dsf_records": held,
+                "counters": {},
+            },
+        )
     cons, detail = monitor.dsf_consistency()
     assert cons == 1.0  # both UAVs that were offered the record hold it
     assert detail["dsf_coverage"] == 0.5  # two of four UAVs hold the one positive record
@@ -79,5 +117,9 @@ def test_malformed_telemetry_is_counted_not_raised(monitor: Monitor) -> None:
     monitor.push(0, C.EV_SENSE, {"t": "x", "cell": [1, 2], "z": 1, "attempt": 0, "seq": 1, "pos": [0, 0]})
     monitor.push(0, C.EV_REGION, {"t": 1.0, "region": "zz", "cause": {"type": "initial"}})
     assert sum(monitor.bad_telemetry.values()) == 3
-    monitor.push(0, C.EV_SENSE, {"t": 0.2, "cell": list(target), "z": 1, "attempt": 0, "seq": 2, "pos": [0, 0]})
+    monitor.push(
+        0,
+        C.EV_SENSE,
+        {"t": 0.2, "cell": list(target), "z": 1, "attempt": 0, "seq": 2, "pos": [0, 0]},
+    )
     assert monitor.ev.c_first is not None

@@ -41,9 +41,20 @@ async def test_agents_on_separate_network_namespaces(tmp_path: Path) -> None:
     prefix = f"uavt{uuid.uuid4().hex[:4]}"
     out = tmp_path / "netns"
     proc = await asyncio.create_subprocess_exec(
-        "bash", str(TESTBED), "run", "4", str(out), prefix, "--", "--speed", "50", "--profile", "ideal",
+        "bash",
+        str(TESTBED),
+        "run",
+        "4",
+        str(out),
+        prefix,
+        "--",
+        "--speed",
+        "50",
+        "--profile",
+        "ideal",
         env={**os.environ, "PYTHON": sys.executable},
-        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
+        stdout=asyncio.subprocess.PIPE,
+        stderr=asyncio.subprocess.STDOUT,
     )
     try:
         text, _ = await asyncio.wait_for(proc.communicate(), 140)
@@ -53,7 +64,9 @@ async def test_agents_on_separate_network_namespaces(tmp_path: Path) -> None:
             await proc.wait()
         subprocess.run(["bash", str(TESTBED), "down", prefix], capture_output=True)
     log = text.decode(errors="replace")
-    assert proc.returncode == 0, log + "".join((out / f).read_text()[-2000:] for f in ("monitor.log",) if (out / f).exists())
+    assert proc.returncode == 0, log + "".join(
+        (out / f).read_text()[-2000:] for f in ("monitor.log",) if (out / f).exists()
+    )
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["success"] and doc["rho_rev"] == 0.0 and doc["double_owned_max"] == 0
     assert doc["dsf_consistency"] == 1.0

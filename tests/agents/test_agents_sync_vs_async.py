@@ -29,7 +29,9 @@ SEEDS = [1, 2, 5]
 
 @pytest.mark.timeout(150)
 async def test_simulator_and_zenoh_runtime_agree_on_matched_scenes(tmp_path: Path) -> None:
-    rows = await asyncio.to_thread(compare_runtimes, "A", SEEDS, profile="ideal", speed=50.0, out=tmp_path, progress=False)
+    rows = await asyncio.to_thread(
+        compare_runtimes, "A", SEEDS, profile="ideal", speed=50.0, out=tmp_path, progress=False
+    )
     for r in rows:
         assert r["rc"] == 0, r
         assert r["sim_success"], r  # the reference finds all targets on these scenes

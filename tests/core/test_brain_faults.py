@@ -32,7 +32,13 @@ class FaultyTeam(RuleBasedStateMachine):
     def _neighbours(self) -> None:
         pos = [b.position for b in self.brains]
         for b in self.brains:
-            b.set_neighbours({j: p for j, p in enumerate(pos) if j != b.uav and np.hypot(*np.subtract(p, b.position)) <= self.params.d_com})
+            b.set_neighbours(
+                {
+                    j: p
+                    for j, p in enumerate(pos)
+                    if j != b.uav and np.hypot(*np.subtract(p, b.position)) <= self.params.d_com
+                }
+            )
 
     @rule(uav=st.integers(0, 3), steps=st.integers(1, 30))
     def sense(self, uav: int, steps: int) -> None:
@@ -56,7 +62,10 @@ class FaultyTeam(RuleBasedStateMachine):
             self._neighbours()
 
     @precondition(lambda self: bool(getattr(self, "inflight", None)))
-    @rule(pick=st.integers(0, 10**6), fate=st.sampled_from(["deliver", "deliver", "drop", "duplicate"]))
+    @rule(
+        pick=st.integers(0, 10**6),
+        fate=st.sampled_from(["deliver", "deliver", "drop", "duplicate"]),
+    )
     def network(self, pick: int, fate: str) -> None:
         msg = self.inflight.pop(pick % len(self.inflight))  # any order: reordering
         if fate == "drop":
@@ -99,7 +108,9 @@ def test_cell_under_the_sensor_is_never_yielded() -> None:
     s = b.next_sense()
     assert s is not None and b.next_sense() == s  # committed until observed
     other = 1
-    req = RegionRequest(src=other, dst=0, position=(float(s.cell[0]), float(s.cell[1])), cells=(s.cell,), nonce=1)
+    req = RegionRequest(
+        src=other, dst=0, position=(float(s.cell[0]), float(s.cell[1])), cells=(s.cell,), nonce=1
+    )
     (g,) = b.on_region_requests([req])
     assert g.yielded == () and b.region[s.cell]
     b.observe(s.cell, 0)

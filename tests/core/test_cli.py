@@ -12,7 +12,24 @@ from uavsearch.sim.scenes import Scene
 
 
 def test_simulate_json_schema(capsys) -> None:
-    assert main(["simulate", "--method", "proposed", "--panel", "A", "--scenes", "2", "--seed", "11", "--json", "-"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--method",
+                "proposed",
+                "--panel",
+                "A",
+                "--scenes",
+                "2",
+                "--seed",
+                "11",
+                "--json",
+                "-",
+            ]
+        )
+        == 0
+    )
     doc = json.loads(capsys.readouterr().out)
     assert {"method", "panel", "scenes", "seed", "summary", "trials"} <= set(doc)
     assert doc["method"] == "proposed" and doc["panel"] == "A" and doc["scenes"] == 2 and doc["seed"] == 11
@@ -22,7 +39,17 @@ def test_simulate_json_schema(capsys) -> None:
     assert set(s["P_succ"]) == {"value", "ci95"} and len(s["P_succ"]["ci95"]) == 2
     assert len(doc["trials"]) == 2
     for t in doc["trials"]:
-        assert {"scene_seed", "C_first", "C_all", "success", "rho_rev", "L_team", "N_msg", "payload_values", "payload_bytes"} <= set(t)
+        assert {
+            "scene_seed",
+            "C_first",
+            "C_all",
+            "success",
+            "rho_rev",
+            "L_team",
+            "N_msg",
+            "payload_values",
+            "payload_bytes",
+        } <= set(t)
     assert [t["scene_seed"] for t in doc["trials"]] == [11, 12]
 
 
@@ -33,12 +60,24 @@ def test_scene_command_writes_a_loadable_scene(tmp_path: Path, capsys) -> None:
 
 
 def test_bad_parameter_names_the_field() -> None:
-    r = subprocess.run([sys.executable, "-m", "uavsearch.cli", "simulate", "--scenes", "1", "--set", "eta=-2"],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "uavsearch.cli", "simulate", "--scenes", "1", "--set", "eta=-2"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode != 0 and "eta" in r.stderr
-    r = subprocess.run([sys.executable, "-m", "uavsearch.cli", "simulate", "--scenes", "1", "--set", "etta=2"],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "uavsearch.cli", "simulate", "--scenes", "1", "--set", "etta=2"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode != 0 and "etta" in r.stderr
-    r = subprocess.run([sys.executable, "-m", "uavsearch.cli", "simulate", "--method", "nope"],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "uavsearch.cli", "simulate", "--method", "nope"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode != 0 and "nope" in r.stderr

@@ -39,7 +39,12 @@ def test_detector_calibration_matches_table3() -> None:
     assert detection_probability(0.1, p) == detection_probability(p.d_min, p)
 
 
-def _independent_update(prior: np.ndarray, events: list[tuple[int, int, int, float, float]], prm: dict, clip: float | None) -> np.ndarray:
+def _independent_update(
+    prior: np.ndarray,
+    events: list[tuple[int, int, int, float, float]],
+    prm: dict,
+    clip: float | None,
+) -> np.ndarray:
     """Equations (1)-(3) and Algorithm 1 written out cell by cell, straight from the paper."""
     m, n = prior.shape
     pb = 1.0 - (1.0 - 1.0 / (m * n)) ** prm["s"]
@@ -78,7 +83,9 @@ def _independent_pd(d: float, beta: float, r_max: float, pf: float, d_min: float
 )
 @pytest.mark.parametrize("clip", [True, False])
 def test_public_api_matches_independent_implementation(grid, eta, r, sigma, s, beta, r_max, pf, clip) -> None:
-    params = SearchParams(grid_size=grid, eta=eta, r=r, sigma=sigma, n_targets=s, beta=beta, r_max=r_max, p_fa=pf)
+    params = SearchParams(
+        grid_size=grid, eta=eta, r=r, sigma=sigma, n_targets=s, beta=beta, r_max=r_max, p_fa=pf
+    )
     rng = np.random.default_rng(3)
     prior = rng.uniform(0.01, 0.7, size=grid)
     events = []
@@ -88,8 +95,15 @@ def test_public_api_matches_independent_implementation(grid, eta, r, sigma, s, b
         pd = _independent_pd(d, beta, r_max, pf, params.d_min)
         assert detection_probability(d, params) == pytest.approx(pd, rel=1e-9)
         events.append((c[0], c[1], int(rng.integers(2)), pd, pf))
-    ours = belief_update(prior, [Event(cell=(e[0], e[1]), z=e[2], pd=e[3], pf=e[4]) for e in events], params, clip=clip)
-    ref = _independent_update(prior, events, {"eta": eta, "r": r, "sigma": sigma, "s": s}, 1e-6 if clip else None)
+    ours = belief_update(
+        prior,
+        [Event(cell=(e[0], e[1]), z=e[2], pd=e[3], pf=e[4]) for e in events],
+        params,
+        clip=clip,
+    )
+    ref = _independent_update(
+        prior, events, {"eta": eta, "r": r, "sigma": sigma, "s": s}, 1e-6 if clip else None
+    )
     np.testing.assert_allclose(ours, ref, rtol=1e-6, atol=0)
     assert not np.shares_memory(ours, prior)
 
@@ -109,8 +123,15 @@ def test_belief_update_out_in_place_and_errors() -> None:
 
 
 _events = st.lists(
-    st.tuples(st.integers(0, 8), st.integers(0, 6), st.integers(0, 1), st.floats(0.5, 0.99), st.floats(0.01, 0.2)),
-    min_size=1, max_size=8,
+    st.tuples(
+        st.integers(0, 8),
+        st.integers(0, 6),
+        st.integers(0, 1),
+        st.floats(0.5, 0.99),
+        st.floats(0.01, 0.2),
+    ),
+    min_size=1,
+    max_size=8,
 )
 
 
@@ -138,8 +159,13 @@ def test_clipping_bounds_and_its_order_effect_is_real() -> None:
 
 @settings(max_examples=40, deadline=None)
 @given(
-    rows=st.integers(1, 30), cols=st.integers(1, 30), seed=st.integers(0, 10**6), z=st.integers(0, 1),
-    pd=st.floats(0.0, 1.0), pf=st.floats(0.001, 0.3), clip=st.booleans(),
+    rows=st.integers(1, 30),
+    cols=st.integers(1, 30),
+    seed=st.integers(0, 10**6),
+    z=st.integers(0, 1),
+    pd=st.floats(0.0, 1.0),
+    pf=st.floats(0.001, 0.3),
+    clip=st.booleans(),
 )
 def test_numba_kernel_equals_numpy_reference(rows, cols, seed, z, pd, pf, clip) -> None:
     params = SearchParams(grid_size=(rows, cols), n_targets=1, eta=1.1, r=2.5, sigma=1.7)
@@ -181,7 +207,10 @@ def test_field_of_view_is_the_sector_of_eq6(x, y, psi) -> None:
     for a, b in itertools.product(range(40), range(40)):
         rx, ry = a - x, b - y
         nr = math.hypot(rx, ry)
-        if nr <= p.r_max + 1e-9 and rx * math.cos(psi) + ry * math.sin(psi) >= nr * math.cos(p.theta / 2) - 1e-9:
+        if (
+            nr <= p.r_max + 1e-9
+            and rx * math.cos(psi) + ry * math.sin(psi) >= nr * math.cos(p.theta / 2) - 1e-9
+        ):
             brute.add((a, b))
     assert cells == brute
     np.testing.assert_allclose(d, np.hypot(i - x, j - y))

@@ -20,7 +20,9 @@ def test_theorem2_greedy_order_minimises_expected_time(cands) -> None:
     p = np.array([c[0] for c in cands])
     pd = np.array([c[1] for c in cands])
     greedy = expected_detection_time(detection_order(p, pd), p, pd)
-    best = min(expected_detection_time(np.array(perm), p, pd) for perm in itertools.permutations(range(len(cands))))
+    best = min(
+        expected_detection_time(np.array(perm), p, pd) for perm in itertools.permutations(range(len(cands)))
+    )
     assert greedy <= best + 1e-12
 
 
@@ -41,6 +43,7 @@ def test_select_waypoint_prefers_high_gain_within_travel_cost() -> None:
     choice = select_waypoint(belief, active, high, (10.0, 10.0), params)
     assert choice is not None
     assert high[choice.cell]  # the base set is H_k when it is non-empty
+
     # the chosen heading is the best of the N_psi headings for that waypoint
     def p_no(psi: float) -> float:
         i, j, d = field_of_view(choice.cell, psi, params)

@@ -31,8 +31,13 @@ def test_readme_quick_start_examples_run(tmp_path: Path) -> None:
     for c in cmds:
         if c[1] == "bench":
             continue
-        r = subprocess.run([sys.executable, "-m", "uavsearch.cli", *c[1:]], cwd=tmp_path,
-                           capture_output=True, text=True, timeout=120)
+        r = subprocess.run(
+            [sys.executable, "-m", "uavsearch.cli", *c[1:]],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert r.returncode == 0, (c, r.stderr[-2000:])
         assert (r.stdout + r.stderr).strip(), c
         ran += 1

@@ -23,7 +23,9 @@ class Negotiation(RuleBasedStateMachine):
     def setup(self, seed: int, k: int) -> None:
         self.rng = np.random.default_rng(seed)
         params = SearchParams(grid_size=GRID, n_uavs=k, eps_d=0.3, l_max=30, d_com=100)
-        starts = tuple((float(self.rng.integers(GRID[0])), float(self.rng.integers(GRID[1]))) for _ in range(k))
+        starts = tuple(
+            (float(self.rng.integers(GRID[0])), float(self.rng.integers(GRID[1]))) for _ in range(k)
+        )
         prior = self.rng.uniform(0.0, 1.0, size=GRID)
         spec = MissionSpec(params=params, prior=prior, starts=starts, headings=(0.0,) * k)
         self.brains = [Brain(i, spec, get_method("proposed")) for i in range(k)]
@@ -104,7 +106,13 @@ def test_inspected_requested_cells_return_records_not_ownership() -> None:
     inspected = np.zeros((3, 3), dtype=bool)
     inspected[1, 1] = True
     rec = Record(origin=0, seq=4, cell=(1, 1), z=0, pd=0.97, pf=0.03)
-    (g,) = resolve_requests(0, [RegionRequest(src=1, dst=0, position=(0, 0), cells=((1, 1), (0, 1)))], region, inspected, {(1, 1): [rec]})
+    (g,) = resolve_requests(
+        0,
+        [RegionRequest(src=1, dst=0, position=(0, 0), cells=((1, 1), (0, 1)))],
+        region,
+        inspected,
+        {(1, 1): [rec]},
+    )
     assert g.yielded == ((0, 1),) and g.records == (rec,)
 
 

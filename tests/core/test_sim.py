@@ -106,7 +106,16 @@ def test_wilson_interval() -> None:
     assert lo == pytest.approx(0.762, abs=2e-3) and hi == pytest.approx(0.944, abs=2e-3)
     assert wilson_interval(50, 50)[1] == 1.0
     s = summarize(run_experiment("proposed", "B", 2, 5))
-    assert set(s) >= {"C_first", "C_all", "P_succ", "rho_rev", "L_team", "N_msg", "payload_values", "payload_bytes"}
+    assert set(s) >= {
+        "C_first",
+        "C_all",
+        "P_succ",
+        "rho_rev",
+        "L_team",
+        "N_msg",
+        "payload_values",
+        "payload_bytes",
+    }
 
 
 def test_brain_cannot_reach_ground_truth() -> None:
@@ -128,7 +137,9 @@ def test_what_brains_are_built_from_does_not_depend_on_hidden_targets() -> None:
     """Two scenes that differ only in their targets give the brains the same mission specification
     (prior, starts, headings); with the import check above, a brain has no way to the targets."""
     scene = generate_scene("A", 3)
-    moved = scene.model_copy(update={"truth": scene.truth.model_copy(update={"targets": ((0, 0), (0, 1), (1, 0))})})
+    moved = scene.model_copy(
+        update={"truth": scene.truth.model_copy(update={"targets": ((0, 0), (0, 1), (1, 0))})}
+    )
     spec = scene.mission_spec(SearchParams())
     spec2 = moved.mission_spec(SearchParams())
     np.testing.assert_array_equal(spec.prior, spec2.prior)

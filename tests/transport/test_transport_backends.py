@@ -55,7 +55,10 @@ async def settle(pred, timeout: float = 10.0) -> None:
 
 async def test_unicast_broadcast_and_liveliness(backend):
     sa, sb = backend.session(), backend.session()
-    async with Bus(sa, mission=M, me=0, position=lambda: (2.0, 3.0)) as a, Bus(sb, mission=M, me=1) as b:
+    async with (
+        Bus(sa, mission=M, me=0, position=lambda: (2.0, 3.0)) as a,
+        Bus(sb, mission=M, me=1) as b,
+    ):
         sub = b.subscribe([keys.DSF, keys.POSE])
         b.declare_alive()
         await alive(a, 1)
@@ -72,8 +75,10 @@ async def test_unicast_broadcast_and_liveliness(backend):
 
 async def test_faults_on_agent_channels_only(backend):
     sa, sb = backend.session(), backend.session()
-    drop = prof('[[rule]]\nchannels=["dsf"]\nloss={model="bernoulli", p=1.0}\n'
-                '[[rule]]\nchannels=["pose"]\ndelay={base_ms=60, distribution="constant"}')
+    drop = prof(
+        '[[rule]]\nchannels=["dsf"]\nloss={model="bernoulli", p=1.0}\n'
+        '[[rule]]\nchannels=["pose"]\ndelay={base_ms=60, distribution="constant"}'
+    )
     async with Bus(sa, mission=M, me=0) as a, Bus(sb, mission=M, me=1, profile=drop) as b:
         agent = b.subscribe([keys.DSF, keys.POSE])
         plane = b.subscribe([keys.CONTROL, keys.TELEMETRY], everything=True)
@@ -95,9 +100,10 @@ async def test_faults_on_agent_channels_only(backend):
 async def test_radio_range_between_two_agents(backend):
     sa, sb = backend.session(), backend.session()
     pos_a = {"p": (0.0, 0.0)}
-    async with Bus(sa, mission=M, me=0, position=lambda: pos_a["p"]) as a, Bus(
-        sb, mission=M, me=1, position=lambda: (0.0, 0.0), profile=prof("[radio]\nd_com=15")
-    ) as b:
+    async with (
+        Bus(sa, mission=M, me=0, position=lambda: pos_a["p"]) as a,
+        Bus(sb, mission=M, me=1, position=lambda: (0.0, 0.0), profile=prof("[radio]\nd_com=15")) as b,
+    ):
         sub = b.subscribe([keys.POSE])
         b.declare_alive()
         await alive(a, 1)
@@ -114,9 +120,10 @@ async def test_radio_range_between_two_agents(backend):
 async def test_bernoulli_rate_through_the_bus(backend, n):
     # the Bus applies the same per-link draws whatever the backend: identical counts on both
     sa, sb = backend.session(), backend.session()
-    async with Bus(sa, mission=M, me=0) as a, Bus(
-        sb, mission=M, me=1, profile=prof('[[rule]]\nloss={model="bernoulli", p=0.3}')
-    ) as b:
+    async with (
+        Bus(sa, mission=M, me=0) as a,
+        Bus(sb, mission=M, me=1, profile=prof('[[rule]]\nloss={model="bernoulli", p=0.3}')) as b,
+    ):
         b.subscribe([keys.DSF])
         b.declare_alive()
         await alive(a, 1)

@@ -45,9 +45,10 @@ async def collect(sub, n: int, timeout: float = 5.0) -> list:
 
 
 async def test_ideal_unicast_and_broadcast(fake_net):
-    async with Bus(fake_net.session(), mission=M, me=0, position=lambda: (1.0, 2.0)) as a, Bus(
-        fake_net.session(), mission=M, me=1
-    ) as b:
+    async with (
+        Bus(fake_net.session(), mission=M, me=0, position=lambda: (1.0, 2.0)) as a,
+        Bus(fake_net.session(), mission=M, me=1) as b,
+    ):
         sub_b = b.subscribe([keys.DSF, keys.POSE])
         sub_a = a.subscribe([keys.POSE])
         a.send(keys.DSF, dsf(0, 1), dst=1)
@@ -65,9 +66,10 @@ async def test_ideal_unicast_and_broadcast(fake_net):
 
 async def test_loss_applies_on_every_agent_channel_but_not_telemetry_plane(fake_net):
     drop_all = prof('[[rule]]\nloss={model="bernoulli", p=1.0}')
-    async with Bus(fake_net.session(), mission=M, me=0) as a, Bus(
-        fake_net.session(), mission=M, me=1, profile=drop_all
-    ) as b:
+    async with (
+        Bus(fake_net.session(), mission=M, me=0) as a,
+        Bus(fake_net.session(), mission=M, me=1, profile=drop_all) as b,
+    ):
         agent = b.subscribe(list(keys.AGENT_CHANNELS))
         plane = b.subscribe([keys.CONTROL, keys.TELEMETRY], everything=True)
         for _ in range(5):
@@ -79,8 +81,12 @@ async def test_loss_applies_on_every_agent_channel_but_not_telemetry_plane(fake_
         got = await collect(plane, 2)
         assert {m.channel for m in got} == {keys.CONTROL, keys.TELEMETRY}
         fake_net.drain()
-        await until(lambda: all(b.counters().get(ch, {}).get("arrived", 0) >= 5
-                                for ch in (keys.DSF, keys.POSE, keys.REGION_REQUEST)))
+        await until(
+            lambda: all(
+                b.counters().get(ch, {}).get("arrived", 0) >= 5
+                for ch in (keys.DSF, keys.POSE, keys.REGION_REQUEST)
+            )
+        )
         assert agent.get_nowait() is None
         c = b.counters()
         for ch in (keys.DSF, keys.POSE, keys.REGION_REQUEST):
@@ -94,9 +100,17 @@ async def test_loss_applies_on_every_agent_channel_but_not_telemetry_plane(fake_
 async def test_apply_shim_false_is_the_same_path_without_faults(fake_net):
     # the self-test's A/B path: identical receive code, no shim (no loss, no radio gate)
     drop_all = prof('[[rule]]\nloss={model="bernoulli", p=1.0}\n[radio]\nd_com=1.0')
-    async with Bus(fake_net.session(), mission=M, me=0, position=lambda: (50.0, 0.0)) as a, Bus(
-        fake_net.session(), mission=M, me=1, profile=drop_all, apply_shim=False, position=lambda: (0.0, 0.0)
-    ) as b:
+    async with (
+        Bus(fake_net.session(), mission=M, me=0, position=lambda: (50.0, 0.0)) as a,
+        Bus(
+            fake_net.session(),
+            mission=M,
+            me=1,
+            profile=drop_all,
+            apply_shim=False,
+            position=lambda: (0.0, 0.0),
+        ) as b,
+    ):
         sub = b.subscribe([keys.DSF])
         for _ in range(3):
             a.send(keys.DSF, dsf(0, 1), dst=1)
@@ -132,9 +146,15 @@ async def test_spoofed_garbage_and_replayed_are_counted_and_logged(fake_net):
 
 
 async def test_corruption_exercises_the_decoder_and_never_raises(fake_net):
-    async with Bus(fake_net.session(), mission=M, me=0) as a, Bus(
-        fake_net.session(), mission=M, me=1, profile=prof("[[rule]]\ncorrupt=1.0\ncorrupt_bytes=4")
-    ) as b:
+    async with (
+        Bus(fake_net.session(), mission=M, me=0) as a,
+        Bus(
+            fake_net.session(),
+            mission=M,
+            me=1,
+            profile=prof("[[rule]]\ncorrupt=1.0\ncorrupt_bytes=4"),
+        ) as b,
+    ):
         b.subscribe([keys.DSF])
         n = 200
         for _ in range(n):
@@ -148,9 +168,10 @@ async def test_corruption_exercises_the_decoder_and_never_raises(fake_net):
 
 
 async def test_duplicates_are_counted_and_refused_by_the_replay_guard(fake_net):
-    async with Bus(fake_net.session(), mission=M, me=0) as a, Bus(
-        fake_net.session(), mission=M, me=1, profile=prof("[[rule]]\nduplicate=1.0")
-    ) as b:
+    async with (
+        Bus(fake_net.session(), mission=M, me=0) as a,
+        Bus(fake_net.session(), mission=M, me=1, profile=prof("[[rule]]\nduplicate=1.0")) as b,
+    ):
         sub = b.subscribe([keys.DSF])
         for _ in range(20):
             a.send(keys.DSF, dsf(0, 1), dst=1)
@@ -161,10 +182,15 @@ async def test_duplicates_are_counted_and_refused_by_the_replay_guard(fake_net):
 
 
 async def test_delay_holds_messages_on_the_loop(fake_net):
-    async with Bus(fake_net.session(), mission=M, me=0) as a, Bus(
-        fake_net.session(), mission=M, me=1,
-        profile=prof('[[rule]]\ndelay={base_ms=80, distribution="constant"}'),
-    ) as b:
+    async with (
+        Bus(fake_net.session(), mission=M, me=0) as a,
+        Bus(
+            fake_net.session(),
+            mission=M,
+            me=1,
+            profile=prof('[[rule]]\ndelay={base_ms=80, distribution="constant"}'),
+        ) as b,
+    ):
         sub = b.subscribe([keys.DSF])
         t0 = time.monotonic()
         a.send(keys.DSF, dsf(0, 1), dst=1)
@@ -176,10 +202,16 @@ async def test_delay_holds_messages_on_the_loop(fake_net):
 
 async def test_radio_range_uses_the_receivers_position(fake_net):
     where = {"b": (0.0, 0.0)}
-    async with Bus(fake_net.session(), mission=M, me=0, position=lambda: (20.0, 0.0)) as a, Bus(
-        fake_net.session(), mission=M, me=1, position=lambda: where["b"],
-        profile=prof("[radio]\nd_com=15.0"),
-    ) as b:
+    async with (
+        Bus(fake_net.session(), mission=M, me=0, position=lambda: (20.0, 0.0)) as a,
+        Bus(
+            fake_net.session(),
+            mission=M,
+            me=1,
+            position=lambda: where["b"],
+            profile=prof("[radio]\nd_com=15.0"),
+        ) as b,
+    ):
         sub = b.subscribe([keys.POSE])
         beacon = PoseBeacon(src=0, position=(20.0, 0.0), heading=0.0)
         a.send(keys.POSE, beacon)  # 20 apart: out of range
@@ -194,9 +226,10 @@ async def test_radio_range_uses_the_receivers_position(fake_net):
 async def test_partition_uses_the_injected_mission_clock(fake_net):
     now = {"t": 0.0}
     part = prof("[[partition]]\nstart_s=5\nend_s=10\ngroups=[[0],[1]]")
-    async with Bus(fake_net.session(), mission=M, me=0) as a, Bus(
-        fake_net.session(), mission=M, me=1, profile=part, clock=lambda: now["t"]
-    ) as b:
+    async with (
+        Bus(fake_net.session(), mission=M, me=0) as a,
+        Bus(fake_net.session(), mission=M, me=1, profile=part, clock=lambda: now["t"]) as b,
+    ):
         sub = b.subscribe([keys.DSF])
         for i, t in enumerate((1.0, 6.0, 9.9, 10.0)):
             now["t"] = t  # the receiver's mission clock decides, when the sample reaches its loop
@@ -208,9 +241,10 @@ async def test_partition_uses_the_injected_mission_clock(fake_net):
 
 
 async def test_intake_and_queue_overflow_are_bounded_and_counted(fake_net):
-    async with Bus(fake_net.session(), mission=M, me=0) as a, Bus(
-        fake_net.session(), mission=M, me=1, intake_limit=5
-    ) as b:
+    async with (
+        Bus(fake_net.session(), mission=M, me=0) as a,
+        Bus(fake_net.session(), mission=M, me=1, intake_limit=5) as b,
+    ):
         b.subscribe([keys.DSF], maxsize=3)
         for _ in range(30):
             a.send(keys.DSF, dsf(0, 1), dst=1)
@@ -221,7 +255,7 @@ async def test_intake_and_queue_overflow_are_bounded_and_counted(fake_net):
 
 
 async def test_close_ends_iteration_and_stops_delivery(fake_net):
-    b = Bus(fake_net.session(), mission=M, me=1, profile=prof('[[rule]]\ndelay={base_ms=500}'))
+    b = Bus(fake_net.session(), mission=M, me=1, profile=prof("[[rule]]\ndelay={base_ms=500}"))
     async with b:
         sub = b.subscribe([keys.DSF])
         a = Bus(fake_net.session(), mission=M, me=0)

@@ -72,7 +72,9 @@ def _ge_loss_se(p: float, r: float, h: float, k: float, n: int) -> float:
 
 def test_gilbert_elliott_stationary_loss_and_mean_run():
     p, r, n = 0.05, 0.25, 60_000
-    prof = profile(f'name="ge"\nseed=7\n[[rule]]\nloss={{model="gilbert-elliott", p={p}, r={r}, h=0.0, k=1.0}}')
+    prof = profile(
+        f'name="ge"\nseed=7\n[[rule]]\nloss={{model="gilbert-elliott", p={p}, r={r}, h=0.0, k=1.0}}'
+    )
     lost = outcomes(LinkShim(prof, "dsf", 0, 1), n)
     pb = p / (p + r)
     assert abs(sum(lost) / n - pb) < Z * _ge_loss_se(p, r, 0.0, 1.0, n)
@@ -201,9 +203,7 @@ def test_rate_limit_with_bounded_queue():
 
 
 def test_partition_drops_exactly_cross_group_messages_in_window():
-    prof = profile(
-        'name="p"\n[[partition]]\nstart_s=5.0\nend_s=10.0\ngroups=[[0, 1], [2, 3]]\n'
-    )
+    prof = profile('name="p"\n[[partition]]\nstart_s=5.0\nend_s=10.0\ngroups=[[0, 1], [2, 3]]\n')
     shim = FaultShim(prof)
     groups = {0: 0, 1: 0, 2: 1, 3: 1}
     for t in (0.0, 4.999, 5.0, 7.5, 9.999, 10.0, 12.0):
@@ -217,9 +217,7 @@ def test_partition_drops_exactly_cross_group_messages_in_window():
 
 
 def test_partition_channels_filter_and_validation():
-    prof = profile(
-        'name="p"\n[[partition]]\nstart_s=0\nend_s=1\ngroups=[[0],[1]]\nchannels=["region"]\n'
-    )
+    prof = profile('name="p"\n[[partition]]\nstart_s=0\nend_s=1\ngroups=[[0],[1]]\nchannels=["region"]\n')
     shim = FaultShim(prof)
     assert shim.decide("region/request", 0, 1, 0.5).drop == "partition"
     assert shim.decide("dsf", 0, 1, 0.5).drop is None
@@ -306,7 +304,10 @@ def test_profile_by_path_and_default_name(tmp_path):
         ('name="x"\n[[rule]]\nloss={model="gilbert-elliott", p=0.1, r=0.2, h=2}', "rule[0].loss.h"),
         ('name="x"\n[[rule]]\nloss={model="nope", p=0.1}', "rule[0].loss"),
         ('name="x"\n[[rule]]\ndelay={base_ms=-1}', "rule[0].delay.base_ms"),
-        ('name="x"\n[[rule]]\ndelay={base_ms=1, distribution="cauchy"}', "rule[0].delay.distribution"),
+        (
+            'name="x"\n[[rule]]\ndelay={base_ms=1, distribution="cauchy"}',
+            "rule[0].delay.distribution",
+        ),
         ('name="x"\n[[rule]]\nduplicat=0.1', "rule[0].duplicat"),
         ('name="x"\nsed=3', "sed"),
         ('name="x"\n[radio]\nd_com=0', "radio.d_com"),

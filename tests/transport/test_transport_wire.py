@@ -14,7 +14,11 @@ from uavsearch.transport.wire_kinds import Control, PoseBeacon, SelftestProbe, T
 REC = Record(origin=1, seq=4, cell=(3, 5), z=1, pd=0.9, pf=0.03)
 BODIES = [
     ("dsf", DsfMessage(src=1, dst=2, hop=1, records=(REC,)), 2),
-    ("region/request", RegionRequest(src=1, dst=2, position=(3.5, 4.0), cells=((1, 2), (3, 4)), nonce=7), 2),
+    (
+        "region/request",
+        RegionRequest(src=1, dst=2, position=(3.5, 4.0), cells=((1, 2), (3, 4)), nonce=7),
+        2,
+    ),
     ("region/grant", RegionGrant(src=1, dst=2, yielded=((1, 2),), records=(REC,), nonce=7), 2),
     ("pose", PoseBeacon(src=1, position=(1.0, 2.0), heading=0.5, speed=1.0), None),
     ("telemetry", Telemetry(src=1, event="coverage", data={"c": 0.5, "cells": [[1, 2]]}), None),
@@ -68,15 +72,24 @@ def test_brain_bodies_payload_matches_simulator_count():
         (lambda: pk([2] + unpk(enc())[1:]), "bad_version"),
         (lambda: pk([1, "m1", "dsf", -1, 2, 0, 0, 0.0, None, "dsf", {}]), "bad_envelope"),
         (lambda: pk([1, "m1", "dsf", 1, 2, 0, 0, "t", None, "dsf", {}]), "bad_envelope"),
-        (lambda: pk([1, "m1", "dsf", 1, 2, 0, 0, 0.0, [float("nan"), 0.0], "dsf", {}]), "bad_envelope"),
+        (
+            lambda: pk([1, "m1", "dsf", 1, 2, 0, 0, 0.0, [float("nan"), 0.0], "dsf", {}]),
+            "bad_envelope",
+        ),
         (lambda: pk([1, "m1", "dsf", 1, 2, 0, 0, 0.0, None, "zzz", {}]), "unknown_kind"),
         (lambda: pk([1, "m1", "dsf", 1, 2, 0, 0, 0.0, None, "dsf", {"h": 0, "r": []}]), "bad_body"),
         (lambda: pk([1, "m1", "dsf", 1, 2, 0, 0, 0.0, None, "dsf", [1]]), "bad_body"),
-        (lambda: pk([1, "m1", "dsf", 1, None, 0, 0, 0.0, None, "dsf", {"h": 1, "r": []}]), "bad_envelope"),
+        (
+            lambda: pk([1, "m1", "dsf", 1, None, 0, 0, 0.0, None, "dsf", {"h": 1, "r": []}]),
+            "bad_envelope",
+        ),
         (lambda: enc("telemetry", dst=None), "kind_not_allowed"),
         (lambda: enc("dsf", Telemetry(src=1, event="x"), dst=None), "kind_not_allowed"),
         (lambda: enc(mission="other"), "wrong_mission"),
-        (lambda: enc("pose", PoseBeacon(src=1, position=(0.0, 0.0), heading=0.0), dst=None), "wrong_channel"),
+        (
+            lambda: enc("pose", PoseBeacon(src=1, position=(0.0, 0.0), heading=0.0), dst=None),
+            "wrong_channel",
+        ),
         (lambda: enc(src=3, body=DsfMessage(src=3, dst=2, hop=1, records=())), "spoofed"),
         (lambda: enc(dst=4, body=DsfMessage(src=1, dst=4, hop=1, records=())), "wrong_dst"),
     ],
@@ -141,7 +154,11 @@ def test_random_bytes_never_raise(data):
 
 
 msgpack_values = st.recursive(
-    st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats() | st.text(max_size=8)
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**63), 2**64 - 1)
+    | st.floats()
+    | st.text(max_size=8)
     | st.binary(max_size=8),
     lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=4), inner, max_size=4),
     max_leaves=20,
@@ -220,10 +237,20 @@ def test_keys_round_trip_and_refuse_bad_parts():
 
 
 header_values = st.one_of(
-    st.none(), st.booleans(), st.integers(-(2**64), 2**64), st.floats(), st.text(max_size=70),
-    st.tuples(st.floats(), st.floats()), st.tuples(st.integers(-(2**64), 2**64), st.floats()),
-    st.tuples(st.booleans(), st.floats()), st.lists(st.floats(), max_size=3).map(tuple),
-    st.just(""), st.just("x" * 64), st.just("x" * 65), st.just(2**31), st.just(2**63),
+    st.none(),
+    st.booleans(),
+    st.integers(-(2**64), 2**64),
+    st.floats(),
+    st.text(max_size=70),
+    st.tuples(st.floats(), st.floats()),
+    st.tuples(st.integers(-(2**64), 2**64), st.floats()),
+    st.tuples(st.booleans(), st.floats()),
+    st.lists(st.floats(), max_size=3).map(tuple),
+    st.just(""),
+    st.just("x" * 64),
+    st.just("x" * 65),
+    st.just(2**31),
+    st.just(2**63),
 )
 VALID_HEADER = [1, "m1", "dsf", 1, 2, 3, 4, 5.0, (1.0, 2.0), "dsf"]
 
@@ -248,7 +275,9 @@ def test_fast_header_check_agrees_with_the_pydantic_model(mutations):
 
 @settings(max_examples=200, deadline=None)
 @given(
-    st.integers(0, 2**31 - 1), st.none() | st.integers(0, 2**31 - 1), st.integers(0, 2**63 - 1),
+    st.integers(0, 2**31 - 1),
+    st.none() | st.integers(0, 2**31 - 1),
+    st.integers(0, 2**63 - 1),
     st.floats(allow_nan=False, allow_infinity=False),
     st.none() | st.tuples(st.floats(-1e6, 1e6), st.floats(-1e6, 1e6)),
 )

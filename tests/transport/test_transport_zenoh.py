@@ -171,7 +171,10 @@ def test_router_command_routes_clients_and_stops_on_sigterm():
     ep = f"tcp/127.0.0.1:{port}"
     proc = subprocess.Popen(
         [sys.executable, "-m", "uavsearch.cli", "router", "--listen", ep],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(),
     )
     a = b = None
     try:
@@ -242,21 +245,47 @@ def test_selftest_constant_delay_done_when(tmp_path):
 
 def test_selftest_cli_json_schema(tmp_path):
     out = subprocess.run(
-        [sys.executable, "-m", "uavsearch.cli", "transport", "selftest", "--profile", "lossy-10",
-         "--messages", "500", "--json", "-"],
-        capture_output=True, text=True, timeout=60, env=_env(),
+        [
+            sys.executable,
+            "-m",
+            "uavsearch.cli",
+            "transport",
+            "selftest",
+            "--profile",
+            "lossy-10",
+            "--messages",
+            "500",
+            "--json",
+            "-",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=_env(),
     )
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout)
-    for k in ("profile", "sent", "received", "delivered_fraction", "loss_runs", "duplicates",
-              "reordered", "latency_ms", "raw_zenoh_latency_ms"):
+    for k in (
+        "profile",
+        "sent",
+        "received",
+        "delivered_fraction",
+        "loss_runs",
+        "duplicates",
+        "reordered",
+        "latency_ms",
+        "raw_zenoh_latency_ms",
+    ):
         assert k in r
     assert set(r["loss_runs"]) == {"count", "mean_length"}
     assert {"p50", "p99"} <= set(r["latency_ms"]) and {"p50", "p99"} <= set(r["raw_zenoh_latency_ms"])
     assert r["profile"] == "lossy-10" and r["sent"] == 500
     bad = subprocess.run(
         [sys.executable, "-m", "uavsearch.cli", "transport", "selftest", "--profile", "nope"],
-        capture_output=True, text=True, timeout=30, env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=30,
+        env=_env(),
     )
     assert bad.returncode == 2 and "no profile named" in bad.stderr
 
@@ -283,8 +312,13 @@ def test_signal_cancels_and_closes_the_session(sig):
         except asyncio.CancelledError:
             print("cancelled", flush=True)
     """)
-    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=_env())
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(),
+    )
     try:
         assert proc.stdout.readline().strip() == "ready"
         proc.send_signal(sig)  # our own child, by its pid

@@ -27,7 +27,19 @@ def _time_update(fn: Any, params: SearchParams, repeats: int, batches: int = 5) 
     for _ in range(batches):
         t0 = time.perf_counter()
         for k in range(repeats):
-            fn(p, int(cells[k, 0]), int(cells[k, 1]), k % 2, 0.97, 0.03, l1, l0, 1e-6, 1 - 1e-6, *windows[k])
+            fn(
+                p,
+                int(cells[k, 0]),
+                int(cells[k, 1]),
+                k % 2,
+                0.97,
+                0.03,
+                l1,
+                l0,
+                1e-6,
+                1 - 1e-6,
+                *windows[k],
+            )
         best = min(best, (time.perf_counter() - t0) / repeats)
     return best
 
@@ -42,10 +54,18 @@ def run_bench(json_dest: str | None = None, repeats: int = 200, trials: int = 10
         params = SearchParams(grid_size=size)
         t_np = _time_update(kernels.belief_update_reference, params, repeats)
         t_nb = _time_update(kernels.belief_update_kernel, params, repeats)
-        t_win = _time_update(kernels.belief_update_kernel, params.model_copy(update={"kernel_tol": 1e-9}), repeats)
+        t_win = _time_update(
+            kernels.belief_update_kernel, params.model_copy(update={"kernel_tol": 1e-9}), repeats
+        )
         out["belief_update"].append(
-            {"grid": f"{size[0]}x{size[1]}", "numpy_us": t_np * 1e6, "numba_us": t_nb * 1e6,
-             "numba_window_us": t_win * 1e6, "speedup": t_np / t_nb, "window_speedup": t_np / t_win}
+            {
+                "grid": f"{size[0]}x{size[1]}",
+                "numpy_us": t_np * 1e6,
+                "numba_us": t_nb * 1e6,
+                "numba_window_us": t_win * 1e6,
+                "speedup": t_np / t_nb,
+                "window_speedup": t_np / t_win,
+            }
         )
     params = SearchParams()
     scenes = [generate_scene("A", 11 + i, params) for i in range(trials)]
@@ -61,8 +81,10 @@ def run_bench(json_dest: str | None = None, repeats: int = 200, trials: int = 10
         print("per-event belief update (Algorithm 1), best of 5 batches; window = kernel_tol 1e-9")
         print(f"{'grid':<9} {'numpy us':>9} {'numba us':>9} {'ratio':>7} {'window us':>10} {'ratio':>7}")
         for r in out["belief_update"]:
-            print(f"{r['grid']:<9} {r['numpy_us']:>9.1f} {r['numba_us']:>9.1f} {r['speedup']:>6.1f}x"
-                  f" {r['numba_window_us']:>10.1f} {r['window_speedup']:>6.1f}x")
+            print(
+                f"{r['grid']:<9} {r['numpy_us']:>9.1f} {r['numba_us']:>9.1f} {r['speedup']:>6.1f}x"
+                f" {r['numba_window_us']:>10.1f} {r['window_speedup']:>6.1f}x"
+            )
         print(f"seconds per Proposed trial (panel A, {trials} scenes): {out['proposed_trial_s']:.3f}")
         sys.stdout.flush()
     return out

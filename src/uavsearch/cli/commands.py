@@ -36,11 +36,30 @@ def _params_from_args(args: argparse.Namespace) -> SearchParams:
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--panel", choices=("A", "B"), default="A", help="A: boundary-crossing scenes; B: unfiltered (default A)")
-    p.add_argument("--scenes", type=int, default=20, help="number of scenes (trial i uses scene seed SEED+i; default 20)")
+    p.add_argument(
+        "--panel",
+        choices=("A", "B"),
+        default="A",
+        help="A: boundary-crossing scenes; B: unfiltered (default A)",
+    )
+    p.add_argument(
+        "--scenes",
+        type=int,
+        default=20,
+        help="number of scenes (trial i uses scene seed SEED+i; default 20)",
+    )
     p.add_argument("--seed", type=int, default=11, help="first scene seed (default 11)")
-    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a SearchParams field (repeatable), e.g. --set eta=1.5")
-    p.add_argument("--early-balance", action="store_true", help="trigger (40) as chi_nbr & chi_req & (chi_dep | chi_bal)")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="override a SearchParams field (repeatable), e.g. --set eta=1.5",
+    )
+    p.add_argument(
+        "--early-balance",
+        action="store_true",
+        help="trigger (40) as chi_nbr & chi_req & (chi_dep | chi_bal)",
+    )
     p.add_argument("--json", metavar="PATH", help="write results as JSON to PATH ('-' for stdout)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -65,8 +84,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     params = _params_from_args(args)
     t0 = time.monotonic()
-    trials = run_experiment(args.method, args.panel, args.scenes, args.seed, params,
-                            progress=_progress(not args.quiet, args.method))
+    trials = run_experiment(
+        args.method,
+        args.panel,
+        args.scenes,
+        args.seed,
+        params,
+        progress=_progress(not args.quiet, args.method),
+    )
     doc = experiment_document(args.method, args.panel, args.scenes, args.seed, trials)
     doc["wall_s"] = time.monotonic() - t0
     if args.json:
@@ -88,9 +113,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
     methods = args.methods or list(METHODS)
     results = {}
     for m in methods:
-        results[m] = run_experiment(m, args.panel, args.scenes, args.seed, params, progress=_progress(not args.quiet, m))
+        results[m] = run_experiment(
+            m, args.panel, args.scenes, args.seed, params, progress=_progress(not args.quiet, m)
+        )
     if args.json:
-        write_json({m: experiment_document(m, args.panel, args.scenes, args.seed, t) for m, t in results.items()}, args.json)
+        write_json(
+            {m: experiment_document(m, args.panel, args.scenes, args.seed, t) for m, t in results.items()},
+            args.json,
+        )
     if args.json != "-":
         print(f"panel {args.panel}, {args.scenes} scenes from seed {args.seed}")
         print(summary_table([(m, summarize(t)) for m, t in results.items()]))
@@ -109,8 +139,11 @@ def cmd_scene(args: argparse.Namespace) -> int:
         sys.stdout.write(scene.model_dump_json(indent=1) + "\n")
     else:
         scene.save(args.output)
-        print(f"panel {args.panel} scene {args.seed} written to {args.output}: hotspots {list(scene.hotspots)}, "
-              f"UAV starts {list(scene.starts)}", file=sys.stderr)
+        print(
+            f"panel {args.panel} scene {args.seed} written to {args.output}: hotspots {list(scene.hotspots)}, "
+            f"UAV starts {list(scene.starts)}",
+            file=sys.stderr,
+        )
     return 0
 
 
@@ -129,21 +162,35 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("simulate", help="Monte Carlo of one method in the lockstep reference simulator",
-                       description="Run METHOD on N scenes of a panel in the lockstep simulator (ideal delivery) "
-                       "and print per-trial metrics and the Table 5/6 summary.")
+    p = sub.add_parser(
+        "simulate",
+        help="Monte Carlo of one method in the lockstep reference simulator",
+        description="Run METHOD on N scenes of a panel in the lockstep simulator (ideal delivery) "
+        "and print per-trial metrics and the Table 5/6 summary.",
+    )
     p.add_argument("--method", choices=sorted(METHODS), default="proposed", help="method (default proposed)")
     _add_common(p)
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("compare", help="several methods on the same matched scenes, with paired differences",
-                       description="Table 5/6-style comparison on matched scenes; paired differences against the first method.")
-    p.add_argument("--methods", nargs="+", choices=sorted(METHODS), help="methods (default: all; first is the baseline)")
+    p = sub.add_parser(
+        "compare",
+        help="several methods on the same matched scenes, with paired differences",
+        description="Table 5/6-style comparison on matched scenes; paired differences against the first method.",
+    )
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        choices=sorted(METHODS),
+        help="methods (default: all; first is the baseline)",
+    )
     _add_common(p)
     p.set_defaults(func=cmd_compare)
 
-    p = sub.add_parser("scene", help="generate one scene and save it as JSON",
-                       description="Generate panel scene SEED (the scene of trial i of `simulate --seed S` is S+i).")
+    p = sub.add_parser(
+        "scene",
+        help="generate one scene and save it as JSON",
+        description="Generate panel scene SEED (the scene of trial i of `simulate --seed S` is S+i).",
+    )
     p.add_argument("--panel", choices=("A", "B"), default="A")
     p.add_argument("--seed", type=int, required=True)
     p.add_argument("-o", "--output", required=True, help="output path ('-' for stdout)")
@@ -153,11 +200,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("params", help="list the parameters (Table 3) with defaults")
     p.set_defaults(func=cmd_params)
 
-    p = sub.add_parser("bench", help="benchmark the belief-update kernels and the simulator",
-                       description="Per-event belief update, numba kernel against the numpy reference in the same run, "
-                       "at 40x40 and 200x200; seconds per Proposed trial.")
+    p = sub.add_parser(
+        "bench",
+        help="benchmark the belief-update kernels and the simulator",
+        description="Per-event belief update, numba kernel against the numpy reference in the same run, "
+        "at 40x40 and 200x200; seconds per Proposed trial.",
+    )
     p.add_argument("--repeats", type=int, default=200, help="events timed per grid size (default 200)")
     p.add_argument("--trials", type=int, default=10, help="Proposed trials timed (default 10)")
     p.add_argument("--json", metavar="PATH", help="write figures as JSON to PATH ('-' for stdout)")
     p.set_defaults(func=cmd_bench)
-

@@ -10,10 +10,22 @@ from typing import Any
 
 from uavsearch.sim.metrics import TrialMetrics, paired_difference, summarize
 
-TRIAL_FIELDS = ("scene_seed", "C_first", "C_all", "success", "rho_rev", "L_team", "N_msg", "payload_values", "payload_bytes")
+TRIAL_FIELDS = (
+    "scene_seed",
+    "C_first",
+    "C_all",
+    "success",
+    "rho_rev",
+    "L_team",
+    "N_msg",
+    "payload_values",
+    "payload_bytes",
+)
 
 
-def experiment_document(method: str, panel: str, scenes: int, seed: int, trials: Sequence[TrialMetrics]) -> dict[str, Any]:
+def experiment_document(
+    method: str, panel: str, scenes: int, seed: int, trials: Sequence[TrialMetrics]
+) -> dict[str, Any]:
     return {
         "method": method,
         "panel": panel,
@@ -39,8 +51,10 @@ def _ms(d: dict[str, float], fmt: str = ".3f") -> str:
 
 def summary_table(rows: Sequence[tuple[str, dict[str, Any]]]) -> str:
     """Table 5 and 6 style rows: one per (label, summary)."""
-    head = (f"{'method':<16} {'C_first':>15} {'C_all':>15} {'P_succ [95% CI]':>20} {'rho_rev':>7} "
-            f"{'L_team':>14} {'N_msg':>13} {'values':>13} {'bytes':>15}")
+    head = (
+        f"{'method':<16} {'C_first':>15} {'C_all':>15} {'P_succ [95% CI]':>20} {'rho_rev':>7} "
+        f"{'L_team':>14} {'N_msg':>13} {'values':>13} {'bytes':>15}"
+    )
     lines = [head, "-" * len(head)]
     for label, s in rows:
         ps = s["P_succ"]
@@ -66,7 +80,10 @@ def trials_table(trials: Sequence[TrialMetrics]) -> str:
 
 def paired_table(base: str, results: Mapping[str, Sequence[TrialMetrics]]) -> str:
     """Paired differences (method - base) over matched scenes with 95% CIs."""
-    lines = [f"paired differences against {base} (mean [95% CI])", f"{'method':<16} {'dC_first':>28} {'dC_all':>28}"]
+    lines = [
+        f"paired differences against {base} (mean [95% CI])",
+        f"{'method':<16} {'dC_first':>28} {'dC_all':>28}",
+    ]
     ref = results[base]
     for name, trials in results.items():
         if name == base:

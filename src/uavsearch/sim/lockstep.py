@@ -32,7 +32,9 @@ class Trace:
     inspectors: dict[tuple[int, int], set[int]] = field(default_factory=dict)
 
 
-def neighbour_sets(positions: list[tuple[float, float]], d_com: float) -> list[dict[int, tuple[float, float]]]:
+def neighbour_sets(
+    positions: list[tuple[float, float]], d_com: float
+) -> list[dict[int, tuple[float, float]]]:
     """(9)-(10): N_k = UAVs within d_com of UAV k."""
     out = []
     for k, q in enumerate(positions):
@@ -101,7 +103,9 @@ def run_trial(
             for r in requests:
                 ev.on_message(r)
                 by_owner.setdefault(r.dst, []).append(r)
-            grants = [g for owner, reqs in sorted(by_owner.items()) for g in brains[owner].on_region_requests(reqs)]
+            grants = [
+                g for owner, reqs in sorted(by_owner.items()) for g in brains[owner].on_region_requests(reqs)
+            ]
             before = [b.stats.region_changes for b in brains]
             deliver(grants)
             if any(b.stats.region_changes != x for b, x in zip(brains, before, strict=True)):
@@ -130,7 +134,8 @@ def run_trial(
         positives = {rid for b in brains for rid, r in b.dsf.records.items() if r.origin == b.uav}
         dsf_coverage = (
             sum(len(positives.intersection(b.dsf.records)) for b in brains) / (len(brains) * len(positives))
-            if positives else 1.0
+            if positives
+            else 1.0
         )
     return ev.result(
         scene.seed,

@@ -30,7 +30,9 @@ class TrialMetrics(BaseModel):
 class Evaluator:
     """Team-wide inspection union D(t), discoveries, revisits, travel and messages of one trial."""
 
-    def __init__(self, targets: Iterable[tuple[int, int]], grid_size: tuple[int, int], coverage_stop: float) -> None:
+    def __init__(
+        self, targets: Iterable[tuple[int, int]], grid_size: tuple[int, int], coverage_stop: float
+    ) -> None:
         self.targets = frozenset(targets)
         self.grid_cells = grid_size[0] * grid_size[1]
         self.coverage_stop = coverage_stop
@@ -113,10 +115,21 @@ def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tup
 
 def mean_sd(values: Sequence[float]) -> dict[str, float]:
     a = np.asarray(values, dtype=float)
-    return {"mean": float(a.mean()) if a.size else math.nan, "sd": float(a.std(ddof=1)) if a.size > 1 else 0.0}
+    return {
+        "mean": float(a.mean()) if a.size else math.nan,
+        "sd": float(a.std(ddof=1)) if a.size > 1 else 0.0,
+    }
 
 
-SUMMARY_FIELDS = ("C_first", "C_all", "rho_rev", "L_team", "N_msg", "payload_values", "payload_bytes")
+SUMMARY_FIELDS = (
+    "C_first",
+    "C_all",
+    "rho_rev",
+    "L_team",
+    "N_msg",
+    "payload_values",
+    "payload_bytes",
+)
 
 
 def summarize(trials: Sequence[TrialMetrics]) -> dict[str, object]:

@@ -79,10 +79,14 @@ class Scene(BaseModel):
 
 
 def _rng(panel: Panel, seed: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, seed >> 32, _PANEL_CODE[panel]]))
+    return np.random.default_rng(
+        np.random.SeedSequence([int(seed) & 0xFFFFFFFF, seed >> 32, _PANEL_CODE[panel]])
+    )
 
 
-def _hotspots(rng: np.random.Generator, m: int, n: int, count: int = 3, spacing: float = 12.0) -> list[tuple[int, int]]:
+def _hotspots(
+    rng: np.random.Generator, m: int, n: int, count: int = 3, spacing: float = 12.0
+) -> list[tuple[int, int]]:
     lo = 7
     for _ in range(10_000):
         pts = [(int(rng.integers(lo, m - 5)), int(rng.integers(lo, n - 5))) for _ in range(count)]
@@ -91,7 +95,9 @@ def _hotspots(rng: np.random.Generator, m: int, n: int, count: int = 3, spacing:
     raise RuntimeError("could not place hotspots; grid too small")
 
 
-def _targets(rng: np.random.Generator, centre: tuple[int, int], count: int, grid: tuple[int, int]) -> list[tuple[int, int]]:
+def _targets(
+    rng: np.random.Generator, centre: tuple[int, int], count: int, grid: tuple[int, int]
+) -> list[tuple[int, int]]:
     cells, weights = [], []
     for i in range(centre[0] - 3, centre[0] + 4):
         for j in range(centre[1] - 3, centre[1] + 4):
@@ -117,14 +123,20 @@ def _graph_connected(pts: list[tuple[int, int]], d_com: float) -> tuple[bool, bo
     return len(seen) == k, complete
 
 
-def _starts(rng: np.random.Generator, m: int, n: int, k: int, d_com: float) -> tuple[list[tuple[int, int]], list[float]]:
+def _starts(
+    rng: np.random.Generator, m: int, n: int, k: int, d_com: float
+) -> tuple[list[tuple[int, int]], list[float]]:
     """One integer start in each of four side-5 boxes around the corners of a central square (side 13),
     relabelled at random, resampled until the d_com graph is connected but not complete."""
     if k != 4:
         raise ValueError(f"panel scenes place 4 UAVs (paper section 7.1), got n_uavs={k}")
     cx, cy = (m - 1) / 2, (n - 1) / 2
-    boxes = [(round(cx - 6.5), round(cy - 6.5)), (round(cx + 6.5), round(cy - 6.5)),
-             (round(cx - 6.5), round(cy + 6.5)), (round(cx + 6.5), round(cy + 6.5))]
+    boxes = [
+        (round(cx - 6.5), round(cy - 6.5)),
+        (round(cx + 6.5), round(cy - 6.5)),
+        (round(cx - 6.5), round(cy + 6.5)),
+        (round(cx + 6.5), round(cy + 6.5)),
+    ]
     for _ in range(10_000):
         pts = [(bx + int(rng.integers(-2, 3)), by + int(rng.integers(-2, 3))) for bx, by in boxes]
         pts = [pts[int(i)] for i in rng.permutation(4)]
@@ -153,8 +165,13 @@ def generate_scene(panel: Panel, seed: int, params: SearchParams | None = None) 
                 continue
         key = int.from_bytes(hashlib.blake2b(f"{panel}:{seed}".encode(), digest_size=8).digest(), "little")
         return Scene(
-            panel=panel, seed=seed, grid_size=(m, n), hotspots=tuple(hotspots), starts=tuple(starts),
-            headings=tuple(headings), outcome_key=key,
+            panel=panel,
+            seed=seed,
+            grid_size=(m, n),
+            hotspots=tuple(hotspots),
+            starts=tuple(starts),
+            headings=tuple(headings),
+            outcome_key=key,
             truth=SceneTruth(targets=tuple(targets), source_hotspot=source),
         )
     raise RuntimeError(f"no panel {panel} scene found for seed {seed}")
@@ -165,7 +182,10 @@ def generate_scene(panel: Panel, seed: int, params: SearchParams | None = None) 
 
 def outcome_uniform(key: int, uav: int, cell: tuple[int, int], attempt: int) -> float:
     """Counter-based uniform in [0, 1) keyed by (scene key, UAV label, cell, attempt number)."""
-    h = hashlib.blake2b(struct.pack("<QqqqQ", key & 0xFFFFFFFFFFFFFFFF, uav, cell[0], cell[1], attempt), digest_size=8)
+    h = hashlib.blake2b(
+        struct.pack("<QqqqQ", key & 0xFFFFFFFFFFFFFFFF, uav, cell[0], cell[1], attempt),
+        digest_size=8,
+    )
     return int.from_bytes(h.digest(), "little") / 2.0**64
 
 
@@ -188,4 +208,3 @@ class MatchedSensor:
             d = math.hypot(cell[0] - position[0], cell[1] - position[1])
             return int(u < float(detection_probability(d, self.params)))
         return int(u < self.params.p_fa)
-
