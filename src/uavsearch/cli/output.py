@@ -1,0 +1,143 @@
+"""Output helpers every command shares: one JSON writer, one text-table formatter, one progress printer.
+
+JSON is always valid: NaN and infinities become `null` (Python's `json` would write the invalid
+tokens `NaN`/`Infinity`; its `default=` hook never sees floats), numpy scalars and arrays become
+numbers and lists, tuples and sets become lists, pydantic models their `model_dump()`, paths strings.
+
+This module imports nothing of the project, so every room (`uavsearch`, `transport/`, `agents/`)
+may use it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, TextIO
+
+
+def jsonable(obj: Any) -> Any:
+    """`obj` as plain JSON values (see the module docstring for the conversions)."""
+    if obj is None or isinstance(obj, (bool, str, int)):
+        return obj
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, Mapping):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, (set, frozenset)):
+        return [jsonable(v) for v in sorted(obj, key=repr)]
+    if isinstance(obj, Path):
+        return str(obj)
+    dump = getattr(obj, "model_dump", None)
+    if callable(dump):
+        return jsonable(dump(mode="json"))
+    tolist = getattr(obj, "tolist", None)  # numpy scalars and arrays
+    if callable(tolist):
+        return jsonable(tolist())
+    return str(obj)
+
+
+def dumps(doc: Any, *, indent: int | None = 1) -> str:
+    """Valid JSON text of `doc` (never `NaN`)."""
+    return json.dumps(jsonable(doc), indent=indent, allow_nan=False)
+
+
+def write_json(doc: Any, dest: str | Path, *, indent: int | None = 1) -> None:
+    """Write `doc` as JSON to `dest`, or to stdout when `dest` is `"-"`; parent folders are made."""
+    text = dumps(doc, indent=indent) + "\n"
+    if str(dest) == "-":
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        return
+    path = Path(dest)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="utf-8")
+
+
+def format_table(
+    header: Sequence[str],
+    rows: Sequence[Sequence[Any]],
+    *,
+    widths: Sequence[int] | None = None,
+    align: str | None = None,
+    rule: bool = False,
+    sep: str = " ",
+) -> str:
+    """Rows of cells under a header, one line each.
+
+    `widths` default to the widest cell of each column; `align` is one character per column,
+    `<` or `>` (default: first column left, the others right); `rule` adds a line of dashes under the
+    header. Cells are `str()`-ed, floats first rounded to 4 significant digits; a cell wider than its
+    column widens its line only.
+    """
+    cells = [[_cell(v) for v in row] for row in rows]
+    n = len(header)
+    if any(len(r) != n for r in cells):
+        raise ValueError(f"every row needs {n} cells")
+    if widths is None:
+        widths = [max([len(header[i]), *(len(r[i]) for r in cells)]) for i in range(n)]
+    if align is None:
+        align = "<" + ">" * (n - 1)
+    if len(widths) != n or len(align) != n:
+        raise ValueError(f"widths and align need {n} entries")
+
+    def line(values: Sequence[str]) -> str:
+        return sep.join(f"{v:{a}{w}}" for v, a, w in zip(values, align, widths, strict=True))
+
+    head = line(list(header))
+    out = [head]
+    if rule:
+        out.append("-" * len(head))
+    out.extend(line(r) for r in cells)
+    return "\n".join(out)
+
+
+def format_pairs(pairs: Sequence[tuple[str, Any]]) -> str:
+    """A two-column `name  value` listing (the metrics tables of a single run)."""
+    if not pairs:
+        return ""
+    w = max(len(k) for k, _ in pairs)
+    return "\n".join(f"{k:<{w}}  {_cell(v)}" for k, v in pairs)
+
+
+def _cell(v: Any) -> str:
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else f"{v:.4g}"
+    return str(v)
+
+
+class Progress:
+    """Progress lines on stderr, `[label  12.3s] text`, or nothing when disabled.
+
+    `clock` is injectable so that a run under a virtual clock reports its own time."""
+
+    def __init__(
+        self,
+        label: str,
+        *,
+        enabled: bool = True,
+        stream: TextIO | None = None,
+        clock: Any = time.monotonic,
+    ) -> None:
+        self.label = label
+        self.enabled = enabled
+        self.stream = stream
+        self.clock = clock
+        self.t0 = clock()
+
+    def restart(self) -> None:
+        self.t0 = self.clock()
+
+    @property
+    def elapsed(self) -> float:
+        return float(self.clock() - self.t0)
+
+    def __call__(self, text: str) -> None:
+        if self.enabled:
+            stream = self.stream or sys.stderr
+            print(f"[{self.label} {self.elapsed:6.1f}s] {text}", file=stream, flush=True)
