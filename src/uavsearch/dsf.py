@@ -6,7 +6,8 @@ with `flush`, which sends the innovations as hop-1 messages; `receive` merges a 
 the hop budget N_r lasts, returns the forwards of the newly received records (hop + 1). Records that
 arrive on the last hop stay innovations and are offered at the node's next session. Delivered in
 synchronous waves (the lockstep simulator) this is exactly the paper's N_r rounds; delivered as
-they arrive (the agent runtime) it is the hop-by-hop flood of SPEC section 8.
+they arrive (the agent runtime, `uavsearch.agents.agent`) it is a hop-by-hop flood with N_r as the hop
+budget.
 """
 
 from __future__ import annotations

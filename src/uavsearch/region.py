@@ -92,7 +92,8 @@ def adaptation_trigger(
     params: SearchParams,
 ) -> bool:
     """(40)-(41): chi_adp. Default: the paper's product chi_nbr chi_dep chi_req chi_bal; with
-    params.early_balance: chi_nbr AND chi_req AND (chi_dep OR chi_bal) (SPEC section 4)."""
+    params.early_balance: chi_nbr AND chi_req AND (chi_dep OR chi_bal), the text's "early" reading
+    (the README's "choices" section reports both)."""
     chi_req = bool(requested.any())
     if not (has_neighbour and chi_req):
         return False
