@@ -1,4 +1,5 @@
-"""One UAV as one OS process: an unchanged core `Brain` driven asynchronously over Zenoh (SPEC section 8).
+"""One UAV as one OS process: an unchanged core `Brain` (`uavsearch.brain`) driven asynchronously
+over Zenoh (`uavsearch.transport.bus`).
 
 Tasks on one asyncio loop:
 - `search`: Algorithm 3 per UAV in wall time — detection phase (one cell per `tau_s/speed` s), DSF
@@ -95,7 +96,7 @@ def session_spec(
     """Peer (default): listens on explicit endpoints and connects to the router; client: connects
     only (what a UAV behind a router on another host uses)."""
     return SessionSpec(
-        mode=mode,  # type: ignore[arg-type]
+        mode=mode,  # validated by SessionSpec
         listen=() if mode == "client" else listen,
         connect=connect,
         config_file=config_file,
@@ -174,7 +175,7 @@ class Agent:
         data.setdefault("t", round(self.mission_time(), 4))
         try:
             self.bus.send_telemetry(Telemetry(src=self.cfg.uav, event=event, data=data))
-        except Exception as exc:  # noqa: BLE001 - telemetry must never kill the UAV
+        except Exception as exc:  # telemetry must never kill the UAV
             log.warning("telemetry_failed", event=event, error=str(exc))
 
     def tele_region(self, cause: dict[str, Any]) -> None:
@@ -223,7 +224,7 @@ class Agent:
         async for msg in sub:
             try:
                 self.on_received(msg)
-            except Exception as exc:  # noqa: BLE001 - a bad message must not kill the loop
+            except Exception as exc:  # a bad message must not kill the loop
                 log.exception("intake_error", uav=self.cfg.uav)
                 self.tele(tm.EV_ERROR, what="intake", detail=f"{type(exc).__name__}: {exc}"[:300])
 
@@ -248,12 +249,10 @@ class Agent:
             self.tele(tm.EV_ERROR, what="protocol", detail=str(exc)[:300])
             log.warning("protocol_error", uav=self.cfg.uav, error=str(exc))
             out = []
-        if brain.stats.region_changes != changes_before:
-            if isinstance(body, RegionRequest):
-                cause = {"type": "yield", "peer": body.src, "nonce": body.nonce}
-            else:
-                cause = {"type": "adopt", "peer": body.src, "nonce": body.nonce}
-            self.tele_region(cause)
+        # only a request (yield) or a grant (adopt) changes the region; DSF merges never do
+        if isinstance(body, (RegionRequest, RegionGrant)) and brain.stats.region_changes != changes_before:
+            kind = "yield" if isinstance(body, RegionRequest) else "adopt"
+            self.tele_region({"type": kind, "peer": body.src, "nonce": body.nonce})
             self.wake.set()
         if isinstance(body, RegionGrant):
             self.pending_requests.discard((body.src, body.nonce))
@@ -431,6 +430,8 @@ class Agent:
 
     # -- lifecycle ---------------------------------------------------------------------------------
     async def run(self) -> int:
+        """The agent's life: ready, start, search until `stop`, drain, final report, exit; the exit
+        code (0 done, 1 crashed, 3 never started, 4 no `report` after `stop`, 130 cancelled)."""
         cfg = self.cfg
         self.warm_up()
         session = open_session(session_spec(cfg.mode, cfg.listen, cfg.connect, cfg.zenoh_config))
@@ -447,62 +448,13 @@ class Agent:
             )
             async with bus:
                 self.bus = bus
-                sub = bus.subscribe(
-                    [keys.POSE, keys.DSF, keys.REGION_REQUEST, keys.REGION_GRANT], maxsize=4096
-                )
-                ctl = bus.subscribe([keys.CONTROL], maxsize=64)
-                alive_q = bus.watch_alive()
-                bus.declare_alive()
-                tasks += [
-                    asyncio.create_task(self.intake(sub), name="intake"),
-                    asyncio.create_task(self.control(ctl), name="control"),
-                    asyncio.create_task(self.liveliness(alive_q), name="liveliness"),
-                    asyncio.create_task(self.beacon(), name="beacon"),
-                ]
-                ready = {
-                    "pid": os.getpid(),
-                    "host": socket.gethostname(),
-                    "position": list(self.brain.position),
-                    "heading": self.brain.heading,
-                    "method": cfg.method,
-                    "profile": self.profile.name,
-                    "netns": _netns_id(),
-                }
-                deadline = time.monotonic() + cfg.start_timeout_s
-                while not self.started.is_set():
-                    if time.monotonic() > deadline:
-                        log.error("no_start", uav=cfg.uav, timeout_s=cfg.start_timeout_s)
-                        return 3
-                    self.tele(tm.EV_READY, **ready)
-                    try:
-                        await asyncio.wait_for(self.started.wait(), 0.25)
-                    except TimeoutError:
-                        pass
+                tasks += self._start_tasks(bus)
+                if not await self._await_start():
+                    return 3
                 self.tele_region({"type": "initial"})
                 tasks.append(asyncio.create_task(self.stats(), name="stats"))
-                search = asyncio.create_task(self.search(), name="search")
-                stop = asyncio.create_task(self.stopping.wait())
-                await asyncio.wait({search, stop}, return_when=asyncio.FIRST_COMPLETED)
-                if search.done() and not stop.done():
-                    search.result()  # the search loop never returns: re-raise its error
-                search.cancel()
-                self.flight = None
-                try:
-                    await asyncio.wait_for(self.drain(), cfg.drain_timeout_s)
-                except TimeoutError:
-                    log.warning("no_report", uav=cfg.uav)
-                    rc = 4
-                final = self.snapshot()
-                final.update(
-                    region=tm.region_to_hex(self.brain.region),
-                    dsf_records=sorted([list(k) for k in self.brain.dsf.records]),
-                    stop_reason=self.stop_reason,
-                )
-                self.tele(tm.EV_FINAL, **final)
-                try:
-                    await asyncio.wait_for(self.exit.wait(), 10.0)
-                except TimeoutError:
-                    log.warning("no_exit", uav=cfg.uav)
+                await self._search_until_stopped()
+                rc = await self._drain_and_report()
         except asyncio.CancelledError:
             rc = 130
         except Exception as exc:
@@ -516,6 +468,75 @@ class Agent:
             if self.bus is not None:
                 self.bus.close()
             close_session(session)
+        return rc
+
+    def _start_tasks(self, bus: Bus) -> list[asyncio.Task[Any]]:
+        """Subscriptions, liveliness and the tasks that run from before the start to the exit."""
+        sub = bus.subscribe([keys.POSE, keys.DSF, keys.REGION_REQUEST, keys.REGION_GRANT], maxsize=4096)
+        ctl = bus.subscribe([keys.CONTROL], maxsize=64)
+        alive_q = bus.watch_alive()
+        bus.declare_alive()
+        return [
+            asyncio.create_task(self.intake(sub), name="intake"),
+            asyncio.create_task(self.control(ctl), name="control"),
+            asyncio.create_task(self.liveliness(alive_q), name="liveliness"),
+            asyncio.create_task(self.beacon(), name="beacon"),
+        ]
+
+    async def _await_start(self) -> bool:
+        """Announce `ready` until the monitor's `start` arrives; False after `start_timeout_s`."""
+        cfg = self.cfg
+        ready = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "position": list(self.brain.position),
+            "heading": self.brain.heading,
+            "method": cfg.method,
+            "profile": self.profile.name,
+            "netns": _netns_id(),
+        }
+        deadline = time.monotonic() + cfg.start_timeout_s
+        while not self.started.is_set():
+            if time.monotonic() > deadline:
+                log.error("no_start", uav=cfg.uav, timeout_s=cfg.start_timeout_s)
+                return False
+            self.tele(tm.EV_READY, **ready)
+            try:
+                await asyncio.wait_for(self.started.wait(), 0.25)
+            except TimeoutError:
+                pass
+        return True
+
+    async def _search_until_stopped(self) -> None:
+        """Search until the `stop` command (a search error is raised)."""
+        search = asyncio.create_task(self.search(), name="search")
+        stop = asyncio.create_task(self.stopping.wait())
+        await asyncio.wait({search, stop}, return_when=asyncio.FIRST_COMPLETED)
+        if search.done() and not stop.done():
+            search.result()  # the search loop never returns: re-raise its error
+        search.cancel()
+        self.flight = None
+
+    async def _drain_and_report(self) -> int:
+        """Drain until `report`, send the final report, wait for `exit`; 4 if no `report` came."""
+        cfg = self.cfg
+        rc = 0
+        try:
+            await asyncio.wait_for(self.drain(), cfg.drain_timeout_s)
+        except TimeoutError:
+            log.warning("no_report", uav=cfg.uav)
+            rc = 4
+        final = self.snapshot()
+        final.update(
+            region=tm.region_to_hex(self.brain.region),
+            dsf_records=sorted([list(k) for k in self.brain.dsf.records]),
+            stop_reason=self.stop_reason,
+        )
+        self.tele(tm.EV_FINAL, **final)
+        try:
+            await asyncio.wait_for(self.exit.wait(), 10.0)
+        except TimeoutError:
+            log.warning("no_exit", uav=cfg.uav)
         return rc
 
 

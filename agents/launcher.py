@@ -2,9 +2,10 @@
 
 Every child is a fresh interpreter (`subprocess`, never fork after a Zenoh session exists) in its
 own session so that a terminal Ctrl-C reaches only the launcher, which then stops the children in
-order. Children also carry PR_SET_PDEATHSIG (see `common.die_with_parent`), so a launcher killed
-with SIGKILL still leaves none behind. On every exit path — success, an agent failing, Ctrl-C,
-SIGTERM — every child still running is terminated (SIGTERM), then killed after a grace period.
+order. Children also carry PR_SET_PDEATHSIG (see `uavsearch.transport.process.die_with_parent`), so
+a launcher killed with SIGKILL still leaves none behind. On every exit path — success, an agent
+failing, Ctrl-C, SIGTERM — every child still running is terminated (SIGTERM), then killed after a
+grace period.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from uavsearch.cli.output import Progress, write_json
 from uavsearch.params import SearchParams
 from uavsearch.sim.scenes import Scene, generate_scene
 from uavsearch.transport.process import PARENT_ENV
@@ -76,11 +78,10 @@ class Mission:
     def __init__(self, opts: MissionOptions) -> None:
         self.opts = opts
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
-        self.t0 = time.monotonic()
-
-    def say(self, text: str) -> None:
-        if self.opts.progress:
-            print(f"[mission {time.monotonic() - self.t0:6.1f}s] {text}", file=sys.stderr, flush=True)
+        self.say = Progress("mission", enabled=opts.progress)
+        self.t0 = self.say.t0
+        self.failed: dict[int, str] = {}  # agent -> how it exited, when it failed
+        self.rc_monitor: int | None = None
 
     def spawn(self, name: str, args: list[str]) -> subprocess.Popen[bytes]:
         env = dict(os.environ)
@@ -117,10 +118,38 @@ class Mission:
                 p.wait(5.0)
 
     def run(self) -> tuple[dict[str, Any], int]:
-        o = self.opts
-        mission = o.mission_id or f"m{os.getpid()}"
-        out = o.out or Path("out") / f"mission-{mission}"
+        """Start the router, the monitor and the agents, supervise them, collect the results."""
+        mission = self.opts.mission_id or f"m{os.getpid()}"
+        out = self.opts.out or Path("out") / f"mission-{mission}"
         out.mkdir(parents=True, exist_ok=True)
+        scene_path = self._prepare_scene(out)
+        self._check_endpoint()
+        common = self._common_args(mission, scene_path)
+        interrupted = ""
+        # signal handlers belong to the main thread; from another thread (a library caller) the
+        # caller owns signals and the finally-cleanup still runs on every exception
+        in_main = threading.current_thread() is threading.main_thread()
+        old_term = signal.signal(signal.SIGTERM, _on_term) if in_main else None
+        try:
+            self._launch_and_supervise(common, out)
+        except KeyboardInterrupt:
+            interrupted = "interrupted (SIGINT)"
+        except Terminated:
+            interrupted = "terminated (SIGTERM)"
+        finally:
+            self.cleanup()
+            if in_main:
+                signal.signal(signal.SIGTERM, old_term)
+        doc = self._collect(mission, out, interrupted)
+        if interrupted:
+            return doc, 130
+        ok = self.rc_monitor == 0 and not doc["failed_agents"]
+        return doc, 0 if ok else 1
+
+    # -- preparation -----------------------------------------------------------------------------------
+    def _prepare_scene(self, out: Path) -> Path:
+        """The mission's scene (loaded, or generated from panel and seed), saved to `out/scene.json`."""
+        o = self.opts
         if o.scene is not None:
             scene = Scene.load(o.scene)
         else:
@@ -134,120 +163,150 @@ class Mission:
             )
         scene_path = out / "scene.json"
         scene.save(scene_path)
-        host, port = _endpoint_addr(o.endpoint)
+        return scene_path
+
+    def _check_endpoint(self) -> None:
+        host, port = _endpoint_addr(self.opts.endpoint)
         if _port_open(host, port):
-            raise RuntimeError(f"{o.endpoint} is already in use: choose another --endpoint port")
-        common = [
-            "--mission-id",
-            mission,
-            "--scene",
-            str(scene_path),
-            "--connect",
-            o.endpoint,
-            "--method",
-            o.method,
-            "--profile",
-            o.profile,
-            "--speed",
-            repr(o.speed),
-            "--log-level",
-            o.log_level,
-        ]
+            raise RuntimeError(f"{self.opts.endpoint} is already in use: choose another --endpoint port")
+
+    def _common_args(self, mission: str, scene_path: Path) -> list[str]:
+        """The arguments the monitor and every agent share."""
+        o = self.opts
+        common = ["--mission-id", mission, "--scene", str(scene_path), "--connect", o.endpoint]
+        common += ["--method", o.method, "--profile", o.profile, "--speed", repr(o.speed)]
+        common += ["--log-level", o.log_level]
         if o.params_json:
             common += ["--params-json", o.params_json]
-        failed: dict[int, str] = {}
-        rc_monitor: int | None = None
-        interrupted = ""
+        return common
 
-        def on_term(signum: int, frame: Any) -> None:
-            raise Terminated()
+    # -- the processes -----------------------------------------------------------------------------------
+    def _launch_and_supervise(self, common: list[str], out: Path) -> None:
+        quiet = [] if self.opts.progress else ["--quiet"]
+        router = self._start_router(quiet)
+        monitor = self._start_monitor(common, out, quiet)
+        agents = self._start_agents(common)
+        write_json({n: p.pid for n, p in self.procs.items()}, out / "processes.json", indent=None)
+        self._supervise(router, monitor, agents)
+        self._await_agents(agents)
 
-        # signal handlers belong to the main thread; from another thread (a library caller) the
-        # caller owns signals and the finally-cleanup still runs on every exception
-        in_main = threading.current_thread() is threading.main_thread()
-        old_term = signal.signal(signal.SIGTERM, on_term) if in_main else None
-        try:
-            quiet = [] if o.progress else ["--quiet"]
-            router = self.spawn("router", ["router", "--listen", o.endpoint, *quiet])
-            deadline = time.monotonic() + 15.0
-            while not _port_open(host, port):
-                if router.poll() is not None:
-                    raise RuntimeError(
-                        f"the router exited with code {router.returncode} before listening on {o.endpoint}"
-                    )
-                if time.monotonic() > deadline:
-                    raise RuntimeError(f"the router did not listen on {o.endpoint} within 15 s")
-                time.sleep(0.05)
-            self.say(f"router listening on {o.endpoint}")
-            mon_args = [
-                "monitor",
-                *common,
-                "--agents",
-                str(o.agents),
-                "--out",
-                str(out),
-                "--mission-timeout",
-                repr(o.mission_timeout_s),
-                "--startup-timeout",
-                repr(o.startup_timeout_s),
-            ]
-            if not o.figures:
-                mon_args.append("--no-figures")
-            mon_args += quiet
-            monitor = self.spawn("monitor", mon_args)
-            agents = {
-                k: self.spawn(f"agent {k}", ["agent", "--uav", str(k), *common, *o.extra_agent_args])
-                for k in range(o.agents)
-            }
-            (out / "processes.json").write_text(json.dumps({n: p.pid for n, p in self.procs.items()}) + "\n")
-            grace_until: float | None = None
-            while True:
-                rc_monitor = monitor.poll()
-                if rc_monitor is not None:
-                    break
-                for k, p in agents.items():
-                    rc = p.poll()
-                    if rc is not None and rc != 0 and k not in failed:
-                        failed[k] = _describe_exit(rc)
-                        self.say(
-                            f"agent {k} (pid {p.pid}) {failed[k]}; waiting for the monitor to end the mission"
-                        )
-                        grace_until = time.monotonic() + 30.0
-                if router.poll() is not None:
-                    raise RuntimeError(f"the router exited with code {router.returncode} during the mission")
-                if grace_until is not None and time.monotonic() > grace_until:
-                    self.say("the monitor did not end the mission after an agent failed: stopping everything")
-                    break
-                time.sleep(0.1)
-            # the agents exit by themselves after the monitor's `exit`
-            deadline = time.monotonic() + 10.0
-            for k, p in agents.items():
-                try:
-                    rc = p.wait(max(0.0, deadline - time.monotonic()))
-                    if rc != 0 and k not in failed:
-                        failed[k] = _describe_exit(rc)
-                except subprocess.TimeoutExpired:
-                    pass
-        except KeyboardInterrupt:
-            interrupted = "interrupted (SIGINT)"
-        except Terminated:
-            interrupted = "terminated (SIGTERM)"
-        finally:
-            self.cleanup()
-            if in_main:
-                signal.signal(signal.SIGTERM, old_term)
+    def _start_router(self, quiet: list[str]) -> subprocess.Popen[bytes]:
+        """The router, once it listens on the endpoint (15 s at most)."""
+        endpoint = self.opts.endpoint
+        host, port = _endpoint_addr(endpoint)
+        router = self.spawn("router", ["router", "--listen", endpoint, *quiet])
+        deadline = time.monotonic() + 15.0
+        while not _port_open(host, port):
+            if router.poll() is not None:
+                raise RuntimeError(
+                    f"the router exited with code {router.returncode} before listening on {endpoint}"
+                )
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the router did not listen on {endpoint} within 15 s")
+            time.sleep(0.05)
+        self.say(f"router listening on {endpoint}")
+        return router
+
+    def _start_monitor(self, common: list[str], out: Path, quiet: list[str]) -> subprocess.Popen[bytes]:
+        o = self.opts
+        args = ["monitor", *common, "--agents", str(o.agents), "--out", str(out)]
+        args += [
+            "--mission-timeout",
+            repr(o.mission_timeout_s),
+            "--startup-timeout",
+            repr(o.startup_timeout_s),
+        ]
+        if not o.figures:
+            args.append("--no-figures")
+        return self.spawn("monitor", [*args, *quiet])
+
+    def _start_agents(self, common: list[str]) -> dict[int, subprocess.Popen[bytes]]:
+        return {
+            k: self.spawn(f"agent {k}", ["agent", "--uav", str(k), *common, *self.opts.extra_agent_args])
+            for k in range(self.opts.agents)
+        }
+
+    def _supervise(
+        self,
+        router: subprocess.Popen[bytes],
+        monitor: subprocess.Popen[bytes],
+        agents: dict[int, subprocess.Popen[bytes]],
+    ) -> None:
+        """Until the monitor exits; a failed agent leaves the monitor 30 s to end the mission."""
+        grace_until: float | None = None
+        while True:
+            self.rc_monitor = monitor.poll()
+            if self.rc_monitor is not None:
+                return
+            if self._note_failed_agents(agents):
+                grace_until = time.monotonic() + 30.0
+            if router.poll() is not None:
+                raise RuntimeError(f"the router exited with code {router.returncode} during the mission")
+            if grace_until is not None and time.monotonic() > grace_until:
+                self.say("the monitor did not end the mission after an agent failed: stopping everything")
+                return
+            time.sleep(0.1)
+
+    def _note_failed_agents(self, agents: dict[int, subprocess.Popen[bytes]]) -> bool:
+        """Record the agents that exited with an error since the last look; True if there were any."""
+        new = False
+        for k, p in agents.items():
+            rc = p.poll()
+            if rc is not None and rc != 0 and k not in self.failed:
+                self.failed[k] = _describe_exit(rc)
+                self.say(
+                    f"agent {k} (pid {p.pid}) {self.failed[k]}; waiting for the monitor to end the mission"
+                )
+                new = True
+        return new
+
+    def _await_agents(self, agents: dict[int, subprocess.Popen[bytes]]) -> None:
+        """The agents exit by themselves after the monitor's `exit` (10 s at most)."""
+        deadline = time.monotonic() + 10.0
+        for k, p in agents.items():
+            try:
+                rc = p.wait(max(0.0, deadline - time.monotonic()))
+                if rc != 0 and k not in self.failed:
+                    self.failed[k] = _describe_exit(rc)
+            except subprocess.TimeoutExpired:
+                pass
+
+    # -- results -------------------------------------------------------------------------------------------
+    def _collect(self, mission: str, out: Path, interrupted: str) -> dict[str, Any]:
+        """The monitor's metrics completed with the processes' exits and failures; `out/metrics.json`."""
         metrics_path = out / "metrics.json"
         doc: dict[str, Any] = (
-            json.loads(metrics_path.read_text()) if metrics_path.exists() and rc_monitor is not None else {}
+            json.loads(metrics_path.read_text())
+            if metrics_path.exists() and self.rc_monitor is not None
+            else {}
         )
         doc.setdefault("runtime", "zenoh")
         doc["mission"] = mission
-        doc["endpoint"] = o.endpoint
+        doc["endpoint"] = self.opts.endpoint
         doc["out"] = str(out)
+        doc["agents"] = self._agents_section(doc)
+        mon = self.procs.get("monitor")
+        doc["monitor_exit"] = (
+            None if mon is None or mon.returncode is None else _describe_exit(mon.returncode)
+        )
+        named = sorted(set(self.failed) | set(doc.get("failed_agents") or []))
+        doc["failed_agents"] = named
+        if named and not doc.get("failure"):
+            doc["failure"] = "; ".join(f"agent {k} {self.failed.get(k, 'lost')}" for k in named)
+        if interrupted:
+            doc["failure"] = interrupted
+        doc["wall_s"] = round(time.monotonic() - self.t0, 3)
+        write_json(doc, metrics_path)
+        leftover = [n for n, p in self.procs.items() if p.poll() is None]
+        if leftover:  # cannot happen after cleanup(); say so loudly if it ever does
+            doc["leftover_processes"] = leftover
+        return doc
+
+    def _agents_section(self, doc: dict[str, Any]) -> list[dict[str, Any]]:
+        """The monitor's view of each agent (pid, host, netns) with its process's exit."""
         agents_doc = {a["uav"]: a for a in doc.get("agents", [])}
-        for k in range(o.agents):
-            name = f"agent {k}"
-            child = self.procs.get(name)
+        for k in range(self.opts.agents):
+            child = self.procs.get(f"agent {k}")
             a = agents_doc.setdefault(
                 k, {"uav": k, "pid": child.pid if child else None, "host": socket.gethostname()}
             )
@@ -257,26 +316,11 @@ class Mission:
                 if child is not None and child.returncode is not None
                 else None
             )
-        doc["agents"] = [agents_doc[k] for k in sorted(agents_doc)]
-        mon = self.procs.get("monitor")
-        doc["monitor_exit"] = (
-            None if mon is None or mon.returncode is None else _describe_exit(mon.returncode)
-        )
-        named = sorted(set(failed) | set(doc.get("failed_agents") or []))
-        doc["failed_agents"] = named
-        if named and not doc.get("failure"):
-            doc["failure"] = "; ".join(f"agent {k} {failed.get(k, 'lost')}" for k in named)
-        if interrupted:
-            doc["failure"] = interrupted
-        doc["wall_s"] = round(time.monotonic() - self.t0, 3)
-        metrics_path.write_text(json.dumps(doc, indent=1) + "\n")
-        leftover = [n for n, p in self.procs.items() if p.poll() is None]
-        if leftover:  # cannot happen after cleanup(); say so loudly if it ever does
-            doc["leftover_processes"] = leftover
-        if interrupted:
-            return doc, 130
-        ok = rc_monitor == 0 and not named
-        return doc, 0 if ok else 1
+        return [agents_doc[k] for k in sorted(agents_doc)]
+
+
+def _on_term(signum: int, frame: Any) -> None:
+    raise Terminated()
 
 
 def _describe_exit(rc: int) -> str:

@@ -1,4 +1,5 @@
-"""The asyncio bridge: an agent's `Bus` puts envelopes on Zenoh and yields decoded, validated, faulted messages.
+"""The asyncio bridge: an agent's `Bus` puts envelopes on Zenoh and yields decoded, validated, faulted
+messages.
 
 Where the shim sits. Faults are applied on the **receiving** side, for every sample of a faulted
 channel, before decoding: a broadcast (pose beacon) is one put but n links, and only the receiver
@@ -151,7 +152,7 @@ class Subscription:
         for z in self._zsubs:
             try:
                 z.undeclare()
-            except Exception:  # noqa: BLE001 - session may already be closed
+            except Exception:  # session may already be closed
                 pass
         self._zsubs.clear()
         if self.queue.full():
@@ -240,13 +241,13 @@ class Bus:
         for p in self._publishers.values():
             try:
                 p.undeclare()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
         self._publishers.clear()
         if self._alive is not None:
             try:
                 self._alive.undeclare()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
             self._alive = None
 

@@ -163,7 +163,7 @@ class Partition(BaseModel):
         return a is not None and b is not None and a != b
 
 
-DEFAULT_D_COM = 15.0  # SearchParams.d_com's default (Table 3)
+DEFAULT_D_COM = 15.0  # SearchParams.d_com's default (the paper's Table 3)
 
 
 class Radio(BaseModel):
@@ -345,7 +345,37 @@ class _LossState:
         return lost
 
 
+class _Copies:
+    """The copies of one message being decided: one delay, corruption seed and reorder flag each."""
+
+    __slots__ = ("delays", "corrupt", "reordered")
+
+    def __init__(self) -> None:
+        self.delays = [0.0]
+        self.corrupt: list[int | None] = [None]
+        self.reordered = [False]
+
+    def delay_all(self, dt: float) -> None:
+        self.delays = [d + dt for d in self.delays]
+
+    def duplicate_first(self) -> None:
+        self.delays.append(self.delays[0])
+        self.corrupt.append(self.corrupt[0])
+        self.reordered.append(self.reordered[0])
+
+    def verdict(self) -> Verdict:
+        return Verdict(
+            None,
+            tuple(
+                Copy(delay_s=d, corrupt=cs, duplicate=k > 0, reordered=ro)
+                for k, (d, cs, ro) in enumerate(zip(self.delays, self.corrupt, self.reordered, strict=True))
+            ),
+        )
+
+
 class _RuleState:
+    """One matching rule on one link: a seeded stream per model, and the rate limiter's clock."""
+
     __slots__ = ("rule", "loss", "delay_rng", "dup_rng", "reorder_rng", "corrupt_rng", "next_free")
 
     def __init__(self, rule: Rule, seed: int, channel: str, src: int, dst: int, index: int) -> None:
@@ -359,6 +389,35 @@ class _RuleState:
         self.reorder_rng = random.Random(s("reorder"))
         self.corrupt_rng = random.Random(s("corrupt"))
         self.next_free = -math.inf  # rate limiter: mission time the link is free again
+
+    def drop_reason(self, now: float, copies: _Copies) -> str | None:
+        """Loss, then the rate limit (whose wait delays every copy): the drop reason, or None."""
+        r = self.rule
+        if self.loss is not None and self.loss.lose():
+            return "loss:bernoulli" if isinstance(r.loss, Bernoulli) else "loss:gilbert-elliott"
+        if r.rate is not None:
+            start = max(now, self.next_free)
+            waiting = (start - now) * r.rate.per_s  # messages queued ahead of this one
+            if waiting > r.rate.queue + 1e-9:
+                return "rate_queue_full"
+            self.next_free = start + 1.0 / r.rate.per_s
+            copies.delay_all(start - now)
+        return None
+
+    def perturb(self, index: int, copies: _Copies) -> None:
+        """Duplication, then per copy: delay, reorder hold, corruption (`index`: this rule's among the
+        link's matching rules, mixed into the corruption seed)."""
+        r = self.rule
+        if r.duplicate and self.dup_rng.random() < r.duplicate:
+            copies.duplicate_first()
+        for k in range(len(copies.delays)):
+            if r.delay is not None:
+                copies.delays[k] += draw_delay(r.delay, self.delay_rng)
+            if r.reorder and self.reorder_rng.random() < r.reorder:
+                copies.delays[k] += r.reorder_gap_ms / 1000.0
+                copies.reordered[k] = True
+            if r.corrupt and self.corrupt_rng.random() < r.corrupt:
+                copies.corrupt[k] = self.corrupt_rng.getrandbits(64) ^ (index << 56)
 
 
 def draw_delay(d: Delay, rng: random.Random) -> float:
@@ -391,52 +450,29 @@ class LinkShim:
         self._noop = not self.partitions and all(_rule_is_noop(r.rule) for r in self.rules)
 
     def decide(self, now: float) -> Verdict:
+        """The verdict on the link's next message (see the module docstring for the order)."""
         c = self.counters
         c.messages += 1
         if self._noop:
             return _PASS
-        for p in self.partitions:
-            if p.separates(self.src, self.dst, now):
-                c.dropped["partition"] += 1
-                return Verdict("partition")
-        delays = [0.0]
-        corrupt: list[int | None] = [None]
-        reordered = [False]
+        if any(p.separates(self.src, self.dst, now) for p in self.partitions):
+            return self._drop("partition")
+        copies = _Copies()
         for i, st in enumerate(self.rules):
-            r = st.rule
-            if st.loss is not None and st.loss.lose():
-                reason = "loss:bernoulli" if isinstance(r.loss, Bernoulli) else "loss:gilbert-elliott"
-                c.dropped[reason] += 1
-                return Verdict(reason)
-            if r.rate is not None:
-                start = max(now, st.next_free)
-                waiting = (start - now) * r.rate.per_s  # messages queued ahead of this one
-                if waiting > r.rate.queue + 1e-9:
-                    c.dropped["rate_queue_full"] += 1
-                    return Verdict("rate_queue_full")
-                st.next_free = start + 1.0 / r.rate.per_s
-                delays = [d + (start - now) for d in delays]
-            if r.duplicate and st.dup_rng.random() < r.duplicate:
-                delays.append(delays[0])
-                corrupt.append(corrupt[0])
-                reordered.append(reordered[0])
-            for k in range(len(delays)):
-                if r.delay is not None:
-                    delays[k] += draw_delay(r.delay, st.delay_rng)
-                if r.reorder and st.reorder_rng.random() < r.reorder:
-                    delays[k] += r.reorder_gap_ms / 1000.0
-                    reordered[k] = True
-                if r.corrupt and st.corrupt_rng.random() < r.corrupt:
-                    corrupt[k] = st.corrupt_rng.getrandbits(64) ^ (i << 56)
-        copies = tuple(
-            Copy(delay_s=d, corrupt=cs, duplicate=k > 0, reordered=ro)
-            for k, (d, cs, ro) in enumerate(zip(delays, corrupt, reordered, strict=True))
-        )
-        c.duplicated += len(copies) - 1
-        c.corrupted += sum(cp.corrupt is not None for cp in copies)
-        c.reordered += sum(cp.reordered for cp in copies)
-        c.delayed += sum(cp.delay_s > 0 for cp in copies)
-        return Verdict(None, copies)
+            reason = st.drop_reason(now, copies)
+            if reason is not None:
+                return self._drop(reason)
+            st.perturb(i, copies)
+        verdict = copies.verdict()
+        c.duplicated += len(verdict.copies) - 1
+        c.corrupted += sum(cp.corrupt is not None for cp in verdict.copies)
+        c.reordered += sum(cp.reordered for cp in verdict.copies)
+        c.delayed += sum(cp.delay_s > 0 for cp in verdict.copies)
+        return verdict
+
+    def _drop(self, reason: str) -> Verdict:
+        self.counters.dropped[reason] += 1
+        return Verdict(reason)
 
 
 def corrupt_payload(data: bytes, seed: int, n_bytes: int = 1) -> bytes:

@@ -1,15 +1,17 @@
 """The key-expression schema: the only module that builds or parses Zenoh keys of the project.
 
-| key expression                                  | who puts                | who subscribes             | faulted |
-|-------------------------------------------------|-------------------------|----------------------------|---------|
-| `uavsearch/<mission>/pose/<src>`                | every agent (beacon)    | every agent                | yes     |
-| `uavsearch/<mission>/dsf/<src>/<dst>`           | DSF sender              | `dst`                      | yes     |
-| `uavsearch/<mission>/region/request/<src>/<dst>`| requester               | owner `dst`                | yes     |
-| `uavsearch/<mission>/region/grant/<src>/<dst>`  | owner                   | requester `dst`            | yes     |
-| `uavsearch/<mission>/<channel>/<src>[/<dst>]`   | any other agent channel | `dst`, or all if broadcast | yes     |
-| `uavsearch/<mission>/telemetry/<src>`           | agents                  | monitor                    | no      |
-| `uavsearch/<mission>/control/<src>[/<dst>]`     | monitor / launcher      | agents                     | no      |
-| `uavsearch/<mission>/alive/<uav>`               | liveliness token        | liveliness subscribers     | —       |
+Every key is `uavsearch/<mission>/` followed by:
+
+| rest of the key                     | who puts                | who subscribes             | faulted |
+|-------------------------------------|-------------------------|----------------------------|---------|
+| `pose/<src>`                        | every agent (beacon)    | every agent                | yes     |
+| `dsf/<src>/<dst>`                   | DSF sender              | `dst`                      | yes     |
+| `region/request/<src>/<dst>`        | requester               | owner `dst`                | yes     |
+| `region/grant/<src>/<dst>`          | owner                   | requester `dst`            | yes     |
+| `<channel>/<src>[/<dst>]`           | any other agent channel | `dst`, or all if broadcast | yes     |
+| `telemetry/<src>`                   | agents                  | monitor                    | no      |
+| `control/<src>[/<dst>]`             | monitor / launcher      | agents                     | no      |
+| `alive/<uav>`                       | liveliness token        | liveliness subscribers     | —       |
 
 A channel is one or more chunks `[a-z][a-z0-9_-]*` (so `region/request` is one channel); `src` and
 `dst` are decimal UAV indices, which is what makes the key unambiguous to parse: the first all-digit

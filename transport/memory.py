@@ -10,6 +10,7 @@ runs one suite on several backends) and for quick in-process experiments.
 
 from __future__ import annotations
 
+import asyncio
 import itertools
 import queue
 import re
@@ -54,16 +55,24 @@ class MemorySample:
 
 
 class MemoryNetwork:
-    """One shared medium; every session of it sees every put (loss-free, ordered)."""
+    """One shared medium; every session of it sees every put (loss-free, ordered).
 
-    def __init__(self) -> None:
+    Without `loop`, samples reach the callbacks on one network thread (as Zenoh's threads deliver
+    them). With `loop` — the deterministic simulation — there is no thread: every delivery is a
+    `loop.call_soon` callback, so the order of deliveries is part of the loop's one schedule."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop | None = None) -> None:
         self._lock = threading.Lock()
         self._subs: dict[int, tuple[re.Pattern[str], Callable[[Any], Any], int]] = {}
         self._alive_subs: dict[int, tuple[re.Pattern[str], Callable[[Any], Any], int]] = {}
         self._tokens: dict[int, tuple[str, int]] = {}
+        self._routes: dict[tuple[str, bool], list[Callable[[Any], Any]]] = {}
+        self._loop = loop
         self._q: queue.Queue[Any] = queue.Queue()
-        self._thread = threading.Thread(target=self._run, daemon=True, name="memory-network")
-        self._thread.start()
+        self._thread: threading.Thread | None = None
+        if loop is None:
+            self._thread = threading.Thread(target=self._run, daemon=True, name="memory-network")
+            self._thread.start()
 
     def session(self) -> MemorySession:
         return MemorySession(self)
@@ -90,8 +99,9 @@ class MemoryNetwork:
                 self._q.all_tasks_done.wait(left)
 
     def stop(self) -> None:
-        self._q.put(None)
-        self._thread.join(timeout=5)
+        if self._thread is not None:
+            self._q.put(None)
+            self._thread.join(timeout=5)
 
     def _run(self) -> None:
         while True:
@@ -99,20 +109,37 @@ class MemoryNetwork:
             try:
                 if item is None:
                     return
-                targets, sample = item
-                for cb in targets:
-                    try:
-                        cb(sample)
-                    except Exception:  # noqa: BLE001 - a callback's error must not stop the medium
-                        pass
+                self._dispatch(item)
             finally:
                 self._q.task_done()
 
+    @staticmethod
+    def _dispatch(item: tuple[list[Callable[[Any], Any]], MemorySample]) -> None:
+        targets, sample = item
+        for cb in targets:
+            try:
+                cb(sample)
+            except Exception:  # a callback's error must not stop the medium
+                pass
+
+    def _enqueue(self, item: tuple[list[Callable[[Any], Any]], MemorySample]) -> None:
+        if self._loop is None:
+            self._q.put(item)
+        else:
+            self._loop.call_soon(self._dispatch, item)
+
+    def _changed(self) -> None:
+        """A subscriber came or went: forget the cached routes (caller holds the lock)."""
+        self._routes.clear()
+
     def _put(self, key: str, data: bytes, *, alive: bool = False, kind: Any = zenoh.SampleKind.PUT) -> None:
         with self._lock:
-            table = self._alive_subs if alive else self._subs
-            targets = [cb for rx, cb, _ in table.values() if rx.match(key)]
-        self._q.put((targets, MemorySample(key, _Payload(bytes(data)), kind)))
+            targets = self._routes.get((key, alive))
+            if targets is None:
+                table = self._alive_subs if alive else self._subs
+                targets = [cb for rx, cb, _ in table.values() if rx.match(key)]
+                self._routes[(key, alive)] = targets
+        self._enqueue((targets, MemorySample(key, _Payload(bytes(data)), kind)))
 
 
 class _Handle:
@@ -160,13 +187,15 @@ class MemoryLiveliness:
         hid = next(_ids)
         with net._lock:
             net._alive_subs[hid] = (rx, cb, self._s.id)
+            net._changed()
             present = [k for k, _ in net._tokens.values() if rx.match(k)] if history else []
         for k in present:
-            net._q.put(([cb], MemorySample(k, _Payload(b""))))
+            net._enqueue(([cb], MemorySample(k, _Payload(b""))))
 
         def undeclare() -> None:
             with net._lock:
                 net._alive_subs.pop(hid, None)
+                net._changed()
 
         self._s._on_close.append(undeclare)
         return _Handle(undeclare)
@@ -189,10 +218,12 @@ class MemorySession:
         hid = next(_ids)
         with self.net._lock:
             self.net._subs[hid] = (selector_regex(sel), cb, self.id)
+            self.net._changed()
 
         def undeclare() -> None:
             with self.net._lock:
                 self.net._subs.pop(hid, None)
+                self.net._changed()
 
         self._on_close.append(undeclare)
         return _Handle(undeclare)

@@ -36,7 +36,12 @@ import multiprocessing as mp
 import struct
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import zenoh
+
+    from uavsearch.transport.bus import Bus
 
 SCHEMA = {
     "profile": "profile name or path",
@@ -142,9 +147,9 @@ def summarize(indices: Sequence[int], sent: int) -> dict[str, Any]:
 
 # ------------------------------------------------------------------------------- processes
 #
-# Paced runs interleave the two paths: slot i (period 1/rate) carries shim probe i at its start and
-# raw probe i half a period later, so both see the same machine load and neither queues behind the
-# other. Unpaced runs (throughput) send all raw probes, then, after a handshake, all shim probes.
+# How the paths share the slots, and how unpaced runs hand over from phase to phase, is described in
+# the module docstring; the receiver's steps follow one another in `_receiver`, the sender's in
+# `_sender`.
 
 
 def _sleep_until(t: float) -> None:
@@ -173,143 +178,11 @@ async def _next_control(sub: Any, command: str, timeout: float) -> Any:
     return await asyncio.wait_for(get(), timeout)
 
 
-async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
-    import zenoh
-
-    from uavsearch.transport import keys
-    from uavsearch.transport.bus import Bus
-    from uavsearch.transport.faults import load_profile
-    from uavsearch.transport.process import open_bus
-    from uavsearch.transport.session import SessionSpec
-    from uavsearch.transport.wire_kinds import Control
-
-    profile = load_profile(cfg["profile"])
-    spec = SessionSpec(listen=(f"tcp/127.0.0.1:{cfg['port']}",), connect=())
-    rpos = tuple(cfg["receiver_pos"])
-    intake = max(10_000, cfg["messages"] + 2 * cfg["raw_messages"] + 100)
-    async with open_bus(
-        spec,
-        mission=MISSION,
-        me=RECEIVER,
-        profile=profile,
-        position=lambda: rpos,
-        intake_limit=intake,
-    ) as bus:
-        loop = asyncio.get_running_loop()
-        raw_cb: list[float] = []
-        raw_loop: list[float] = []
-        raw_t: list[int] = []
-
-        def raw_on_loop(t_cb: int, data: bytes) -> None:
-            now = time.monotonic_ns()
-            _, t_send = _RAW.unpack_from(data)
-            raw_cb.append((t_cb - t_send) / 1e6)
-            raw_loop.append((now - t_send) / 1e6)
-            raw_t.append(t_cb)
-
-        def raw_callback(sample: zenoh.Sample) -> None:  # Zenoh thread: stamp and hand over
-            t = time.monotonic_ns()
-            data = sample.payload.to_bytes()
-            loop.call_soon_threadsafe(raw_on_loop, t, data)
-
-        raw_sub = bus.session.declare_subscriber(
-            keys.data_key(MISSION, "raw", SENDER, RECEIVER), raw_callback
-        )
-        # the A/B path: this same Bus class on the same session, without the shim
-        ab_bus = Bus(
-            bus.session,
-            mission=MISSION,
-            me=RECEIVER,
-            apply_shim=False,
-            position=lambda: rpos,
-            intake_limit=intake,
-        )
-        ab_probes = ab_bus.subscribe([NO_SHIM_CHANNEL], maxsize=cfg["raw_messages"] + 16)
-        probes = bus.subscribe([cfg["channel"]], maxsize=cfg["messages"] + 16)
-        control = bus.subscribe([keys.CONTROL])
-        bus.declare_alive()
-
-        shim_log = _ProbeLog()
-        ab_log = _ProbeLog()
-        consumers = [
-            asyncio.create_task(shim_log.consume(probes)),
-            asyncio.create_task(ab_log.consume(ab_probes)),
-        ]
-        try:
-            if not cfg["rate"]:  # raw, then A/B, each drained before the next phase starts
-                for got in (raw_cb, ab_log.indices):
-                    n_phase = (await _next_control(control, "phase_done", cfg["timeout"])).args["n"]
-                    await _wait_for(lambda got=got, k=n_phase: len(got) >= k, 10.0, "the phase's probes")
-                    bus.send_control(Control(src=RECEIVER, command="go"), dst=SENDER)
-            end = (await _next_control(control, "end", cfg["timeout"])).args
-            sent, n_raw = end["sent"], end["raw"]
-            # samples of different subscribers may reach the loop out of order, so "end" can
-            # overtake the last probes: wait until every probe has reached the Bus (Zenoh is
-            # reliable here; the shim counts each arrival, dropped or not), then for the ones
-            # the shim's delays still hold
-            ch = cfg["channel"]
-
-            def arrived() -> int:
-                c = bus.counters().get(ch, {})
-                return int(c.get("arrived", 0)) + int(c.get("overflow", {}).get("intake_overflow", 0))
-
-            await _wait_for(
-                lambda: (
-                    arrived() >= sent
-                    and bus.pending_deliveries() == 0
-                    and probes.queue.empty()
-                    and len(raw_cb) >= n_raw
-                    and len(ab_log.indices) >= n_raw
-                ),
-                10.0,
-                "delayed deliveries",
-            )
-            await asyncio.sleep(0)  # let the consumers record the last items they were handed
-        finally:
-            raw_sub.undeclare()
-            ab_bus.close()
-            for task in consumers:
-                task.cancel()
-                try:
-                    await task
-                except (asyncio.CancelledError, Exception):  # noqa: BLE001
-                    pass
-        stats = summarize(shim_log.indices, sent)
-        counters = bus.counters()
-        replayed = counters.get(cfg["channel"], {}).get("rejected", {}).get("replayed", 0)
-        bus.send_control(Control(src=RECEIVER, command="done"), dst=SENDER)
-
-    def throughput(ts: list[int]) -> float:
-        if len(ts) < 2 or ts[-1] == ts[0]:
-            return math.nan
-        return round((len(ts) - 1) / ((ts[-1] - ts[0]) / 1e9), 1)
-
-    shim = latency_summary(shim_log.latency)
-    raw = latency_summary(raw_cb)
-    no_shim = latency_summary(ab_log.latency)
-    added = shim_log.paired_difference(ab_log)
-    return {
-        "sent": sent,
-        "received": stats["received"],
-        "delivered_fraction": stats["delivered_fraction"],
-        "loss_runs": stats["loss_runs"],
-        "duplicates": replayed + stats["repeats"],
-        "reordered": stats["reordered"],
-        "latency_ms": shim,
-        "raw_zenoh_latency_ms": raw,
-        "raw_asyncio_latency_ms": latency_summary(raw_loop),
-        "no_shim_latency_ms": no_shim,
-        "shim_added_ms": added,
-        "shim_overhead_p50": round(added["p50"] / raw["p50"], 4) if raw["p50"] else math.nan,
-        "end_to_end_ratio_p50": round(shim["p50"] / raw["p50"], 3) if raw["p50"] else math.nan,
-        "throughput_msgs_per_s": throughput(shim_log.t_recv),
-        "raw_messages": len(raw_cb),
-        "no_shim_messages": len(ab_log.indices),
-        "raw_throughput_msgs_per_s": throughput(raw_t),
-        "no_shim_throughput_msgs_per_s": throughput(ab_log.t_recv),
-        "interleaved": bool(cfg["rate"]),
-        "counters": counters,
-    }
+def _throughput(ts: list[int]) -> float:
+    """Messages per second from the first to the last receipt time (ns)."""
+    if len(ts) < 2 or ts[-1] == ts[0]:
+        return math.nan
+    return round((len(ts) - 1) / ((ts[-1] - ts[0]) / 1e9), 1)
 
 
 class _ProbeLog:
@@ -345,13 +218,244 @@ class _ProbeLog:
         }
 
 
-async def _sender(cfg: dict[str, Any]) -> dict[str, Any]:
-    import zenoh
+class _RawLog:
+    """What the receiver saw of the raw path: latency in the Zenoh callback and once on the event
+    loop, and the callback's receipt times."""
 
-    from uavsearch.transport import keys, wire
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self.loop = loop
+        self.callback_ms: list[float] = []
+        self.loop_ms: list[float] = []
+        self.t_recv: list[int] = []
+
+    def on_sample(self, sample: zenoh.Sample) -> None:  # Zenoh thread: stamp and hand over
+        t = time.monotonic_ns()
+        data = sample.payload.to_bytes()
+        self.loop.call_soon_threadsafe(self._on_loop, t, data)
+
+    def _on_loop(self, t_cb: int, data: bytes) -> None:
+        now = time.monotonic_ns()
+        _, t_send = _RAW.unpack_from(data)
+        self.callback_ms.append((t_cb - t_send) / 1e6)
+        self.loop_ms.append((now - t_send) / 1e6)
+        self.t_recv.append(t_cb)
+
+
+async def _hand_over_phases(bus: Bus, control: Any, phases: Sequence[Sequence[Any]], timeout: float) -> None:
+    """Unpaced runs: for each phase (raw, then A/B), wait for the sender's count and for that many
+    probes, then let the sender go on."""
+    from uavsearch.transport.wire_kinds import Control
+
+    for got in phases:
+        n_phase = (await _next_control(control, "phase_done", timeout)).args["n"]
+        await _wait_for(lambda got=got, k=n_phase: len(got) >= k, 10.0, "the phase's probes")
+        bus.send_control(Control(src=RECEIVER, command="go"), dst=SENDER)
+
+
+async def _wait_delivered(bus: Bus, probes: Any, channel: str, sent: int, others_done: Any) -> None:
+    """Wait until the shim path's `sent` probes have all been dealt with and `others_done()`.
+
+    Samples of different subscribers may reach the loop out of order, so "end" can overtake the
+    last probes: wait until every probe has reached the Bus (Zenoh is reliable here; the shim counts
+    each arrival, dropped or not), then for the ones the shim's delays still hold."""
+
+    def arrived() -> int:
+        c = bus.counters().get(channel, {})
+        return int(c.get("arrived", 0)) + int(c.get("overflow", {}).get("intake_overflow", 0))
+
+    await _wait_for(
+        lambda: (
+            arrived() >= sent and bus.pending_deliveries() == 0 and probes.queue.empty() and others_done()
+        ),
+        10.0,
+        "delayed deliveries",
+    )
+
+
+async def _cancel_all(tasks: Sequence[asyncio.Task[Any]]) -> None:
+    for task in tasks:
+        task.cancel()
+        try:
+            await task
+        except (asyncio.CancelledError, Exception):
+            pass
+
+
+async def _receiver(cfg: dict[str, Any]) -> dict[str, Any]:
+    from uavsearch.transport import keys
+    from uavsearch.transport.bus import Bus
+    from uavsearch.transport.faults import load_profile
     from uavsearch.transport.process import open_bus
     from uavsearch.transport.session import SessionSpec
-    from uavsearch.transport.wire_kinds import Control, SelftestProbe
+    from uavsearch.transport.wire_kinds import Control
+
+    profile = load_profile(cfg["profile"])
+    spec = SessionSpec(listen=(f"tcp/127.0.0.1:{cfg['port']}",), connect=())
+    rpos = tuple(cfg["receiver_pos"])
+    intake = max(10_000, cfg["messages"] + 2 * cfg["raw_messages"] + 100)
+    bus_kwargs: dict[str, Any] = {"mission": MISSION, "me": RECEIVER, "position": lambda: rpos}
+    async with open_bus(spec, profile=profile, intake_limit=intake, **bus_kwargs) as bus:
+        raw = _RawLog(asyncio.get_running_loop())
+        raw_sub = bus.session.declare_subscriber(
+            keys.data_key(MISSION, "raw", SENDER, RECEIVER), raw.on_sample
+        )
+        # the A/B path: this same Bus class on the same session, without the shim
+        ab_bus = Bus(bus.session, apply_shim=False, intake_limit=intake, **bus_kwargs)
+        ab_probes = ab_bus.subscribe([NO_SHIM_CHANNEL], maxsize=cfg["raw_messages"] + 16)
+        probes = bus.subscribe([cfg["channel"]], maxsize=cfg["messages"] + 16)
+        control = bus.subscribe([keys.CONTROL])
+        bus.declare_alive()
+
+        shim_log, ab_log = _ProbeLog(), _ProbeLog()
+        consumers = [
+            asyncio.create_task(shim_log.consume(probes)),
+            asyncio.create_task(ab_log.consume(ab_probes)),
+        ]
+        try:
+            if not cfg["rate"]:  # raw, then A/B, each drained before the next phase starts
+                await _hand_over_phases(bus, control, (raw.callback_ms, ab_log.indices), cfg["timeout"])
+            end = (await _next_control(control, "end", cfg["timeout"])).args
+            sent, n_raw = end["sent"], end["raw"]
+            await _wait_delivered(
+                bus,
+                probes,
+                cfg["channel"],
+                sent,
+                lambda: len(raw.callback_ms) >= n_raw and len(ab_log.indices) >= n_raw,
+            )
+            await asyncio.sleep(0)  # let the consumers record the last items they were handed
+        finally:
+            raw_sub.undeclare()
+            ab_bus.close()
+            await _cancel_all(consumers)
+        counters = bus.counters()
+        bus.send_control(Control(src=RECEIVER, command="done"), dst=SENDER)
+    return _receiver_report(cfg, sent, counters, shim_log, ab_log, raw)
+
+
+def _receiver_report(
+    cfg: dict[str, Any],
+    sent: int,
+    counters: dict[str, dict[str, Any]],
+    shim_log: _ProbeLog,
+    ab_log: _ProbeLog,
+    raw: _RawLog,
+) -> dict[str, Any]:
+    """The receiver's part of the report (see SCHEMA), in SCHEMA's order."""
+    stats = summarize(shim_log.indices, sent)
+    replayed = counters.get(cfg["channel"], {}).get("rejected", {}).get("replayed", 0)
+    shim = latency_summary(shim_log.latency)
+    raw_cb = latency_summary(raw.callback_ms)
+    added = shim_log.paired_difference(ab_log)
+    return {
+        "sent": sent,
+        "received": stats["received"],
+        "delivered_fraction": stats["delivered_fraction"],
+        "loss_runs": stats["loss_runs"],
+        "duplicates": replayed + stats["repeats"],
+        "reordered": stats["reordered"],
+        "latency_ms": shim,
+        "raw_zenoh_latency_ms": raw_cb,
+        "raw_asyncio_latency_ms": latency_summary(raw.loop_ms),
+        "no_shim_latency_ms": latency_summary(ab_log.latency),
+        "shim_added_ms": added,
+        "shim_overhead_p50": round(added["p50"] / raw_cb["p50"], 4) if raw_cb["p50"] else math.nan,
+        "end_to_end_ratio_p50": round(shim["p50"] / raw_cb["p50"], 3) if raw_cb["p50"] else math.nan,
+        "throughput_msgs_per_s": _throughput(shim_log.t_recv),
+        "raw_messages": len(raw.callback_ms),
+        "no_shim_messages": len(ab_log.indices),
+        "raw_throughput_msgs_per_s": _throughput(raw.t_recv),
+        "no_shim_throughput_msgs_per_s": _throughput(ab_log.t_recv),
+        "interleaved": bool(cfg["rate"]),
+        "counters": counters,
+    }
+
+
+class _Prober:
+    """The sender's probes: `probe` through `Bus.send` (the same call for the shim and the A/B
+    channel), `raw` through a zenoh-python publisher, padded to a probe envelope's size so that both
+    paths move the same bytes."""
+
+    def __init__(self, bus: Bus, channel: str, n: int, pos: tuple[float, ...]) -> None:
+        import zenoh
+
+        from uavsearch.transport import keys, wire
+        from uavsearch.transport.wire_kinds import SelftestProbe
+
+        self.bus, self.probe_body = bus, SelftestProbe
+        probe_size = len(
+            wire.encode_message(
+                mission=MISSION,
+                channel=channel,
+                src=SENDER,
+                dst=RECEIVER,
+                seq=n,
+                epoch=bus.epoch,
+                t=1.0,
+                pos=pos,
+                body=SelftestProbe(src=SENDER, dst=RECEIVER, index=n, t_send_ns=time.monotonic_ns()),
+            )
+        )
+        self.pad = b"\0" * max(0, probe_size - _RAW.size)
+        self.pub = bus.session.declare_publisher(
+            keys.data_key(MISSION, "raw", SENDER, RECEIVER),
+            express=True,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+
+    def probe(self, channel: str, i: int) -> None:
+        t = time.monotonic_ns()
+        body = self.probe_body(src=SENDER, dst=RECEIVER, index=i, t_send_ns=t)
+        self.bus.send(channel, body, dst=RECEIVER)
+
+    def raw(self, i: int) -> None:
+        self.pub.put(_RAW.pack(i, time.monotonic_ns()) + self.pad)
+
+    def close(self) -> None:
+        self.pub.undeclare()
+
+
+async def _send_paced(prober: _Prober, channel: str, n: int, n_raw: int, rate: float) -> None:
+    """Slot i every 1/rate s, its probes a third of a period apart (see the module docstring)."""
+    period = 1.0 / rate
+    gap = period / 3
+    t0 = time.monotonic() + period
+    for i in range(max(n, n_raw)):
+        slot = t0 + i * period
+        # the shim and A/B probes take turns going first; raw always goes in the middle
+        order = (channel, "raw", NO_SHIM_CHANNEL) if i % 2 == 0 else (NO_SHIM_CHANNEL, "raw", channel)
+        for k, path in enumerate(order):
+            if i >= (n if path == channel else n_raw):
+                continue
+            _sleep_until(slot + k * gap)
+            if path == "raw":
+                prober.raw(i)
+            else:
+                prober.probe(path, i)
+        if i % 256 == 255:
+            await asyncio.sleep(0)
+
+
+async def _send_unpaced(
+    prober: _Prober, control: Any, channel: str, n: int, n_raw: int, timeout: float
+) -> None:
+    """All raw probes, then all A/B probes, each phase acknowledged by the receiver, then the shim's."""
+    from uavsearch.transport.wire_kinds import Control
+
+    for send_one in (prober.raw, lambda i: prober.probe(NO_SHIM_CHANNEL, i)):
+        for i in range(n_raw):
+            send_one(i)
+        prober.bus.send_control(Control(src=SENDER, command="phase_done", args={"n": n_raw}), dst=RECEIVER)
+        await _next_control(control, "go", timeout)
+    for i in range(n):
+        prober.probe(channel, i)
+
+
+async def _sender(cfg: dict[str, Any]) -> dict[str, Any]:
+    from uavsearch.transport import keys
+    from uavsearch.transport.process import open_bus
+    from uavsearch.transport.session import SessionSpec
+    from uavsearch.transport.wire_kinds import Control
 
     spec = SessionSpec(listen=("tcp/127.0.0.1:0",), connect=(f"tcp/127.0.0.1:{cfg['port']}",))
     spos = tuple(cfg["sender_pos"])
@@ -365,62 +469,12 @@ async def _sender(cfg: dict[str, Any]) -> dict[str, Any]:
                 pass
 
         await asyncio.wait_for(receiver_alive(), cfg["timeout"])
-
-        # the raw payload has the size of a probe envelope, so both paths move the same bytes
-        probe_size = len(
-            wire.encode_message(
-                mission=MISSION,
-                channel=ch,
-                src=SENDER,
-                dst=RECEIVER,
-                seq=n,
-                epoch=bus.epoch,
-                t=1.0,
-                pos=spos,
-                body=SelftestProbe(src=SENDER, dst=RECEIVER, index=n, t_send_ns=time.monotonic_ns()),
-            )
-        )
-        pad = b"\0" * max(0, probe_size - _RAW.size)
-        pub = bus.session.declare_publisher(
-            keys.data_key(MISSION, "raw", SENDER, RECEIVER),
-            express=True,
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        )
-
-        def probe(channel: str, i: int) -> None:  # the same Bus.send for the shim and A/B paths
-            t = time.monotonic_ns()
-            bus.send(channel, SelftestProbe(src=SENDER, dst=RECEIVER, index=i, t_send_ns=t), dst=RECEIVER)
-
-        def raw_probe(i: int) -> None:
-            pub.put(_RAW.pack(i, time.monotonic_ns()) + pad)
-
+        prober = _Prober(bus, ch, n, spos)
         if rate:
-            period = 1.0 / rate
-            gap = period / 3
-            t0 = time.monotonic() + period
-            for i in range(max(n, n_raw)):
-                slot = t0 + i * period
-                # the shim and A/B probes take turns going first; raw always goes in the middle
-                order = (ch, "raw", NO_SHIM_CHANNEL) if i % 2 == 0 else (NO_SHIM_CHANNEL, "raw", ch)
-                for k, channel in enumerate(order):
-                    if i >= (n if channel == ch else n_raw):
-                        continue
-                    _sleep_until(slot + k * gap)
-                    if channel == "raw":
-                        raw_probe(i)
-                    else:
-                        probe(channel, i)
-                if i % 256 == 255:
-                    await asyncio.sleep(0)
+            await _send_paced(prober, ch, n, n_raw, rate)
         else:
-            for send_one in (raw_probe, lambda i: probe(NO_SHIM_CHANNEL, i)):
-                for i in range(n_raw):
-                    send_one(i)
-                bus.send_control(Control(src=SENDER, command="phase_done", args={"n": n_raw}), dst=RECEIVER)
-                await _next_control(control, "go", cfg["timeout"])
-            for i in range(n):
-                probe(ch, i)
-        pub.undeclare()
+            await _send_unpaced(prober, control, ch, n, n_raw, cfg["timeout"])
+        prober.close()
         bus.send_control(Control(src=SENDER, command="end", args={"sent": n, "raw": n_raw}), dst=RECEIVER)
         await _next_control(control, "done", cfg["timeout"])
         return {"sent": n}
@@ -434,8 +488,55 @@ def _process_main(role: str, cfg: dict[str, Any], results: Any) -> None:
     try:
         out = run(lambda: (_receiver if role == "receiver" else _sender)(cfg))
         results.put((role, "ok", out))
-    except BaseException as exc:  # noqa: BLE001 - reported to the parent, which decides
+    except BaseException as exc:  # reported to the parent, which decides
         results.put((role, "error", f"{type(exc).__name__}: {exc}"))
+
+
+def _check_request(profile: str, messages: int, channel: str) -> None:
+    """Refuse a bad request here, with its message, before spawning."""
+    from uavsearch.transport import keys
+    from uavsearch.transport.faults import load_profile
+
+    load_profile(profile)
+    keys.check_channel(channel)
+    if not keys.is_faulted(channel):
+        raise ValueError(f"channel {channel!r} is not faulted; the self-test needs an agent channel")
+    if channel == NO_SHIM_CHANNEL:
+        raise ValueError(f"channel {channel!r} is the self-test's own A/B channel; pick another")
+    if messages < 1:
+        raise ValueError("messages must be >= 1")
+
+
+def _collect(procs: dict[str, Any], results: Any, deadline: float, timeout: float) -> dict[str, Any]:
+    """Each role's output off the results queue; RuntimeError when one fails, dies or is late."""
+    got: dict[str, tuple[str, Any]] = {}
+    while len(got) < 2:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise RuntimeError(f"self-test timed out after {timeout} s (got {sorted(got)})")
+        try:
+            role, status, out = results.get(timeout=min(left, 0.5))
+        except Exception:  # queue.Empty
+            dead = [r for r, p in procs.items() if r not in got and p.exitcode not in (None, 0)]
+            if dead:
+                raise RuntimeError(
+                    f"self-test {dead[0]} died with exit code {procs[dead[0]].exitcode}"
+                ) from None
+            continue
+        got[role] = (status, out)
+        if status != "ok":
+            raise RuntimeError(f"self-test {role} failed: {out}")
+    return {role: out for role, (_, out) in got.items()}
+
+
+def _reap(procs: dict[str, Any], results: Any) -> None:
+    for p in procs.values():
+        p.join(timeout=5)
+    for p in procs.values():
+        if p.is_alive():
+            p.kill()  # only our own child, by its handle
+            p.join(timeout=5)
+    results.close()
 
 
 def run_selftest(
@@ -456,18 +557,9 @@ def run_selftest(
     Raises `RuntimeError` if a process fails or the run exceeds `timeout` seconds; both processes
     are always reaped.
     """
-    from uavsearch.transport import keys
-    from uavsearch.transport.faults import load_profile
     from uavsearch.transport.session import free_port
 
-    load_profile(profile)  # refuse a bad profile here, with its message, before spawning
-    keys.check_channel(channel)
-    if not keys.is_faulted(channel):
-        raise ValueError(f"channel {channel!r} is not faulted; the self-test needs an agent channel")
-    if channel == NO_SHIM_CHANNEL:
-        raise ValueError(f"channel {channel!r} is the self-test's own A/B channel; pick another")
-    if messages < 1:
-        raise ValueError("messages must be >= 1")
+    _check_request(profile, messages, channel)
     cfg = {
         "profile": str(profile),
         "messages": int(messages),
@@ -489,33 +581,10 @@ def run_selftest(
     try:
         for p in procs.values():
             p.start()
-        got: dict[str, tuple[str, Any]] = {}
-        deadline = t0 + timeout
-        while len(got) < 2:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise RuntimeError(f"self-test timed out after {timeout} s (got {sorted(got)})")
-            try:
-                role, status, out = results.get(timeout=min(left, 0.5))
-            except Exception:  # noqa: BLE001 - queue.Empty
-                dead = [r for r, p in procs.items() if r not in got and p.exitcode not in (None, 0)]
-                if dead:
-                    raise RuntimeError(
-                        f"self-test {dead[0]} died with exit code {procs[dead[0]].exitcode}"
-                    ) from None
-                continue
-            got[role] = (status, out)
-            if status != "ok":
-                raise RuntimeError(f"self-test {role} failed: {out}")
+        outputs = _collect(procs, results, t0 + timeout, timeout)
     finally:
-        for p in procs.values():
-            p.join(timeout=5)
-        for p in procs.values():
-            if p.is_alive():
-                p.kill()  # only our own child, by its handle
-                p.join(timeout=5)
-        results.close()
-    report = {"profile": str(profile), **got["receiver"][1]}
+        _reap(procs, results)
+    report = {"profile": str(profile), **outputs["receiver"]}
     report["elapsed_s"] = round(time.monotonic() - t0, 2)
     return report
 

@@ -69,7 +69,7 @@ def build_config(spec: SessionSpec) -> zenoh.Config:
     if spec.config_file is not None:
         try:
             cfg = zenoh.Config.from_file(str(spec.config_file))
-        except Exception as exc:  # noqa: BLE001 - zenoh raises ZError with the parser's message
+        except Exception as exc:  # zenoh raises ZError with the parser's message
             raise SessionError(f"config file {spec.config_file}: {exc}") from None
     else:
         cfg = zenoh.Config()
@@ -102,14 +102,14 @@ def build_config(spec: SessionSpec) -> zenoh.Config:
 def _insert(cfg: zenoh.Config, path: str, value: Any) -> None:
     try:
         cfg.insert_json5(path, json.dumps(value))
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         raise SessionError(f"zenoh config {path} = {value!r}: {exc}") from None
 
 
 def _get(cfg: zenoh.Config, path: str) -> Any:
     try:
         return json.loads(cfg.get_json(path))
-    except Exception:  # noqa: BLE001 - unset paths
+    except Exception:  # unset paths
         return None
 
 
@@ -163,7 +163,7 @@ def close_session(session: zenoh.Session) -> None:
     try:
         if not session.is_closed():
             session.close()
-    except Exception:  # noqa: BLE001
+    except Exception:
         pass
     _OPEN.pop(id(session), None)
 
@@ -188,5 +188,5 @@ def locators(session: zenoh.Session) -> list[str]:
         return []
     try:
         return [str(x) for x in fn()]
-    except Exception:  # noqa: BLE001
+    except Exception:
         return []

@@ -266,7 +266,7 @@ def decode(
     """
     try:
         return _decode(data, max_bytes, mission, channel, src, dst)
-    except Exception as exc:  # noqa: BLE001 - the contract is that nothing escapes
+    except Exception as exc:  # the contract is that nothing escapes
         return Rejection("malformed", f"{type(exc).__name__}: {exc}"[:200])
 
 
@@ -278,6 +278,27 @@ def _decode(
     src: int | None,
     dst: int | None | object,
 ) -> Decoded | Rejection:
+    """The pipeline: frame (size, CRC) -> array -> header -> routing (vs the key) -> kind -> body.
+
+    Each step returns a `Rejection` or passes its result on; the first rejection wins."""
+    packed = _unseal(data, max_bytes)
+    if isinstance(packed, Rejection):
+        return packed
+    raw = _unpack(packed)
+    if isinstance(raw, Rejection):
+        return raw
+    rejection = _header_rejection(raw)
+    if rejection is not None:
+        return rejection
+    env = Envelope(*raw)
+    rejection = _routing_rejection(env, mission, channel, src, dst) or _kind_rejection(env)
+    if rejection is not None:
+        return rejection
+    return _decode_body(env)
+
+
+def _unseal(data: bytes, max_bytes: int) -> bytes | Rejection:
+    """The msgpack bytes under the CRC-32 trailer, once type, size and checksum are right."""
     if not isinstance(data, (bytes, bytearray, memoryview)):
         return Rejection("malformed", f"payload is {type(data).__name__}, not bytes")
     if len(data) > max_bytes:
@@ -288,15 +309,25 @@ def _decode(
     packed = data[:-4]
     if zlib.crc32(packed) != _CRC.unpack_from(data, len(data) - 4)[0]:
         return Rejection("checksum", "CRC-32 mismatch")
+    return packed
+
+
+def _unpack(packed: bytes) -> list[Any] | Rejection:
+    """The envelope array of the envelope's arity and version."""
     try:
-        # the size check above bounds every msgpack length limit (they default to len(data))
+        # the size check of `_unseal` bounds every msgpack length limit (they default to len(data))
         raw = msgpack.unpackb(packed, raw=False, use_list=True, strict_map_key=True)
-    except Exception as exc:  # noqa: BLE001 - msgpack raises many types on garbage
+    except Exception as exc:  # msgpack raises many types on garbage
         return Rejection("malformed", f"msgpack: {type(exc).__name__}")
     if not isinstance(raw, list) or len(raw) != len(_FIELDS):
         return Rejection("malformed", "not an envelope array")
     if raw[0] != WIRE_VERSION or type(raw[0]) is not int:
         return Rejection("bad_version", f"version {raw[0]!r}")
+    return raw
+
+
+def _header_rejection(raw: list[Any]) -> Rejection | None:
+    """Check the header fields (`header_error`) and make `t` and `pos` floats, in place."""
     pos = raw[_I_POS]
     if type(pos) is list:
         raw[_I_POS] = pos = tuple(pos)
@@ -310,7 +341,17 @@ def _decode(
             raw[_I_POS] = (float(pos[0]), float(pos[1]))
     except OverflowError:
         return Rejection("bad_envelope", "number too large for a float")
-    env = Envelope(*raw)
+    return None
+
+
+def _routing_rejection(
+    env: Envelope,
+    mission: str | None,
+    channel: str | None,
+    src: int | None,
+    dst: int | None | object,
+) -> Rejection | None:
+    """The header against what the key expression (or the receiver) says."""
     if mission is not None and env.mission != mission:
         return Rejection("wrong_mission", f"{env.mission!r} != {mission!r}")
     if channel is not None and env.channel != channel:
@@ -319,19 +360,28 @@ def _decode(
         return Rejection("spoofed", f"payload src {env.src} != key src {src}")
     if dst is not ... and env.dst != dst:
         return Rejection("wrong_dst", f"payload dst {env.dst} != key dst {dst}")
-    model = MESSAGE_KINDS.get(env.kind)
-    if model is None:
+    return None
+
+
+def _kind_rejection(env: Envelope) -> Rejection | None:
+    """A known kind, on its plane (telemetry or agent), with a destination when it needs one."""
+    if env.kind not in MESSAGE_KINDS:
         return Rejection("unknown_kind", f"kind {env.kind!r}")
     on_plane = env.channel in TELEMETRY_PLANE_CHANNELS
     if on_plane != (env.kind in TELEMETRY_PLANE_KINDS):
         return Rejection("kind_not_allowed", f"kind {env.kind!r} on channel {env.channel!r}")
     if env.kind in _NEEDS_DST and env.dst is None:
         return Rejection("bad_envelope", f"kind {env.kind!r} needs a dst")
+    return None
+
+
+def _decode_body(env: Envelope) -> Decoded | Rejection:
+    """The body validated by its kind's model."""
     try:
-        body = model.from_wire(env.src, env.dst, env.body)
+        body = MESSAGE_KINDS[env.kind].from_wire(env.src, env.dst, env.body)
     except ValidationError as exc:
         return Rejection("bad_body", _first_error(exc))
-    except Exception as exc:  # noqa: BLE001 - from_wire unpacks untrusted shapes
+    except Exception as exc:  # from_wire unpacks untrusted shapes
         return Rejection("bad_body", f"{type(exc).__name__}: {exc}"[:200])
     return Decoded(env, body)
 

@@ -1,1 +1,2 @@
-"""Tools around missions, apart from the agent, launcher and monitor: figures, the runtime comparison, the outside watcher."""
+"""Tools around missions, apart from the agent, the launcher and the monitor: figures, the runtime
+comparison, the outside watcher."""

@@ -9,6 +9,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from uavsearch.cli.output import format_table
 from uavsearch.params import SearchParams
 from uavsearch.sim.lockstep import run_trial
 from uavsearch.sim.scenes import generate_scene
@@ -74,30 +75,60 @@ def compare_runtimes(
     return rows
 
 
-def format_rows(rows: list[dict[str, Any]], header: bool = True) -> str:
-    def f(v: Any, w: int = 7) -> str:
-        if isinstance(v, bool):
-            return f"{'yes' if v else 'no':>{w}}"
-        if isinstance(v, float):
-            return f"{v:>{w}.3f}" if not math.isnan(v) else f"{'nan':>{w}}"
-        return f"{'-' if v is None else v!s:>{w}}"
+#: The columns of `format_rows`: (header, second header line, width).
+_COLUMNS = (
+    ("seed", "", 4),
+    ("C_first", "sim / zenoh", 15),
+    ("C_all", "sim / zenoh", 15),
+    ("success", "sim/zen", 9),
+    ("rho_rev", "zenoh", 7),
+    ("N_msg", "sim/zen", 9),
+    ("dbl", "", 4),
+    ("orph", "", 5),
+    ("dsf_c", "", 6),
+    ("dsf_cov", "sim / zenoh", 13),
+    ("wall", "", 6),
+)
 
-    lines = []
-    if header:
-        lines.append(
-            f"{'seed':>4} {'C_first':>15} {'C_all':>15} {'success':>9} {'rho_rev':>7} {'N_msg':>9} "
-            f"{'dbl':>4} {'orph':>5} {'dsf_c':>6} {'dsf_cov':>13} {'wall':>6}"
-        )
-        lines.append(
-            f"{'':>4} {'sim / zenoh':>15} {'sim / zenoh':>15} {'sim/zen':>9} {'zenoh':>7} {'sim/zen':>9} {'':>4} {'':>5} {'':>6} {'sim / zenoh':>13}"
-        )
-    for r in rows:
-        lines.append(
-            f"{r['scene_seed']:>4} {f(r['sim_C_first'])} /{f(r['zenoh_C_first'])} {f(r['sim_C_all'])} /{f(r['zenoh_C_all'])} "
-            f"{f(r['sim_success'], 4)}/{f(r['zenoh_success'], 4)} {f(r['zenoh_rho_rev'])} {f(r['sim_N_msg'], 4)}/{f(r['zenoh_N_msg'], 4)} "
-            f"{f(r['double_owned_max'], 4)} {f(r['orphan_cells_end'], 5)} {f(r['dsf_consistency'], 6)} {f(r.get('sim_dsf_coverage'), 6)}/{f(r['dsf_coverage'], 6)} {f(r['wall_s'], 6)}"
-        )
-    return "\n".join(lines)
+
+def format_rows(rows: list[dict[str, Any]], header: bool = True) -> str:
+    """One line per scene, the lockstep simulator's value beside the Zenoh mission's."""
+    table = format_table(
+        [h for h, _, _ in _COLUMNS],
+        [[sub for _, sub, _ in _COLUMNS], *(_row_cells(r) for r in rows)],
+        widths=[w for _, _, w in _COLUMNS],
+        align=">" * len(_COLUMNS),
+    )
+    lines = [line.rstrip() for line in table.split("\n")]
+    return "\n".join(lines if header else lines[2:])
+
+
+def _row_cells(r: dict[str, Any]) -> list[str]:
+    def pair(sim: Any, zenoh: Any, w: int, sep: str) -> str:
+        return f"{_cell(sim, w)}{sep}{_cell(zenoh, w)}"
+
+    return [
+        str(r["scene_seed"]),
+        pair(r["sim_C_first"], r["zenoh_C_first"], 7, " /"),
+        pair(r["sim_C_all"], r["zenoh_C_all"], 7, " /"),
+        pair(r["sim_success"], r["zenoh_success"], 4, "/"),
+        _cell(r["zenoh_rho_rev"]),
+        pair(r["sim_N_msg"], r["zenoh_N_msg"], 4, "/"),
+        _cell(r["double_owned_max"], 4),
+        _cell(r["orphan_cells_end"], 5),
+        _cell(r["dsf_consistency"], 6),
+        pair(r.get("sim_dsf_coverage"), r["dsf_coverage"], 6, "/"),
+        _cell(r["wall_s"], 6),
+    ]
+
+
+def _cell(v: Any, w: int = 7) -> str:
+    """One value right-aligned in `w` characters: yes/no, floats with 3 decimals, `-` for None."""
+    if isinstance(v, bool):
+        return f"{'yes' if v else 'no':>{w}}"
+    if isinstance(v, float):
+        return f"{v:>{w}.3f}" if not math.isnan(v) else f"{'nan':>{w}}"
+    return f"{'-' if v is None else v!s:>{w}}"
 
 
 def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:

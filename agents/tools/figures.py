@@ -13,10 +13,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.axes import Axes
+
     from uavsearch.sim.lockstep import Trace
     from uavsearch.sim.scenes import Scene
 
-    from ..monitor import Monitor
+    from ..monitor.ledger import Ledger
 
 UAV_COLOURS = (
     "tab:orange",
@@ -41,7 +43,7 @@ def _owner_map(regions: dict[int, np.ndarray], shape: tuple[int, int]) -> np.nda
     return owner
 
 
-def _regions_panel(ax, owner: np.ndarray, k: int, title: str) -> None:  # type: ignore[no-untyped-def]
+def _regions_panel(ax: Axes, owner: np.ndarray, k: int, title: str) -> None:
     from matplotlib.colors import ListedColormap
 
     colours = ["white", "black"] + [UAV_COLOURS[i % len(UAV_COLOURS)] for i in range(k)]
@@ -76,7 +78,8 @@ class FigureData:
     label: str
 
     @classmethod
-    def from_monitor(cls, mon: Monitor) -> FigureData:
+    def from_monitor(cls, mon: Ledger) -> FigureData:
+        """From the monitor of a Zenoh mission (its ledger: the final regions, the paths flown)."""
         sc = mon.scene
         return cls(
             grid=mon.grid,
@@ -92,7 +95,7 @@ class FigureData:
     def from_trace(cls, scene: Scene, trace: Trace, method: str) -> FigureData:
         final = trace.final_owner if trace.final_owner is not None else trace.initial_owner
         return cls(
-            grid=tuple(scene.grid_size),
+            grid=scene.grid_size,
             targets=list(scene.truth.targets),
             initial_owner=trace.initial_owner,
             regions={i: final == i for i in range(len(trace.paths))},
@@ -103,17 +106,21 @@ class FigureData:
 
 
 def draw_figures(data: FigureData, out: Path, prefix: str = "") -> list[Path]:
+    """Fig. 7 (trajectories over the regions) and Fig. 8 (inspection status) as PNG files in `out`."""
     import matplotlib
 
     matplotlib.use("Agg")
+    return [
+        _trajectories_figure(data, out / f"{prefix}trajectories_regions.png"),
+        _inspection_figure(data, out / f"{prefix}inspection_status.png"),
+    ]
+
+
+def _trajectories_figure(data: FigureData, dest: Path) -> Path:
     import matplotlib.pyplot as plt
 
     shape = data.grid
     k = len(data.paths)
-    targets = list(data.targets)
-    label = data.label
-    paths_out: list[Path] = []
-
     fig, axes = plt.subplots(1, 2, figsize=(11, 5.4))
     initial = {i: data.initial_owner == i for i in range(k)}
     _regions_panel(axes[0], _owner_map(initial, shape), k, "initial regions (Voronoi) and starts")
@@ -126,21 +133,25 @@ def draw_figures(data: FigureData, out: Path, prefix: str = "") -> list[Path]:
         axes[1].plot(p[0, 0], p[0, 1], "o", color=c, ms=7, mec="black")
         axes[1].plot(p[-1, 0], p[-1, 1], "s", color=c, ms=6, mec="black")
     for ax in axes:
-        tx = [t[0] for t in targets]
-        ty = [t[1] for t in targets]
+        tx = [t[0] for t in data.targets]
+        ty = [t[1] for t in data.targets]
         ax.plot(tx, ty, "*", color="red", ms=13, mec="black", label="target")
         ax.set_xlabel("x (cells)")
         ax.set_ylabel("y (cells)")
     axes[0].legend(loc="upper right", fontsize=7)
-    fig.suptitle(f"Trajectories and responsibility regions — {label}", fontsize=11)
+    fig.suptitle(f"Trajectories and responsibility regions — {data.label}", fontsize=11)
     fig.tight_layout()
-    p1 = out / f"{prefix}trajectories_regions.png"
-    fig.savefig(p1, dpi=110)
+    fig.savefig(dest, dpi=110)
     plt.close(fig)
-    paths_out.append(p1)
+    return dest
 
+
+def _inspection_figure(data: FigureData, dest: Path) -> Path:
+    import matplotlib.pyplot as plt
     from matplotlib.colors import ListedColormap
 
+    shape = data.grid
+    targets = list(data.targets)
     status = np.zeros(shape, dtype=int)
     for cell, who in data.inspectors.items():
         status[cell] = 1 if len(who) == 1 else 2
@@ -156,12 +167,11 @@ def draw_figures(data: FigureData, out: Path, prefix: str = "") -> list[Path]:
     )
     ax.plot([t[0] for t in targets], [t[1] for t in targets], "*", color="yellow", ms=12, mec="black")
     n1, n2 = int((status == 1).sum()), int((status == 2).sum())
-    ax.set_title(f"inspection status at T_end: {n1} once (blue), {n2} by >=2 UAVs (red)\n{label}", fontsize=9)
+    title = f"inspection status at T_end: {n1} once (blue), {n2} by >=2 UAVs (red)\n{data.label}"
+    ax.set_title(title, fontsize=9)
     ax.set_xlabel("x (cells)")
     ax.set_ylabel("y (cells)")
     fig.tight_layout()
-    p2 = out / f"{prefix}inspection_status.png"
-    fig.savefig(p2, dpi=110)
+    fig.savefig(dest, dpi=110)
     plt.close(fig)
-    paths_out.append(p2)
-    return paths_out
+    return dest

@@ -5,7 +5,8 @@ from __future__ import annotations
 import os
 
 import pytest
-from mission_helpers import Launched, pid_alive
+
+from tests.helpers import Launched, pid_alive
 
 
 @pytest.fixture()

@@ -9,12 +9,11 @@ from __future__ import annotations
 import asyncio
 import os
 import signal
-import time
 from pathlib import Path
 
 import pytest
-from mission_helpers import launch_mission, pid_alive, wait_until
 
+from tests.helpers import async_wait_until, launch_mission, no_process_left
 from uavsearch.agents.tools.watch import watch
 from uavsearch.params import SearchParams
 from uavsearch.sim.lockstep import run_trial
@@ -45,10 +44,9 @@ async def test_four_agents_ideal_find_all_targets_and_an_outside_session_sees_th
         "50",
     )
     cleanup_launched.append(lm)
-    await wait_until(lambda: lm.saw(r"router listening"), 30, "the router")
+    await async_wait_until(lambda: lm.saw(r"router listening"), 30, step=0.05, what="the router")
     # a raw Zenoh session from outside the mission, connected to the launcher's endpoint
     seen = await asyncio.to_thread(watch, [lm.endpoint], 60.0, until_pose_sources=4)
-    t0 = time.monotonic()
     rc = await lm.wait(120)
     assert rc == 0, "\n".join(lm.stderr[-30:])
     assert sorted(seen["sources"].get("pose", [])) == [0, 1, 2, 3]
@@ -71,8 +69,7 @@ async def test_four_agents_ideal_find_all_targets_and_an_outside_session_sees_th
     assert "rho_rev" in "\n".join(lm.stdout)  # the metrics table
     procs = lm.processes()
     assert set(procs) == {"router", "monitor", "agent 0", "agent 1", "agent 2", "agent 3"}
-    await wait_until(lambda: not any(pid_alive(p) for p in procs.values()), 10, "no process left")
-    del t0
+    await no_process_left(procs)
 
 
 async def test_agents_get_their_messages_through_the_fault_shim(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
@@ -109,7 +106,7 @@ async def test_killing_one_agent_ends_the_mission_naming_it(tmp_path: Path, clea
         tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "10", "--no-figures"
     )
     cleanup_launched.append(lm)
-    await wait_until(lambda: lm.saw(r"mission started"), 60, "the mission start")
+    await async_wait_until(lambda: lm.saw(r"mission started"), 60, step=0.05, what="the mission start")
     victim = lm.processes()["agent 2"]
     os.kill(victim, signal.SIGKILL)
     rc = await lm.wait(90)
@@ -122,7 +119,7 @@ async def test_killing_one_agent_ends_the_mission_naming_it(tmp_path: Path, clea
     # nobody took over the dead UAV's region: the monitor says so
     assert doc["orphan_cells_end"] >= doc["orphan_cells_of_failed_agents"] > 0
     procs = lm.processes()
-    await wait_until(lambda: not any(pid_alive(p) for p in procs.values()), 10, "no process left")
+    await no_process_left(procs)
 
 
 async def test_sigint_to_the_launcher_leaves_no_process(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
@@ -130,12 +127,12 @@ async def test_sigint_to_the_launcher_leaves_no_process(tmp_path: Path, cleanup_
         tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "5", "--no-figures"
     )
     cleanup_launched.append(lm)
-    await wait_until(lambda: lm.saw(r"mission started"), 60, "the mission start")
+    await async_wait_until(lambda: lm.saw(r"mission started"), 60, step=0.05, what="the mission start")
     lm.proc.send_signal(signal.SIGINT)
     rc = await lm.wait(60)
     assert rc == 130
     procs = lm.processes()
-    await wait_until(lambda: not any(pid_alive(p) for p in procs.values()), 10, "no process left")
+    await no_process_left(procs)
 
 
 async def test_agents_stop_by_themselves_when_the_monitor_dies(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
@@ -143,7 +140,7 @@ async def test_agents_stop_by_themselves_when_the_monitor_dies(tmp_path: Path, c
         tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "5", "--no-figures"
     )
     cleanup_launched.append(lm)
-    await wait_until(lambda: lm.saw(r"mission started"), 60, "the mission start")
+    await async_wait_until(lambda: lm.saw(r"mission started"), 60, step=0.05, what="the mission start")
     procs = lm.processes()
     os.kill(procs["monitor"], signal.SIGKILL)
     rc = await lm.wait(60)
@@ -152,4 +149,4 @@ async def test_agents_stop_by_themselves_when_the_monitor_dies(tmp_path: Path, c
     assert not lm.saw(r"ignored SIGTERM")
     text = "\n".join(lm.stderr)
     assert "monitor_lost" in text
-    await wait_until(lambda: not any(pid_alive(p) for p in procs.values()), 10, "no process left")
+    await no_process_left(procs)

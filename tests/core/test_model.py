@@ -72,7 +72,9 @@ def _independent_update(
 def _independent_pd(d: float, beta: float, r_max: float, pf: float, d_min: float) -> float:
     from statistics import NormalDist
 
-    qinv = lambda x: NormalDist().inv_cdf(1 - x)  # noqa: E731
+    def qinv(x: float) -> float:
+        return NormalDist().inv_cdf(1 - x)
+
     amp = r_max**beta * (qinv(pf) - qinv(0.95))
     return 1 - NormalDist().cdf(qinv(pf) - amp / max(d, d_min) ** beta)
 
@@ -245,7 +247,8 @@ def test_bad_config_values_are_refused_naming_the_field(kwargs, field) -> None:
 @settings(max_examples=30, deadline=None)
 @given(events=_events, tol=st.sampled_from([1e-3, 1e-6, 1e-9]), clip=st.booleans())
 def test_kernel_tolerance_window_error_is_bounded(events, tol, clip) -> None:
-    """SPEC section 3: the windowed update (kappa >= tol) stays within the proven bound of the full one."""
+    """Paper section 3 (Algorithm 1 with the correlation kernel (1)): the windowed update (only cells
+    with kappa >= tol) stays within the proven bound of the full one."""
     from uavsearch.model import kernel_radius, window_error_bound
 
     full = SearchParams(grid_size=(40, 33), n_targets=3)

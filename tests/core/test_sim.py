@@ -154,7 +154,8 @@ def test_trial_is_identical_with_numba_jit_disabled() -> None:
     import sys
 
     code = (
-        "import json; from uavsearch.sim.scenes import generate_scene; from uavsearch.sim.lockstep import run_trial; "
+        "import json; from uavsearch.sim.scenes import generate_scene; "
+        "from uavsearch.sim.lockstep import run_trial; "
         "print(json.dumps(run_trial(generate_scene('A', 12), 'proposed').model_dump()))"
     )
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")

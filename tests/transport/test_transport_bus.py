@@ -1,4 +1,5 @@
-"""The Bus over the fake network: shim on every agent path, telemetry plane exempt, counters, bounds, close."""
+"""The Bus over the fake network: shim on every agent path, telemetry plane exempt, counters, bounds,
+close."""
 
 from __future__ import annotations
 
@@ -8,40 +9,19 @@ import time
 import pytest
 from structlog.testing import capture_logs
 
+from tests.helpers import async_wait_until, prof, recv_n
 from uavsearch.messages import DsfMessage, Record
 from uavsearch.transport import keys, wire
 from uavsearch.transport.bus import Bus
-from uavsearch.transport.faults import parse_profile
 from uavsearch.transport.wire_kinds import Control, PoseBeacon, Telemetry
 
 M = "m1"
+SEED = 1
 REC = Record(origin=0, seq=1, cell=(2, 3), z=1, pd=0.8, pf=0.03)
 
 
 def dsf(src: int, dst: int) -> DsfMessage:
     return DsfMessage(src=src, dst=dst, hop=1, records=(REC,))
-
-
-def prof(text: str):
-    return parse_profile('name="t"\nseed=1\n' + text)
-
-
-async def until(pred, timeout: float = 5.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not pred():
-        assert time.monotonic() < deadline, "condition not reached in time"
-        await asyncio.sleep(0.002)
-
-
-async def collect(sub, n: int, timeout: float = 5.0) -> list:
-    out = []
-
-    async def go():
-        while len(out) < n:
-            out.append(await sub.recv())
-
-    await asyncio.wait_for(go(), timeout)
-    return out
 
 
 async def test_ideal_unicast_and_broadcast(fake_net):
@@ -53,19 +33,20 @@ async def test_ideal_unicast_and_broadcast(fake_net):
         sub_a = a.subscribe([keys.POSE])
         a.send(keys.DSF, dsf(0, 1), dst=1)
         a.send(keys.POSE, PoseBeacon(src=0, position=(1.0, 2.0), heading=0.0))
-        got = await collect(sub_b, 2)
+        got = await recv_n(sub_b, 2)
         assert {m.channel for m in got} == {keys.DSF, keys.POSE}
         m = next(m for m in got if m.channel == keys.DSF)
         assert (m.src, m.dst, m.seq, m.pos, m.body) == (0, 1, 0, (1.0, 2.0), dsf(0, 1))
         fake_net.drain()
-        await until(lambda: a.counters().get(keys.POSE, {}).get("arrived", 0) >= 1)  # the echo reached a
+        # wait for the echo of a's own broadcast to reach a
+        await async_wait_until(lambda: a.counters().get(keys.POSE, {}).get("arrived", 0) >= 1)
         assert sub_a.get_nowait() is None  # own broadcast is not a message to self
         assert a.counters()[keys.DSF]["sent"] == 1
         assert b.counters()[keys.DSF]["delivered"] == 1
 
 
 async def test_loss_applies_on_every_agent_channel_but_not_telemetry_plane(fake_net):
-    drop_all = prof('[[rule]]\nloss={model="bernoulli", p=1.0}')
+    drop_all = prof('[[rule]]\nloss={model="bernoulli", p=1.0}', SEED)
     async with (
         Bus(fake_net.session(), mission=M, me=0) as a,
         Bus(fake_net.session(), mission=M, me=1, profile=drop_all) as b,
@@ -78,10 +59,10 @@ async def test_loss_applies_on_every_agent_channel_but_not_telemetry_plane(fake_
             a.send("region/request", dsf(0, 1), dst=1)  # any faulted channel, even an odd one
         a.send_control(Control(src=0, command="go"), dst=1)
         a.send_telemetry(Telemetry(src=0, event="x"))
-        got = await collect(plane, 2)
+        got = await recv_n(plane, 2)
         assert {m.channel for m in got} == {keys.CONTROL, keys.TELEMETRY}
         fake_net.drain()
-        await until(
+        await async_wait_until(
             lambda: all(
                 b.counters().get(ch, {}).get("arrived", 0) >= 5
                 for ch in (keys.DSF, keys.POSE, keys.REGION_REQUEST)
@@ -99,7 +80,7 @@ async def test_loss_applies_on_every_agent_channel_but_not_telemetry_plane(fake_
 
 async def test_apply_shim_false_is_the_same_path_without_faults(fake_net):
     # the self-test's A/B path: identical receive code, no shim (no loss, no radio gate)
-    drop_all = prof('[[rule]]\nloss={model="bernoulli", p=1.0}\n[radio]\nd_com=1.0')
+    drop_all = prof('[[rule]]\nloss={model="bernoulli", p=1.0}\n[radio]\nd_com=1.0', SEED)
     async with (
         Bus(fake_net.session(), mission=M, me=0, position=lambda: (50.0, 0.0)) as a,
         Bus(
@@ -114,7 +95,7 @@ async def test_apply_shim_false_is_the_same_path_without_faults(fake_net):
         sub = b.subscribe([keys.DSF])
         for _ in range(3):
             a.send(keys.DSF, dsf(0, 1), dst=1)
-        got = await collect(sub, 3)
+        got = await recv_n(sub, 3)
         assert [m.seq for m in got] == [0, 1, 2]
         assert b.counters()[keys.DSF]["dropped"] == {}
 
@@ -124,7 +105,7 @@ async def test_brain_body_on_telemetry_plane_is_refused(fake_net):
         plane = b.subscribe([keys.CONTROL])
         data = wire.encode_message(mission=M, channel=keys.CONTROL, src=0, dst=1, seq=0, body=dsf(0, 1))
         fake_net.put(keys.data_key(M, keys.CONTROL, 0, 1), data)
-        await until(lambda: b.counters().get(keys.CONTROL, {}).get("rejected"))
+        await async_wait_until(lambda: b.counters().get(keys.CONTROL, {}).get("rejected"))
         assert b.counters()[keys.CONTROL]["rejected"] == {"kind_not_allowed": 1}
         assert plane.get_nowait() is None
 
@@ -138,8 +119,8 @@ async def test_spoofed_garbage_and_replayed_are_counted_and_logged(fake_net):
             fake_net.put(keys.data_key(M, keys.DSF, 0, 1), wire.seal(b"\x93garbage"))
             fake_net.put(keys.data_key(M, keys.DSF, 0, 1), good)
             fake_net.put(keys.data_key(M, keys.DSF, 0, 1), good)  # replay
-            await collect(sub, 1)
-            await until(lambda: sum(b.counters()[keys.DSF]["rejected"].values()) == 3)
+            await recv_n(sub, 1)
+            await async_wait_until(lambda: sum(b.counters()[keys.DSF]["rejected"].values()) == 3)
         assert b.counters()[keys.DSF]["rejected"] == {"spoofed": 1, "malformed": 1, "replayed": 1}
         reasons = {e["reason"] for e in logs if e["event"] == "message_rejected"}
         assert reasons == {"spoofed", "malformed", "replayed"}
@@ -152,32 +133,35 @@ async def test_corruption_exercises_the_decoder_and_never_raises(fake_net):
             fake_net.session(),
             mission=M,
             me=1,
-            profile=prof("[[rule]]\ncorrupt=1.0\ncorrupt_bytes=4"),
+            profile=prof("[[rule]]\ncorrupt=1.0\ncorrupt_bytes=4", SEED),
         ) as b,
     ):
         b.subscribe([keys.DSF])
         n = 200
         for _ in range(n):
             a.send(keys.DSF, dsf(0, 1), dst=1)
-        c = lambda: b.counters().get(keys.DSF, {})  # noqa: E731
-        await until(lambda: c().get("arrived", 0) == n)
-        await until(lambda: c()["delivered"] + sum(c()["rejected"].values()) == n)
+
+        def c() -> dict:
+            return b.counters().get(keys.DSF, {})
+
+        await async_wait_until(lambda: c().get("arrived", 0) == n)
+        await async_wait_until(lambda: c()["delivered"] + sum(c()["rejected"].values()) == n)
         assert c()["rejected"] == {"checksum": n}  # every flip is caught, none poisons replay state
         a.send(keys.DSF, dsf(0, 1), dst=1)
-        await until(lambda: c().get("arrived", 0) == n + 1)
+        await async_wait_until(lambda: c().get("arrived", 0) == n + 1)
 
 
 async def test_duplicates_are_counted_and_refused_by_the_replay_guard(fake_net):
     async with (
         Bus(fake_net.session(), mission=M, me=0) as a,
-        Bus(fake_net.session(), mission=M, me=1, profile=prof("[[rule]]\nduplicate=1.0")) as b,
+        Bus(fake_net.session(), mission=M, me=1, profile=prof("[[rule]]\nduplicate=1.0", SEED)) as b,
     ):
         sub = b.subscribe([keys.DSF])
         for _ in range(20):
             a.send(keys.DSF, dsf(0, 1), dst=1)
-        got = await collect(sub, 20)
+        got = await recv_n(sub, 20)
         assert [m.seq for m in got] == list(range(20))
-        await until(lambda: b.counters()[keys.DSF]["rejected"].get("replayed") == 20)
+        await async_wait_until(lambda: b.counters()[keys.DSF]["rejected"].get("replayed") == 20)
         assert b.counters()[keys.DSF]["duplicated"] == 20
 
 
@@ -188,14 +172,14 @@ async def test_delay_holds_messages_on_the_loop(fake_net):
             fake_net.session(),
             mission=M,
             me=1,
-            profile=prof('[[rule]]\ndelay={base_ms=80, distribution="constant"}'),
+            profile=prof('[[rule]]\ndelay={base_ms=80, distribution="constant"}', SEED),
         ) as b,
     ):
         sub = b.subscribe([keys.DSF])
         t0 = time.monotonic()
         a.send(keys.DSF, dsf(0, 1), dst=1)
-        await until(lambda: b.pending_deliveries() == 1)
-        (m,) = await collect(sub, 1)
+        await async_wait_until(lambda: b.pending_deliveries() == 1)
+        (m,) = await recv_n(sub, 1)
         assert time.monotonic() - t0 >= 0.079
         assert b.pending_deliveries() == 0 and m.seq == 0
 
@@ -209,23 +193,23 @@ async def test_radio_range_uses_the_receivers_position(fake_net):
             mission=M,
             me=1,
             position=lambda: where["b"],
-            profile=prof("[radio]\nd_com=15.0"),
+            profile=prof("[radio]\nd_com=15.0", SEED),
         ) as b,
     ):
         sub = b.subscribe([keys.POSE])
         beacon = PoseBeacon(src=0, position=(20.0, 0.0), heading=0.0)
         a.send(keys.POSE, beacon)  # 20 apart: out of range
-        await until(lambda: b.counters().get(keys.POSE, {}).get("dropped"))
+        await async_wait_until(lambda: b.counters().get(keys.POSE, {}).get("dropped"))
         assert b.counters()[keys.POSE]["dropped"] == {"out_of_range": 1}
         where["b"] = (6.0, 0.0)  # the receiver flew closer: 14 apart
         a.send(keys.POSE, beacon)
-        (m,) = await collect(sub, 1)
+        (m,) = await recv_n(sub, 1)
         assert m.seq == 1
 
 
 async def test_partition_uses_the_injected_mission_clock(fake_net):
     now = {"t": 0.0}
-    part = prof("[[partition]]\nstart_s=5\nend_s=10\ngroups=[[0],[1]]")
+    part = prof("[[partition]]\nstart_s=5\nend_s=10\ngroups=[[0],[1]]", SEED)
     async with (
         Bus(fake_net.session(), mission=M, me=0) as a,
         Bus(fake_net.session(), mission=M, me=1, profile=part, clock=lambda: now["t"]) as b,
@@ -234,8 +218,8 @@ async def test_partition_uses_the_injected_mission_clock(fake_net):
         for i, t in enumerate((1.0, 6.0, 9.9, 10.0)):
             now["t"] = t  # the receiver's mission clock decides, when the sample reaches its loop
             a.send(keys.DSF, dsf(0, 1), dst=1)
-            await until(lambda i=i: b.counters().get(keys.DSF, {}).get("arrived") == i + 1)
-        got = await collect(sub, 2)
+            await async_wait_until(lambda i=i: b.counters().get(keys.DSF, {}).get("arrived") == i + 1)
+        got = await recv_n(sub, 2)
         assert [m.seq for m in got] == [0, 3]
         assert b.counters()[keys.DSF]["dropped"] == {"partition": 2}
 
@@ -249,24 +233,27 @@ async def test_intake_and_queue_overflow_are_bounded_and_counted(fake_net):
         for _ in range(30):
             a.send(keys.DSF, dsf(0, 1), dst=1)
         fake_net.drain()  # the loop has not run: the Zenoh-side thread must not block on it
-        await until(lambda: b.counters()[keys.DSF]["delivered"] == 3)
+        await async_wait_until(lambda: b.counters()[keys.DSF]["delivered"] == 3)
         c = b.counters()[keys.DSF]
         assert c["overflow"] == {"intake_overflow": 25, "queue_full": 2}
 
 
 async def test_close_ends_iteration_and_stops_delivery(fake_net):
-    b = Bus(fake_net.session(), mission=M, me=1, profile=prof("[[rule]]\ndelay={base_ms=500}"))
+    b = Bus(fake_net.session(), mission=M, me=1, profile=prof("[[rule]]\ndelay={base_ms=500}", SEED))
     async with b:
         sub = b.subscribe([keys.DSF])
         a = Bus(fake_net.session(), mission=M, me=0)
         a.send(keys.DSF, dsf(0, 1), dst=1)
-        await until(lambda: b.pending_deliveries() == 1)
+        await async_wait_until(lambda: b.pending_deliveries() == 1)
+
+        started = asyncio.Event()
 
         async def drain():
+            started.set()  # no await before the iteration: the task is parked in it when this wakes us
             return [m async for m in sub]
 
         task = asyncio.create_task(drain())
-        await asyncio.sleep(0.01)
+        await asyncio.wait_for(started.wait(), 2)
     assert await asyncio.wait_for(task, 2) == []
     assert b.pending_deliveries() == 0
     assert fake_net.subscriber_count() == 0  # every subscriber undeclared
@@ -279,7 +266,7 @@ async def test_restarted_sender_is_not_a_replay(fake_net):
         sub = b.subscribe([keys.DSF])
         Bus(fake_net.session(), mission=M, me=0, epoch=1).send(keys.DSF, dsf(0, 1), dst=1)
         Bus(fake_net.session(), mission=M, me=0, epoch=2).send(keys.DSF, dsf(0, 1), dst=1)
-        got = await collect(sub, 2)
+        got = await recv_n(sub, 2)
         assert [m.seq for m in got] == [0, 0]
 
 

@@ -1,4 +1,5 @@
-"""Each fault model against its theory, with tolerances derived from standard errors (5 sigma, fixed seeds)."""
+"""Each fault model against its theory, with tolerances derived from standard errors (5 sigma, fixed
+seeds)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from statistics import NormalDist
 
 import pytest
 
+from tests.helpers import prof
 from uavsearch.transport.faults import (
     Delay,
     FaultShim,
@@ -16,14 +18,9 @@ from uavsearch.transport.faults import (
     corrupt_payload,
     draw_delay,
     load_profile,
-    parse_profile,
 )
 
 Z = 5.0  # tolerance in standard errors: a wrong model fails, a right one passes with p < 1e-6
-
-
-def profile(text: str):
-    return parse_profile(text, origin="test")
 
 
 def outcomes(link: LinkShim, n: int, now: float = 0.0) -> list[bool]:
@@ -49,8 +46,8 @@ def runs_of(lost: list[bool]) -> list[int]:
 
 def test_bernoulli_loss_rate_matches_p():
     n, p = 40_000, 0.1
-    prof = profile('name="b"\nseed=1\n[[rule]]\nloss={model="bernoulli", p=0.1}')
-    lost = outcomes(LinkShim(prof, "dsf", 0, 1), n)
+    pr = prof('name="b"\nseed=1\n[[rule]]\nloss={model="bernoulli", p=0.1}')
+    lost = outcomes(LinkShim(pr, "dsf", 0, 1), n)
     se = math.sqrt(p * (1 - p) / n)
     assert abs(sum(lost) / n - p) < Z * se
     # independence: mean loss run of a Bernoulli process is 1/(1-p)
@@ -72,10 +69,8 @@ def _ge_loss_se(p: float, r: float, h: float, k: float, n: int) -> float:
 
 def test_gilbert_elliott_stationary_loss_and_mean_run():
     p, r, n = 0.05, 0.25, 60_000
-    prof = profile(
-        f'name="ge"\nseed=7\n[[rule]]\nloss={{model="gilbert-elliott", p={p}, r={r}, h=0.0, k=1.0}}'
-    )
-    lost = outcomes(LinkShim(prof, "dsf", 0, 1), n)
+    pr = prof(f'name="ge"\nseed=7\n[[rule]]\nloss={{model="gilbert-elliott", p={p}, r={r}, h=0.0, k=1.0}}')
+    lost = outcomes(LinkShim(pr, "dsf", 0, 1), n)
     pb = p / (p + r)
     assert abs(sum(lost) / n - pb) < Z * _ge_loss_se(p, r, 0.0, 1.0, n)
     runs = runs_of(lost)
@@ -88,13 +83,11 @@ def test_gilbert_elliott_stationary_loss_and_mean_run():
 
 def test_gilbert_elliott_general_h_k():
     p, r, h, k, n = 0.1, 0.3, 0.4, 0.95, 60_000
-    prof = profile(
-        f'name="ge"\nseed=3\n[[rule]]\nloss={{model="gilbert-elliott", p={p}, r={r}, h={h}, k={k}}}'
-    )
-    lost = outcomes(LinkShim(prof, "dsf", 2, 3), n)
+    pr = prof(f'name="ge"\nseed=3\n[[rule]]\nloss={{model="gilbert-elliott", p={p}, r={r}, h={h}, k={k}}}')
+    lost = outcomes(LinkShim(pr, "dsf", 2, 3), n)
     pb = p / (p + r)
     expected = (1 - pb) * (1 - k) + pb * (1 - h)
-    assert prof.rule[0].loss.loss_rate == pytest.approx(expected)
+    assert pr.rule[0].loss.loss_rate == pytest.approx(expected)
     assert abs(sum(lost) / n - expected) < Z * _ge_loss_se(p, r, h, k, n)
 
 
@@ -143,12 +136,12 @@ def test_constant_delay_is_exact_and_clipped_at_zero():
 
 
 def test_delays_of_matching_rules_add_up():
-    prof = profile(
+    pr = prof(
         'name="x"\n[[rule]]\ndelay={base_ms=10, distribution="constant"}\n'
         '[[rule]]\nchannels=["dsf"]\ndelay={base_ms=5, distribution="constant"}\n'
     )
-    assert LinkShim(prof, "dsf", 0, 1).decide(0).copies[0].delay_s == pytest.approx(0.015)
-    assert LinkShim(prof, "pose", 0, 1).decide(0).copies[0].delay_s == pytest.approx(0.010)
+    assert LinkShim(pr, "dsf", 0, 1).decide(0).copies[0].delay_s == pytest.approx(0.015)
+    assert LinkShim(pr, "pose", 0, 1).decide(0).copies[0].delay_s == pytest.approx(0.010)
 
 
 # ----------------------------------------------------------------------------- duplicate, reorder, corrupt
@@ -156,7 +149,7 @@ def test_delays_of_matching_rules_add_up():
 
 def test_duplication_rate():
     n, p = 30_000, 0.05
-    link = LinkShim(profile(f'name="d"\nseed=5\n[[rule]]\nduplicate={p}'), "dsf", 0, 1)
+    link = LinkShim(prof(f'name="d"\nseed=5\n[[rule]]\nduplicate={p}'), "dsf", 0, 1)
     copies = [len(link.decide(0).copies) for _ in range(n)]
     assert set(copies) <= {1, 2}
     extra = sum(c - 1 for c in copies)
@@ -166,7 +159,7 @@ def test_duplication_rate():
 
 def test_reorder_holds_back_a_share():
     n, p = 20_000, 0.1
-    link = LinkShim(profile(f'name="r"\nseed=6\n[[rule]]\nreorder={p}\nreorder_gap_ms=25'), "dsf", 0, 1)
+    link = LinkShim(prof(f'name="r"\nseed=6\n[[rule]]\nreorder={p}\nreorder_gap_ms=25'), "dsf", 0, 1)
     held = [link.decide(0).copies[0] for _ in range(n)]
     share = sum(c.reordered for c in held) / n
     assert abs(share - p) < Z * math.sqrt(p * (1 - p) / n)
@@ -176,7 +169,7 @@ def test_reorder_holds_back_a_share():
 
 def test_corruption_rate_and_flip():
     n, p = 20_000, 0.2
-    link = LinkShim(profile(f'name="c"\nseed=8\n[[rule]]\ncorrupt={p}\ncorrupt_bytes=3'), "dsf", 0, 1)
+    link = LinkShim(prof(f'name="c"\nseed=8\n[[rule]]\ncorrupt={p}\ncorrupt_bytes=3'), "dsf", 0, 1)
     marks = [link.decide(0).copies[0].corrupt for _ in range(n)]
     share = sum(m is not None for m in marks) / n
     assert abs(share - p) < Z * math.sqrt(p * (1 - p) / n)
@@ -192,7 +185,7 @@ def test_corruption_rate_and_flip():
 
 
 def test_rate_limit_with_bounded_queue():
-    link = LinkShim(profile('name="q"\n[[rule]]\nrate={per_s=100, queue=3}'), "dsf", 0, 1)
+    link = LinkShim(prof('name="q"\n[[rule]]\nrate={per_s=100, queue=3}'), "dsf", 0, 1)
     burst = [link.decide(1.0) for _ in range(10)]
     passed = [v for v in burst if v.drop is None]
     assert len(passed) == 4  # one on the wire, three queued
@@ -203,8 +196,8 @@ def test_rate_limit_with_bounded_queue():
 
 
 def test_partition_drops_exactly_cross_group_messages_in_window():
-    prof = profile('name="p"\n[[partition]]\nstart_s=5.0\nend_s=10.0\ngroups=[[0, 1], [2, 3]]\n')
-    shim = FaultShim(prof)
+    pr = prof('name="p"\n[[partition]]\nstart_s=5.0\nend_s=10.0\ngroups=[[0, 1], [2, 3]]\n')
+    shim = FaultShim(pr)
     groups = {0: 0, 1: 0, 2: 1, 3: 1}
     for t in (0.0, 4.999, 5.0, 7.5, 9.999, 10.0, 12.0):
         for src in range(5):  # node 4 is in no group: never partitioned
@@ -217,18 +210,18 @@ def test_partition_drops_exactly_cross_group_messages_in_window():
 
 
 def test_partition_channels_filter_and_validation():
-    prof = profile('name="p"\n[[partition]]\nstart_s=0\nend_s=1\ngroups=[[0],[1]]\nchannels=["region"]\n')
-    shim = FaultShim(prof)
+    pr = prof('name="p"\n[[partition]]\nstart_s=0\nend_s=1\ngroups=[[0],[1]]\nchannels=["region"]\n')
+    shim = FaultShim(pr)
     assert shim.decide("region/request", 0, 1, 0.5).drop == "partition"
     assert shim.decide("dsf", 0, 1, 0.5).drop is None
     with pytest.raises(ProfileError, match=r"partition\[0\]"):
-        profile('name="p"\n[[partition]]\nstart_s=3\nend_s=1\ngroups=[[0],[1]]\n')
+        prof('name="p"\n[[partition]]\nstart_s=3\nend_s=1\ngroups=[[0],[1]]\n')
     with pytest.raises(ProfileError, match="overlap"):
-        profile('name="p"\n[[partition]]\nstart_s=0\nend_s=1\ngroups=[[0,1],[1]]\n')
+        prof('name="p"\n[[partition]]\nstart_s=0\nend_s=1\ngroups=[[0,1],[1]]\n')
 
 
 def test_radio_range_gating():
-    shim = FaultShim(profile('name="r"\n[radio]\nd_com=15.0\n'))
+    shim = FaultShim(prof('name="r"\n[radio]\nd_com=15.0\n'))
     assert shim.in_range("dsf", (0.0, 0.0), (9.0, 12.0))  # exactly 15
     assert not shim.in_range("dsf", (0.0, 0.0), (9.0, 12.01))
     assert shim.in_range("dsf", None, (100.0, 0.0))  # no stamped position
@@ -240,16 +233,19 @@ def test_radio_range_gating():
 # ----------------------------------------------------------------------------- reproducibility
 
 
-def _decisions(prof, link, n=2000):
-    ln = LinkShim(prof, *link)
+def _decisions(pr, link, n=2000):
+    ln = LinkShim(pr, *link)
     return [(v.drop, tuple(c.delay_s for c in v.copies)) for v in (ln.decide(0) for _ in range(n))]
 
 
 def test_same_seed_same_decisions_and_links_independent():
-    text = 'name="x"\nseed={}\n[[rule]]\nloss={{model="gilbert-elliott", p=0.1, r=0.3}}\ndelay={{base_ms=5, jitter_ms=3, distribution="normal"}}\nduplicate=0.05'
-    a = profile(text.format(1))
-    assert _decisions(a, ("dsf", 0, 1)) == _decisions(profile(text.format(1)), ("dsf", 0, 1))
-    assert _decisions(a, ("dsf", 0, 1)) != _decisions(profile(text.format(2)), ("dsf", 0, 1))
+    text = (
+        'name="x"\nseed={}\n[[rule]]\nloss={{model="gilbert-elliott", p=0.1, r=0.3}}\n'
+        'delay={{base_ms=5, jitter_ms=3, distribution="normal"}}\nduplicate=0.05'
+    )
+    a = prof(text.format(1))
+    assert _decisions(a, ("dsf", 0, 1)) == _decisions(prof(text.format(1)), ("dsf", 0, 1))
+    assert _decisions(a, ("dsf", 0, 1)) != _decisions(prof(text.format(2)), ("dsf", 0, 1))
     assert _decisions(a, ("dsf", 0, 1)) != _decisions(a, ("dsf", 1, 0))
     assert _decisions(a, ("dsf", 0, 1)) != _decisions(a, ("pose", 0, 1))
     # interleaving traffic of other links, and mission time, change nothing on a link
@@ -265,8 +261,11 @@ def test_same_seed_same_decisions_and_links_independent():
 
 def test_changing_delay_does_not_change_loss_draws():
     t1 = 'name="x"\nseed=4\n[[rule]]\nloss={model="bernoulli", p=0.3}\ndelay={base_ms=1, jitter_ms=1}'
-    t2 = 'name="x"\nseed=4\n[[rule]]\nloss={model="bernoulli", p=0.3}\ndelay={base_ms=9, jitter_ms=4, distribution="pareto"}'
-    drops = [[d for d, _ in _decisions(profile(t), ("dsf", 0, 1))] for t in (t1, t2)]
+    t2 = (
+        'name="x"\nseed=4\n[[rule]]\nloss={model="bernoulli", p=0.3}\n'
+        'delay={base_ms=9, jitter_ms=4, distribution="pareto"}'
+    )
+    drops = [[d for d, _ in _decisions(prof(t), ("dsf", 0, 1))] for t in (t1, t2)]
     assert drops[0] == drops[1]
 
 
@@ -315,7 +314,7 @@ def test_profile_by_path_and_default_name(tmp_path):
 )
 def test_bad_profile_names_the_field(text, field):
     with pytest.raises(ProfileError) as e:
-        profile(text)
+        prof(text)
     assert field in str(e.value)
 
 
@@ -325,12 +324,12 @@ def test_bad_profile_files():
     with pytest.raises(ProfileError, match="cannot read"):
         load_profile("/nonexistent/x.toml")
     with pytest.raises(ProfileError, match="not valid TOML"):
-        profile("name = ")
+        prof("name = ")
 
 
 def test_gilbert_elliott_aliases_and_reason():
     for tag in ("gilbert-elliott", "gilbert_elliott", "gemodel"):
-        p = profile(f'name="x"\n[[rule]]\nloss={{model="{tag}", p=1.0, r=0.0}}')
+        p = prof(f'name="x"\n[[rule]]\nloss={{model="{tag}", p=1.0, r=0.0}}')
         ln = LinkShim(p, "dsf", 0, 1)
         ln.decide(0)  # the first message is drawn in Good, then the chain moves to Bad for good
         assert ln.decide(0).drop == "loss:gilbert-elliott"

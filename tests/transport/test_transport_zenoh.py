@@ -3,7 +3,6 @@ command, clean interpreter exit, and the two-process self-test against the issue
 
 from __future__ import annotations
 
-import asyncio
 import json
 import os
 import signal
@@ -15,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.helpers import next_item, recv_n, wait_until
 from uavsearch.messages import DsfMessage
 from uavsearch.transport import keys
 from uavsearch.transport.bus import Bus
@@ -31,13 +31,6 @@ from uavsearch.transport.wire_kinds import PoseBeacon
 
 ROOT = Path(__file__).resolve().parents[2]
 DEPLOY = ROOT / "deploy" / "zenoh"
-
-
-def wait(pred, timeout=10.0, step=0.005):
-    deadline = time.monotonic() + timeout
-    while not pred():
-        assert time.monotonic() < deadline, "condition not reached in time"
-        time.sleep(step)
 
 
 # ----------------------------------------------------------------------------- sessions
@@ -96,14 +89,14 @@ def test_acl_from_config_file_is_enforced(tmp_path):
     got: list[str] = []
     try:
         sub = b.declare_subscriber("uavsearch/**", lambda s: got.append(str(s.key_expr)))
-        # repeat the allowed put until the subscription has propagated; the denied put goes first
-        # each time, on the same ordered session, so its absence is decided by the time "pose" arrives
-        deadline = time.monotonic() + 10
-        while not got and time.monotonic() < deadline:
+
+        def put_both() -> None:
             a.put("uavsearch/m/dsf/0/1", b"x")
             a.put("uavsearch/m/pose/0", b"y")
-            time.sleep(0.02)
-        wait(lambda: got)
+
+        # repeat the allowed put until the subscription has propagated; the denied put goes first
+        # each time, on the same ordered session, so its absence is decided by the time "pose" arrives
+        wait_until(lambda: got, 10, step=0.02, what="the allowed put", poke=put_both)
         assert "uavsearch/m/pose/0" in got and "uavsearch/m/dsf/0/1" not in got
         sub.undeclare()
     finally:
@@ -125,19 +118,14 @@ async def test_bus_over_real_zenoh_with_liveliness():
             async with b:
                 sub = b.subscribe([keys.DSF, keys.POSE])
                 b.declare_alive()
-
-                async def first(item):
-                    while (await alive.get()) != item:
-                        pass
-
-                await asyncio.wait_for(first((1, True)), 10)
+                await next_item(alive, (1, True), 10)
                 a.send(keys.DSF, DsfMessage(src=0, dst=1, hop=1, records=()), dst=1)
                 a.send(keys.POSE, PoseBeacon(src=0, position=(1.0, 1.0), heading=0.0))
-                got = [await asyncio.wait_for(sub.recv(), 10) for _ in range(2)]
+                got = await recv_n(sub, 2, 10)
                 assert {m.channel for m in got} == {keys.DSF, keys.POSE}
                 assert all(m.src == 0 and m.pos == (1.0, 1.0) for m in got)
             close_session(sb)  # crash detection: the token disappears with the session
-            await asyncio.wait_for(first((1, False)), 15)
+            await next_item(alive, (1, False), 15)
     finally:
         close_session(sb)
         close_session(sa)
@@ -184,10 +172,13 @@ def test_router_command_routes_clients_and_stops_on_sigterm():
         b = open_session(SessionSpec(mode="client", listen=(), connect=(ep,)))
         got: list[bytes] = []
         sub = b.declare_subscriber("uavsearch/r/**", lambda s: got.append(s.payload.to_bytes()))
-        deadline = time.monotonic() + 10
-        while not got and time.monotonic() < deadline:
-            a.put("uavsearch/r/pose/0", b"hello")
-            time.sleep(0.02)
+        wait_until(
+            lambda: got,
+            10,
+            step=0.02,
+            what="a put through the router",
+            poke=lambda: a.put("uavsearch/r/pose/0", b"hello"),
+        )
         assert got and got[0] == b"hello"
         sub.undeclare()
     finally:

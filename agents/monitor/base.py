@@ -1,0 +1,46 @@
+"""What every part of the monitor stands on: its start-up arguments and the mission it measures."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import structlog
+
+from uavsearch.methods import get_method
+from uavsearch.sim.scenes import Scene
+
+from ..config import ProcessConfig, mission_params
+
+log = structlog.get_logger("uavsearch.monitor")
+
+
+@dataclass(frozen=True, kw_only=True)
+class MonitorConfig(ProcessConfig):
+    agents: int
+    out: Path | None = None
+    figures: bool = True
+    progress: bool = True
+    startup_timeout_s: float = 120.0  # wall: every agent ready
+    mission_timeout_s: float = 600.0  # wall: from start to the stop command
+    idle_s: float = 10.0  # mission seconds with every UAV loitering and no region change -> end
+    min_wall_s: float = 0.5  # floor of the idle period in wall seconds
+    drain_quiet_s: float = 0.3  # wall: no DSF traffic for this long ends the drain
+    drain_timeout_s: float = 5.0  # wall: longest drain
+    report_timeout_s: float = 8.0  # wall: waiting for the agents' final reports
+    causal_timeout_s: float = 2.0  # wall: longest an adoption waits for its yield
+
+
+class MonitorBase:
+    """The scene, the mission parameters and the team size, checked against each other."""
+
+    def __init__(self, cfg: MonitorConfig) -> None:
+        self.cfg = cfg
+        self.scene = Scene.load(cfg.scene)
+        self.params = mission_params(self.scene, cfg.params_json)
+        if cfg.agents != len(self.scene.starts):
+            raise ValueError(f"--agents {cfg.agents}: the scene has {len(self.scene.starts)} UAVs")
+        self.spec = self.scene.mission_spec(self.params)  # what the agents start from
+        self.k = cfg.agents
+        self.cfg_dsf = get_method(cfg.method).dsf
+        self.grid = self.scene.grid_size

@@ -1,0 +1,218 @@
+"""The monitor's control: the `Monitor` assembled from intake and results, and the mission it runs.
+
+The run loop waits for every agent to be ready, starts the mission (a start barrier: `start` is
+resent until every agent confirms), supervises it until T_end, an agent's failure, a team that only
+loiters or the mission timeout, then commands `stop`, lets the DSF floods drain, asks for the final
+`report`s and tells the agents to `exit` (the commands of `uavsearch.agents.telemetry`).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import signal
+import time
+from collections.abc import Callable
+from typing import Any
+
+from uavsearch.cli.output import Progress
+from uavsearch.transport import keys
+from uavsearch.transport.bus import Bus
+from uavsearch.transport.process import die_with_parent
+from uavsearch.transport.session import close_session, open_session
+from uavsearch.transport.wire_kinds import Control
+
+from .. import telemetry as tm
+from ..agent import session_spec
+from .base import MonitorConfig
+from .intake import Intake
+from .results import Results
+
+
+class Monitor(Intake, Results):
+    """The mission's measuring instrument: `Intake` feeds the `Ledger`, `Results` sums it up and
+    the methods here drive the mission."""
+
+    def __init__(self, cfg: MonitorConfig) -> None:
+        super().__init__(cfg)
+        self.bus: Bus | None = None
+        self.progress = Progress("monitor", enabled=cfg.progress)
+
+    # -- helpers ---------------------------------------------------------------------------------------
+    def control(self, command: str, **args: Any) -> None:
+        assert self.bus is not None
+        self.bus.send_control(Control(src=tm.MONITOR_ID, command=command, args=args))
+
+    def _mark_start(self) -> None:
+        """Wall clock of the mission (and of the progress lines) from now on."""
+        self.wall_start = time.monotonic()
+        self.progress.restart()
+
+    async def _until(self, cond: Callable[[], bool], timeout: float, step: float = 0.05) -> bool:
+        """Wait for a condition with a deadline (the pump also runs here for causal timeouts)."""
+        deadline = time.monotonic() + timeout
+        while not cond():
+            if time.monotonic() > deadline:
+                return False
+            await asyncio.sleep(step)
+            self.pump()
+        return True
+
+    def _expected(self) -> set[int]:
+        """The agents whose final report can still come: neither lost nor crashed."""
+        return set(range(self.k)) - set(self.lost) - set(self.crashed)
+
+    # -- the mission -------------------------------------------------------------------------------------
+    async def run(self) -> dict[str, Any]:
+        cfg = self.cfg
+        if cfg.out is not None:
+            cfg.out.mkdir(parents=True, exist_ok=True)
+            self.telemetry_file = open(cfg.out / "telemetry.jsonl", "w", encoding="utf-8")
+        session = open_session(session_spec(cfg.mode, cfg.listen, cfg.connect, cfg.zenoh_config))
+        tasks: list[asyncio.Task[Any]] = []
+        self._mark_start()
+        try:
+            async with Bus(session, mission=cfg.mission, me=tm.MONITOR_ID) as bus:
+                self.bus = bus
+                tasks += self._start_intake(bus)
+                return await self._mission()
+        finally:
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            close_session(session)
+            if self.telemetry_file is not None:
+                self.telemetry_file.close()
+
+    def _start_intake(self, bus: Bus) -> list[asyncio.Task[Any]]:
+        sub = bus.subscribe([keys.TELEMETRY], everything=True, maxsize=100_000)
+        alive_q = bus.watch_alive()
+        bus.declare_alive()  # agents stop by themselves if the monitor disappears
+        return [
+            asyncio.create_task(self._telemetry(sub)),
+            asyncio.create_task(self._liveliness(alive_q)),
+        ]
+
+    async def _mission(self) -> dict[str, Any]:
+        """Ready, start, supervise, stop, drain, report, exit; the metrics document."""
+        cfg = self.cfg
+        self.progress(f"waiting for {self.k} agents on mission {cfg.mission!r}")
+        if not await self._await_ready():
+            return self.finish(started=False)
+        await self._start_barrier()
+        self.progress(f"mission started: {self.k} agents, profile {cfg.profile}, speed x{cfg.speed:g}")
+        self._mark_start()
+        self.end_reason = await self._supervise()
+        self.progress(f"stopping: {self.end_reason}")
+        self.control(tm.CMD_STOP, reason=self.end_reason)
+        await self._drain()
+        await self._collect_reports()
+        self.control(tm.CMD_EXIT)
+        await asyncio.sleep(0)  # let the put leave before the summary work
+        return self.finish(started=True)
+
+    async def _await_ready(self) -> bool:
+        """Every agent ready and alive; else False with the reason in `end_reason`."""
+        cfg = self.cfg
+        ok = await self._until(
+            lambda: len(self.ready) == self.k and len(self.alive) == self.k or self._failure() is not None,
+            cfg.startup_timeout_s,
+        )
+        if ok and not self._failure():
+            return True
+        missing = sorted(set(range(self.k)) - set(self.ready))
+        self.end_reason = self._failure() or f"agents {missing} not ready within {cfg.startup_timeout_s:.0f}s"
+        return False
+
+    async def _start_barrier(self) -> None:
+        """Resend `start` until every agent confirms (10 s at most, or until one fails)."""
+        t_start = time.monotonic()
+        while len(self.started) < self.k and time.monotonic() - t_start < 10.0 and not self._failure():
+            self.control(tm.CMD_START)
+            await self._until(lambda: len(self.started) == self.k, 0.5)
+
+    async def _supervise(self) -> str:
+        """Watch the mission until it ends; the end reason."""
+        last_print = 0.0
+        while True:
+            await asyncio.sleep(0.05)
+            self.pump()
+            now = time.monotonic()
+            if now - last_print >= 1.0:
+                last_print = now
+                self.progress(self._status())
+            reason = self._end_reason(now)
+            if reason is not None:
+                return reason
+
+    def _status(self) -> str:
+        ev = self.ev
+        return (
+            f"t={self.mission_t:7.1f}s coverage={ev.coverage:.3f} "
+            f"targets={len(ev.discovered)}/{len(ev.targets)} msgs={ev.n_msg} "
+            f"loitering={sum(self.loiter.values())}/{self.k} double_owned_max={self.double_owned_max}"
+        )
+
+    def _end_reason(self, now: float) -> str | None:
+        """Why the mission ends now, or None while it goes on."""
+        cfg = self.cfg
+        if self.ev.ended:
+            return f"T_end: coverage {self.ev.coverage:.3f} > {self.params.coverage_stop}"
+        failure = self._failure()
+        if failure:
+            return failure
+        idle_wall = max(cfg.min_wall_s, cfg.idle_s / cfg.speed)
+        if all(self.loiter.values()) and now - self.last_activity > idle_wall:
+            return "every UAV loiters with nothing left"
+        if now - (self.wall_start or now) > cfg.mission_timeout_s:
+            return f"mission timeout ({cfg.mission_timeout_s:.0f}s wall)"
+        return None
+
+    async def _drain(self) -> None:
+        """After `stop`: wait until no DSF traffic was seen for `drain_quiet_s` (bounded)."""
+        cfg = self.cfg
+        t_stop = time.monotonic()
+        await self._until(
+            lambda: time.monotonic() - max(self.last_dsf_wall, t_stop) > cfg.drain_quiet_s,
+            cfg.drain_timeout_s,
+        )
+
+    async def _collect_reports(self) -> None:
+        """Ask for the final reports (resending `report`) until every expected agent sent one."""
+        t_rep = time.monotonic()
+        while time.monotonic() - t_rep < self.cfg.report_timeout_s and not self._expected() <= set(
+            self.finals
+        ):
+            self.control(tm.CMD_REPORT)
+            await self._until(lambda: self._expected() <= set(self.finals), 1.0)
+
+
+def run_monitor(cfg: MonitorConfig) -> tuple[dict[str, Any], int]:
+    """Run the monitor to the end of the mission; returns (metrics document, exit code).
+
+    Exit codes: 0 the mission ended normally (T_end or every UAV loitering); 2 an agent failed or
+    was lost (named in `failure`); 3 the mission never started; 4 timeout."""
+    die_with_parent()
+    mon = Monitor(cfg)
+
+    async def main() -> dict[str, Any]:
+        task = asyncio.current_task()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, task.cancel)  # type: ignore[union-attr]
+        return await mon.run()
+
+    try:
+        doc = asyncio.run(main())
+    except asyncio.CancelledError:  # SIGINT/SIGTERM before the end: no results
+        return {"end_reason": "interrupted"}, 130
+    return doc, _exit_code(doc)
+
+
+def _exit_code(doc: dict[str, Any]) -> int:
+    if not doc.get("started"):
+        return 3
+    if doc.get("failure"):
+        return 2
+    if str(doc.get("end_reason", "")).startswith("mission timeout"):
+        return 4
+    return 0

@@ -1,0 +1,101 @@
+"""The monitor's intake: telemetry and liveliness as they arrive, put into the ledger in causal order.
+
+Every telemetry event is appended to `telemetry.jsonl` as it arrives, then queued per source and
+applied by the causal pump: a region adoption waits (at most `causal_timeout_s` wall seconds) for
+the owner's matching yield (same peer and nonce), so that a reordering of telemetry between two
+agents cannot fake a double ownership (a yield always precedes its grant). A malformed event is
+counted and logged, never raised.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections import deque
+from typing import Any, TextIO
+
+from uavsearch.cli.output import dumps
+from uavsearch.transport.wire_kinds import Telemetry
+
+from .. import telemetry as tm
+from .base import MonitorConfig, log
+from .ledger import Ledger
+
+
+class Intake(Ledger):
+    def __init__(self, cfg: MonitorConfig) -> None:
+        super().__init__(cfg)
+        self.queues: dict[int, deque[tuple[str, dict[str, Any], float]]] = {k: deque() for k in range(self.k)}
+        self.telemetry_file: TextIO | None = None
+
+    def push(self, src: int, event: str, data: dict[str, Any]) -> None:
+        if self.telemetry_file is not None:
+            line = {"wall": round(time.time(), 4), "src": src, "event": event, "data": data}
+            self.telemetry_file.write(dumps(line, indent=None) + "\n")
+        if not 0 <= src < self.k:
+            return
+        self.queues[src].append((event, data, time.monotonic()))
+        self.pump()
+
+    def _blocked(self, src: int, event: str, data: dict[str, Any], since: float) -> bool:
+        if event != tm.EV_REGION:
+            return False
+        cause = data.get("cause") or {}
+        if not isinstance(cause, dict) or cause.get("type") != "adopt":
+            return False
+        if (cause.get("peer"), src, cause.get("nonce")) in self.yields_seen:
+            return False
+        if time.monotonic() - since > self.cfg.causal_timeout_s:
+            self.causal_timeouts += 1
+            return False
+        return True
+
+    def pump(self) -> None:
+        """Apply every queued event whose cause has been applied (or has waited long enough)."""
+        progress = True
+        while progress:
+            progress = False
+            for src, q in self.queues.items():
+                while q:
+                    event, data, since = q[0]
+                    if self._blocked(src, event, data, since):
+                        if not data.get("_waited"):
+                            data["_waited"] = True
+                            self.causal_waits += 1
+                        break
+                    q.popleft()
+                    self.apply_safely(src, event, data)
+                    progress = True
+
+    def apply_safely(self, src: int, event: str, data: dict[str, Any]) -> None:
+        """`apply`, but a malformed telemetry event is counted and logged, never raised: one bad
+        event must not stop the instrument."""
+        try:
+            self.apply(src, event, data)
+        except Exception as exc:  # telemetry is decoded data of any shape
+            self.bad_telemetry[event] += 1
+            log.warning(
+                "bad_telemetry",
+                src=src,
+                telemetry_event=event,
+                error=f"{type(exc).__name__}: {exc}"[:200],
+            )
+
+    async def _telemetry(self, sub: Any) -> None:
+        async for msg in sub:
+            body = msg.body
+            if isinstance(body, Telemetry):
+                self.push(msg.src, body.event, dict(body.data))
+
+    async def _liveliness(self, q: asyncio.Queue[tuple[int, bool]]) -> None:
+        while True:
+            uav, alive = await q.get()
+            if not 0 <= uav < self.k:
+                continue
+            if alive:
+                self.alive.add(uav)
+                self.ever_alive.add(uav)
+            else:
+                self.alive.discard(uav)
+                if uav in self.ready and uav not in self.finals and uav not in self.lost:
+                    self.lost.append(uav)

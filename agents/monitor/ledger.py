@@ -1,0 +1,194 @@
+"""The monitor's ledger: what it measures, updated by one small handler per telemetry event.
+
+The agents' sensing actions, flights and messages are replayed into the simulator's own
+`Evaluator` (`uavsearch.sim.metrics`); beside it the ledger keeps the responsibility regions in
+causal order (and the most cells ever owned twice), the DSF records offered to and held by each UAV,
+the per-channel message counts, and who was ready, started, crashed or lost.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from uavsearch.messages import BRAIN_MESSAGE_KINDS
+from uavsearch.sim.metrics import Evaluator
+from uavsearch.transport import keys
+
+from .. import telemetry as tm
+from .base import MonitorBase, MonitorConfig
+
+#: One telemetry event's handler: (source UAV, event data, the event's mission time).
+Handler = Callable[[int, dict[str, Any], float], None]
+
+
+class Ledger(MonitorBase):
+    def __init__(self, cfg: MonitorConfig) -> None:
+        super().__init__(cfg)
+        spec = self.spec
+        # the evaluation layer: the only place besides the sensors that reads the truth
+        self.ev = Evaluator(self.scene.truth.targets, self.grid, self.params.coverage_stop)
+        self.initial_owner = spec.initial_owner.copy()
+        self.regions: dict[int, np.ndarray] = {k: self.initial_owner == k for k in range(self.k)}
+        self.paths: dict[int, list[tuple[float, float]]] = {
+            k: [(float(spec.starts[k][0]), float(spec.starts[k][1]))] for k in range(self.k)
+        }
+        self.yields_seen: set[tuple[int, int, int]] = set()  # (owner, requester, nonce)
+        self.double_owned_max = 0
+        self.region_changes = 0
+        # who takes part
+        self.ready: dict[int, dict[str, Any]] = {}
+        self.started: set[int] = set()
+        self.alive: set[int] = set()
+        self.ever_alive: set[int] = set()
+        self.lost: list[int] = []
+        self.crashed: dict[int, str] = {}
+        self.protocol_errors: Counter[int] = Counter()
+        self.loiter: dict[int, bool] = {k: False for k in range(self.k)}
+        self.last_activity = time.monotonic()
+        # DSF records: the positives sensed, (UAV, record id) pairs offered or sensed, final holdings
+        self.positives: set[tuple[int, int]] = set()
+        self.offered: set[tuple[int, tuple[int, int]]] = set()
+        self.finals: dict[int, dict[str, Any]] = {}
+        self.last_stats: dict[int, dict[str, Any]] = {}
+        # counters
+        self.sent_by_channel: Counter[str] = Counter()
+        self.recv_by_channel: Counter[str] = Counter()
+        self.after_t_end = Counter[str]()
+        self.causal_waits = 0  # adoptions held back for their yield
+        self.causal_timeouts = 0  # adoptions applied without their yield
+        self.bad_telemetry: Counter[str] = Counter()  # malformed events per event name
+        self.t_end_mission: float | None = None
+        self.t_end_wall: float | None = None
+        self.mission_t = 0.0
+        self.last_dsf_wall = 0.0
+        self.handlers: dict[str, Handler] = {
+            tm.EV_READY: self._on_ready,
+            tm.EV_STARTED: self._on_started,
+            tm.EV_SENSE: self._on_sense,
+            tm.EV_MOVE: self._on_move,
+            tm.EV_STATE: self._on_state,
+            tm.EV_REGION: self._on_region,
+            tm.EV_MSG_SENT: self._on_msg_sent,
+            tm.EV_MSG_RECV: self._on_msg_recv,
+            tm.EV_ERROR: self._on_error,
+            tm.EV_STATS: self._on_stats,
+            tm.EV_FINAL: self._on_final,
+        }
+
+    def apply(self, src: int, event: str, data: dict[str, Any]) -> None:
+        """Account one telemetry event (in causal order: see `Intake.pump`); unknown events only
+        advance the mission clock."""
+        t = float(data.get("t", 0.0))
+        self.mission_t = max(self.mission_t, t)
+        handler = self.handlers.get(event)
+        if handler is not None:
+            handler(src, data, t)
+
+    # -- the handlers ------------------------------------------------------------------------------------
+    def _on_ready(self, src: int, data: dict[str, Any], t: float) -> None:
+        self.ready[src] = data
+
+    def _on_started(self, src: int, data: dict[str, Any], t: float) -> None:
+        self.started.add(src)
+
+    def _on_sense(self, src: int, data: dict[str, Any], t: float) -> None:
+        cell = (int(data["cell"][0]), int(data["cell"][1]))
+        z = int(data["z"])
+        if z:
+            rid = (src, int(data["seq"]))
+            self.positives.add(rid)
+            self.offered.add((src, rid))
+        self.last_activity = time.monotonic()
+        if self.ev.ended:
+            self.after_t_end["sense"] += 1
+            return
+        self.ev.on_sense(src, cell, z)
+        if self.ev.ended:
+            self.t_end_mission = t
+            self.t_end_wall = time.monotonic()
+
+    def _on_move(self, src: int, data: dict[str, Any], t: float) -> None:
+        self.paths[src].append((float(data["to"][0]), float(data["to"][1])))
+        self.last_activity = time.monotonic()
+        if self.ev.ended:
+            self.after_t_end["move"] += 1
+        else:
+            self.ev.on_move(float(data["distance"]))
+
+    def _on_state(self, src: int, data: dict[str, Any], t: float) -> None:
+        self.loiter[src] = bool(data.get("loiter"))
+        self.last_activity = time.monotonic()
+
+    def _on_region(self, src: int, data: dict[str, Any], t: float) -> None:
+        self.set_region(src, tm.region_from_hex(data["region"], self.grid))
+        cause = data.get("cause") or {}
+        if cause.get("type") == "yield":
+            self.yields_seen.add((src, int(cause["peer"]), int(cause["nonce"])))
+        if cause.get("type") in ("yield", "adopt"):
+            self.region_changes += 1
+            self.last_activity = time.monotonic()
+
+    def _on_msg_sent(self, src: int, data: dict[str, Any], t: float) -> None:
+        ch = str(data["channel"])
+        self.sent_by_channel[ch] += 1
+        if ch == keys.DSF:
+            self.last_dsf_wall = time.monotonic()
+        kind = str(data["kind"])
+        if kind == "dsf":
+            self._note_offer(int(data["dst"]), data["body"])
+        model = BRAIN_MESSAGE_KINDS.get(kind)
+        if model is None:
+            return
+        if self.ev.ended:
+            self.after_t_end[f"msg_{kind}"] += 1
+            return
+        self.ev.on_message(model.from_wire(src, int(data["dst"]), data["body"]))  # type: ignore[attr-defined]
+
+    def _note_offer(self, dst: int, body: dict[str, Any]) -> None:
+        """The records of one DSF message become pairs that `dst` could hold at the end."""
+        if dst in self.finals:  # offered after the receiver reported: it cannot hold it
+            self.after_t_end["dsf_offers_after_final"] += 1
+            return
+        for r in body.get("r", ()):
+            self.offered.add((dst, (int(r[0]), int(r[1]))))
+
+    def _on_msg_recv(self, src: int, data: dict[str, Any], t: float) -> None:
+        self.recv_by_channel[str(data["channel"])] += 1
+        if data.get("channel") == keys.DSF:
+            self.last_dsf_wall = time.monotonic()
+
+    def _on_error(self, src: int, data: dict[str, Any], t: float) -> None:
+        if data.get("what") == "protocol":
+            self.protocol_errors[src] += 1
+        else:
+            self.crashed[src] = str(data.get("detail", ""))
+
+    def _on_stats(self, src: int, data: dict[str, Any], t: float) -> None:
+        self.last_stats[src] = data
+
+    def _on_final(self, src: int, data: dict[str, Any], t: float) -> None:
+        self.finals[src] = data
+        self.set_region(src, tm.region_from_hex(data["region"], self.grid))
+
+    # -- regions and failures ------------------------------------------------------------------------
+    def set_region(self, src: int, region: np.ndarray) -> None:
+        self.regions[src] = region
+        owners = self.owner_count()
+        self.double_owned_max = max(self.double_owned_max, int((owners >= 2).sum()))
+
+    def owner_count(self) -> np.ndarray:
+        """How many UAVs own each cell, in the monitor's causal view of the regions."""
+        return np.sum(np.stack([r.astype(np.int16) for r in self.regions.values()]), axis=0)
+
+    def _failure(self) -> str | None:
+        if self.lost:
+            return "agent " + ", ".join(map(str, self.lost)) + " lost (liveliness token gone)"
+        if self.crashed:
+            k, d = next(iter(self.crashed.items()))
+            return f"agent {k} crashed: {d}"
+        return None

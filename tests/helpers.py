@@ -1,0 +1,178 @@
+"""Helpers shared by the test folders, each written once: waiting for a condition with a deadline
+(sync and async), receiving messages with a timeout, fault profiles from TOML text, and launching
+`uavsearch mission` as a child process with a check that no process is left behind.
+
+Transport imports are done inside the helpers that need them, so the core tests do not load Zenoh.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import re
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+# ----------------------------------------------------------------------------- waiting
+
+
+def _timed_out(timeout: float, what: str) -> AssertionError:
+    return AssertionError(f"timed out after {timeout}s waiting for {what}")
+
+
+def wait_until(
+    cond: Callable[[], Any],
+    timeout: float = 5.0,
+    step: float = 0.005,
+    what: str = "the condition",
+    poke: Callable[[], Any] | None = None,
+) -> None:
+    """Poll `cond` every `step` s until it is truthy; AssertionError after `timeout` s.
+
+    `poke`, if given, runs before each sleep: e.g. a put repeated until a subscription has propagated.
+    """
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise _timed_out(timeout, what)
+        if poke is not None:
+            poke()
+        time.sleep(step)
+
+
+async def async_wait_until(
+    cond: Callable[[], Any],
+    timeout: float = 5.0,
+    step: float = 0.005,
+    what: str = "the condition",
+) -> None:
+    """`wait_until` on the event loop: the loop keeps running while the condition is polled."""
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise _timed_out(timeout, what)
+        await asyncio.sleep(step)
+
+
+# ----------------------------------------------------------------------------- messages
+
+
+async def recv_n(sub: Any, n: int, timeout: float = 5.0) -> list[Any]:
+    """The next `n` messages of a Bus subscription, all of them within `timeout` s."""
+    out: list[Any] = []
+
+    async def go() -> None:
+        while len(out) < n:
+            out.append(await sub.recv())
+
+    await asyncio.wait_for(go(), timeout)
+    return out
+
+
+async def next_item(queue: asyncio.Queue[Any], item: Any, timeout: float = 5.0) -> None:
+    """Take items off `queue` until `item` comes, within `timeout` s (e.g. a liveliness change)."""
+
+    async def go() -> None:
+        while (await queue.get()) != item:
+            pass
+
+    await asyncio.wait_for(go(), timeout)
+
+
+def prof(text: str, seed: int | None = None) -> Any:
+    """A fault profile from TOML text; with `seed`, the text gets a `name="t"` and `seed` header."""
+    from uavsearch.transport.faults import parse_profile
+
+    if seed is not None:
+        text = f'name="t"\nseed={seed}\n' + text
+    return parse_profile(text, origin="test")
+
+
+# ----------------------------------------------------------------------------- processes
+
+
+def pid_alive(pid: int) -> bool:
+    """True while `pid` exists and is not a zombie."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return False
+
+
+@dataclass
+class Launched:
+    """A `uavsearch mission` child process, its output directory and the lines it printed."""
+
+    proc: asyncio.subprocess.Process
+    out: Path
+    endpoint: str
+    stdout: list[str] = field(default_factory=list)
+    stderr: list[str] = field(default_factory=list)
+    readers: list[asyncio.Task[None]] = field(default_factory=list)
+
+    def processes(self) -> dict[str, int]:
+        p = self.out / "processes.json"
+        return json.loads(p.read_text()) if p.exists() else {}
+
+    def saw(self, pattern: str) -> bool:
+        rx = re.compile(pattern)
+        return any(rx.search(line) for line in self.stderr + self.stdout)
+
+    async def wait(self, timeout: float) -> int:
+        rc = await asyncio.wait_for(self.proc.wait(), timeout)
+        await asyncio.gather(*self.readers, return_exceptions=True)
+        return rc
+
+    def metrics(self) -> dict[str, Any]:
+        return json.loads((self.out / "metrics.json").read_text())
+
+
+async def _pump(stream: asyncio.StreamReader, sink: list[str], echo: bool) -> None:
+    while line := await stream.readline():
+        text = line.decode(errors="replace").rstrip()
+        sink.append(text)
+        if echo:
+            print(text, file=sys.stderr)
+
+
+async def launch_mission(tmp: Path, *args: str, echo: bool = False) -> Launched:
+    """Start `python -m uavsearch.agents mission` on a free loopback port, its output under `tmp`."""
+    from uavsearch.transport.session import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    out = tmp / "mission"
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable,
+        "-m",
+        "uavsearch.agents",
+        "mission",
+        "--endpoint",
+        endpoint,
+        "--out",
+        str(out),
+        *args,
+        stdin=asyncio.subprocess.DEVNULL,
+        stdout=asyncio.subprocess.PIPE,
+        stderr=asyncio.subprocess.PIPE,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    lm = Launched(proc, out, endpoint)
+    assert proc.stdout is not None and proc.stderr is not None
+    lm.readers = [
+        asyncio.create_task(_pump(proc.stdout, lm.stdout, echo)),
+        asyncio.create_task(_pump(proc.stderr, lm.stderr, echo)),
+    ]
+    return lm
+
+
+async def no_process_left(procs: dict[str, int], timeout: float = 10.0) -> None:
+    """Wait until none of the recorded pids is alive."""
+    await async_wait_until(
+        lambda: not any(pid_alive(p) for p in procs.values()), timeout, 0.05, "no process left"
+    )

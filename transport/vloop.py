@@ -1,0 +1,92 @@
+"""A virtual-time asyncio event loop: the real agent code on a simulated clock (FoundationDB's practice).
+
+`VirtualClockLoop` is an ordinary `SelectorEventLoop` whose `time()` is a number it owns. When no
+callback is ready, asyncio asks its selector to wait until the next timer; this loop's selector does
+not wait, it moves the clock forward to that timer instead. So every `asyncio.sleep`, `wait_for`
+timeout and `call_later` (the shim's delays included) advances simulated time and costs no wall time,
+and a run is a pure function of its inputs: the same callbacks in the same order on every run.
+
+There are no threads in a simulated run: `call_soon_threadsafe` is `call_soon` (no self-pipe write),
+and a loop whose tasks all wait for something that nothing schedules stops with `SimulationStalled`
+instead of hanging. `run_virtual(coro)` is `asyncio.run` on such a loop; `loop.time()` is the virtual
+clock the hosts hand to their code (`clock=loop.time`), never `time.monotonic()`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import selectors
+from collections.abc import Callable, Coroutine, Mapping
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+
+class SimulationStalled(RuntimeError):
+    """Nothing is ready and no timer is pending: every task waits for an event nobody will set."""
+
+
+class _ClockSelector(selectors.BaseSelector):
+    """A selector that never waits: `select(timeout)` advances the loop's virtual clock by `timeout`."""
+
+    def __init__(self) -> None:
+        self.loop: VirtualClockLoop | None = None
+        self._map: dict[Any, selectors.SelectorKey] = {}
+
+    def register(self, fileobj: Any, events: int, data: Any = None) -> selectors.SelectorKey:
+        key = selectors.SelectorKey(fileobj, _fd(fileobj), events, data)
+        self._map[fileobj] = key
+        return key
+
+    def unregister(self, fileobj: Any) -> selectors.SelectorKey:
+        return self._map.pop(fileobj)
+
+    def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
+        loop = self.loop
+        assert loop is not None
+        if timeout is None:
+            raise SimulationStalled(f"nothing scheduled at virtual time {loop.time():.6f} s")
+        if timeout > 0:
+            loop.advance(timeout)
+        return []
+
+    def get_map(self) -> Mapping[Any, selectors.SelectorKey]:
+        return self._map
+
+    def close(self) -> None:
+        self._map.clear()
+
+
+def _fd(fileobj: Any) -> int:
+    return fileobj if isinstance(fileobj, int) else int(fileobj.fileno())
+
+
+class VirtualClockLoop(asyncio.SelectorEventLoop):
+    """An event loop on a virtual clock starting at `start` seconds (see the module docstring)."""
+
+    def __init__(self, start: float = 0.0) -> None:
+        selector = _ClockSelector()
+        self._now = float(start)
+        super().__init__(selector)
+        selector.loop = self
+
+    def time(self) -> float:
+        return self._now
+
+    def advance(self, seconds: float) -> None:
+        """Move the clock forward (the selector does this when the loop would otherwise wait)."""
+        if seconds < 0:
+            raise ValueError(f"time cannot go back ({seconds} s)")
+        self._now += seconds
+
+    def call_soon_threadsafe(  # type: ignore[override]
+        self, callback: Callable[..., Any], *args: Any, context: Any = None
+    ) -> asyncio.Handle:
+        # a simulated run has one thread: no wake-up byte through the self-pipe is needed
+        return self.call_soon(callback, *args, context=context)
+
+
+def run_virtual(main: Coroutine[Any, Any, T], *, start: float = 0.0) -> T:
+    """Run `main` to completion on a fresh `VirtualClockLoop`, then close it."""
+    with asyncio.Runner(loop_factory=lambda: VirtualClockLoop(start)) as runner:
+        return runner.run(main)
