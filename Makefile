@@ -15,15 +15,18 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/uavsearch mission --agents 4 --panel A --seed 3 --profile radio --speed 50 --out out/demo
 
-test: $(STAMP)
+test: lint
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
 	$(BIN)/uavsearch bench
 
+# ruff (lint and format) and a plain mypy, which checks uavsearch with its subpackages sim, cli,
+# transport and agents (see [tool.mypy] in pyproject.toml); `make test` runs it first
 lint: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/mypy src/uavsearch
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

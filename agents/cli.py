@@ -10,13 +10,18 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from uavsearch.cli.options import SCENE_FIELDS, add_set_argument, set_values, usage_error
+from uavsearch.cli.output import dumps, write_json
 from uavsearch.methods import METHODS
-from uavsearch.params import SearchParams
 from uavsearch.transport.logs import configure_logging
+from uavsearch.transport.options import add_network_arguments, session_spec_from_args
 
 from .config import DEFAULT_ENDPOINT, DEFAULT_MISSION
+
+if TYPE_CHECKING:
+    from uavsearch.transport.session import SessionSpec
 
 JSON_SCHEMA_NOTE = (
     "JSON: the simulator's trial fields (scene_seed, C_first, C_all, success, rho_rev, L_team, N_msg, "
@@ -29,53 +34,17 @@ JSON_SCHEMA_NOTE = (
 
 
 def _params_json(args: argparse.Namespace) -> str | None:
-    values: dict[str, Any] = {}
-    if getattr(args, "params_json", None):
-        values.update(json.loads(args.params_json))
-    for item in getattr(args, "set", None) or ():
-        name, sep, raw = item.partition("=")
-        if not sep:
-            raise SystemExit(f"--set expects NAME=VALUE, got {item!r}")
-        if name not in SearchParams.model_fields or name in ("grid_size", "n_uavs"):
-            raise SystemExit(
-                f"--set: {name!r} is not a settable SearchParams field (grid and UAV count come from the scene)"
-            )
-        values[name] = raw
-    if not values:
-        return None
-    try:
-        SearchParams(**values)
-    except Exception as exc:  # noqa: BLE001 - pydantic names the field
-        raise SystemExit(f"invalid parameters: {exc}") from None
-    return json.dumps(values)
+    """The SearchParams overrides for the mission processes, as JSON: the launcher's --params-json
+    with --set on top, validated together; grid and UAV count come from the scene, not from --set."""
+    base = json.loads(args.params_json) if getattr(args, "params_json", None) else None
+    values = set_values(args, forbidden=SCENE_FIELDS, base=base)
+    # plain json: a Python-to-Python hand-over, where inf stays inf (not a result document)
+    return json.dumps(values) if values else None
 
 
-def _add_network(p: argparse.ArgumentParser, connect_default: str | None = DEFAULT_ENDPOINT) -> None:
-    g = p.add_argument_group("network")
-    g.add_argument(
-        "--connect",
-        action="append",
-        metavar="ENDPOINT",
-        help=f"Zenoh endpoint to connect to (repeatable; default {connect_default})",
-    )
-    g.add_argument(
-        "--listen",
-        action="append",
-        metavar="ENDPOINT",
-        help="endpoint to listen on in peer mode (repeatable; default tcp/127.0.0.1:0, never tcp/[::]:0)",
-    )
-    g.add_argument(
-        "--mode",
-        choices=("peer", "client"),
-        default="peer",
-        help="peer (default; listens and connects explicitly) or client (connects only, e.g. behind a router on another host)",
-    )
-    g.add_argument(
-        "--zenoh-config",
-        type=Path,
-        metavar="FILE",
-        help="json5 Zenoh config loaded first (TLS, ACL; see deploy/zenoh/)",
-    )
+def _add_network(p: argparse.ArgumentParser) -> None:
+    """The network options of a mission process (`uavsearch.transport.options`) and --mission-id."""
+    g = add_network_arguments(p, connect=(DEFAULT_ENDPOINT,))
     g.add_argument(
         "--mission-id",
         default=DEFAULT_MISSION,
@@ -101,11 +70,10 @@ def _add_run(p: argparse.ArgumentParser) -> None:
         default=1.0,
         help="time scale: sensing takes tau_s/speed, flight distance/(v_max*speed) wall seconds",
     )
-    p.add_argument(
-        "--set",
-        action="append",
-        metavar="NAME=VALUE",
-        help="override a SearchParams field (repeatable)",
+    add_set_argument(
+        p,
+        forbidden=SCENE_FIELDS,
+        help="override a SearchParams field (repeatable; not grid_size or n_uavs, the scene's)",
     )
     p.add_argument("--params-json", help=argparse.SUPPRESS)
     p.add_argument(
@@ -116,21 +84,28 @@ def _add_run(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _endpoints(values: list[str] | None, default: tuple[str, ...]) -> tuple[str, ...]:
-    return tuple(values) if values else default
-
-
 # -- handlers ------------------------------------------------------------------------------------------
+
+
+def _session_spec(args: argparse.Namespace, command: str) -> SessionSpec:
+    """`session_spec_from_args`; a bad endpoint is a usage error (exit code 2)."""
+    from uavsearch.transport.session import SessionError
+
+    try:
+        return session_spec_from_args(args)
+    except SessionError as exc:
+        usage_error(str(exc), prog=f"uavsearch {command}")
 
 
 def _process_config(args: argparse.Namespace) -> dict[str, Any]:
     """The `ProcessConfig` fields from the shared network and run options."""
+    spec = _session_spec(args, args.command)
     return dict(
         scene=args.scene,
-        connect=_endpoints(args.connect, (DEFAULT_ENDPOINT,)),
-        listen=_endpoints(args.listen, ("tcp/127.0.0.1:0",)),
-        mode=args.mode,
-        zenoh_config=args.zenoh_config,
+        connect=spec.connect or (),
+        listen=spec.listen or (),
+        mode=spec.mode,
+        zenoh_config=spec.config_file,
         mission=args.mission_id,
         method=args.method,
         profile=args.profile,
@@ -161,13 +136,15 @@ def cmd_monitor(args: argparse.Namespace) -> int:
         progress=not args.quiet,
     )
     doc, rc = run_monitor(cfg)
-    _emit(doc, args.json, table=args.table)
+    if args.json:
+        write_json(doc, args.json)
+    if args.table and args.json != "-":
+        print(_format_table(doc))
     return rc
 
 
 def cmd_mission(args: argparse.Namespace) -> int:
     from .launcher import MissionOptions, run_mission
-    from .monitor import format_table
 
     if args.scene is None and args.seed is None:
         args.seed = 3
@@ -194,9 +171,9 @@ def cmd_mission(args: argparse.Namespace) -> int:
         print(f"uavsearch mission: {exc}", file=sys.stderr)
         return 2
     if args.json:
-        _write_json(doc, args.json)
+        write_json(doc, args.json)
     if args.json != "-":
-        print(format_table(doc))
+        print(_format_table(doc))
         figs = doc.get("figures") or []
         if figs:
             print("\nfigures: " + ", ".join(figs))
@@ -209,24 +186,18 @@ def cmd_mission(args: argparse.Namespace) -> int:
 def cmd_router(args: argparse.Namespace) -> int:
     from uavsearch.transport.process import die_with_parent
     from uavsearch.transport.router import run_router
-    from uavsearch.transport.session import SessionSpec
 
     die_with_parent()
-    spec = SessionSpec(
-        mode="router",
-        listen=tuple(args.listen or ("tcp/127.0.0.1:7447",)),
-        connect=tuple(args.connect or ()),
-        config_file=args.zenoh_config,
-    )
-    return run_router(spec, quiet=args.quiet)
+    return run_router(_session_spec(args, "router"), quiet=args.quiet)
 
 
 def cmd_watch(args: argparse.Namespace) -> int:
     from .tools.watch import WatchError, watch
 
+    spec = _session_spec(args, args.command)
     try:
         doc = watch(
-            args.connect or [DEFAULT_ENDPOINT],
+            list(spec.connect or ()),
             args.seconds,
             key=args.key,
             until_pose_sources=args.until_pose_sources,
@@ -234,7 +205,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
     except WatchError as exc:
         print(f"mission-watch: {exc}", file=sys.stderr)
         return 1
-    _write_json(doc, args.json or "-")
+    write_json(doc, args.json or "-")
     return 0
 
 
@@ -260,10 +231,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
         "summary": summary(rows),
     }
     if args.json:
-        _write_json(doc, args.json)
+        write_json(doc, args.json)
     if args.json != "-":
         print(format_rows(rows))
-        print(json.dumps(doc["summary"], indent=1))
+        print(dumps(doc["summary"]))
     return 0 if all(r["rc"] == 0 for r in rows) else 1
 
 
@@ -275,28 +246,27 @@ def _seed_list(text: str) -> list[int]:
     return out
 
 
-def _write_json(doc: dict[str, Any], path: str) -> None:
-    text = json.dumps(doc, indent=1, default=str) + "\n"
-    if path == "-":
-        sys.stdout.write(text)
-    else:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(text)
-
-
-def _emit(doc: dict[str, Any], json_path: str | None, table: bool) -> None:
+def _format_table(doc: dict[str, Any]) -> str:
+    """The monitor's metrics table of a mission document."""
     from .monitor import format_table
 
-    if json_path:
-        _write_json(doc, json_path)
-    if table and json_path != "-":
-        print(format_table(doc))
+    return format_table(doc)
 
 
 # -- registration ---------------------------------------------------------------------------------------
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """The agent runtime's subcommands of `uavsearch`."""
+    _register_mission(sub)
+    _register_agent(sub)
+    _register_monitor(sub)
+    _register_mission_compare(sub)
+    register_watch(sub, "mission-watch")
+    _register_figures(sub)
+
+
+def _register_mission(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "mission",
         help="run a mission on this host: a Zenoh router, K agent processes and the monitor",
@@ -304,8 +274,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "per UAV), show progress on stderr, print the metrics table, write metrics.json, telemetry.jsonl "
         "and figures under --out. Exit code 0 on a clean mission, 1 when an agent failed (it is named), "
         "2 on bad arguments, 130 on Ctrl-C; no process is left behind in any case.",
-        epilog=JSON_SCHEMA_NOTE
-        + " Example: uavsearch mission --agents 4 --panel A --seed 3 --profile radio --speed 50 --out out/demo",
+        epilog=JSON_SCHEMA_NOTE + " Example: uavsearch mission --agents 4 --panel A --seed 3 --profile radio "
+        "--speed 50 --out out/demo",
     )
     p.add_argument("--agents", type=int, default=4, help="number of agent processes K (panel scenes have 4)")
     p.add_argument("--panel", choices=("A", "B"), default="A", help="scene panel (default A)")
@@ -335,12 +305,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=cmd_mission)
 
+
+def _register_agent(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "agent",
         help="run one UAV agent process (for multi-host runs by hand)",
         description="One UAV: hosts the core brain, emulated kinematics and sensing clock, talks only "
         "through Zenoh (fault shim on every agent channel). Waits for the monitor's start command.",
-        epilog="Example: uavsearch agent --uav 2 --scene scene.json --connect tcp/10.0.0.1:7447 --mode client --speed 50",
+        epilog="Example: uavsearch agent --uav 2 --scene scene.json --connect tcp/10.0.0.1:7447 "
+        "--mode client --speed 50",
     )
     p.add_argument("--uav", type=int, required=True, help="this UAV's index in the scene")
     p.add_argument(
@@ -354,11 +327,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     _add_run(p)
     p.set_defaults(func=cmd_agent)
 
+
+def _register_monitor(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "monitor",
         help="run the monitor (evaluation observer) for a mission (for multi-host runs by hand)",
         description="Waits for K agents, starts the mission, computes the metrics from the unfaulted "
-        "telemetry plane, announces T_end, stops the agents, writes metrics.json, telemetry.jsonl and figures.",
+        "telemetry plane, announces T_end, stops the agents, writes metrics.json, telemetry.jsonl and "
+        "figures.",
         epilog=JSON_SCHEMA_NOTE,
     )
     p.add_argument("--scene", type=Path, required=True, metavar="FILE", help="the mission's scene JSON")
@@ -381,6 +357,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     _add_run(p)
     p.set_defaults(func=cmd_monitor)
 
+
+def _register_mission_compare(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "mission-compare",
         help="the same scenes through the lockstep simulator and through Zenoh missions, side by side",
@@ -397,15 +375,16 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_compare)
 
-    register_watch(sub, "mission-watch")
 
+def _register_figures(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "figures",
         help="the paper's Fig. 7/8 for one scene from the lockstep simulator, one pair per method",
         description="Runs each method on one scene in the lockstep simulator and draws its trajectories over "
         "the initial and final regions (Fig. 7) and its inspection-status map (Fig. 8) as PNG files "
         "METHOD-trajectories_regions.png and METHOD-inspection_status.png under --out.",
-        epilog="Example: uavsearch figures --panel A --seed 3 --methods proposed static-voronoi no-dsf --out out/fig",
+        epilog="Example: uavsearch figures --panel A --seed 3 --methods proposed static-voronoi no-dsf "
+        "--out out/fig",
     )
     p.add_argument("--panel", choices=("A", "B"), default="A")
     p.add_argument("--seed", type=int, default=3, help="scene seed (default 3)")
@@ -454,12 +433,7 @@ def register_watch(sub: argparse._SubParsersAction, name: str) -> None:  # type:
         "under uavsearch/** by channel and source key, bypassing the Bus, codec and shim. Prints JSON.",
         epilog="Example: uavsearch mission-watch --connect tcp/127.0.0.1:7447 --seconds 10",
     )
-    p.add_argument(
-        "--connect",
-        action="append",
-        metavar="ENDPOINT",
-        help=f"endpoint (default {DEFAULT_ENDPOINT})",
-    )
+    add_network_arguments(p, modes=("client",), listen=None, connect=(DEFAULT_ENDPOINT,), config=False)
     p.add_argument("--seconds", type=float, default=10.0, help="how long to listen (default 10)")
     p.add_argument(
         "--key",
@@ -480,9 +454,7 @@ def register_internal(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     """`router` and `watch` of `python -m uavsearch.agents` (not in the main CLI: the transport
     package may register its own `router`)."""
     p = sub.add_parser("router", help="a Zenoh router in this Python process")
-    p.add_argument("--listen", action="append", metavar="ENDPOINT")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT")
-    p.add_argument("--zenoh-config", type=Path)
+    add_network_arguments(p, modes=("router",), listen=("tcp/127.0.0.1:7447",), connect=())
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_router)
     register_watch(sub, "watch")

@@ -1,13 +1,18 @@
-"""`uavsearch router` and `uavsearch transport {selftest,bench,profiles}`: thin shells over Python functions."""
+"""`uavsearch router` and `uavsearch transport {selftest,bench,profiles}`: thin shells over Python
+functions. The router's network options are `uavsearch.transport.options`'s; reports go out through
+`uavsearch.cli.output` (valid JSON, never NaN)."""
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
-from pathlib import Path
 from typing import Any
+
+from uavsearch.cli.output import format_pairs, write_json
+from uavsearch.transport.options import add_network_arguments, session_spec_from_args
+
+ROUTER_LISTEN = "tcp/127.0.0.1:7447"
 
 ROUTER_HELP = """Run a Zenoh router inside this Python process (mode router), so that agents on one host or
 many need nothing but this package. Listens on --listen (default tcp/127.0.0.1:7447); multicast
@@ -30,27 +35,34 @@ measured in the same run; prints the ratios."""
 
 
 def register(sub: Any) -> None:
+    """`uavsearch router` and `uavsearch transport {selftest,bench,profiles}`."""
+    _register_router(sub)
+    transport = sub.add_parser(
+        "transport",
+        help="transport self-test, benchmark and fault profiles",
+        description="Zenoh transport tools.",
+    )
+    tsub = transport.add_subparsers(dest="transport_command", metavar="SUBCOMMAND", required=True)
+    _register_selftest(tsub)
+    _register_bench(tsub)
+    prof = tsub.add_parser(
+        "profiles",
+        help="list shipped fault profiles or validate one",
+        description="List the shipped profiles, or validate --check NAME|PATH.",
+    )
+    prof.add_argument("--check", default=None, metavar="NAME|PATH")
+    prof.set_defaults(func=_cmd_profiles)
+
+
+def _register_router(sub: Any) -> None:
     router = sub.add_parser("router", help="run a Zenoh router in this process", description=ROUTER_HELP)
-    router.add_argument(
-        "--listen",
-        action="append",
-        default=None,
-        metavar="ENDPOINT",
-        help="endpoint to listen on (repeatable; default tcp/127.0.0.1:7447)",
-    )
-    router.add_argument(
-        "--connect",
-        action="append",
-        default=None,
-        metavar="ENDPOINT",
-        help="other router to connect to (repeatable)",
-    )
-    router.add_argument("--config", type=Path, default=None, help="json5 zenoh config file loaded first")
-    router.add_argument("--multicast", action="store_true", help="enable multicast scouting (off by default)")
-    router.add_argument(
-        "--allow-any-interface",
-        action="store_true",
-        help="allow listening on [::] / 0.0.0.0 (refused by default)",
+    add_network_arguments(
+        router,
+        modes=("router",),
+        listen=(ROUTER_LISTEN,),
+        connect=None,
+        router=True,
+        file_endpoints=True,
     )
     router.add_argument(
         "--duration",
@@ -60,13 +72,18 @@ def register(sub: Any) -> None:
     )
     router.set_defaults(func=_cmd_router)
 
-    transport = sub.add_parser(
-        "transport",
-        help="transport self-test, benchmark and fault profiles",
-        description="Zenoh transport tools.",
-    )
-    tsub = transport.add_subparsers(dest="transport_command", metavar="SUBCOMMAND", required=True)
 
+def _add_json(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--json",
+        dest="json_path",
+        default=None,
+        metavar="PATH|-",
+        help="write the report as JSON to PATH, or to stdout with -",
+    )
+
+
+def _register_selftest(tsub: Any) -> None:
     st = tsub.add_parser(
         "selftest",
         help="two-process delivery test through the fault shim",
@@ -94,15 +111,11 @@ def register(sub: Any) -> None:
         help="cells between the sender's stamped position and the receiver's (radio profiles)",
     )
     st.add_argument("--timeout", type=float, default=60.0, help="seconds before giving up (default 60)")
-    st.add_argument(
-        "--json",
-        dest="json_path",
-        default=None,
-        metavar="PATH|-",
-        help="write the report as JSON to PATH, or to stdout with -",
-    )
+    _add_json(st)
     st.set_defaults(func=_cmd_selftest)
 
+
+def _register_bench(tsub: Any) -> None:
     bench = tsub.add_parser(
         "bench", help="shim (ideal) vs raw zenoh latency and throughput", description=BENCH_HELP
     )
@@ -113,38 +126,16 @@ def register(sub: Any) -> None:
         default=2000.0,
         help="slots per second of the paced latency run (default 2000)",
     )
-    bench.add_argument(
-        "--json",
-        dest="json_path",
-        default=None,
-        metavar="PATH|-",
-        help="write the report as JSON to PATH, or to stdout with -",
-    )
+    _add_json(bench)
     bench.set_defaults(func=_cmd_bench)
-
-    prof = tsub.add_parser(
-        "profiles",
-        help="list shipped fault profiles or validate one",
-        description="List the shipped profiles, or validate --check NAME|PATH.",
-    )
-    prof.add_argument("--check", default=None, metavar="NAME|PATH")
-    prof.set_defaults(func=_cmd_profiles)
 
 
 def _emit(report: dict[str, Any], json_path: str | None, table: list[tuple[str, Any]]) -> None:
-    if json_path == "-":
-        json.dump(report, sys.stdout, indent=2, default=_nan)
-        sys.stdout.write("\n")
-        return
+    """The report as JSON to `json_path` (stdout with '-', NaN as null), and as a table unless on stdout."""
     if json_path:
-        Path(json_path).write_text(json.dumps(report, indent=2, default=_nan) + "\n", encoding="utf-8")
-    width = max(len(k) for k, _ in table)
-    for k, v in table:
-        print(f"{k:<{width}}  {v}")
-
-
-def _nan(v: Any) -> Any:
-    return None if isinstance(v, float) and math.isnan(v) else str(v)
+        write_json(report, json_path, indent=2)
+    if json_path != "-":
+        print(format_pairs([(k, str(v)) for k, v in table]))
 
 
 def _cmd_selftest(args: argparse.Namespace) -> int:
@@ -272,20 +263,11 @@ def _cmd_profiles(args: argparse.Namespace) -> int:
 def _cmd_router(args: argparse.Namespace) -> int:
     from uavsearch.transport.logs import configure_logging
     from uavsearch.transport.router import run_router
-    from uavsearch.transport.session import SessionError, SessionSpec
+    from uavsearch.transport.session import SessionError
 
     configure_logging()
-    listen = tuple(args.listen) if args.listen else (None if args.config else ("tcp/127.0.0.1:7447",))
     try:
-        spec = SessionSpec(
-            mode="router",
-            listen=listen,
-            connect=tuple(args.connect) if args.connect else None,
-            config_file=args.config,
-            multicast_scouting=args.multicast,
-            allow_any_interface=args.allow_any_interface,
-        )
-        return run_router(spec, duration=args.duration)
+        return run_router(session_spec_from_args(args), duration=args.duration)
     except SessionError as exc:
         print(f"uavsearch router: {exc}", file=sys.stderr)
         return 2

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from uavsearch import kernels
+from uavsearch.cli.output import format_table, write_json
 from uavsearch.model import conditional_tables, update_window
 from uavsearch.params import SearchParams
 
@@ -45,7 +46,6 @@ def _time_update(fn: Any, params: SearchParams, repeats: int, batches: int = 5) 
 
 
 def run_bench(json_dest: str | None = None, repeats: int = 200, trials: int = 10) -> dict[str, Any]:
-    from uavsearch.cli.report import write_json
     from uavsearch.sim.lockstep import run_trial
     from uavsearch.sim.scenes import generate_scene
 
@@ -78,13 +78,27 @@ def run_bench(json_dest: str | None = None, repeats: int = 200, trials: int = 10
     if json_dest:
         write_json(out, json_dest)
     if json_dest != "-":
-        print("per-event belief update (Algorithm 1), best of 5 batches; window = kernel_tol 1e-9")
-        print(f"{'grid':<9} {'numpy us':>9} {'numba us':>9} {'ratio':>7} {'window us':>10} {'ratio':>7}")
-        for r in out["belief_update"]:
-            print(
-                f"{r['grid']:<9} {r['numpy_us']:>9.1f} {r['numba_us']:>9.1f} {r['speedup']:>6.1f}x"
-                f" {r['numba_window_us']:>10.1f} {r['window_speedup']:>6.1f}x"
-            )
-        print(f"seconds per Proposed trial (panel A, {trials} scenes): {out['proposed_trial_s']:.3f}")
-        sys.stdout.flush()
+        _print_bench(out)
     return out
+
+
+def _print_bench(out: dict[str, Any]) -> None:
+    """The figures of `run_bench` as a table on stdout."""
+    print("per-event belief update (Algorithm 1), best of 5 batches; window = kernel_tol 1e-9")
+    rows = [
+        (
+            r["grid"],
+            f"{r['numpy_us']:.1f}",
+            f"{r['numba_us']:.1f}",
+            f"{r['speedup']:.1f}x",
+            f"{r['numba_window_us']:.1f}",
+            f"{r['window_speedup']:.1f}x",
+        )
+        for r in out["belief_update"]
+    ]
+    header = ("grid", "numpy us", "numba us", "ratio", "window us", "ratio")
+    print(format_table(header, rows, widths=(9, 9, 9, 7, 10, 7)))
+    print(
+        f"seconds per Proposed trial (panel A, {out['trials_timed']} scenes): {out['proposed_trial_s']:.3f}"
+    )
+    sys.stdout.flush()

@@ -6,33 +6,24 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
-from pydantic import ValidationError
-
+from uavsearch.cli.options import add_set_argument, set_values
+from uavsearch.cli.output import Progress, format_table, write_json
 from uavsearch.methods import METHODS
 from uavsearch.params import SearchParams
+
+if TYPE_CHECKING:
+    from uavsearch.sim.metrics import TrialMetrics
 
 
 def _params_from_args(args: argparse.Namespace) -> SearchParams:
     """SearchParams from --set NAME=VALUE overrides (and --early-balance)."""
-    values: dict[str, Any] = {}
-    for item in args.set or ():
-        if "=" not in item:
-            raise SystemExit(f"--set expects NAME=VALUE, got {item!r}")
-        name, raw = item.split("=", 1)
-        if name not in SearchParams.model_fields:
-            raise SystemExit(f"--set: unknown parameter {name!r}; see `uavsearch params`")
-        if name == "grid_size":
-            values[name] = tuple(int(v) for v in raw.replace("x", ",").split(","))
-        else:
-            values[name] = raw
+    values = set_values(args)
     if getattr(args, "early_balance", False):
         values["early_balance"] = True
-    try:
-        return SearchParams(**values)
-    except ValidationError as exc:
-        raise SystemExit(f"invalid parameters:\n{exc}") from None
+    return SearchParams(**values)
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
@@ -49,12 +40,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         help="number of scenes (trial i uses scene seed SEED+i; default 20)",
     )
     p.add_argument("--seed", type=int, default=11, help="first scene seed (default 11)")
-    p.add_argument(
-        "--set",
-        action="append",
-        metavar="NAME=VALUE",
-        help="override a SearchParams field (repeatable), e.g. --set eta=1.5",
-    )
+    add_set_argument(p)
     p.add_argument(
         "--early-balance",
         action="store_true",
@@ -64,22 +50,21 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
-def _progress(enabled: bool, label: str):  # type: ignore[no-untyped-def]
-    t0 = time.monotonic()
+def _progress(enabled: bool, label: str) -> Callable[[int, int, TrialMetrics], None]:
+    """One progress line per finished trial (on stderr, through `output.Progress`)."""
+    say = Progress(label, enabled=enabled)
 
-    def report(i: int, n: int, t: Any) -> None:
-        if enabled:
-            print(
-                f"[{label}] {i}/{n} scene {t.scene_seed}: C_first={t.C_first:.3f} C_all={t.C_all:.3f} "
-                f"success={'yes' if t.success else 'no'} ({time.monotonic() - t0:.1f}s)",
-                file=sys.stderr,
-            )
+    def report(i: int, n: int, t: TrialMetrics) -> None:
+        say(
+            f"{i}/{n} scene {t.scene_seed}: C_first={t.C_first:.3f} C_all={t.C_all:.3f} "
+            f"success={'yes' if t.success else 'no'}"
+        )
 
     return report
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from uavsearch.cli.report import experiment_document, summary_table, trials_table, write_json
+    from uavsearch.cli.report import experiment_document, summary_table, trials_table
     from uavsearch.sim.lockstep import run_experiment
 
     params = _params_from_args(args)
@@ -105,7 +90,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from uavsearch.cli.report import experiment_document, paired_table, summary_table, write_json
+    from uavsearch.cli.report import experiment_document, paired_table, summary_table
     from uavsearch.sim.lockstep import run_experiment
     from uavsearch.sim.metrics import summarize
 
@@ -140,8 +125,8 @@ def cmd_scene(args: argparse.Namespace) -> int:
     else:
         scene.save(args.output)
         print(
-            f"panel {args.panel} scene {args.seed} written to {args.output}: hotspots {list(scene.hotspots)}, "
-            f"UAV starts {list(scene.starts)}",
+            f"panel {args.panel} scene {args.seed} written to {args.output}: "
+            f"hotspots {list(scene.hotspots)}, UAV starts {list(scene.starts)}",
             file=sys.stderr,
         )
     return 0
@@ -149,8 +134,10 @@ def cmd_scene(args: argparse.Namespace) -> int:
 
 def cmd_params(args: argparse.Namespace) -> int:
     p = SearchParams()
-    for name, f in SearchParams.model_fields.items():
-        print(f"{name:<14} {getattr(p, name)!s:<22} {f.description or ''}")
+    rows = [
+        (name, str(getattr(p, name)), f.description or "") for name, f in SearchParams.model_fields.items()
+    ]
+    print(format_table(None, rows, widths=(14, 22, 0), align="<<<"))
     return 0
 
 
@@ -175,7 +162,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "compare",
         help="several methods on the same matched scenes, with paired differences",
-        description="Table 5/6-style comparison on matched scenes; paired differences against the first method.",
+        description="Table 5/6-style comparison on matched scenes; paired differences against the first "
+        "method.",
     )
     p.add_argument(
         "--methods",
@@ -194,7 +182,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--panel", choices=("A", "B"), default="A")
     p.add_argument("--seed", type=int, required=True)
     p.add_argument("-o", "--output", required=True, help="output path ('-' for stdout)")
-    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a SearchParams field")
+    add_set_argument(p, help="override a SearchParams field (repeatable)")
     p.set_defaults(func=cmd_scene)
 
     p = sub.add_parser("params", help="list the parameters (Table 3) with defaults")

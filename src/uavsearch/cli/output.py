@@ -60,7 +60,7 @@ def write_json(doc: Any, dest: str | Path, *, indent: int | None = 1) -> None:
 
 
 def format_table(
-    header: Sequence[str],
+    header: Sequence[str] | None,
     rows: Sequence[Sequence[Any]],
     *,
     widths: Sequence[int] | None = None,
@@ -68,19 +68,23 @@ def format_table(
     rule: bool = False,
     sep: str = " ",
 ) -> str:
-    """Rows of cells under a header, one line each.
+    """Rows of cells under a header (none when `header` is None), one line each.
 
     `widths` default to the widest cell of each column; `align` is one character per column,
     `<` or `>` (default: first column left, the others right); `rule` adds a line of dashes under the
-    header. Cells are `str()`-ed, floats first rounded to 4 significant digits; a cell wider than its
-    column widens its line only.
+    header. Cells are `str()`-ed, floats first rounded to 4 significant digits (format a float
+    yourself for another precision); a cell wider than its column widens its line only.
     """
     cells = [[_cell(v) for v in row] for row in rows]
-    n = len(header)
+    if header is not None:
+        n = len(header)
+    else:
+        n = len(widths) if widths is not None else len(cells[0]) if cells else 0
     if any(len(r) != n for r in cells):
         raise ValueError(f"every row needs {n} cells")
     if widths is None:
-        widths = [max([len(header[i]), *(len(r[i]) for r in cells)]) for i in range(n)]
+        heads = [len(h) for h in header] if header is not None else [0] * n
+        widths = [max([heads[i], *(len(r[i]) for r in cells)]) for i in range(n)]
     if align is None:
         align = "<" + ">" * (n - 1)
     if len(widths) != n or len(align) != n:
@@ -89,10 +93,12 @@ def format_table(
     def line(values: Sequence[str]) -> str:
         return sep.join(f"{v:{a}{w}}" for v, a, w in zip(values, align, widths, strict=True))
 
-    head = line(list(header))
-    out = [head]
-    if rule:
-        out.append("-" * len(head))
+    out = []
+    if header is not None:
+        head = line(list(header))
+        out.append(head)
+        if rule:
+            out.append("-" * len(head))
     out.extend(line(r) for r in cells)
     return "\n".join(out)
 

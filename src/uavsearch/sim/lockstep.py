@@ -1,7 +1,9 @@
-"""The lockstep reference simulator (SPEC section 6): the paper's synchronous setting with ideal
-delivery, deterministic by scene. Each cycle: all UAVs detect (one sensing action each in turn), then
-DSF sessions (waves of messages, one per round), then region negotiation (simultaneous requests),
-then all plan and move. The brains are the same objects the agent runtime hosts."""
+"""The lockstep reference simulator: the synchronous setting with ideal delivery of the paper's
+evaluation (section 7), deterministic by scene. Each cycle: all UAVs detect (one sensing action each
+in turn), then DSF sessions (Algorithm 2; waves of messages, one per round), then region negotiation
+(simultaneous requests), then all plan and move; the trial ends at T_end or when nothing progresses.
+The brains are the same `uavsearch.brain.Brain` objects the agent runtime hosts; `_Lockstep` has one
+method per phase of the cycle."""
 
 from __future__ import annotations
 
@@ -52,99 +54,148 @@ def run_trial(
     """One matched trial of `method` on `scene`; fills `trace` when given."""
     params = params or SearchParams(grid_size=scene.grid_size, n_uavs=len(scene.starts))
     method = get_method(method) if isinstance(method, str) else method
-    spec = scene.mission_spec(params)
-    brains = [Brain(k, spec, method) for k in range(len(scene.starts))]
-    sensor = MatchedSensor(scene, params)
-    ev = Evaluator(scene.truth.targets, scene.grid_size, params.coverage_stop)
-    if trace is not None:
-        trace.paths = [[b.position] for b in brains]
-        trace.initial_owner = spec.initial_owner.copy()
-    mission_time = 0.0
-    cycles = 0
+    sim = _Lockstep(scene, method, params, trace)
+    sim.run()
+    return sim.result()
 
-    def deliver(wave: Sequence[BrainMessage]) -> list[BrainMessage]:
-        nxt: list[BrainMessage] = []
-        for msg in wave:
-            ev.on_message(msg)
-            nxt.extend(brains[msg.dst].on_message(msg))
-        return nxt
 
-    while not ev.ended and cycles < MAX_CYCLES:
-        cycles += 1
+class _Lockstep:
+    """The state of one trial: the brains, the matched sensor, the evaluator and the clocks."""
+
+    def __init__(self, scene: Scene, method: MethodSpec, params: SearchParams, trace: Trace | None) -> None:
+        self.scene = scene
+        self.method = method
+        self.params = params
+        self.trace = trace
+        spec = scene.mission_spec(params)
+        self.brains = [Brain(k, spec, method) for k in range(len(scene.starts))]
+        self.sensor = MatchedSensor(scene, params)
+        self.ev = Evaluator(scene.truth.targets, scene.grid_size, params.coverage_stop)
+        if trace is not None:
+            trace.paths = [[b.position] for b in self.brains]
+            trace.initial_owner = spec.initial_owner.copy()
+        self.mission_time = 0.0
+        self.cycles = 0
+
+    def run(self) -> None:
+        """Cycles until T_end, MAX_CYCLES, or a cycle in which nothing progressed."""
+        while not self.ev.ended and self.cycles < MAX_CYCLES:
+            self.cycles += 1
+            progressed = self.detect()
+            if self.ev.ended:
+                break
+            self.update_neighbours()
+            self.dsf_sessions()
+            if self.negotiate():
+                progressed = True
+            if self.plan_and_move():
+                progressed = True
+            if not progressed:
+                break  # every UAV loiters with nothing left
+
+    def detect(self) -> bool:
+        """1. Detection: one sensing action per UAV in turn until every candidate set is empty (or
+        T_end, checked after every action). True when any UAV sensed."""
         progressed = False
-        # 1. detection: one sensing action per UAV in turn until every candidate set is empty
         busy = True
-        while busy and not ev.ended:
+        while busy and not self.ev.ended:
             busy = False
-            for b in brains:
+            for b in self.brains:
                 s = b.next_sense()
                 if s is None:
                     continue
                 busy = progressed = True
-                z = sensor.sense(b.uav, s.cell, b.position)
+                z = self.sensor.sense(b.uav, s.cell, b.position)
                 b.observe(s.cell, z)
-                mission_time += params.tau_s
-                ev.on_sense(b.uav, s.cell, z)
-                if ev.ended:
+                self.mission_time += self.params.tau_s
+                self.ev.on_sense(b.uav, s.cell, z)
+                if self.ev.ended:
                     break
-        if ev.ended:
-            break
-        for b, nb in zip(brains, neighbour_sets([b.position for b in brains], params.d_com), strict=True):
+        return progressed
+
+    def update_neighbours(self) -> None:
+        """(9)-(10): every brain learns its neighbours at the current positions."""
+        positions = [b.position for b in self.brains]
+        for b, nb in zip(self.brains, neighbour_sets(positions, self.params.d_com), strict=True):
             b.set_neighbours(nb)
-        # 2. DSF sessions: wave r carries round r's messages
-        wave: list[BrainMessage] = [m for b in brains for m in b.dsf_flush()]
+
+    def deliver(self, wave: Sequence[BrainMessage]) -> list[BrainMessage]:
+        """Deliver a wave of messages (each counted once); the replies they cause."""
+        nxt: list[BrainMessage] = []
+        for msg in wave:
+            self.ev.on_message(msg)
+            nxt.extend(self.brains[msg.dst].on_message(msg))
+        return nxt
+
+    def dsf_sessions(self) -> None:
+        """2. DSF sessions: wave r carries round r's messages (coalesced per destination)."""
+        wave: list[BrainMessage] = [m for b in self.brains for m in b.dsf_flush()]
         while wave:
-            forwards = deliver(wave)
+            forwards = self.deliver(wave)
             wave = list(coalesce_round(m for m in forwards if isinstance(m, DsfMessage)))
-        # 3. region negotiation: all requests at once, each owner answers its batch
-        requests = [r for b in brains for r in b.region_requests()]
-        if requests:
-            by_owner: dict[int, list[RegionRequest]] = {}
-            for r in requests:
-                ev.on_message(r)
-                by_owner.setdefault(r.dst, []).append(r)
-            grants = [
-                g for owner, reqs in sorted(by_owner.items()) for g in brains[owner].on_region_requests(reqs)
-            ]
-            before = [b.stats.region_changes for b in brains]
-            deliver(grants)
-            if any(b.stats.region_changes != x for b, x in zip(brains, before, strict=True)):
-                progressed = True
-        # 4. plan and move
-        for b in brains:
+
+    def negotiate(self) -> bool:
+        """3. Region negotiation: all requests at once, each owner answers its batch. True when a
+        region changed."""
+        requests = [r for b in self.brains for r in b.region_requests()]
+        if not requests:
+            return False
+        by_owner: dict[int, list[RegionRequest]] = {}
+        for r in requests:
+            self.ev.on_message(r)
+            by_owner.setdefault(r.dst, []).append(r)
+        grants = [
+            g for owner, reqs in sorted(by_owner.items()) for g in self.brains[owner].on_region_requests(reqs)
+        ]
+        before = [b.stats.region_changes for b in self.brains]
+        self.deliver(grants)
+        return any(b.stats.region_changes != x for b, x in zip(self.brains, before, strict=True))
+
+    def plan_and_move(self) -> bool:
+        """4. Plan and move: every UAV plans; a FlyTo is flown at v_max. True when any UAV moved."""
+        progressed = False
+        for b in self.brains:
             act = b.plan()
             if isinstance(act, FlyTo):
                 progressed = True
-                ev.on_move(act.distance)
-                mission_time += act.distance / params.v_max
+                self.ev.on_move(act.distance)
+                self.mission_time += act.distance / self.params.v_max
                 b.arrived(act.target, act.heading)
-                if trace is not None:
-                    trace.paths[b.uav].append(act.target)
-        if not progressed:
-            break  # every UAV loiters with nothing left
-    if trace is not None:
-        owner = np.full(params.grid_size, -1, dtype=np.int64)
-        for b in brains:
-            owner[b.region] = b.uav
-        trace.final_owner = owner
-        trace.inspectors = {c: set(s) for c, s in ev.inspectors.items()}
-    double = int(sum(b.region.astype(int) for b in brains).max())
-    dsf_coverage = None
-    if method.dsf:  # share of (UAV, positive record) pairs held at the end, as the monitor reports it
-        positives = {rid for b in brains for rid, r in b.dsf.records.items() if r.origin == b.uav}
-        dsf_coverage = (
-            sum(len(positives.intersection(b.dsf.records)) for b in brains) / (len(brains) * len(positives))
-            if positives
-            else 1.0
+                if self.trace is not None:
+                    self.trace.paths[b.uav].append(act.target)
+        return progressed
+
+    def result(self) -> TrialMetrics:
+        """End of trial: the final regions into the trace, the metrics of the trial."""
+        brains = self.brains
+        if self.trace is not None:
+            owner = np.full(self.params.grid_size, -1, dtype=np.int64)
+            for b in brains:
+                owner[b.region] = b.uav
+            self.trace.final_owner = owner
+            self.trace.inspectors = {c: set(s) for c, s in self.ev.inspectors.items()}
+        double = int(sum(b.region.astype(int) for b in brains).max())
+        return self.ev.result(
+            self.scene.seed,
+            cycles=self.cycles,
+            mission_time_s=self.mission_time,
+            max_owners_per_cell=double,
+            cells_transferred=sum(b.stats.cells_adopted for b in brains),
+            dsf_coverage=self.dsf_coverage(),
         )
-    return ev.result(
-        scene.seed,
-        cycles=cycles,
-        mission_time_s=mission_time,
-        max_owners_per_cell=double,
-        cells_transferred=sum(b.stats.cells_adopted for b in brains),
-        dsf_coverage=dsf_coverage,
-    )
+
+    def dsf_coverage(self) -> float | None:
+        """Share of (UAV, positive record) pairs held at the end, as the monitor reports it (None
+        without DSF)."""
+        if not self.method.dsf:
+            return None
+        brains = self.brains
+        positives = {rid for b in brains for rid, r in b.dsf.records.items() if r.origin == b.uav}
+        if not positives:
+            return 1.0
+        return sum(len(positives.intersection(b.dsf.records)) for b in brains) / (
+            len(brains) * len(positives)
+        )
 
 
 def scene_seeds(seed: int, scenes: int) -> list[int]:
