@@ -25,7 +25,6 @@ import math
 import os
 import signal
 import socket
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,16 +35,15 @@ from uavsearch.brain import Brain, FlyTo
 from uavsearch.messages import DsfMessage, RegionGrant, RegionRequest
 from uavsearch.methods import get_method
 from uavsearch.region import ProtocolError
-from uavsearch.sim.scenes import MatchedSensor, Scene
+from uavsearch.sim.scenes import MatchedSensor
 from uavsearch.transport import keys
 from uavsearch.transport.bus import Bus, Received
-from uavsearch.transport.faults import load_profile
 from uavsearch.transport.process import die_with_parent
 from uavsearch.transport.session import SessionSpec, close_session, open_session
 from uavsearch.transport.wire_kinds import Control, PoseBeacon, Telemetry
 
 from . import telemetry as tm
-from .config import ProcessConfig, mission_params
+from .config import REAL_HOST, Host, ProcessConfig, mission_params
 
 log = structlog.get_logger("uavsearch.agent")
 
@@ -70,6 +68,7 @@ class AgentConfig(ProcessConfig):
     grant_timeout_min_wall_s: float = 0.25  # a grant round trip through the router on a loaded host
     drain_timeout_s: float = 20.0  # wall seconds the agent waits for `report` after `stop`
     start_timeout_s: float = 120.0  # wall seconds the agent waits for `start`
+    warm_up: bool = True  # compile the brain's kernels before reporting ready (once per process)
 
 
 @dataclass
@@ -104,15 +103,17 @@ def session_spec(
 
 
 class Agent:
-    def __init__(self, cfg: AgentConfig) -> None:
+    def __init__(self, cfg: AgentConfig, host: Host = REAL_HOST) -> None:
         self.cfg = cfg
-        self.scene = Scene.load(cfg.scene)
+        self.host = host
+        self.clock = host.clock
+        self.scene = host.load_scene(cfg)
         self.params = mission_params(self.scene, cfg.params_json)
         if not 0 <= cfg.uav < len(self.scene.starts):
             raise ValueError(f"--uav {cfg.uav}: the scene has UAVs 0..{len(self.scene.starts) - 1}")
         if cfg.speed <= 0:
             raise ValueError("--speed must be positive")
-        self.profile = load_profile(cfg.profile).for_mission(self.params.d_com)
+        self.profile = host.load_profile(cfg).for_mission(self.params.d_com)
         self.spec = self.scene.mission_spec(self.params)
         self.brain = Brain(cfg.uav, self.spec, get_method(cfg.method))
         self.sensor = MatchedSensor(self.scene, self.params)  # the only truth reader in the agent
@@ -159,13 +160,13 @@ class Agent:
     def mission_time(self) -> float:
         if self.t_start is None:
             return 0.0
-        return (time.monotonic() - self.t_start) * self.cfg.speed
+        return (self.clock() - self.t_start) * self.cfg.speed
 
     def position(self) -> tuple[float, float]:
         f = self.flight
         if f is None:
             return self.brain.position
-        a = min(1.0, (time.monotonic() - f.t0) / f.duration) if f.duration > 0 else 1.0
+        a = min(1.0, (self.clock() - f.t0) / f.duration) if f.duration > 0 else 1.0
         return (f.frm[0] + a * (f.to[0] - f.frm[0]), f.frm[1] + a * (f.to[1] - f.frm[1]))
 
     # -- telemetry -------------------------------------------------------------------------------
@@ -199,7 +200,7 @@ class Agent:
         A neighbour's position is dead-reckoned from its latest beacon (heading and speed), capped at
         one beacon period ahead: beacons from beyond radio range never arrive, and a UAV flying away
         must not stay a neighbour at the last position it was heard from."""
-        now = time.monotonic()
+        now = self.clock()
         horizon = max(self.cfg.neighbour_timeout_min_wall_s, self.wall(self.cfg.neighbour_timeout_s))
         me = self.position()
         nb: dict[int, tuple[float, float]] = {}
@@ -232,7 +233,7 @@ class Agent:
         body = msg.body
         if isinstance(body, PoseBeacon):
             self.heard[msg.src] = body
-            self.heard_at[msg.src] = time.monotonic()
+            self.heard_at[msg.src] = self.clock()
             self.refresh_neighbours()
             return
         if not isinstance(body, (DsfMessage, RegionRequest, RegionGrant)):
@@ -311,7 +312,7 @@ class Agent:
             if body.dst is not None and body.dst != self.cfg.uav:
                 continue
             if body.command == tm.CMD_START and not self.started.is_set():
-                self.t_start = time.monotonic()
+                self.t_start = self.clock()
                 self.started.set()
                 self.tele(tm.EV_STARTED)
             elif body.command == tm.CMD_START:
@@ -399,7 +400,7 @@ class Agent:
                     distance=act.distance,
                 )
                 duration = act.distance / (self.params.v_max * self.cfg.speed)
-                self.flight = _Flight(frm, act.target, time.monotonic(), duration)
+                self.flight = _Flight(frm, act.target, self.clock(), duration)
                 await asyncio.sleep(duration)
                 brain.arrived(act.target, act.heading)
                 self.flight = None
@@ -433,8 +434,9 @@ class Agent:
         """The agent's life: ready, start, search until `stop`, drain, final report, exit; the exit
         code (0 done, 1 crashed, 3 never started, 4 no `report` after `stop`, 130 cancelled)."""
         cfg = self.cfg
-        self.warm_up()
-        session = open_session(session_spec(cfg.mode, cfg.listen, cfg.connect, cfg.zenoh_config))
+        if cfg.warm_up:
+            self.warm_up()
+        session = self._open_session()
         tasks: list[asyncio.Task[Any]] = []
         rc = 0
         try:
@@ -445,6 +447,7 @@ class Agent:
                 profile=self.profile,
                 position=self.position,
                 clock=self.mission_time,
+                epoch=self.host.epoch,
             )
             async with bus:
                 self.bus = bus
@@ -469,6 +472,12 @@ class Agent:
                 self.bus.close()
             close_session(session)
         return rc
+
+    def _open_session(self) -> Any:
+        if self.host.open_session is not None:
+            return self.host.open_session()
+        cfg = self.cfg
+        return open_session(session_spec(cfg.mode, cfg.listen, cfg.connect, cfg.zenoh_config))
 
     def _start_tasks(self, bus: Bus) -> list[asyncio.Task[Any]]:
         """Subscriptions, liveliness and the tasks that run from before the start to the exit."""
@@ -495,9 +504,9 @@ class Agent:
             "profile": self.profile.name,
             "netns": _netns_id(),
         }
-        deadline = time.monotonic() + cfg.start_timeout_s
+        deadline = self.clock() + cfg.start_timeout_s
         while not self.started.is_set():
-            if time.monotonic() > deadline:
+            if self.clock() > deadline:
                 log.error("no_start", uav=cfg.uav, timeout_s=cfg.start_timeout_s)
                 return False
             self.tele(tm.EV_READY, **ready)

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from uavsearch.params import SearchParams
 from uavsearch.sim.scenes import Scene
+from uavsearch.transport.faults import Profile, load_profile
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_MISSION = "m1"
@@ -37,3 +40,30 @@ def mission_params(scene: Scene, overrides: str | None = None) -> SearchParams:
     values.setdefault("grid_size", tuple(scene.grid_size))
     values.setdefault("n_uavs", len(scene.starts))
     return SearchParams(**values)
+
+
+@dataclass(frozen=True)
+class Host:
+    """What a mission process takes from whatever hosts it: its clock, its network and its scene.
+
+    The defaults are the real ones: `time.monotonic`, a Zenoh session built from the process's
+    `ProcessConfig`, the scene file named there. The deterministic simulation
+    (`uavsearch.agents.simulate`) hands the same agent and monitor code a virtual clock
+    (`VirtualClockLoop.time`), sessions of a loop-scheduled in-memory network and a scene already
+    loaded. Agent and monitor code read time only through `clock`, never `time.monotonic()`.
+    """
+
+    clock: Callable[[], float] = time.monotonic
+    open_session: Callable[[], Any] | None = None  # None: Zenoh, from the ProcessConfig
+    scene: Scene | None = None  # None: loaded from ProcessConfig.scene
+    epoch: int | None = None  # the Bus's incarnation id; None: wall time in ns
+    profile: Profile | None = None  # None: ProcessConfig.profile loaded by name or path
+
+    def load_profile(self, cfg: ProcessConfig) -> Profile:
+        return self.profile if self.profile is not None else load_profile(cfg.profile)
+
+    def load_scene(self, cfg: ProcessConfig) -> Scene:
+        return self.scene if self.scene is not None else Scene.load(cfg.scene)
+
+
+REAL_HOST = Host()

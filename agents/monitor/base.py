@@ -8,9 +8,8 @@ from pathlib import Path
 import structlog
 
 from uavsearch.methods import get_method
-from uavsearch.sim.scenes import Scene
 
-from ..config import ProcessConfig, mission_params
+from ..config import REAL_HOST, Host, ProcessConfig, mission_params
 
 log = structlog.get_logger("uavsearch.monitor")
 
@@ -34,9 +33,11 @@ class MonitorConfig(ProcessConfig):
 class MonitorBase:
     """The scene, the mission parameters and the team size, checked against each other."""
 
-    def __init__(self, cfg: MonitorConfig) -> None:
+    def __init__(self, cfg: MonitorConfig, host: Host = REAL_HOST) -> None:
         self.cfg = cfg
-        self.scene = Scene.load(cfg.scene)
+        self.host = host
+        self.clock = host.clock  # the monitor reads time only through it
+        self.scene = host.load_scene(cfg)
         self.params = mission_params(self.scene, cfg.params_json)
         if cfg.agents != len(self.scene.starts):
             raise ValueError(f"--agents {cfg.agents}: the scene has {len(self.scene.starts)} UAVs")

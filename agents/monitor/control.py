@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import signal
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -23,6 +22,7 @@ from uavsearch.transport.wire_kinds import Control
 
 from .. import telemetry as tm
 from ..agent import session_spec
+from ..config import REAL_HOST, Host
 from .base import MonitorConfig
 from .intake import Intake
 from .results import Results
@@ -32,10 +32,10 @@ class Monitor(Intake, Results):
     """The mission's measuring instrument: `Intake` feeds the `Ledger`, `Results` sums it up and
     the methods here drive the mission."""
 
-    def __init__(self, cfg: MonitorConfig) -> None:
-        super().__init__(cfg)
+    def __init__(self, cfg: MonitorConfig, host: Host = REAL_HOST) -> None:
+        super().__init__(cfg, host)
         self.bus: Bus | None = None
-        self.progress = Progress("monitor", enabled=cfg.progress)
+        self.progress = Progress("monitor", enabled=cfg.progress, clock=self.clock)
 
     # -- helpers ---------------------------------------------------------------------------------------
     def control(self, command: str, **args: Any) -> None:
@@ -44,14 +44,14 @@ class Monitor(Intake, Results):
 
     def _mark_start(self) -> None:
         """Wall clock of the mission (and of the progress lines) from now on."""
-        self.wall_start = time.monotonic()
+        self.wall_start = self.clock()
         self.progress.restart()
 
     async def _until(self, cond: Callable[[], bool], timeout: float, step: float = 0.05) -> bool:
         """Wait for a condition with a deadline (the pump also runs here for causal timeouts)."""
-        deadline = time.monotonic() + timeout
+        deadline = self.clock() + timeout
         while not cond():
-            if time.monotonic() > deadline:
+            if self.clock() > deadline:
                 return False
             await asyncio.sleep(step)
             self.pump()
@@ -67,11 +67,15 @@ class Monitor(Intake, Results):
         if cfg.out is not None:
             cfg.out.mkdir(parents=True, exist_ok=True)
             self.telemetry_file = open(cfg.out / "telemetry.jsonl", "w", encoding="utf-8")
-        session = open_session(session_spec(cfg.mode, cfg.listen, cfg.connect, cfg.zenoh_config))
+        if self.host.open_session is not None:
+            session = self.host.open_session()
+        else:
+            session = open_session(session_spec(cfg.mode, cfg.listen, cfg.connect, cfg.zenoh_config))
         tasks: list[asyncio.Task[Any]] = []
         self._mark_start()
         try:
-            async with Bus(session, mission=cfg.mission, me=tm.MONITOR_ID) as bus:
+            bus = Bus(session, mission=cfg.mission, me=tm.MONITOR_ID, clock=self.clock, epoch=self.host.epoch)
+            async with bus:
                 self.bus = bus
                 tasks += self._start_intake(bus)
                 return await self._mission()
@@ -125,8 +129,8 @@ class Monitor(Intake, Results):
 
     async def _start_barrier(self) -> None:
         """Resend `start` until every agent confirms (10 s at most, or until one fails)."""
-        t_start = time.monotonic()
-        while len(self.started) < self.k and time.monotonic() - t_start < 10.0 and not self._failure():
+        t_start = self.clock()
+        while len(self.started) < self.k and self.clock() - t_start < 10.0 and not self._failure():
             self.control(tm.CMD_START)
             await self._until(lambda: len(self.started) == self.k, 0.5)
 
@@ -136,7 +140,7 @@ class Monitor(Intake, Results):
         while True:
             await asyncio.sleep(0.05)
             self.pump()
-            now = time.monotonic()
+            now = self.clock()
             if now - last_print >= 1.0:
                 last_print = now
                 self.progress(self._status())
@@ -170,18 +174,16 @@ class Monitor(Intake, Results):
     async def _drain(self) -> None:
         """After `stop`: wait until no DSF traffic was seen for `drain_quiet_s` (bounded)."""
         cfg = self.cfg
-        t_stop = time.monotonic()
+        t_stop = self.clock()
         await self._until(
-            lambda: time.monotonic() - max(self.last_dsf_wall, t_stop) > cfg.drain_quiet_s,
+            lambda: self.clock() - max(self.last_dsf_wall, t_stop) > cfg.drain_quiet_s,
             cfg.drain_timeout_s,
         )
 
     async def _collect_reports(self) -> None:
         """Ask for the final reports (resending `report`) until every expected agent sent one."""
-        t_rep = time.monotonic()
-        while time.monotonic() - t_rep < self.cfg.report_timeout_s and not self._expected() <= set(
-            self.finals
-        ):
+        t_rep = self.clock()
+        while self.clock() - t_rep < self.cfg.report_timeout_s and not self._expected() <= set(self.finals):
             self.control(tm.CMD_REPORT)
             await self._until(lambda: self._expected() <= set(self.finals), 1.0)
 

@@ -18,13 +18,14 @@ from uavsearch.cli.output import dumps
 from uavsearch.transport.wire_kinds import Telemetry
 
 from .. import telemetry as tm
+from ..config import REAL_HOST, Host
 from .base import MonitorConfig, log
 from .ledger import Ledger
 
 
 class Intake(Ledger):
-    def __init__(self, cfg: MonitorConfig) -> None:
-        super().__init__(cfg)
+    def __init__(self, cfg: MonitorConfig, host: Host = REAL_HOST) -> None:
+        super().__init__(cfg, host)
         self.queues: dict[int, deque[tuple[str, dict[str, Any], float]]] = {k: deque() for k in range(self.k)}
         self.telemetry_file: TextIO | None = None
 
@@ -34,7 +35,7 @@ class Intake(Ledger):
             self.telemetry_file.write(dumps(line, indent=None) + "\n")
         if not 0 <= src < self.k:
             return
-        self.queues[src].append((event, data, time.monotonic()))
+        self.queues[src].append((event, data, self.clock()))
         self.pump()
 
     def _blocked(self, src: int, event: str, data: dict[str, Any], since: float) -> bool:
@@ -45,7 +46,7 @@ class Intake(Ledger):
             return False
         if (cause.get("peer"), src, cause.get("nonce")) in self.yields_seen:
             return False
-        if time.monotonic() - since > self.cfg.causal_timeout_s:
+        if self.clock() - since > self.cfg.causal_timeout_s:
             self.causal_timeouts += 1
             return False
         return True

@@ -8,7 +8,6 @@ the per-channel message counts, and who was ready, started, crashed or lost.
 
 from __future__ import annotations
 
-import time
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
@@ -20,6 +19,7 @@ from uavsearch.sim.metrics import Evaluator
 from uavsearch.transport import keys
 
 from .. import telemetry as tm
+from ..config import REAL_HOST, Host
 from .base import MonitorBase, MonitorConfig
 
 #: One telemetry event's handler: (source UAV, event data, the event's mission time).
@@ -27,8 +27,8 @@ Handler = Callable[[int, dict[str, Any], float], None]
 
 
 class Ledger(MonitorBase):
-    def __init__(self, cfg: MonitorConfig) -> None:
-        super().__init__(cfg)
+    def __init__(self, cfg: MonitorConfig, host: Host = REAL_HOST) -> None:
+        super().__init__(cfg, host)
         spec = self.spec
         # the evaluation layer: the only place besides the sensors that reads the truth
         self.ev = Evaluator(self.scene.truth.targets, self.grid, self.params.coverage_stop)
@@ -49,7 +49,7 @@ class Ledger(MonitorBase):
         self.crashed: dict[int, str] = {}
         self.protocol_errors: Counter[int] = Counter()
         self.loiter: dict[int, bool] = {k: False for k in range(self.k)}
-        self.last_activity = time.monotonic()
+        self.last_activity = self.clock()
         # DSF records: the positives sensed, (UAV, record id) pairs offered or sensed, final holdings
         self.positives: set[tuple[int, int]] = set()
         self.offered: set[tuple[int, tuple[int, int]]] = set()
@@ -103,18 +103,18 @@ class Ledger(MonitorBase):
             rid = (src, int(data["seq"]))
             self.positives.add(rid)
             self.offered.add((src, rid))
-        self.last_activity = time.monotonic()
+        self.last_activity = self.clock()
         if self.ev.ended:
             self.after_t_end["sense"] += 1
             return
         self.ev.on_sense(src, cell, z)
         if self.ev.ended:
             self.t_end_mission = t
-            self.t_end_wall = time.monotonic()
+            self.t_end_wall = self.clock()
 
     def _on_move(self, src: int, data: dict[str, Any], t: float) -> None:
         self.paths[src].append((float(data["to"][0]), float(data["to"][1])))
-        self.last_activity = time.monotonic()
+        self.last_activity = self.clock()
         if self.ev.ended:
             self.after_t_end["move"] += 1
         else:
@@ -122,7 +122,7 @@ class Ledger(MonitorBase):
 
     def _on_state(self, src: int, data: dict[str, Any], t: float) -> None:
         self.loiter[src] = bool(data.get("loiter"))
-        self.last_activity = time.monotonic()
+        self.last_activity = self.clock()
 
     def _on_region(self, src: int, data: dict[str, Any], t: float) -> None:
         self.set_region(src, tm.region_from_hex(data["region"], self.grid))
@@ -131,13 +131,13 @@ class Ledger(MonitorBase):
             self.yields_seen.add((src, int(cause["peer"]), int(cause["nonce"])))
         if cause.get("type") in ("yield", "adopt"):
             self.region_changes += 1
-            self.last_activity = time.monotonic()
+            self.last_activity = self.clock()
 
     def _on_msg_sent(self, src: int, data: dict[str, Any], t: float) -> None:
         ch = str(data["channel"])
         self.sent_by_channel[ch] += 1
         if ch == keys.DSF:
-            self.last_dsf_wall = time.monotonic()
+            self.last_dsf_wall = self.clock()
         kind = str(data["kind"])
         if kind == "dsf":
             self._note_offer(int(data["dst"]), data["body"])
@@ -160,7 +160,7 @@ class Ledger(MonitorBase):
     def _on_msg_recv(self, src: int, data: dict[str, Any], t: float) -> None:
         self.recv_by_channel[str(data["channel"])] += 1
         if data.get("channel") == keys.DSF:
-            self.last_dsf_wall = time.monotonic()
+            self.last_dsf_wall = self.clock()
 
     def _on_error(self, src: int, data: dict[str, Any], t: float) -> None:
         if data.get("what") == "protocol":

@@ -7,7 +7,6 @@ transport counters summed per channel, failures and the end reason.
 
 from __future__ import annotations
 
-import time
 from collections import Counter
 from typing import Any
 
@@ -16,6 +15,7 @@ import numpy as np
 from uavsearch.cli.output import format_pairs, write_json
 from uavsearch.cli.output import format_table as format_columns
 
+from ..config import REAL_HOST, Host
 from .base import MonitorConfig, log
 from .ledger import Ledger
 
@@ -24,8 +24,8 @@ _REASON_FIELDS = (("dropped", "dropped_by"), ("rejected", "rejected_by"))
 
 
 class Results(Ledger):
-    def __init__(self, cfg: MonitorConfig) -> None:
-        super().__init__(cfg)
+    def __init__(self, cfg: MonitorConfig, host: Host = REAL_HOST) -> None:
+        super().__init__(cfg, host)
         self.end_reason: str | None = None
         self.wall_start: float | None = None  # wall (monotonic) of the mission start
 
@@ -149,7 +149,7 @@ class Results(Ledger):
             "agent_counters": self._summed("agent"),
             "brain_stats": self._summed("brain"),
             "started": started,
-            "wall_s": round(time.monotonic() - (self.wall_start or time.monotonic()), 3),
+            "wall_s": round(self.clock() - (self.wall_start or self.clock()), 3),
         }
 
     def finish(self, *, started: bool) -> dict[str, Any]:

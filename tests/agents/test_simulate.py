@@ -1,0 +1,53 @@
+"""The deterministic simulation of the asynchronous runtime: the real agents and monitor on a virtual
+clock and an in-memory network — repeatable bit for bit, far faster than the mission it simulates,
+and faulted by the same shim."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from uavsearch.agents.simulate import SimulatedMission, simulate_mission
+from uavsearch.sim.scenes import generate_scene
+
+TIMING = {"cpu_s", "sim_wall_s", "wall_s"}
+
+
+def _strip(doc: dict) -> dict:
+    return {k: v for k, v in doc.items() if k not in TIMING}
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return generate_scene("A", 3)
+
+
+def test_one_seed_gives_one_mission(scene) -> None:
+    run = SimulatedMission(scene=scene, profile="lossy-30", run_seed=11)
+    a, b = simulate_mission(run), simulate_mission(run)
+    assert _strip(a) == _strip(b)
+    assert a["runtime"] == "async" and a["agent_exit_codes"] == [0, 0, 0, 0]
+
+
+def test_the_run_seed_moves_the_fault_draws(scene) -> None:
+    a = simulate_mission(SimulatedMission(scene=scene, profile="lossy-30", run_seed=1))
+    b = simulate_mission(SimulatedMission(scene=scene, profile="lossy-30", run_seed=2))
+    assert a["messages"] != b["messages"]
+
+
+def test_virtual_time_not_wall_time(scene) -> None:
+    t0 = time.monotonic()
+    doc = simulate_mission(SimulatedMission(scene=scene))
+    wall = time.monotonic() - t0
+    assert doc["end_reason"].startswith("T_end")
+    assert doc["mission_time_s"] > 50 * wall  # a mission of ~100 s in well under 2 s
+    assert doc["double_owned_max"] == 0 and doc["orphan_cells_end"] == 0
+    assert doc["dsf_consistency"] == 1.0
+
+
+def test_faults_reach_the_simulated_agents(scene) -> None:
+    doc = simulate_mission(SimulatedMission(scene=scene, profile="lossy-30", run_seed=3))
+    dropped = sum(sum(c["dropped_by"].values()) for c in doc["messages"].values())
+    assert dropped > 0
+    assert doc["messages"]["pose"]["dropped_by"].get("loss:bernoulli", 0) > 0
