@@ -19,6 +19,7 @@ from uavsearch.transport.logs import configure_logging
 from uavsearch.transport.options import add_network_arguments, session_spec_from_args
 
 from .config import DEFAULT_ENDPOINT, DEFAULT_MISSION
+from .stress_cli import register as register_stress
 
 if TYPE_CHECKING:
     from uavsearch.transport.session import SessionSpec
@@ -264,6 +265,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     _register_mission_compare(sub)
     register_watch(sub, "mission-watch")
     _register_figures(sub)
+    register_stress(sub)
 
 
 def _register_mission(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -1,0 +1,318 @@
+"""`uavsearch stress`: many faulty missions, one row each, replayable from the row alone.
+
+A row is one mission of one (profile, protocol, scene). Its seeds depend only on (`--seed`, the
+profile's name, the scene index), never on its position in the run or on what else the run holds:
+`scene_seed = seed + i` (as `simulate` and `compare` number their scenes) and `run_seed`, which
+seeds the fault shim's streams, is a BLAKE2b hash of (seed, profile, scene_seed). The protocol is
+deliberately not in `run_seed`: the paper's protocol and the robust one meet the same fault streams
+on the same scene, so their rows are paired. A subset run therefore reproduces the same rows.
+
+Runtimes: `async` is the deterministic simulation (`uavsearch.agents.simulate`): a row replays bit
+for bit (`--replay ROW.json`), and rows run in parallel on every core (`--workers`, spawned worker
+processes). `zenoh` flies real agent processes through the shim (`uavsearch.agents.launcher`), one
+mission at a time at `--speed`; its rows are measurements, not replayable.
+
+Invariants per row (measured by the monitor, the same code in both runtimes): `double_owned_max`
+(over the whole run), `orphan_cells_end` and `dsf_consistency` (after the quiescence that follows
+T_end).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+ROW_FIELDS = (
+    "profile",
+    "protocol",
+    "scene_seed",
+    "run_seed",
+    "C_first",
+    "C_all",
+    "success",
+    "rho_rev",
+    "double_owned_max",
+    "orphan_cells_end",
+    "dsf_consistency",
+    "N_msg",
+    "payload_bytes",
+)
+EXTRA_FIELDS = ("dsf_coverage", "payload_values", "mission_time_s", "end_reason", "failure", "messages")
+TIMING_FIELDS = ("cpu_s", "wall_s")
+
+
+class RowSpec(BaseModel):
+    """Everything that decides one row's mission (a row's JSON holds all of it)."""
+
+    model_config = ConfigDict(frozen=True, extra="ignore")
+
+    runtime: Literal["async", "zenoh"] = "async"
+    profile: str = Field(description="a shipped profile's name or a TOML path")
+    protocol: Literal["paper", "robust"] = "paper"
+    panel: Literal["A", "B"] = "A"
+    method: str = "proposed"
+    scene_seed: int
+    run_seed: int
+    speed: float = Field(50.0, gt=0, description="zenoh runtime only")
+    params: dict[str, Any] = Field(default_factory=dict, description="SearchParams overrides")
+
+
+def run_seed(seed: int, profile: str, scene_seed: int) -> int:
+    """The fault streams' seed of a row: a stable function of (seed, profile, scene), nothing else."""
+    h = hashlib.blake2b(f"stress|{seed}|{profile}|{scene_seed}".encode(), digest_size=4)
+    return int.from_bytes(h.digest(), "big")
+
+
+def profile_name(profile: str) -> str:
+    """A row's `profile`: the shipped name, or the TOML file's profile name."""
+    from uavsearch.transport.faults import load_profile
+
+    return load_profile(profile).name
+
+
+def plan_rows(
+    *,
+    runtime: str,
+    profiles: Sequence[str],
+    protocols: Sequence[str],
+    scenes: int,
+    seed: int,
+    panel: str = "A",
+    method: str = "proposed",
+    speed: float = 50.0,
+    params: dict[str, Any] | None = None,
+) -> list[RowSpec]:
+    """The rows of one invocation, profile-major then protocol then scene."""
+    if scenes < 1:
+        raise ValueError(f"--scenes must be >= 1, got {scenes}")
+    out = []
+    for prof in profiles:
+        name = profile_name(prof)
+        for proto in protocols:
+            for i in range(scenes):
+                s = seed + i
+                out.append(
+                    RowSpec(
+                        runtime=runtime,  # type: ignore[arg-type]
+                        profile=prof,
+                        protocol=proto,  # type: ignore[arg-type]
+                        panel=panel,  # type: ignore[arg-type]
+                        method=method,
+                        scene_seed=s,
+                        run_seed=run_seed(seed, name, s),
+                        speed=speed,
+                        params=dict(params or {}),
+                    )
+                )
+    return out
+
+
+def _mission_params(spec: RowSpec) -> dict[str, Any]:
+    values = dict(spec.params)
+    if spec.protocol != "paper":
+        values["protocol"] = spec.protocol
+    return values
+
+
+def run_row(spec: RowSpec) -> dict[str, Any]:
+    """Fly one row's mission and return the row."""
+    from uavsearch.params import SearchParams
+    from uavsearch.sim.scenes import generate_scene
+
+    values = _mission_params(spec)
+    params = SearchParams(**{k: v for k, v in values.items() if k in SearchParams.model_fields})
+    scene = generate_scene(spec.panel, spec.scene_seed, params)
+    doc = _run_async(spec, scene, values) if spec.runtime == "async" else _run_zenoh(spec, scene, values)
+    row: dict[str, Any] = {"runtime": spec.runtime, **spec.model_dump(exclude={"runtime"})}
+    row["profile"] = profile_name(spec.profile)
+    row["profile_source"] = spec.profile
+    for f in ROW_FIELDS[4:] + EXTRA_FIELDS:
+        row[f] = doc.get(f)
+    row["cpu_s"] = doc.get("cpu_s")
+    row["wall_s"] = doc.get("sim_wall_s", doc.get("wall_s"))
+    return row
+
+
+def _run_async(spec: RowSpec, scene: Any, values: dict[str, Any]) -> dict[str, Any]:
+    from .simulate import SimulatedMission, simulate_mission
+
+    run = SimulatedMission(
+        scene=scene, method=spec.method, profile=spec.profile, run_seed=spec.run_seed, params=values
+    )
+    return simulate_mission(run)
+
+
+def _run_zenoh(spec: RowSpec, scene: Any, values: dict[str, Any]) -> dict[str, Any]:
+    from .launcher import MissionOptions, run_mission
+
+    with tempfile.TemporaryDirectory(prefix="uavsearch-stress-") as tmp:
+        path = Path(tmp) / "scene.json"
+        scene.save(path)
+        opts = MissionOptions(
+            scene=path,
+            panel=None,
+            seed=None,
+            method=spec.method,
+            profile=spec.profile,
+            speed=spec.speed,
+            out=Path(tmp) / "mission",
+            params_json=json.dumps(values) if values else None,
+            progress=False,
+            figures=False,
+        )
+        doc, _rc = run_mission(opts)
+    return doc
+
+
+def run_rows(
+    specs: Sequence[RowSpec],
+    *,
+    workers: int | None = None,
+    progress: Callable[[int, int, dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Run rows (async ones on `workers` spawned processes, default every core), in input order."""
+    n = len(specs)
+    rows: list[dict[str, Any] | None] = [None] * n
+    workers = workers or os.cpu_count() or 1
+    parallel = [i for i, s in enumerate(specs) if s.runtime == "async"] if workers > 1 else []
+    done = 0
+
+    def finished(i: int, row: dict[str, Any]) -> None:
+        nonlocal done
+        rows[i] = row
+        done += 1
+        if progress is not None:
+            progress(done, n, row)
+
+    if parallel:
+        ctx = get_context("spawn")
+        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_quiet_worker) as pool:
+            futures = {pool.submit(run_row, specs[i]): i for i in parallel}
+            for fut in _as_completed(futures):
+                finished(futures[fut], fut.result())
+    for i, spec in enumerate(specs):
+        if rows[i] is None:
+            finished(i, run_row(spec))
+    return [r for r in rows if r is not None]
+
+
+def _quiet_worker() -> None:
+    """Worker processes log errors only (the shim's expected rejections would flood stderr)."""
+    from uavsearch.transport.logs import configure_logging
+
+    configure_logging("error", force=True)
+
+
+def _as_completed(futures: Iterable[Any]) -> Iterable[Any]:
+    from concurrent.futures import as_completed
+
+    return as_completed(list(futures))
+
+
+# --------------------------------------------------------------------------- summaries and replay
+
+
+def _mean(values: Sequence[Any]) -> float | None:
+    vals = [v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))]
+    return sum(vals) / len(vals) if vals else None
+
+
+def summarize_rows(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One summary per (profile, protocol), in the rows' order."""
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((r["profile"], r["protocol"]), []).append(r)
+    out = []
+    for (prof, proto), rs in groups.items():
+        cons = [r["dsf_consistency"] for r in rs if r["dsf_consistency"] is not None]
+        out.append(
+            {
+                "profile": prof,
+                "protocol": proto,
+                "runs": len(rs),
+                "C_first": _mean([r["C_first"] for r in rs]),
+                "C_all": _mean([r["C_all"] for r in rs]),
+                "P_succ": _mean([1.0 if r["success"] else 0.0 for r in rs]),
+                "double_owned_max": max(int(r["double_owned_max"] or 0) for r in rs),
+                "runs_double_owned": sum(1 for r in rs if (r["double_owned_max"] or 0) > 0),
+                "orphan_cells_end_max": max(int(r["orphan_cells_end"] or 0) for r in rs),
+                "orphan_cells_end_mean": _mean([r["orphan_cells_end"] or 0 for r in rs]),
+                "runs_orphaned": sum(1 for r in rs if (r["orphan_cells_end"] or 0) > 0),
+                "dsf_consistency_min": min(cons) if cons else None,
+                "dsf_consistency_mean": _mean(cons),
+                "N_msg": _mean([r["N_msg"] for r in rs]),
+                "payload_bytes": _mean([r["payload_bytes"] for r in rs]),
+                "cpu_s": _mean([r.get("cpu_s") for r in rs]),
+            }
+        )
+    return out
+
+
+def summary_table(summary: Sequence[dict[str, Any]]) -> str:
+    from uavsearch.cli.output import format_table
+
+    header = (
+        "profile",
+        "protocol",
+        "runs",
+        "C_first",
+        "C_all",
+        "P_succ",
+        "double_owned max",
+        "orphans max",
+        "orphans mean",
+        "runs orphaned",
+        "dsf_cons min",
+        "dsf_cons mean",
+        "N_msg",
+        "bytes",
+    )
+    rows = [
+        (
+            s["profile"],
+            s["protocol"],
+            s["runs"],
+            _f(s["C_first"]),
+            _f(s["C_all"]),
+            _f(s["P_succ"], 2),
+            s["double_owned_max"],
+            s["orphan_cells_end_max"],
+            _f(s["orphan_cells_end_mean"], 2),
+            s["runs_orphaned"],
+            _f(s["dsf_consistency_min"]),
+            _f(s["dsf_consistency_mean"]),
+            _f(s["N_msg"], 1),
+            _f(s["payload_bytes"], 0),
+        )
+        for s in summary
+    ]
+    return format_table(header, rows, align="<<" + ">" * (len(header) - 2))
+
+
+def _f(v: float | None, digits: int = 3) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def comparable(row: dict[str, Any]) -> dict[str, Any]:
+    """A row without its wall-clock and CPU times: what a replay must reproduce exactly."""
+    return {k: v for k, v in row.items() if k not in TIMING_FIELDS}
+
+
+def replay(row: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    """Re-run an async row from what it holds; returns (new row, the fields that differ)."""
+    if row.get("runtime") != "async":
+        raise ValueError("only rows of --runtime async replay bit for bit (zenoh rows are measurements)")
+    spec = RowSpec.model_validate({**row, "profile": row.get("profile_source", row["profile"])})
+    new = run_row(spec)
+    a, b = json.loads(json.dumps(comparable(row))), json.loads(json.dumps(comparable(new)))
+    return new, sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))

@@ -1,0 +1,177 @@
+"""`uavsearch stress`: the shell over `uavsearch.agents.stress` (rows, summary, plots, replay)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from uavsearch.cli.output import Progress, write_json
+
+HELP = """Run many missions under fault profiles, one row per (profile, protocol, scene), and write the
+rows, a summary per (profile, protocol) and plots of the invariants.
+
+--runtime async (default) is the deterministic simulation of the agent runtime (the real agent and
+monitor code on a virtual clock and an in-memory network, through the same fault shim): rows run on
+every core and any row replays bit for bit with --replay ROW.json. --runtime zenoh flies real agent
+processes over Zenoh through the shim, one mission at a time at --speed.
+
+A row's seeds depend only on (--seed, profile, scene): scene_seed = SEED + i, run_seed (the fault
+streams) a hash of (SEED, profile name, scene_seed). Both protocols of a scene meet the same fault
+streams. JSON: {"runtime", "rows": [{"profile", "protocol", "scene_seed", "run_seed", "C_first",
+"C_all", "success", "rho_rev", "double_owned_max", "orphan_cells_end", "dsf_consistency", "N_msg",
+"payload_bytes", ...}], "summary": [...]}."""
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("stress", help="many faulty missions: rows, invariants, replay", description=HELP)
+    p.add_argument("--runtime", choices=("async", "zenoh"), default="async")
+    p.add_argument(
+        "--profiles",
+        default="lossy-30,bursty,partition,laggy",
+        help="comma-separated profile names or TOML paths (default lossy-30,bursty,partition,laggy)",
+    )
+    p.add_argument("--protocols", default="paper,robust", help="comma-separated: paper, robust")
+    p.add_argument("--scenes", type=int, default=10, help="scenes per (profile, protocol) (default 10)")
+    p.add_argument("--seed", type=int, default=9, help="first scene seed (default 9)")
+    p.add_argument("--panel", choices=("A", "B"), default="A")
+    p.add_argument("--method", default="proposed")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: every core)")
+    p.add_argument("--speed", type=float, default=50.0, help="zenoh runtime: mission speed-up (default 50)")
+    p.add_argument(
+        "--loss-sweep",
+        metavar="START:STOP:STEP",
+        help="instead of --profiles: Bernoulli loss from START to STOP (inclusive), e.g. 0:0.5:0.1",
+    )
+    p.add_argument("--out", type=Path, default=None, help="folder for rows.jsonl, summary.md and plots")
+    p.add_argument("--json", metavar="PATH", help="write the rows and summary as JSON ('-' for stdout)")
+    p.add_argument("--replay", type=Path, metavar="ROW.json", help="re-run one async row and compare")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_stress)
+
+
+def cmd_stress(args: argparse.Namespace) -> int:
+    from uavsearch.transport.logs import configure_logging
+
+    configure_logging("error")
+    if args.replay is not None:
+        return _replay(args.replay)
+    from . import stress
+
+    try:
+        specs = stress.plan_rows(
+            runtime=args.runtime,
+            profiles=_profiles(args),
+            protocols=_list(args.protocols, "--protocols"),
+            scenes=args.scenes,
+            seed=args.seed,
+            panel=args.panel,
+            method=args.method,
+            speed=args.speed,
+        )
+    except ValueError as exc:  # bad profile, protocol or count: say which
+        print(f"uavsearch stress: {exc}", file=sys.stderr)
+        return 2
+    say = Progress("stress", enabled=not args.quiet)
+    say(f"{len(specs)} missions, runtime {args.runtime}")
+    t0 = time.monotonic()
+
+    def progress(i: int, n: int, row: dict[str, Any]) -> None:
+        say(
+            f"{i}/{n} {row['profile']}/{row['protocol']} scene {row['scene_seed']}: "
+            f"orphans={row['orphan_cells_end']} double={row['double_owned_max']} "
+            f"dsf={_short(row['dsf_consistency'])} C_all={_short(row['C_all'])}"
+        )
+
+    rows = stress.run_rows(specs, workers=args.workers, progress=progress)
+    summary = stress.summarize_rows(rows)
+    doc = {"runtime": args.runtime, "seed": args.seed, "wall_s": round(time.monotonic() - t0, 1)}
+    doc |= {"rows": rows, "summary": summary}
+    _write(doc, args, stress.summary_table(summary))
+    return 0
+
+
+def _profiles(args: argparse.Namespace) -> list[str]:
+    if not args.loss_sweep:
+        return _list(args.profiles, "--profiles")
+    if args.out is None:
+        raise SystemExit("uavsearch stress: --loss-sweep writes its profiles under --out; give --out")
+    return _sweep_profiles(args.loss_sweep, args.out / "profiles")
+
+
+def _sweep_profiles(text: str, folder: Path) -> list[str]:
+    try:
+        start, stop, step = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise SystemExit(f"uavsearch stress: --loss-sweep {text!r}: expected START:STOP:STEP") from None
+    if not (0 <= start <= stop < 1 and step > 0):
+        raise SystemExit(f"uavsearch stress: --loss-sweep {text!r}: need 0 <= START <= STOP < 1, STEP > 0")
+    folder.mkdir(parents=True, exist_ok=True)
+    out, k = [], 0
+    while start + k * step <= stop + 1e-9:
+        p = round(start + k * step, 6)
+        path = folder / f"bernoulli-{p:.2f}.toml"
+        path.write_text(
+            f'name = "bernoulli-{p:.2f}"\ndescription = "Bernoulli loss {p:.0%} (loss sweep)"\n'
+            f'[[rule]]\nchannels = ["*"]\nloss = {{ model = "bernoulli", p = {p} }}\n'
+        )
+        out.append(str(path))
+        k += 1
+    return out
+
+
+def _list(text: str, flag: str) -> list[str]:
+    items = [x.strip() for x in text.split(",") if x.strip()]
+    if not items:
+        raise SystemExit(f"uavsearch stress: {flag} is empty")
+    return items
+
+
+def _short(v: Any) -> str:
+    return "-" if v is None else f"{v:.3f}"
+
+
+def _write(doc: dict[str, Any], args: argparse.Namespace, table: str) -> None:
+    if args.json:
+        write_json(doc, args.json)
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        with open(args.out / "rows.jsonl", "w", encoding="utf-8") as f:
+            from uavsearch.cli.output import dumps
+
+            for row in doc["rows"]:
+                f.write(dumps(row, indent=None) + "\n")
+        write_json(doc, args.out / "stress.json")
+        (args.out / "summary.md").write_text(f"```\n{table}\n```\n", encoding="utf-8")
+        from .stress_plots import plot_invariants, plot_loss_sweep
+
+        figs = [plot_invariants(doc["summary"], args.out / "invariants.png")]
+        if args.loss_sweep:
+            figs.append(plot_loss_sweep(doc["rows"], args.out / "c_all_vs_loss.png"))
+        doc["figures"] = [str(p) for p in figs]
+    if args.json != "-":
+        print(table)
+        print(
+            f"\n{len(doc['rows'])} missions in {doc['wall_s']} s" + (f"; out: {args.out}" if args.out else "")
+        )
+
+
+def _replay(path: Path) -> int:
+    from . import stress
+
+    try:
+        row = json.loads(path.read_text(encoding="utf-8"))
+        new, diff = stress.replay(row)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"uavsearch stress --replay {path}: {exc}", file=sys.stderr)
+        return 2
+    if diff:
+        print(f"replay DIFFERS in {', '.join(diff)}", file=sys.stderr)
+        write_json(new, "-")
+        return 1
+    what = f"{row['profile']}/{row['protocol']} scene {row['scene_seed']} run {row['run_seed']}"
+    print(f"replay identical: {what}")
+    return 0

@@ -1,0 +1,61 @@
+"""`uavsearch stress`: rows whose seeds depend only on (seed, profile, scene), reproduced by a subset
+run and by replay from the row alone; bad arguments refused by name."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from uavsearch.agents.stress import comparable, plan_rows, replay, run_rows, run_seed
+
+
+def test_row_seeds_do_not_depend_on_position_or_company() -> None:
+    big = plan_rows(runtime="async", profiles=["lossy-30", "bursty"], protocols=["paper"], scenes=3, seed=9)
+    small = plan_rows(runtime="async", profiles=["bursty"], protocols=["paper"], scenes=2, seed=9)
+    assert [(s.scene_seed, s.run_seed) for s in small] == [(s.scene_seed, s.run_seed) for s in big[3:5]]
+    assert big[0].run_seed == run_seed(9, "lossy-30", 9) != run_seed(9, "bursty", 9)
+
+
+def test_a_subset_run_and_a_replay_reproduce_the_rows() -> None:
+    specs = plan_rows(runtime="async", profiles=["lossy-30", "bursty"], protocols=["paper"], scenes=2, seed=4)
+    rows = run_rows(specs, workers=2)
+    again = run_rows([specs[3]], workers=1)  # in this process, not a worker
+    assert comparable(again[0]) == comparable(rows[3])
+    _new, diff = replay(json.loads(json.dumps(rows[1])))
+    assert diff == []
+    assert {r["profile"] for r in rows} == {"lossy-30", "bursty"}
+    assert all(r["double_owned_max"] is not None and r["orphan_cells_end"] is not None for r in rows)
+
+
+def test_cli_writes_rows_and_replays_one(tmp_path: Path) -> None:
+    out = tmp_path / "s"
+    cmd = [sys.executable, "-m", "uavsearch.cli", "stress", "--profiles", "lossy-10", "--protocols", "paper"]
+    r = subprocess.run(
+        [*cmd, "--scenes", "1", "--workers", "1", "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "lossy-10" in r.stdout and (out / "invariants.png").stat().st_size > 1000
+    row = json.loads((out / "rows.jsonl").read_text().splitlines()[0])
+    (tmp_path / "row.json").write_text(json.dumps(row))
+    r = subprocess.run(
+        [sys.executable, "-m", "uavsearch.cli", "stress", "--replay", str(tmp_path / "row.json")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0 and "replay identical" in r.stdout, r.stdout + r.stderr
+
+
+def test_cli_refuses_a_bad_profile_by_name() -> None:
+    r = subprocess.run(
+        [sys.executable, "-m", "uavsearch.cli", "stress", "--profiles", "nope", "--scenes", "1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2 and "nope" in r.stderr
