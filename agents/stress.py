@@ -47,7 +47,15 @@ ROW_FIELDS = (
     "N_msg",
     "payload_bytes",
 )
-EXTRA_FIELDS = ("dsf_coverage", "payload_values", "mission_time_s", "end_reason", "failure", "messages")
+EXTRA_FIELDS = (
+    "dsf_coverage",
+    "L_team",
+    "payload_values",
+    "mission_time_s",
+    "end_reason",
+    "failure",
+    "messages",
+)
 TIMING_FIELDS = ("cpu_s", "wall_s")
 
 

@@ -68,6 +68,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from uavsearch.sim.lockstep import run_experiment
 
     params = _params_from_args(args)
+    if args.runtime == "async":
+        return _simulate_async(args, params)
     t0 = time.monotonic()
     trials = run_experiment(
         args.method,
@@ -86,6 +88,39 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print()
         print(summary_table([(args.method, doc["summary"])]))
         print(f"\n{args.scenes} panel {args.panel} scenes from seed {args.seed} in {doc['wall_s']:.1f}s")
+    return 0
+
+
+def _simulate_async(args: argparse.Namespace, params: SearchParams) -> int:
+    """`simulate --runtime async`: the rows of `uavsearch.agents.stress` for one (profile, protocol),
+    with today's trial JSON plus the invariants and per-channel counters."""
+    from uavsearch.agents.stress import plan_rows, run_rows, summarize_rows, summary_table
+    from uavsearch.cli.report import experiment_document
+    from uavsearch.sim.metrics import TrialMetrics
+    from uavsearch.transport.logs import configure_logging
+
+    configure_logging("error")
+    overrides = params.model_dump(exclude_defaults=True)
+    try:
+        specs = plan_rows(
+            runtime="async", profiles=[args.profile], protocols=[args.protocol], scenes=args.scenes,
+            seed=args.seed, panel=args.panel, method=args.method, params=overrides,
+        )  # fmt: skip
+    except ValueError as exc:
+        print(f"uavsearch simulate: {exc}", file=sys.stderr)
+        return 2
+    say = Progress(f"{args.method} async", enabled=not args.quiet)
+    rows = run_rows(
+        specs, workers=args.workers, progress=lambda i, n, r: say(f"{i}/{n} scene {r['scene_seed']}")
+    )
+    trials = [TrialMetrics.model_validate(r) for r in rows]
+    doc = experiment_document(args.method, args.panel, args.scenes, args.seed, trials)
+    doc |= {"runtime": "async", "profile": args.profile, "protocol": args.protocol}
+    doc["invariants"] = summarize_rows(rows)
+    if args.json:
+        write_json(doc, args.json)
+    if args.json != "-":
+        print(summary_table(doc["invariants"]))
     return 0
 
 
@@ -156,6 +191,18 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "and print per-trial metrics and the Table 5/6 summary.",
     )
     p.add_argument("--method", choices=sorted(METHODS), default="proposed", help="method (default proposed)")
+    p.add_argument(
+        "--runtime",
+        choices=("lockstep", "async"),
+        default="lockstep",
+        help="lockstep: the paper's synchronous reference (default); async: the agent runtime's code "
+        "on a virtual clock and an in-memory network through the fault shim (deterministic)",
+    )
+    p.add_argument(
+        "--profile", default="ideal", help="async: fault profile name or TOML path (default ideal)"
+    )
+    p.add_argument("--protocol", choices=("paper", "robust"), default="paper", help="async: protocols")
+    p.add_argument("--workers", type=int, default=None, help="async: worker processes (default every core)")
     _add_common(p)
     p.set_defaults(func=cmd_simulate)
 
