@@ -31,8 +31,8 @@ from typing import Any
 
 import structlog
 
-from uavsearch.brain import Brain, FlyTo
-from uavsearch.messages import DsfMessage, RegionGrant, RegionRequest
+from uavsearch.brain import Brain, FlyTo, RecordsFused, RegionChanged, Step
+from uavsearch.messages import DsfAck, DsfMessage, RegionAck, RegionGrant, RegionRequest
 from uavsearch.methods import get_method
 from uavsearch.region import ProtocolError
 from uavsearch.sim.scenes import MatchedSensor
@@ -47,11 +47,16 @@ from .config import REAL_HOST, Host, ProcessConfig, mission_params
 
 log = structlog.get_logger("uavsearch.agent")
 
+# acknowledgements travel with what they answer: DSF acks on the DSF channel, hand-off acks from the
+# requester to the owner beside its requests
 CHANNEL_OF_KIND = {
     "dsf": keys.DSF,
+    "dsf_ack": keys.DSF,
     "region_request": keys.REGION_REQUEST,
+    "region_ack": keys.REGION_REQUEST,
     "region_grant": keys.REGION_GRANT,
 }
+BRAIN_MESSAGE_TYPES = (DsfMessage, DsfAck, RegionRequest, RegionGrant, RegionAck)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -66,9 +71,11 @@ class AgentConfig(ProcessConfig):
     min_wall_s: float = 0.02  # floor of the beacon and loiter periods in wall seconds
     neighbour_timeout_min_wall_s: float = 0.5  # a loaded host delays beacons: never expire faster
     grant_timeout_min_wall_s: float = 0.25  # a grant round trip through the router on a loaded host
-    drain_timeout_s: float = 20.0  # wall seconds the agent waits for `report` after `stop`
+    drain_timeout_s: float = 120.0  # wall seconds the agent waits for `report` after `stop`
     start_timeout_s: float = 120.0  # wall seconds the agent waits for `start`
+    timer_poll_s: float = 0.25  # robust: mission seconds between checks of the brain's timers
     warm_up: bool = True  # compile the brain's kernels before reporting ready (once per process)
+    flight_time_scale: float = 1.0  # ablation only: 0 makes flights instant, as the lockstep cycle's
 
 
 @dataclass
@@ -86,6 +93,7 @@ class _Counters:
     grant_timeouts: int = 0
     request_rounds: int = 0
     neighbour_changes: int = 0
+    replans: int = 0  # flights ended early because a new record arrived
     extra: dict[str, int] = field(default_factory=dict)
 
 
@@ -128,6 +136,7 @@ class Agent:
         self.report = asyncio.Event()
         self.exit = asyncio.Event()
         self.wake = asyncio.Event()  # region / neighbourhood / records changed (ends a loiter)
+        self.learnt = asyncio.Event()  # a record this UAV did not hold was fused (ends a flight)
         self.grants_answered = asyncio.Event()
         self.pending_requests: set[tuple[int, int]] = set()  # (owner, nonce) without a grant yet
         self.bus: Bus | None = None
@@ -204,10 +213,12 @@ class Agent:
         horizon = max(self.cfg.neighbour_timeout_min_wall_s, self.wall(self.cfg.neighbour_timeout_s))
         me = self.position()
         nb: dict[int, tuple[float, float]] = {}
+        heard: list[int] = []  # reachable at all: heard recently and alive, within d_com or not
         for k, b in self.heard.items():
             age = now - self.heard_at[k]
             if age > horizon or k not in self.alive_peers:
                 continue
+            heard.append(k)
             step = b.speed * min(age, 2 * self.wall(self.cfg.beacon_period_s)) * self.cfg.speed
             pos = (
                 b.position[0] + step * math.cos(b.heading),
@@ -218,7 +229,7 @@ class Agent:
         if set(nb) != set(self.brain.neighbours):
             self.counters.neighbour_changes += 1
             self.wake.set()
-        self.brain.set_neighbours(nb)
+        self.brain.set_neighbours(nb, self.mission_time(), reachable=heard)
 
     # -- tasks ---------------------------------------------------------------------------------------
     async def intake(self, sub: Any) -> None:
@@ -236,32 +247,48 @@ class Agent:
             self.heard_at[msg.src] = self.clock()
             self.refresh_neighbours()
             return
-        if not isinstance(body, (DsfMessage, RegionRequest, RegionGrant)):
+        if not isinstance(body, BRAIN_MESSAGE_TYPES):
             return
-        brain = self.brain
         self.tele(tm.EV_MSG_RECV, kind=body.kind, channel=msg.channel, src=msg.src)
         self.refresh_neighbours()  # forwards go to the neighbours of now
-        changes_before = brain.stats.region_changes
-        records_before = len(brain.records)
         try:
-            out = brain.on_message(body)
+            step = self.brain.handle(body, self.mission_time())
         except ProtocolError as exc:
             self.counters.protocol_errors += 1
             self.tele(tm.EV_ERROR, what="protocol", detail=str(exc)[:300])
             log.warning("protocol_error", uav=self.cfg.uav, error=str(exc))
-            out = []
-        # only a request (yield) or a grant (adopt) changes the region; DSF merges never do
-        if isinstance(body, (RegionRequest, RegionGrant)) and brain.stats.region_changes != changes_before:
-            kind = "yield" if isinstance(body, RegionRequest) else "adopt"
-            self.tele_region({"type": kind, "peer": body.src, "nonce": body.nonce})
-            self.wake.set()
+            step = Step()
         if isinstance(body, RegionGrant):
             self.pending_requests.discard((body.src, body.nonce))
             if not self.pending_requests:
                 self.grants_answered.set()
-        if len(brain.records) != records_before:
-            self.wake.set()
-        self.send_brain(out)
+        self.apply(step)
+
+    def apply(self, step: Step) -> None:
+        """Act on what the brain did (its events) and send what it returned."""
+        for ev in step.events:
+            if isinstance(ev, RegionChanged) and ev.cause != "release":  # release leaves R_k as it is
+                self.tele_region({"type": ev.cause, "peer": ev.peer, "nonce": ev.nonce, "tid": ev.tid})
+                self.wake.set()
+            elif isinstance(ev, RecordsFused):
+                self.wake.set()
+                self.learnt.set()
+        self.send_brain(list(step.messages))
+
+    async def timers(self) -> None:
+        """Robust protocols: run the brain's timers (retransmissions, contact syncs, grant waits)
+        at the mission times it asks for, re-checked at least every `timer_poll_s` mission seconds
+        because a message handled meanwhile may have brought an earlier deadline."""
+        brain = self.brain
+        while True:
+            now = self.mission_time()
+            nxt = brain.next_timer()
+            wait = self.cfg.timer_poll_s if nxt is None else min(self.cfg.timer_poll_s, max(0.0, nxt - now))
+            await asyncio.sleep(self.wall(wait))
+            nxt = brain.next_timer()
+            if nxt is not None and nxt <= self.mission_time():
+                self.refresh_neighbours()
+                self.apply(brain.on_timer(self.mission_time()))
 
     async def beacon(self) -> None:
         assert self.bus is not None
@@ -361,17 +388,20 @@ class Agent:
     async def negotiate(self) -> None:
         """Region requests of this cycle, then wait (bounded) for their grants, as the lockstep
         cycle adopts before planning."""
-        reqs = self.brain.region_requests()
+        step = self.brain.request_regions(self.mission_time())
+        reqs = [m for m in step.messages if isinstance(m, RegionRequest)]
         if not reqs:
+            self.apply(step)
             return
         self.counters.request_rounds += 1
         self.pending_requests = {(r.dst, r.nonce) for r in reqs}
         self.grants_answered.clear()
-        self.send_brain(reqs)
+        self.apply(step)
+        # robust rounds close in the brain at grant_timeout_s (later offers are refused): wait as long
+        wait_s = self.params.grant_timeout_s if self.brain.robust else self.cfg.grant_timeout_s
         try:
             await asyncio.wait_for(
-                self.grants_answered.wait(),
-                max(self.cfg.grant_timeout_min_wall_s, self.wall(self.cfg.grant_timeout_s)),
+                self.grants_answered.wait(), max(self.cfg.grant_timeout_min_wall_s, self.wall(wait_s))
             )
         except TimeoutError:
             self.counters.grant_timeouts += 1
@@ -383,7 +413,7 @@ class Agent:
         while True:
             await self.sense_phase()
             self.refresh_neighbours()
-            self.send_brain(brain.dsf_flush())
+            self.apply(brain.flush(self.mission_time()))
             self.wake.clear()
             await self.negotiate()
             act = brain.plan()
@@ -399,12 +429,7 @@ class Agent:
                     heading=act.heading,
                     distance=act.distance,
                 )
-                duration = act.distance / (self.params.v_max * self.cfg.speed)
-                self.flight = _Flight(frm, act.target, self.clock(), duration)
-                await asyncio.sleep(duration)
-                brain.arrived(act.target, act.heading)
-                self.flight = None
-                self.tele(tm.EV_ARRIVE, pos=list(act.target))
+                await self.fly(act)
                 continue
             if not loitering:
                 loitering = True
@@ -418,12 +443,43 @@ class Agent:
             except TimeoutError:
                 pass
 
+    async def fly(self, act: FlyTo) -> None:
+        """Straight-line flight to the waypoint, `distance/(v_max*speed)` wall seconds. The search is
+        event-driven: when a record that this UAV did not hold arrives during the flight (a
+        neighbour's positive, records returned with a grant), the UAV plans again with the new
+        belief; if the plan changed, the flight ends where the UAV is, and a new detection phase
+        starts there (a plan that still leads to the same waypoint flies on)."""
+        frm = self.brain.position
+        duration = self.cfg.flight_time_scale * act.distance / (self.params.v_max * self.cfg.speed)
+        t0 = self.clock()
+        self.flight = _Flight(frm, act.target, t0, duration)
+        while True:
+            self.learnt.clear()
+            left = duration - (self.clock() - t0)
+            try:
+                await asyncio.wait_for(self.learnt.wait(), max(0.0, left))
+            except TimeoutError:
+                self.flight = None
+                self.brain.arrived(act.target, act.heading)
+                self.tele(tm.EV_ARRIVE, pos=list(act.target))
+                return
+            again = self.brain.plan()  # from the flight's start, with what was just learnt
+            if not (isinstance(again, FlyTo) and again.target == act.target):
+                break
+        pos = self.position()
+        self.flight = None
+        heading = math.atan2(act.target[1] - frm[1], act.target[0] - frm[0]) % (2 * math.pi)
+        self.brain.arrived(pos, heading)
+        self.counters.replans += 1
+        short = math.dist(pos, act.target)
+        self.tele(tm.EV_ARRIVE, pos=list(pos), aborted=True, short=round(short, 6))
+
     async def drain(self) -> None:
         """After `stop`: no more sensing or flying, but records keep flooding (DSF sessions at the
         current pose) until the monitor asks for the report."""
         while not self.report.is_set():
             self.refresh_neighbours()
-            self.send_brain(self.brain.dsf_flush())
+            self.apply(self.brain.flush(self.mission_time()))
             try:
                 await asyncio.wait_for(self.report.wait(), self.wall(self.cfg.beacon_period_s))
             except TimeoutError:
@@ -456,6 +512,8 @@ class Agent:
                     return 3
                 self.tele_region({"type": "initial"})
                 tasks.append(asyncio.create_task(self.stats(), name="stats"))
+                if self.brain.robust:
+                    tasks.append(asyncio.create_task(self.timers(), name="timers"))
                 await self._search_until_stopped()
                 rc = await self._drain_and_report()
         except asyncio.CancelledError:

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from uavsearch.cli.options import SCENE_FIELDS, add_set_argument, set_values, usage_error
-from uavsearch.cli.output import dumps, write_json
+from uavsearch.cli.output import Progress, dumps, write_json
 from uavsearch.methods import METHODS
 from uavsearch.transport.logs import configure_logging
 from uavsearch.transport.options import add_network_arguments, session_spec_from_args
@@ -147,6 +147,8 @@ def cmd_monitor(args: argparse.Namespace) -> int:
 def cmd_mission(args: argparse.Namespace) -> int:
     from .launcher import MissionOptions, run_mission
 
+    if args.protocol != "paper":
+        args.set = [*(args.set or []), f"protocol={args.protocol}"]
     if args.scene is None and args.seed is None:
         args.seed = 3
     opts = MissionOptions(
@@ -266,6 +268,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     register_watch(sub, "mission-watch")
     _register_figures(sub)
     register_stress(sub)
+    _register_fidelity(sub)
 
 
 def _register_mission(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -304,6 +307,13 @@ def _register_mission(sub: argparse._SubParsersAction) -> None:  # type: ignore[
         help="wall seconds before the monitor gives up (default 600)",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument(
+        "--protocol",
+        choices=("paper", "robust"),
+        default="robust",
+        help="region hand-off and DSF: robust (default; acknowledged, safe under faults) or the paper's "
+        "one-shot protocols (ideal delivery assumed)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=cmd_mission)
 
@@ -376,6 +386,47 @@ def _register_mission_compare(sub: argparse._SubParsersAction) -> None:  # type:
     p.add_argument("--json", metavar="PATH", help="write rows and summary as JSON ('-' for stdout)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_compare)
+
+
+def _register_fidelity(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "fidelity",
+        help="lockstep, async simulation and Zenoh side by side on the same scenes (ideal)",
+        description="The three runtimes on the same panel scenes under the ideal profile, with paired "
+        "95%% CIs against the lockstep reference, and the async runtime with instant flights (the "
+        "ablation that measures how much of the gap is flight time). JSON: {panel, seed, scenes, "
+        "per_scene {runtime: [{C_first, C_all, success}]}, summary [...]}.",
+    )
+    p.add_argument("--panel", choices=("A", "B"), default="A")
+    p.add_argument("--seed", type=int, default=1, help="first scene seed (default 1)")
+    p.add_argument("--scenes", type=int, default=50, help="lockstep and async scenes (default 50)")
+    p.add_argument(
+        "--zenoh-scenes", type=int, default=10, help="Zenoh missions, the first scenes (default 10)"
+    )
+    p.add_argument("--speed", type=float, default=50.0, help="Zenoh mission speed-up (default 50)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes for the simulations (default 2)")
+    p.add_argument("--json", metavar="PATH", help="write the results as JSON ('-' for stdout)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_fidelity)
+
+
+def cmd_fidelity(args: argparse.Namespace) -> int:
+    from .tools.fidelity import compare_three, summary_table
+
+    if args.scenes < 1 or not 0 <= args.zenoh_scenes <= args.scenes:
+        print("uavsearch fidelity: need --scenes >= 1 and 0 <= --zenoh-scenes <= --scenes", file=sys.stderr)
+        return 2
+    say = Progress("fidelity", enabled=not args.quiet)
+    say(f"{args.scenes} scenes x 3 simulated runtimes, then {args.zenoh_scenes} Zenoh missions")
+    doc = compare_three(
+        args.panel, args.seed, args.scenes, args.zenoh_scenes, speed=args.speed, workers=args.workers,
+        progress=say,
+    )  # fmt: skip
+    if args.json:
+        write_json(doc, args.json)
+    if args.json != "-":
+        print(summary_table(doc["summary"]))
+    return 0
 
 
 def _register_figures(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

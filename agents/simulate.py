@@ -45,6 +45,7 @@ class SimulatedMission:
     run_seed: int = 0
     params: dict[str, Any] = field(default_factory=dict)  # SearchParams overrides
     mission_timeout_s: float = 3000.0  # simulated seconds from the start to the stop command
+    flight_time_scale: float = 1.0  # ablation: 0 = instant flights, as in the lockstep cycle
 
     def load_profile(self) -> Profile:
         """The profile with its streams seeded by `run_seed` (its own TOML seed is replaced)."""
@@ -87,7 +88,10 @@ async def _mission(run: SimulatedMission) -> dict[str, Any]:
         ),
         host,
     )
-    agents = [Agent(AgentConfig(uav=u, warm_up=False, **common), host) for u in range(k)]
+    agents = [
+        Agent(AgentConfig(uav=u, warm_up=False, flight_time_scale=run.flight_time_scale, **common), host)
+        for u in range(k)
+    ]
     tasks = [asyncio.create_task(a.run(), name=f"agent {u}") for u, a in enumerate(agents)]
     try:
         doc = await monitor.run()

@@ -9,14 +9,16 @@ Telemetry events (channel `telemetry`, unfaulted; body `uavsearch.transport.wire
 | `started`   | the `start` command arrived           | t (mission s)                                      |
 | `sense`     | one completed sensing action          | t, cell, z, attempt, seq (record seq), pos         |
 | `move`      | a flight starts (FlyTo)               | t, frm, to, heading, distance                      |
-| `arrive`    | a flight ends                          | t, pos                                             |
+| `arrive`    | a flight ends (early: aborted, short)  | t, pos [, aborted, short (distance not flown)]     |
 | `state`     | loiter entered / left                 | t, loiter (bool), reason                           |
-| `region`    | the responsibility region changed     | t, region (hex bitmap), cause {type, peer, nonce}  |
+| `region`    | the responsibility region changed     | t, region (hex bitmap), cause {type,peer,nonce,tid} |
 | `msg_sent`  | a brain message was put on the wire   | t, kind, channel, dst, body (its `to_wire()`)      |
 | `msg_recv`  | a brain message reached the brain     | t, kind, channel, src                              |
 | `error`     | a ProtocolError or a crash            | t, what, detail                                    |
 | `stats`     | periodically                          | t, counters (Bus.counters()), brain stats          |
 | `final`     | after the `report` command            | everything of `stats`, region, dsf_records, pos    |
+
+A region cause's type is initial, yield, adopt or reclaim (robust: an offered cell came back).
 
 Control commands (channel `control`, from the monitor): `start`, `stop` {reason}, `report`, `exit`.
 """

@@ -24,8 +24,7 @@ class MonitorConfig(ProcessConfig):
     mission_timeout_s: float = 600.0  # wall: from start to the stop command
     idle_s: float = 10.0  # mission seconds with every UAV loitering and no region change -> end
     min_wall_s: float = 0.5  # floor of the idle period in wall seconds
-    drain_quiet_s: float = 0.3  # wall: no DSF traffic for this long ends the drain
-    drain_timeout_s: float = 5.0  # wall: longest drain
+    quiescence_s: float = 30.0  # mission seconds after `stop` before the final reports (any protocol)
     report_timeout_s: float = 8.0  # wall: waiting for the agents' final reports
     causal_timeout_s: float = 2.0  # wall: longest an adoption waits for its yield
 

@@ -172,13 +172,13 @@ class Monitor(Intake, Results):
         return None
 
     async def _drain(self) -> None:
-        """After `stop`: wait until no DSF traffic was seen for `drain_quiet_s` (bounded)."""
+        """After `stop`: the quiescence. The team no longer senses or moves; for `quiescence_s`
+        mission seconds (the same for every protocol) floods and hand-offs already in flight may
+        finish; then the final reports are asked for, so `orphan_cells_end` and `dsf_consistency`
+        are judged after it (`double_owned_max` covers the whole run)."""
         cfg = self.cfg
-        t_stop = self.clock()
-        await self._until(
-            lambda: self.clock() - max(self.last_dsf_wall, t_stop) > cfg.drain_quiet_s,
-            cfg.drain_timeout_s,
-        )
+        await asyncio.sleep(max(cfg.min_wall_s, cfg.quiescence_s / cfg.speed))
+        self.pump()
 
     async def _collect_reports(self) -> None:
         """Ask for the final reports (resending `report`) until every expected agent sent one."""

@@ -16,7 +16,6 @@ import numpy as np
 
 from uavsearch.messages import BRAIN_MESSAGE_KINDS
 from uavsearch.sim.metrics import Evaluator
-from uavsearch.transport import keys
 
 from .. import telemetry as tm
 from ..config import REAL_HOST, Host
@@ -65,12 +64,12 @@ class Ledger(MonitorBase):
         self.t_end_mission: float | None = None
         self.t_end_wall: float | None = None
         self.mission_t = 0.0
-        self.last_dsf_wall = 0.0
         self.handlers: dict[str, Handler] = {
             tm.EV_READY: self._on_ready,
             tm.EV_STARTED: self._on_started,
             tm.EV_SENSE: self._on_sense,
             tm.EV_MOVE: self._on_move,
+            tm.EV_ARRIVE: self._on_arrive,
             tm.EV_STATE: self._on_state,
             tm.EV_REGION: self._on_region,
             tm.EV_MSG_SENT: self._on_msg_sent,
@@ -120,6 +119,15 @@ class Ledger(MonitorBase):
         else:
             self.ev.on_move(float(data["distance"]))
 
+    def _on_arrive(self, src: int, data: dict[str, Any], t: float) -> None:
+        """A flight ended early (a new record arrived): it ends where the UAV stopped, and the part
+        not flown is taken off L_team (the move counted the whole planned distance)."""
+        if not data.get("aborted"):
+            return
+        self.paths[src][-1] = (float(data["pos"][0]), float(data["pos"][1]))
+        if not self.ev.ended:
+            self.ev.travel -= float(data.get("short", 0.0))
+
     def _on_state(self, src: int, data: dict[str, Any], t: float) -> None:
         self.loiter[src] = bool(data.get("loiter"))
         self.last_activity = self.clock()
@@ -129,15 +137,13 @@ class Ledger(MonitorBase):
         cause = data.get("cause") or {}
         if cause.get("type") == "yield":
             self.yields_seen.add((src, int(cause["peer"]), int(cause["nonce"])))
-        if cause.get("type") in ("yield", "adopt"):
+        if cause.get("type") in ("yield", "adopt", "reclaim"):
             self.region_changes += 1
             self.last_activity = self.clock()
 
     def _on_msg_sent(self, src: int, data: dict[str, Any], t: float) -> None:
         ch = str(data["channel"])
         self.sent_by_channel[ch] += 1
-        if ch == keys.DSF:
-            self.last_dsf_wall = self.clock()
         kind = str(data["kind"])
         if kind == "dsf":
             self._note_offer(int(data["dst"]), data["body"])
@@ -159,8 +165,6 @@ class Ledger(MonitorBase):
 
     def _on_msg_recv(self, src: int, data: dict[str, Any], t: float) -> None:
         self.recv_by_channel[str(data["channel"])] += 1
-        if data.get("channel") == keys.DSF:
-            self.last_dsf_wall = self.clock()
 
     def _on_error(self, src: int, data: dict[str, Any], t: float) -> None:
         if data.get("what") == "protocol":

@@ -107,6 +107,8 @@ class Results(Ledger):
             "runtime": "zenoh",
             "method": cfg.method,
             "profile": cfg.profile,
+            "protocol": self.params.protocol,
+            "quiescence_s": cfg.quiescence_s,
             "speed": cfg.speed,
             "mission": cfg.mission,
             "panel": self.scene.panel,
@@ -209,6 +211,7 @@ def format_table(doc: dict[str, Any]) -> str:
     pairs = [
         ("scene", f"panel {doc.get('panel')} seed {doc.get('scene_seed')}"),
         ("method / profile", f"{doc.get('method')} / {doc.get('profile')} (speed x{doc.get('speed')})"),
+        ("protocol", doc.get("protocol")),
         ("end", doc.get("end_reason")),
         ("C_first", doc.get("C_first")),
         ("C_all", doc.get("C_all")),

@@ -1,24 +1,48 @@
 """The per-UAV brain (Algorithm 3): sensor outcomes, messages and arrivals in; sensing, messages and
 flights out. No I/O, no clock, no randomness: both the lockstep simulator and the agent runtime
-host it unchanged.
+host it unchanged. Time enters only as an argument (`now`, mission seconds) given by the host.
 
-Inputs: `set_neighbours`, `observe`, `on_message` (DSF, region request, region grant), `arrived`.
-Outputs: `next_sense` (Sense or None when the detection phase is over), `dsf_flush`,
-`region_requests`, the returns of `on_message`, `plan` (FlyTo or Loiter).
+Inputs: `set_neighbours`, `observe`, `arrived`, and messages. Outputs: `next_sense` (Sense or None
+when the detection phase is over), `plan` (FlyTo or Loiter), and messages.
+
+Two ways to drive the protocols, selected by nothing but the host's choice:
+- the `Step` API, in the aioquic manner: `handle(msg, now)`, `flush(now)` (DSF session start, (28)),
+  `request_regions(now)` ((35)-(41)), `answer_requests(requests, now)` ((45)-(48), a batch),
+  `on_timer(now)` - each returns a `Step(messages, events)` - and `next_timer()` (the earliest
+  deadline, or None) and `awaiting_grants()`. Events (`RegionChanged`, `RecordsFused`, `Rejected`,
+  `GrantTimedOut`) tell the host what happened, so it need not diff `stats`.
+- the original calls `on_message`, `dsf_flush`, `region_requests`, `on_region_requests`,
+  `on_region_grant`, with their original results (messages only; events are dropped; time is the
+  last `now` the brain was given).
+
+`SearchParams.protocol` selects the protocols: "paper" (Algorithm 2 and the grants (47)-(50),
+bit-identical to the original brain, no timers) or "robust" (`uavsearch.robust_dsf`,
+`uavsearch.handoff`: acknowledged, retransmitted, safe under loss; it needs `on_timer`).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Literal
 
 import numpy as np
 
 from uavsearch import kernels
 from uavsearch.dsf import DsfNode
-from uavsearch.messages import BrainMessage, Cell, DsfMessage, Record, RegionGrant, RegionRequest
+from uavsearch.handoff import Handoff
+from uavsearch.messages import (
+    BrainMessage,
+    Cell,
+    DsfAck,
+    DsfMessage,
+    Record,
+    RegionAck,
+    RegionGrant,
+    RegionRequest,
+)
 from uavsearch.methods import MethodSpec
 from uavsearch.model import (
     conditional_tables,
@@ -30,14 +54,17 @@ from uavsearch.model import (
 from uavsearch.params import SearchParams
 from uavsearch.planning import select_waypoint
 from uavsearch.region import (
-    Ownership,
+    Action,
+    CellLedger,
+    Input,
     ProtocolError,
     adaptation_trigger,
     high_value_set,
     request_set,
     resolve_requests,
-    transition,
 )
+from uavsearch.retry import Backoff
+from uavsearch.robust_dsf import ReliableDsfNode
 
 
 @dataclass(frozen=True)
@@ -82,6 +109,57 @@ class Loiter:
     reason: str
 
 
+# -- events: what a call did, beside the messages it returns -----------------------------------------
+@dataclass(frozen=True)
+class RegionChanged:
+    """Cells changed hand-off state at this UAV ((50); robust: `uavsearch.handoff`).
+
+    cause: "yield" (left R_k for `peer`), "adopt" (entered R_k from `peer`), "release" (an offered
+    cell is confirmed `peer`'s; R_k unchanged), "reclaim" (an offered cell is back in R_k)."""
+
+    cause: Literal["yield", "adopt", "release", "reclaim"]
+    peer: int
+    nonce: int
+    tid: int | None
+    cells: tuple[Cell, ...]
+
+
+@dataclass(frozen=True)
+class RecordsFused:
+    """Records of `peer` fused into the belief for the first time (Algorithm 1)."""
+
+    peer: int
+    records: tuple[Record, ...]
+
+
+@dataclass(frozen=True)
+class Rejected:
+    """An input refused (and counted in `stats.rejected[reason]`)."""
+
+    reason: str
+    peer: int | None
+    kind: str | None
+
+
+@dataclass(frozen=True)
+class GrantTimedOut:
+    """Robust: the grant wait of round `nonce` towards `peer` ended; later offers are rejected."""
+
+    peer: int
+    nonce: int
+
+
+Event = RegionChanged | RecordsFused | Rejected | GrantTimedOut
+
+
+@dataclass(frozen=True)
+class Step:
+    """The result of one call: messages to send, and what happened."""
+
+    messages: tuple[BrainMessage, ...] = ()
+    events: tuple[Event, ...] = ()
+
+
 @dataclass
 class BrainStats:
     sensed: int = 0
@@ -92,6 +170,9 @@ class BrainStats:
     cells_adopted: int = 0
     region_changes: int = 0
     rejected: dict[str, int] = field(default_factory=dict)
+    cells_reclaimed: int = 0  # robust: offered cells that came back
+    retransmissions: int = 0  # robust: DSF deltas and offers sent again
+    grant_timeouts: int = 0  # robust: (peer, nonce) rounds closed unanswered
 
 
 class Brain:
@@ -108,12 +189,18 @@ class Brain:
         )
         self.heading = float(spec.headings[uav])
         self.owner_view = np.array(spec.initial_owner, copy=True)  # who this UAV believes owns what
-        self.region = self.owner_view == uav  # R_k
+        self.ledger = CellLedger(self.owner_view == uav)  # the cell states; R_k is derived from them
         self.inspected = np.zeros(p.grid_size, dtype=bool)  # D_k
         self.records: dict[tuple[int, int], Record] = {}  # I_k, every record fused into belief
         self.records_by_cell: dict[Cell, list[Record]] = {}
-        self.dsf = DsfNode(uav, p.n_r)
+        self.robust = p.protocol == "robust"
+        backoff = Backoff(p.rto_s, p.rto_max_s, p.retry_budget)
+        self.dsf: DsfNode | ReliableDsfNode = (
+            ReliableDsfNode(uav, backoff, p.d_com) if self.robust else DsfNode(uav, p.n_r)
+        )
+        self.handoff = Handoff(uav, self.ledger, backoff, p.grant_timeout_s)
         self.neighbours: dict[int, tuple[float, float]] = {}
+        self.reachable: set[int] = set()  # robust: peers heard at all (see set_neighbours)
         self.stats = BrainStats()
         self._l1, self._l0 = conditional_tables(p)
         self._seq = 0
@@ -121,13 +208,62 @@ class Brain:
         self._confirm: list[Cell] = []
         self._confirmed: set[Cell] = set()
         self._nonce = 0
-        self._open_requests: dict[tuple[int, int], tuple[Cell, ...]] = {}
+        self._open_requests: dict[tuple[int, int], tuple[Cell, ...]] = {}  # paper: (owner, nonce) -> asked
+        self._now = 0.0  # the latest mission time a host gave
+        self._events: list[Event] = []
         self._begin_detection()
 
+    @property
+    def region(self) -> np.ndarray:
+        """R_k: a read-only boolean view of the cells this UAV owns (MINE in `ledger`)."""
+        return self.ledger.region
+
     # -- neighbourhood -------------------------------------------------------------------------
-    def set_neighbours(self, neighbours: Mapping[int, tuple[float, float]]) -> None:
-        """N_k(t) (10): the UAVs currently within d_com, with their positions."""
+    def set_neighbours(
+        self,
+        neighbours: Mapping[int, tuple[float, float]],
+        now: float | None = None,
+        reachable: Iterable[int] | None = None,
+    ) -> None:
+        """N_k(t) (10): the UAVs currently within d_com, with their positions. Robust: a peer that
+        enters the set starts a contact (fresh retry budgets, a DSF sync at the next timer).
+
+        `reachable` (robust): the peers the host can currently hear from at all (beacons heard),
+        within d_com or not; default: the neighbours. Who is offered new records and cells stays
+        the paper's d_com neighbourhood; what was already sent to a peer and awaits its
+        acknowledgement is retransmitted while the peer is reachable, so a delivery or a hand-off
+        begun in range completes when the link still carries it after the peers drifted apart. A
+        peer that becomes reachable again renews the retry budgets towards it."""
+        if now is not None:
+            self._tick(now)
+        entered = set(neighbours) - set(self.neighbours) - {self.uav}
         self.neighbours = {k: v for k, v in neighbours.items() if k != self.uav}
+        heard = set(self.neighbours) if reachable is None else set(reachable) | set(self.neighbours)
+        heard.discard(self.uav)
+        returned = heard - self.reachable
+        self.reachable = heard
+        if self.robust:
+            for peer in sorted(entered):
+                self._contact(peer, entered=True)
+            for peer in sorted(returned - entered):
+                self._contact(peer, entered=False)
+
+    def _contact(self, peer: int, entered: bool) -> None:
+        assert isinstance(self.dsf, ReliableDsfNode)
+        if entered:
+            self.dsf.contact(peer, self._now)
+        else:
+            self.dsf.heard_from(peer, self._now)
+        self.handoff.heard_from(peer, self._now)
+
+    def _tick(self, now: float) -> None:
+        if not math.isfinite(now):
+            raise ValueError(f"now must be a finite mission time, got {now}")
+        self._now = max(self._now, float(now))
+
+    def _step(self, messages: Sequence[BrainMessage]) -> Step:
+        events, self._events = tuple(self._events), []
+        return Step(tuple(messages), events)
 
     # -- detection phase (section 5.1) -----------------------------------------------------------
     def _begin_detection(self) -> None:
@@ -207,29 +343,122 @@ class Brain:
         )
         return True
 
-    # -- communication (section 4) --------------------------------------------------------------
+    # -- the Step API --------------------------------------------------------------------------
+    def handle(self, msg: BrainMessage, now: float) -> Step:
+        """One received message at mission time `now`: the messages to send in response, and events."""
+        self._tick(now)
+        return self._step(self._dispatch(msg))
+
+    def flush(self, now: float) -> Step:
+        """Algorithm 2 session start when chi_dsf (28) holds (see `dsf_flush`)."""
+        self._tick(now)
+        return self._step(self._dsf_flush())
+
+    def request_regions(self, now: float) -> Step:
+        """(35)-(41) at mission time `now` (see `region_requests`)."""
+        self._tick(now)
+        return self._step(self._region_requests())
+
+    def answer_requests(self, requests: Sequence[RegionRequest], now: float) -> Step:
+        """The owner's answer to a batch of requests (45)-(48) (see `on_region_requests`)."""
+        self._tick(now)
+        return self._step(self._answer_requests(requests))
+
+    def next_timer(self) -> float | None:
+        """The earliest mission time at which `on_timer` has work, or None (always None for paper)."""
+        if not self.robust:
+            return None
+        assert isinstance(self.dsf, ReliableDsfNode)
+        times = [t for t in (self.dsf.next_timer(), self.handoff.next_timer()) if t is not None]
+        return min(times, default=None)
+
+    def on_timer(self, now: float) -> Step:
+        """Robust: DSF contact syncs and retransmissions, offer retransmissions, grant waits that end."""
+        self._tick(now)
+        if not self.robust:
+            return self._step(())
+        assert isinstance(self.dsf, ReliableDsfNode)
+        before = self.dsf.retransmissions + self.handoff.retransmissions
+        out: list[BrainMessage] = []
+        if self.method.dsf:
+            out.extend(self.dsf.on_timer(self.reachable, self._now))
+        offers, expired = self.handoff.on_timer(self._now, self.reachable)
+        out.extend(offers)
+        for peer, nonce in expired:
+            self.stats.grant_timeouts += 1
+            self._events.append(GrantTimedOut(peer, nonce))
+        self.stats.retransmissions += self.dsf.retransmissions + self.handoff.retransmissions - before
+        return self._step(out)
+
+    def awaiting_grants(self) -> bool:
+        """Whether some request round still waits for a grant. Paper rounds never close by themselves
+        (a lost grant leaves them open), so a paper host bounds its wait; robust ones close at
+        `grant_timeout_s` (`next_timer` says when)."""
+        return self.handoff.awaiting() if self.robust else bool(self._open_requests)
+
+    # -- the original API (today's signatures and results) ---------------------------------------
     def dsf_flush(self) -> list[DsfMessage]:
         """Algorithm 2 session start when chi_dsf (28) holds: innovations to every neighbour."""
-        if not self.method.dsf:
-            return []
-        return self.dsf.flush(self.neighbours)
+        out = self._dsf_flush()
+        self._events.clear()
+        return out
 
     def on_message(self, msg: BrainMessage) -> list[BrainMessage]:
         """Dispatch one received message; returns the messages to send in response."""
+        out = self._dispatch(msg)
+        self._events.clear()
+        return out
+
+    def region_requests(self, now: float | None = None) -> list[RegionRequest]:
+        """(35)-(41): when chi_adp holds, the request set and q_k to every current neighbour."""
+        if now is not None:
+            self._tick(now)
+        out = self._region_requests()
+        self._events.clear()
+        return out
+
+    def on_region_requests(self, requests: Sequence[RegionRequest]) -> list[RegionGrant]:
+        """Owner side: the tie-break (46), yields (47) and returned records (48); yields leave R_l
+        at once (50), before the grant is sent (robust: they become offers, see `uavsearch.handoff`)."""
+        out = self._answer_requests(requests)
+        self._events.clear()
+        return out
+
+    def on_region_grant(self, grant: RegionGrant) -> None:
+        """Requester side: adopt yielded cells (50), fuse returned records (49). A robust offer's
+        RegionAck is lost on this path: robust hosts call `handle`."""
+        self._on_grant(grant)
+        self._events.clear()
+
+    # -- communication (section 4) --------------------------------------------------------------
+    def _dsf_flush(self) -> list[DsfMessage]:
+        if not self.method.dsf:
+            return []
+        if isinstance(self.dsf, ReliableDsfNode):
+            return self.dsf.flush(self.neighbours, self._now)
+        return self.dsf.flush(self.neighbours)
+
+    def _dispatch(self, msg: BrainMessage) -> list[BrainMessage]:
         if msg.dst != self.uav:
-            self._reject("wrong_destination")
+            self._reject("wrong_destination", msg)
             return []
         if not self._cells_on_grid(msg):
-            self._reject("cell_outside_grid")
+            self._reject("cell_outside_grid", msg)
             return []
+        if self.robust and msg.src != self.uav:
+            self._contact(msg.src, entered=False)  # any message from a peer renews its budgets
         if isinstance(msg, DsfMessage):
             return list(self.on_dsf(msg))
         if isinstance(msg, RegionRequest):
-            return list(self.on_region_requests([msg]))
+            return list(self._answer_requests([msg]))
         if isinstance(msg, RegionGrant):
-            self.on_region_grant(msg)
+            return self._on_grant(msg)
+        if isinstance(msg, DsfAck) and isinstance(self.dsf, ReliableDsfNode) and self.method.dsf:
+            return list(self.dsf.receive_ack(msg, self._now))
+        if isinstance(msg, RegionAck) and self.robust:
+            self._on_region_ack(msg)
             return []
-        self._reject("unknown_kind")
+        self._reject("unknown_kind", msg)
         return []
 
     def _cells_on_grid(self, msg: BrainMessage) -> bool:
@@ -239,24 +468,35 @@ class Brain:
             cells = [r.cell for r in msg.records]
         elif isinstance(msg, RegionRequest):
             cells = list(msg.cells)
-        else:
+        elif isinstance(msg, RegionGrant):
             cells = [*msg.yielded, *(r.cell for r in msg.records)]
+        else:
+            cells = []
         return all(0 <= i < m and 0 <= j < n for i, j in cells)
 
-    def on_dsf(self, msg: DsfMessage) -> list[DsfMessage]:
+    def on_dsf(self, msg: DsfMessage) -> list[BrainMessage]:
         if not self.method.dsf:
-            self._reject("dsf_disabled")
+            self._reject("dsf_disabled", msg)
             return []
-        new, forwards = self.dsf.receive(msg, self.neighbours)
+        out: list[BrainMessage] = []
+        if isinstance(self.dsf, ReliableDsfNode):
+            new, replies = self.dsf.receive(msg, self.neighbours, self._now)
+            out.extend(replies)
+        else:
+            new, forwards = self.dsf.receive(msg, self.neighbours)
+            out.extend(forwards)
+        fused = []
         for rec in new:
             if self._fuse(rec):
                 self.stats.fused_remote += 1
+                fused.append(rec)
             self.inspected[rec.cell] = True  # a received positive record marks its cell inspected
-        return forwards
+        if fused:
+            self._events.append(RecordsFused(msg.src, tuple(fused)))
+        return out
 
     # -- region negotiation (section 5.2.2) -------------------------------------------------------
-    def region_requests(self) -> list[RegionRequest]:
-        """(35)-(41): when chi_adp holds, the request set and q_k to every current neighbour."""
+    def _region_requests(self) -> list[RegionRequest]:
         if not self.method.adapt or not self.neighbours:
             return []
         high = high_value_set(self.belief, self.inspected, self.region, self.params)
@@ -274,66 +514,119 @@ class Brain:
         ci, cj = np.nonzero(req)
         cells = tuple((int(i), int(j)) for i, j in zip(ci, cj, strict=True))
         self._nonce += 1
-        out = []
-        for nb in sorted(self.neighbours):
-            self._open_requests[(nb, self._nonce)] = cells
-            out.append(
-                RegionRequest(src=self.uav, dst=nb, position=self.position, cells=cells, nonce=self._nonce)
-            )
+        peers = sorted(self.neighbours)
+        if self.robust:
+            self.handoff.open_round(peers, self._nonce, cells, self._now)
+        else:
+            for nb in peers:
+                self._open_requests[(nb, self._nonce)] = cells
+        out = [
+            RegionRequest(src=self.uav, dst=nb, position=self.position, cells=cells, nonce=self._nonce)
+            for nb in peers
+        ]
         self.stats.requests_sent += len(out)
         return out
 
-    def on_region_requests(self, requests: Sequence[RegionRequest]) -> list[RegionGrant]:
-        """Owner side: the tie-break (46), yields (47) and returned records (48); yields leave R_l
-        at once (50), before the grant is sent."""
+    def _answer_requests(self, requests: Sequence[RegionRequest]) -> list[RegionGrant]:
         if not self.method.adapt:
-            self._reject("adaptation_disabled")
+            self._reject("adaptation_disabled", requests[0] if requests else None)
             return []
+        if self.robust:
+            requests, dropped = self.handoff.fresh_requests(requests)
+            for _ in range(dropped):
+                self._reject("stale_request", None)
         busy = self.inspected
         if self._sensing is not None:  # the cell under the sensor is not given away
             busy = self.inspected.copy()
             busy[self._sensing.cell] = True
         grants = resolve_requests(self.uav, requests, self.region, busy, self.records_by_cell)
-        changed = False
+        out = []
         for g in grants:
+            if self.robust:
+                g = self.handoff.offer(g, self._now)  # MINE -> OFFERED, awaiting the RegionAck
+            else:
+                self.ledger.apply(g.yielded, Input.YIELD)  # MINE -> NOT_MINE at once (50)
             for c in g.yielded:
-                transition(Ownership.MINE if self.region[c] else Ownership.NOT_MINE, "yield")
-                self.region[c] = False
                 self.owner_view[c] = g.dst
-                changed = True
+            if g.yielded:
+                self._events.append(RegionChanged("yield", g.dst, g.nonce, g.tid, g.yielded))
             self.stats.cells_yielded += len(g.yielded)
-        if changed:
+            out.append(g)
+        if any(g.yielded for g in out):
             self.stats.region_changes += 1
-        return grants
+        return out
 
-    def on_region_grant(self, grant: RegionGrant) -> None:
+    def _on_grant(self, grant: RegionGrant) -> list[BrainMessage]:
         """Requester side: adopt yielded cells (50), fuse returned records (49)."""
-        asked = self._open_requests.pop((grant.src, grant.nonce), None)
+        if grant.tid is not None:
+            if not self.robust:
+                self._reject("offer_in_paper_protocol", grant)
+                return []
+            return [self._on_offer(grant)]
+        if self.robust and grant.yielded:
+            self._reject("unacknowledgeable_grant", grant)  # a paper grant would orphan on loss
+            return []
+        if self.robust:
+            asked = self.handoff.close(grant.src, grant.nonce)
+        else:
+            paper_asked = self._open_requests.pop((grant.src, grant.nonce), None)
+            asked = None if paper_asked is None else frozenset(paper_asked)
         if asked is None:
-            self._reject("unsolicited_grant")
-            return
-        asked_set = set(asked)
+            self._reject("unsolicited_grant", grant)
+            return []
         for c in grant.yielded:
-            if c not in asked_set:
+            if c not in asked:
                 raise ProtocolError(f"UAV {grant.src} yielded cell {c} that UAV {self.uav} did not request")
-            try:
-                transition(Ownership.MINE if self.region[c] else Ownership.NOT_MINE, "adopt")
-            except ProtocolError:
-                raise ProtocolError(f"cell {c} granted to UAV {self.uav}, which already owns it") from None
+            if not self.ledger.can([c], Input.ADOPT):
+                raise ProtocolError(f"cell {c} granted to UAV {self.uav}, which already owns it")
+        self.ledger.apply(grant.yielded, Input.ADOPT)
+        self._adopted(grant, asked)
+        return []
+
+    def _on_offer(self, offer: RegionGrant) -> RegionAck:
+        """Robust requester side (`uavsearch.handoff` step 3): every copy gets the same answer."""
+        assert offer.tid is not None
+        d = self.handoff.decide(offer)  # adopts on acceptance
+        if d.fresh and not d.accepted:
+            self._reject(d.reason or "rejected_offer", offer)
+        elif d.fresh:
+            self._adopted(offer, d.asked)
+        return RegionAck(src=self.uav, dst=offer.src, tid=offer.tid, accepted=d.accepted)
+
+    def _adopted(self, grant: RegionGrant, asked: frozenset[Cell]) -> None:
+        """After the cells entered R_k: owner map, returned records (49), and what was not granted."""
         for c in grant.yielded:
-            self.region[c] = True
             self.owner_view[c] = self.uav
         returned = set()
         for rec in grant.records:
             self._fuse(rec)
             self.inspected[rec.cell] = True
             returned.add(rec.cell)
-        for c in asked_set.difference(grant.yielded, returned):
+        for c in sorted(asked.difference(grant.yielded, returned)):
             if self.owner_view[c] == grant.src:
                 self.owner_view[c] = -1  # not (or no longer) the asked neighbour's: stop asking it
         if grant.yielded:
             self.stats.cells_adopted += len(grant.yielded)
             self.stats.region_changes += 1
+            self._events.append(RegionChanged("adopt", grant.src, grant.nonce, grant.tid, grant.yielded))
+
+    def _on_region_ack(self, ack: RegionAck) -> None:
+        """Robust owner side (`uavsearch.handoff` step 4): release or reclaim the offered cells."""
+        settled = self.handoff.on_ack(ack)
+        if settled is None:
+            self._reject("stale_ack", ack)
+            return
+        if settled.action is Action.RECLAIM:
+            for c in settled.cells:
+                self.owner_view[c] = self.uav
+            self.stats.cells_reclaimed += len(settled.cells)
+            self.stats.region_changes += 1
+        if settled.action is not None:
+            t = settled.transfer
+            cause: Literal["release", "reclaim"] = (
+                "reclaim" if settled.action is Action.RECLAIM else "release"
+            )
+            self._events.append(RegionChanged(cause, t.peer, t.offer.nonce, t.tid, settled.cells))
 
     # -- motion planning (section 5.2.3) ------------------------------------------------------------
     def plan(self) -> FlyTo | Loiter:
@@ -352,5 +645,8 @@ class Brain:
         self.heading = float(heading)
         self._begin_detection()
 
-    def _reject(self, reason: str) -> None:
+    def _reject(self, reason: str, msg: BrainMessage | None) -> None:
         self.stats.rejected[reason] = self.stats.rejected.get(reason, 0) + 1
+        self._events.append(
+            Rejected(reason, None if msg is None else msg.src, None if msg is None else msg.kind)
+        )

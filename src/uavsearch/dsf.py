@@ -90,13 +90,19 @@ class DsfNode:
 
 def coalesce_round(messages: Iterable[DsfMessage]) -> list[DsfMessage]:
     """Merge the DSF messages of one synchronous round that share (src, dst, hop) into one, as
-    Algorithm 2 sends one subset S_kl(r) per neighbour and round. Other messages pass unchanged."""
+    Algorithm 2 sends one subset S_kl(r) per neighbour and round. Robust messages (with a `mid`,
+    already one per neighbour and call) pass unchanged, after the merged ones."""
     merged: dict[tuple[int, int, int], list[Record]] = {}
     order: list[tuple[int, int, int]] = []
+    robust: list[DsfMessage] = []
     for m in messages:
+        if m.mid is not None:
+            robust.append(m)
+            continue
         key = (m.src, m.dst, m.hop)
         if key not in merged:
             merged[key] = []
             order.append(key)
         merged[key].extend(m.records)
-    return [DsfMessage(src=s, dst=d, hop=h, records=tuple(merged[(s, d, h)])) for s, d, h in order]
+    out = [DsfMessage(src=s, dst=d, hop=h, records=tuple(merged[(s, d, h)])) for s, d, h in order]
+    return out + robust

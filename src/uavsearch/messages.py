@@ -1,5 +1,10 @@
 """Application-layer messages between brains (DSF records, region negotiation) and their wire form.
 
+The paper protocol (`SearchParams.protocol = "paper"`) uses `DsfMessage`, `RegionRequest` and
+`RegionGrant` in their original wire forms. The robust protocol (`uavsearch.robust_dsf`,
+`uavsearch.handoff`) adds optional fields that appear on the wire only when set (`DsfMessage.mid`,
+`RegionGrant.tid` and `.epochs`) and two small acknowledgement kinds, `DsfAck` and `RegionAck`.
+
 Bodies are pydantic models; `to_wire()` gives the compact msgpack-ready structure that both runtimes
 send (the Zenoh runtime wraps it in an envelope, see `uavsearch.transport.wire`), and the lockstep simulator
 counts `payload_bytes` (msgpack-encoded size) and `payload_values` (scalar count) from the same form.
@@ -11,9 +16,10 @@ from abc import ABC, abstractmethod
 from typing import Any, ClassVar, Literal
 
 import msgpack
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, NonNegativeInt, model_validator
 
 Cell = tuple[int, int]
+RecordId = tuple[int, int]  # (origin UAV, origin sequence)
 
 
 class Record(BaseModel):
@@ -29,7 +35,7 @@ class Record(BaseModel):
     pf: float = Field(gt=0.0, lt=1.0, description="0 < P_F < 1 keeps every update of Algorithm 1 finite")
 
     @property
-    def id(self) -> tuple[int, int]:
+    def id(self) -> RecordId:
         return (self.origin, self.seq)
 
     def to_wire(self) -> list[Any]:
@@ -62,19 +68,73 @@ class _Body(BaseModel, ABC):
         return _count_scalars(self.to_wire())
 
 
+def _flat_ids(ids: tuple[RecordId, ...]) -> list[int]:
+    return [x for rid in ids for x in rid]
+
+
+def _ids_from_flat(v: Any) -> tuple[RecordId, ...]:
+    if not isinstance(v, (list, tuple)) or len(v) % 2:
+        raise ValueError("record ids must be a flat list of (origin, seq) pairs")
+    return tuple((v[k], v[k + 1]) for k in range(0, len(v), 2))
+
+
 class DsfMessage(_Body):
-    """Algorithm 2: positive records sent to one neighbour; `hop` is the round / hop number (1-based)."""
+    """Algorithm 2: positive records sent to one neighbour; `hop` is the round / hop number (1-based).
+
+    Robust protocol (`uavsearch.robust_dsf`): `mid` is the sender's per-link message id, answered by
+    a `DsfAck`; `ids` advertises records the sender holds and the receiver may lack (it pulls the
+    ones it lacks with `DsfAck.want`). The robust flood has no hop budget, so the wire carries `m` in
+    place of `h`, and omits empty `r` and `i`."""
 
     kind: ClassVar[str] = "dsf"
-    hop: int = Field(ge=1)
+    hop: int = Field(1, ge=1)
     records: tuple[Record, ...]
+    mid: int | None = Field(None, ge=0, description="robust: per-link message id, acknowledged by DsfAck")
+    ids: tuple[tuple[NonNegativeInt, NonNegativeInt], ...] = Field(
+        (), description="robust: ids of records the sender holds, offered for pulling"
+    )
+
+    @model_validator(mode="after")
+    def _check_robust(self) -> DsfMessage:
+        if self.ids and self.mid is None:
+            raise ValueError("record ids are advertised only in robust messages (with a mid)")
+        return self
 
     def to_wire(self) -> dict[str, Any]:
-        return {"h": self.hop, "r": [r.to_wire() for r in self.records]}
+        if self.mid is None:
+            return {"h": self.hop, "r": [r.to_wire() for r in self.records]}
+        out: dict[str, Any] = {"m": self.mid}
+        if self.records:
+            out["r"] = [r.to_wire() for r in self.records]
+        if self.ids:
+            out["i"] = _flat_ids(self.ids)
+        return out
 
     @classmethod
     def from_wire(cls, src: int, dst: int, v: dict[str, Any]) -> DsfMessage:
-        return cls(src=src, dst=dst, hop=v["h"], records=tuple(Record.from_wire(r) for r in v["r"]))
+        records = tuple(Record.from_wire(r) for r in v.get("r", ()))
+        if "m" in v:
+            return cls(src=src, dst=dst, mid=v["m"], records=records, ids=_ids_from_flat(v.get("i", ())))
+        return cls(src=src, dst=dst, hop=v["h"], records=records)
+
+
+class DsfAck(_Body):
+    """Robust DSF: the per-link ids of the `DsfMessage`s received from `dst` (duplicates included),
+    and the advertised records the receiver lacks and pulls (`want`)."""
+
+    kind: ClassVar[str] = "dsf_ack"
+    mids: tuple[NonNegativeInt, ...] = Field(min_length=1)
+    want: tuple[tuple[NonNegativeInt, NonNegativeInt], ...] = ()
+
+    def to_wire(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"a": list(self.mids)}
+        if self.want:
+            out["w"] = _flat_ids(self.want)
+        return out
+
+    @classmethod
+    def from_wire(cls, src: int, dst: int, v: dict[str, Any]) -> DsfAck:
+        return cls(src=src, dst=dst, mids=tuple(v["a"]), want=_ids_from_flat(v.get("w", ())))
 
 
 class RegionRequest(_Body):
@@ -104,19 +164,40 @@ class RegionRequest(_Body):
 
 
 class RegionGrant(_Body):
-    """(47)-(48): cells yielded by the owner to the requester and the returned historical records."""
+    """(47)-(48): cells yielded by the owner to the requester and the returned historical records.
+
+    Robust protocol: a grant that yields cells is an *offer* with a transfer id `tid` and the cells'
+    new ownership epochs, answered by a `RegionAck`; a grant without cells is the paper's."""
 
     kind: ClassVar[str] = "region_grant"
     yielded: tuple[Cell, ...]
     records: tuple[Record, ...]
     nonce: int = Field(0, ge=0)
+    tid: int | None = Field(None, ge=0, description="robust: the owner's transfer id, echoed by RegionAck")
+    epochs: tuple[NonNegativeInt, ...] | None = Field(
+        None, description="robust: each yielded cell's new epoch"
+    )
+
+    @model_validator(mode="after")
+    def _check_offer(self) -> RegionGrant:
+        if (self.tid is None) != (self.epochs is None):
+            raise ValueError("tid and epochs come together (a robust offer) or not at all")
+        if self.epochs is not None and len(self.epochs) != len(self.yielded):
+            raise ValueError(f"{len(self.epochs)} epochs for {len(self.yielded)} yielded cells")
+        if self.epochs is not None and min(self.epochs, default=1) < 1:
+            raise ValueError("epochs of offered cells are >= 1")
+        return self
 
     def to_wire(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "y": [[i, j] for i, j in self.yielded],
             "r": [r.to_wire() for r in self.records],
             "n": self.nonce,
         }
+        if self.tid is not None:
+            out["t"] = self.tid
+            out["e"] = list(self.epochs or ())
+        return out
 
     @classmethod
     def from_wire(cls, src: int, dst: int, v: dict[str, Any]) -> RegionGrant:
@@ -126,11 +207,30 @@ class RegionGrant(_Body):
             yielded=tuple((c[0], c[1]) for c in v["y"]),
             records=tuple(Record.from_wire(r) for r in v["r"]),
             nonce=v["n"],
+            tid=v.get("t"),
+            epochs=tuple(v["e"]) if "e" in v else None,
         )
 
 
-BrainMessage = DsfMessage | RegionRequest | RegionGrant
-BRAIN_MESSAGE_KINDS: dict[str, type[_Body]] = {m.kind: m for m in (DsfMessage, RegionRequest, RegionGrant)}
+class RegionAck(_Body):
+    """Robust hand-off: the requester's answer to offer `tid`, the same for every copy of it."""
+
+    kind: ClassVar[str] = "region_ack"
+    tid: int = Field(ge=0)
+    accepted: bool
+
+    def to_wire(self) -> dict[str, Any]:
+        return {"t": self.tid, "k": self.accepted}
+
+    @classmethod
+    def from_wire(cls, src: int, dst: int, v: dict[str, Any]) -> RegionAck:
+        return cls(src=src, dst=dst, tid=v["t"], accepted=v["k"])
+
+
+BrainMessage = DsfMessage | RegionRequest | RegionGrant | DsfAck | RegionAck
+BRAIN_MESSAGE_KINDS: dict[str, type[_Body]] = {
+    m.kind: m for m in (DsfMessage, RegionRequest, RegionGrant, DsfAck, RegionAck)
+}
 
 
 def _count_scalars(v: Any) -> int:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from functools import cached_property
 from statistics import NormalDist
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -67,6 +68,28 @@ class SearchParams(BaseModel):
         False,
         description="trigger (40) as chi_nbr & chi_req & (chi_dep | chi_bal) instead of the paper's product",
     )
+    protocol: Literal["paper", "robust"] = Field(
+        "paper",
+        description="paper: one-shot DSF (Algorithm 2) and grants (47)-(50), ideal delivery assumed; "
+        "robust: acknowledged DSF (uavsearch.robust_dsf) and acknowledged hand-off (uavsearch.handoff)",
+    )
+    rto_s: float = Field(
+        0.5, gt=0, description="robust: first retransmission timeout of a DSF delta or an offer (mission s)"
+    )
+    rto_max_s: float = Field(4.0, gt=0, description="robust: cap of the exponential backoff (mission s)")
+    retry_budget: int = Field(
+        16,
+        ge=1,
+        le=1000,
+        description="robust: retransmissions per contact with a peer (refreshed when it re-enters the "
+        "neighbour set or a message from it arrives)",
+    )
+    grant_timeout_s: float = Field(
+        4.0,
+        gt=0,
+        description="robust: how long a requester waits for the grants of one request round before it "
+        "closes the round's nonce and rejects late offers (mission s)",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> SearchParams:
@@ -79,6 +102,8 @@ class SearchParams(BaseModel):
             raise ValueError(f"p_min={self.p_min} must be below p_peak={self.p_peak}")
         if not self.p_fa < self.pd_at_rmax:
             raise ValueError(f"pd_at_rmax={self.pd_at_rmax} must exceed p_fa={self.p_fa}")
+        if self.rto_max_s < self.rto_s:
+            raise ValueError(f"rto_max_s={self.rto_max_s} must be >= rto_s={self.rto_s}")
         return self
 
     @cached_property

@@ -1,8 +1,10 @@
 """Responsibility-region negotiation (section 5.2.1-5.2.2) as pure functions and one transition table.
 
 The request set (35), the triggers (36)-(41), the owner-side tie-break (45)-(46), the yields (47),
-the returned records (48) and the updates (49)-(50). A cell changes hands only through the table
-`TRANSITIONS`; anything else is a `ProtocolError`.
+the returned records (48) and the updates (49)-(50). A cell changes state only through the table
+`TRANSITIONS` (applied by `CellLedger`, which owns the cell states and derives R_k from them);
+anything else is a `ProtocolError`. The robust hand-off that adds the OFFERED state and its
+acknowledgements is in `uavsearch.handoff`.
 """
 
 from __future__ import annotations
@@ -17,27 +19,101 @@ from uavsearch.params import SearchParams
 
 
 class ProtocolError(RuntimeError):
-    """A region message that no legal transition accepts."""
+    """A cell transition, or a region message, that no legal transition accepts."""
 
 
-class Ownership(enum.Enum):
-    MINE = "mine"
-    NOT_MINE = "not_mine"
+class Ownership(enum.IntEnum):
+    """The hand-off state of one cell from one UAV's viewpoint (stored as int8 in `CellLedger`)."""
+
+    NOT_MINE = 0
+    MINE = 1  # in R_k: searched, planned over, yieldable
+    OFFERED = 2  # robust only: offered to a requester, awaiting its RegionAck; neither searched nor owned
 
 
-# (state of a cell from one UAV's viewpoint, input) -> next state. The owner yields before the
-# requester adopts, so between the two the cell has no owner, never two (Theorem 3).
-TRANSITIONS: dict[tuple[Ownership, str], Ownership] = {
-    (Ownership.MINE, "yield"): Ownership.NOT_MINE,
-    (Ownership.NOT_MINE, "adopt"): Ownership.MINE,
+class Input(enum.Enum):
+    """What happens to a cell (the columns of `TRANSITIONS`)."""
+
+    YIELD = "yield"  # paper owner: (47) yields, (50) removes at once; the grant is sent
+    OFFER = "offer"  # robust owner: (47) yields into an offer that awaits the requester's RegionAck
+    ADOPT = "adopt"  # requester: (50) adds a granted cell (paper grant or accepted robust offer)
+    ACCEPTED = "accepted"  # robust owner: the requester acknowledged the offer: the cell is its now
+    REJECTED = "rejected"  # robust owner: the requester refused the offer: the cell comes back
+
+
+class Action(enum.Enum):
+    """The side effect of a transition, as a host sees it (`RegionChanged.cause`)."""
+
+    YIELD = "yield"  # the cell left R_k for a requester
+    ADOPT = "adopt"  # the cell entered R_k from its previous owner
+    RELEASE = "release"  # an offered cell is confirmed gone (R_k unchanged)
+    RECLAIM = "reclaim"  # an offered cell is back in R_k
+
+
+# (state, input) -> (action, next state), the h2 way; anything else is a ProtocolError. The paper
+# protocol uses the first and third rows only: MINE -yield-> NOT_MINE at the owner, NOT_MINE -adopt->
+# MINE at the requester, so between the two the cell has no owner, never two (Theorem 3). The robust
+# protocol replaces the first row by OFFER and settles the offer with the last two. (OFFERED, ADOPT)
+# is a cell offered to a peer that, having adopted it (the epoch proves it), offers it back before
+# its acknowledgement arrived.
+TRANSITIONS: dict[tuple[Ownership, Input], tuple[Action, Ownership]] = {
+    (Ownership.MINE, Input.YIELD): (Action.YIELD, Ownership.NOT_MINE),
+    (Ownership.MINE, Input.OFFER): (Action.YIELD, Ownership.OFFERED),
+    (Ownership.NOT_MINE, Input.ADOPT): (Action.ADOPT, Ownership.MINE),
+    (Ownership.OFFERED, Input.ADOPT): (Action.ADOPT, Ownership.MINE),
+    (Ownership.OFFERED, Input.ACCEPTED): (Action.RELEASE, Ownership.NOT_MINE),
+    (Ownership.OFFERED, Input.REJECTED): (Action.RECLAIM, Ownership.MINE),
 }
 
 
-def transition(state: Ownership, event: str) -> Ownership:
+def step(state: Ownership, event: Input | str) -> tuple[Action, Ownership]:
+    """One row of `TRANSITIONS`: (action, next state), or ProtocolError."""
     try:
-        return TRANSITIONS[(state, event)]
-    except KeyError:
-        raise ProtocolError(f"no transition from {state.value!r} on {event!r}") from None
+        inp = event if isinstance(event, Input) else Input(event)
+        return TRANSITIONS[(state, inp)]
+    except (KeyError, ValueError):
+        name = event.value if isinstance(event, Input) else event
+        raise ProtocolError(f"no transition from {state.name.lower()!r} on {name!r}") from None
+
+
+def transition(state: Ownership, event: Input | str) -> Ownership:
+    """The next state of one cell (`step` without its action)."""
+    return step(state, event)[1]
+
+
+class CellLedger:
+    """One UAV's cell states, the only writer of its responsibility region R_k.
+
+    Every change goes through `apply`, which looks every cell up in `TRANSITIONS` before changing
+    any (a batch is all or nothing). `region` is a read-only boolean view, True where MINE, kept in
+    step by `apply`, so planning and hosts read R_k at no cost. `epoch` is the robust hand-off's
+    per-cell version: the highest transfer of the cell this UAV has taken part in.
+    """
+
+    def __init__(self, mine: np.ndarray) -> None:
+        self._state = np.where(mine, np.int8(Ownership.MINE), np.int8(Ownership.NOT_MINE)).astype(np.int8)
+        self._mine = np.array(mine, dtype=bool, copy=True)
+        self.region = self._mine.view()
+        self.region.flags.writeable = False
+        self.epoch = np.zeros(self._mine.shape, dtype=np.int64)
+
+    def state(self, cell: Cell) -> Ownership:
+        return Ownership(int(self._state[cell]))
+
+    def count(self, state: Ownership) -> int:
+        return int((self._state == state).sum())
+
+    def can(self, cells: Iterable[Cell], event: Input) -> bool:
+        return all((self.state(c), event) in TRANSITIONS for c in cells)
+
+    def apply(self, cells: Sequence[Cell], event: Input) -> Action | None:
+        """Move every cell of `cells` on `event`; returns the action (None for no cells)."""
+        if len(set(cells)) != len(cells):
+            raise ProtocolError(f"a cell appears twice in one {Input(event).value!r} batch")
+        rows = [step(self.state(c), event) for c in cells]  # raises before anything changes
+        for c, (_, nxt) in zip(cells, rows, strict=True):
+            self._state[c] = nxt
+            self._mine[c] = nxt is Ownership.MINE
+        return rows[0][0] if rows else None
 
 
 def chebyshev_dilate(mask: np.ndarray, a: int) -> np.ndarray:

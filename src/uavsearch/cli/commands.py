@@ -70,6 +70,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     params = _params_from_args(args)
     if args.runtime == "async":
         return _simulate_async(args, params)
+    if args.protocol != "paper" or params.protocol != "paper":
+        print("uavsearch simulate: the lockstep reference runs the paper's protocol (ideal delivery); "
+              "use --runtime async for --protocol robust", file=sys.stderr)  # fmt: skip
+        return 2
     t0 = time.monotonic()
     trials = run_experiment(
         args.method,
@@ -130,6 +134,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from uavsearch.sim.metrics import summarize
 
     params = _params_from_args(args)
+    if params.protocol != "paper":
+        print("uavsearch compare: the lockstep reference runs the paper's protocol", file=sys.stderr)
+        return 2
     methods = args.methods or list(METHODS)
     results = {}
     for m in methods:

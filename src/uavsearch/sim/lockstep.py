@@ -53,6 +53,13 @@ def run_trial(
 ) -> TrialMetrics:
     """One matched trial of `method` on `scene`; fills `trace` when given."""
     params = params or SearchParams(grid_size=scene.grid_size, n_uavs=len(scene.starts))
+    if params.protocol != "paper":
+        # the lockstep cycle is the paper's ideal-delivery setting: nothing is lost, so nothing is
+        # retransmitted or acknowledged; the robust protocols run in the agent runtime
+        raise ValueError(
+            f"protocol={params.protocol!r}: the lockstep reference runs the paper's protocol; "
+            "use `simulate --runtime async` (or `stress`) for the robust one"
+        )
     method = get_method(method) if isinstance(method, str) else method
     sim = _Lockstep(scene, method, params, trace)
     sim.run()
@@ -174,7 +181,7 @@ class _Lockstep:
                 owner[b.region] = b.uav
             self.trace.final_owner = owner
             self.trace.inspectors = {c: set(s) for c, s in self.ev.inspectors.items()}
-        double = int(sum(b.region.astype(int) for b in brains).max())
+        double = int(np.sum([b.region for b in brains], axis=0, dtype=np.int64).max())
         return self.ev.result(
             self.scene.seed,
             cycles=self.cycles,
