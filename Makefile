@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test bench lint results clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -17,6 +17,15 @@ demo: $(STAMP)
 
 test: lint
 	$(BIN)/python -m pytest -q
+
+# docs/results.md: the stress table, the loss sweep, the three runtimes and Zenoh missions under
+# faults (about 20 minutes on a 2-core machine); agents/tools/results_page.py writes the page
+results: $(STAMP)
+	$(BIN)/uavsearch stress --runtime async --profiles ideal,lossy-10,lossy-30,bursty,laggy,partition,radio --protocols paper,robust --scenes 100 --seed 9 --out out/results/stress --quiet
+	$(BIN)/uavsearch stress --runtime async --loss-sweep 0:0.5:0.1 --protocols paper,robust --scenes 30 --seed 9 --out out/results/sweep --quiet
+	$(BIN)/uavsearch fidelity --panel A --scenes 50 --zenoh-scenes 10 --seed 1 --json out/results/fidelity.json --quiet
+	$(BIN)/uavsearch stress --runtime zenoh --profiles lossy-30,bursty --protocols paper,robust --scenes 3 --seed 9 --out out/results/zenoh --quiet
+	$(BIN)/python -m uavsearch.agents.tools.results_page out/results docs/results.md
 
 bench: $(STAMP)
 	$(BIN)/uavsearch bench

@@ -16,6 +16,7 @@ lockstep run, with normal-approximation 95% CIs (`uavsearch.sim.metrics.paired_d
 from __future__ import annotations
 
 import tempfile
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
@@ -90,6 +91,7 @@ def compare_three(
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Per-scene results of every runtime and their paired summaries (see the module docstring)."""
+    t0 = time.monotonic()
     seeds = [seed + i for i in range(scenes)]
     jobs = [("lockstep", panel, s, 0.0) for s in seeds]
     jobs += [("async", panel, s, 1.0) for s in seeds]
@@ -103,7 +105,9 @@ def compare_three(
         per["zenoh"].append(_zenoh(panel, s, speed))
         if progress is not None:
             progress(f"zenoh mission {i + 1}/{zenoh_scenes} (scene {s}) done")
-    return {"panel": panel, "seed": seed, "scenes": seeds, "per_scene": per, "summary": _summary(per)}
+    doc = {"panel": panel, "seed": seed, "scenes": seeds, "per_scene": per, "summary": _summary(per)}
+    doc["wall_s"] = round(time.monotonic() - t0, 1)
+    return doc
 
 
 def _summary(per: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:

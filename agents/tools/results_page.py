@@ -1,0 +1,211 @@
+"""Write `docs/results.md` from the outputs of `make results` (see the Makefile for the commands).
+
+`python -m uavsearch.agents.tools.results_page RESULTS_DIR PAGE`: RESULTS_DIR holds `stress/`,
+`sweep/` and `zenoh/` (each a `uavsearch stress --out` folder) and `fidelity.json`
+(`uavsearch fidelity --json`); the page gets their tables, the robust protocol's payload overhead,
+the figures (copied next to the page) and the time each command took.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from uavsearch.cli.output import format_table
+
+from ..stress import summary_table
+from .fidelity import summary_table as fidelity_table
+
+COMMANDS = {
+    "stress": "uavsearch stress --runtime async --profiles "
+    "ideal,lossy-10,lossy-30,bursty,laggy,partition,radio "
+    "--protocols paper,robust --scenes 100 --seed 9 --out out/results/stress",
+    "sweep": "uavsearch stress --runtime async --loss-sweep 0:0.5:0.1 --protocols paper,robust --scenes 30 "
+    "--seed 9 --out out/results/sweep",
+    "fidelity": "uavsearch fidelity --panel A --scenes 50 --zenoh-scenes 10 --seed 1 "
+    "--json out/results/fidelity.json",
+    "zenoh": "uavsearch stress --runtime zenoh --profiles lossy-30,bursty --protocols paper,robust "
+    "--scenes 3 --seed 9 --out out/results/zenoh",
+}
+
+
+def _load(path: Path) -> dict[str, Any] | None:
+    return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+
+
+def payload_ratios(rows: Sequence[dict[str, Any]]) -> list[tuple[str, int, float, float]]:
+    """Per profile: (profile, matched scenes, robust/paper of the summed bytes, mean per-scene ratio)."""
+    paper = {(r["profile"], r["scene_seed"]): r for r in rows if r["protocol"] == "paper"}
+    out: dict[str, list[tuple[int, int]]] = {}
+    for r in rows:
+        base = paper.get((r["profile"], r["scene_seed"]))
+        if r["protocol"] == "robust" and base is not None:
+            out.setdefault(r["profile"], []).append((int(r["payload_bytes"]), int(base["payload_bytes"])))
+    return [
+        (
+            prof,
+            len(pairs),
+            sum(a for a, _ in pairs) / max(1, sum(b for _, b in pairs)),
+            sum(a / b for a, b in pairs if b) / max(1, sum(1 for _, b in pairs if b)),
+        )
+        for prof, pairs in out.items()
+    ]
+
+
+def _invariant_verdict(summary: Sequence[dict[str, Any]]) -> list[str]:
+    lines = []
+    for s in summary:
+        if s["protocol"] != "robust":
+            continue
+        ok = (
+            s["double_owned_max"] == 0
+            and s["runs_orphaned"] == 0
+            and (s["dsf_consistency_min"] is None or s["dsf_consistency_min"] == 1.0)
+        )
+        lines.append(
+            f"- robust / {s['profile']}: {'all' if ok else 'NOT all'} {s['runs']} runs with "
+            f"double_owned_max = 0, orphan_cells_end = 0 and dsf_consistency = 1.0"
+            + (
+                ""
+                if ok
+                else f" (double {s['double_owned_max']}, orphaned runs {s['runs_orphaned']}, "
+                f"consistency min {s['dsf_consistency_min']})"
+            )  # fmt: skip
+        )
+    return lines
+
+
+def _stress_section(doc: dict[str, Any], folder: Path, figs: Path) -> list[str]:
+    out = [
+        "## The paper's protocol against the robust one (async simulation, 100 panel A scenes)",
+        "",
+        f"`{COMMANDS['stress']}` — {len(doc['rows'])} missions in {doc['wall_s']} s on this 2-core machine.",
+        "",
+        "```",
+        summary_table(doc["summary"]),
+        "```",
+        "",
+        *_invariant_verdict(doc["summary"]),
+        "",
+        "![invariants](figures/invariants.png)",
+        "",
+        "### The robust protocol's payload overhead (same scenes, same fault streams)",
+        "",
+    ]
+    _copy(folder / "invariants.png", figs / "invariants.png")
+    rows = [
+        (p, n, f"{a:.2f}x", f"{b:.2f}x") for p, n, a, b in payload_ratios(doc["rows"])
+    ]  # fmt: skip
+    out += [
+        "```",
+        format_table(("profile", "scenes", "bytes robust/paper (sums)", "mean per scene"), rows),
+        "```",
+    ]
+    return out
+
+
+def _sweep_section(doc: dict[str, Any], folder: Path, figs: Path) -> list[str]:
+    _copy(folder / "c_all_vs_loss.png", figs / "c_all_vs_loss.png")
+    return [
+        "## C_all and orphaned cells against Bernoulli loss, 0 to 50%",
+        "",
+        f"`{COMMANDS['sweep']}` — {len(doc['rows'])} missions in {doc['wall_s']} s.",
+        "",
+        "```",
+        summary_table(doc["summary"]),
+        "```",
+        "",
+        "![C_all against loss](figures/c_all_vs_loss.png)",
+    ]
+
+
+def _fidelity_section(doc: dict[str, Any]) -> list[str]:
+    return [
+        "## Three runtimes on the same scenes under `ideal` (paper's protocol)",
+        "",
+        f"`{COMMANDS['fidelity']}` — {doc.get('wall_s', '?')} s.",
+        "",
+        "```",
+        fidelity_table(doc["summary"]),
+        "```",
+    ]
+
+
+def _zenoh_section(doc: dict[str, Any]) -> list[str]:
+    rows = [
+        (r["profile"], r["protocol"], r["scene_seed"], r["double_owned_max"], r["orphan_cells_end"],
+         _f(r["dsf_consistency"]), _f(r["C_all"]), r["N_msg"], r["payload_bytes"], _f(r["wall_s"], 1))
+        for r in doc["rows"]
+    ]  # fmt: skip
+    header = (
+        "profile",
+        "protocol",
+        "scene",
+        "double",
+        "orphans",
+        "dsf_cons",
+        "C_all",
+        "N_msg",
+        "bytes",
+        "wall s",
+    )
+    return [
+        "## Real agent processes over Zenoh through the shim (speed x50)",
+        "",
+        f"`{COMMANDS['zenoh']}` — {len(doc['rows'])} missions in {doc['wall_s']} s.",
+        "",
+        "```",
+        format_table(header, rows),
+        "```",
+    ]
+
+
+def _f(v: Any, digits: int = 3) -> str:
+    return "-" if v is None else f"{float(v):.{digits}f}"
+
+
+def _copy(src: Path, dst: Path) -> None:
+    if src.is_file():
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, dst)
+
+
+def write_page(results: Path, page: Path) -> Path:
+    figs = page.parent / "figures"
+    parts = [
+        "# Results under faults",
+        "",
+        "Regenerated by `make results` (the commands below, in this order); each section says what it",
+        'ran and how long it took. Invariants are judged as the README\'s "choices" say: double ownership',
+        "over the whole run, orphaned cells and DSF consistency after the 30-mission-second quiescence",
+        "that follows T_end. Rows are replayable: `uavsearch stress --replay ROW.json` with a line of",
+        "`rows.jsonl`.",
+        "",
+    ]
+    sections = (
+        (
+            "stress",
+            lambda d: _stress_section(d, results / "stress", figs),
+            results / "stress" / "stress.json",
+        ),
+        ("sweep", lambda d: _sweep_section(d, results / "sweep", figs), results / "sweep" / "stress.json"),
+        ("fidelity", _fidelity_section, results / "fidelity.json"),
+        ("zenoh", _zenoh_section, results / "zenoh" / "stress.json"),
+    )
+    for name, render, path in sections:
+        doc = _load(path)
+        parts += render(doc) if doc is not None else [f"## {name}", "", f"(not run: `{COMMANDS[name]}`)"]
+        parts.append("")
+    page.parent.mkdir(parents=True, exist_ok=True)
+    page.write_text("\n".join(parts), encoding="utf-8")
+    return page
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 3:
+        sys.exit("usage: python -m uavsearch.agents.tools.results_page RESULTS_DIR PAGE")
+    print(write_page(Path(sys.argv[1]), Path(sys.argv[2])))
