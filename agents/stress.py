@@ -161,6 +161,8 @@ def _run_async(spec: RowSpec, scene: Any, values: dict[str, Any]) -> dict[str, A
 
 
 def _run_zenoh(spec: RowSpec, scene: Any, values: dict[str, Any]) -> dict[str, Any]:
+    from uavsearch.transport.session import free_port
+
     from .launcher import MissionOptions, run_mission
 
     with tempfile.TemporaryDirectory(prefix="uavsearch-stress-") as tmp:
@@ -173,6 +175,7 @@ def _run_zenoh(spec: RowSpec, scene: Any, values: dict[str, Any]) -> dict[str, A
             method=spec.method,
             profile=spec.profile,
             speed=spec.speed,
+            endpoint=f"tcp/127.0.0.1:{free_port()}",  # a free port: never another mission's router
             out=Path(tmp) / "mission",
             params_json=json.dumps(values) if values else None,
             progress=False,
