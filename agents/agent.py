@@ -1,18 +1,22 @@
 """One UAV as one OS process: an unchanged core `Brain` (`uavsearch.brain`) driven asynchronously
-over Zenoh (`uavsearch.transport.bus`).
+over Zenoh (`uavsearch.transport.bus`), or on a virtual clock (`uavsearch.agents.simulate`).
 
 Tasks on one asyncio loop:
-- `search`: Algorithm 3 per UAV in wall time — detection phase (one cell per `tau_s/speed` s), DSF
-  session start (`dsf_flush`), region requests (then waits for their grants, bounded), plan, fly
-  (`distance/(v_max*speed)` s), arrive; on Loiter it waits until the region or the neighbourhood
-  changes or a record arrives, retrying the requests at a bounded rate;
-- `intake`: every brain message as it arrives — also while sensing or flying — DSF merge and hop-by-hop
-  forwards (N_r is the hop budget), region requests answered at once, grants adopted;
-- `beacon`: pose beacons; `neighbours`: the set N_k from beacons heard recently within d_com, and
-  departures from Zenoh liveliness;
-- `telemetry`: every sensing action, flight, region change and message goes to the monitor on the
-  unfaulted telemetry plane (`uavsearch.agents.telemetry` lists the events); counters periodically.
+- `search`: Algorithm 3 per UAV — detection phase (one cell per `tau_s/speed` s), DSF session start
+  (`Brain.flush`), region requests (then waits for their grants, bounded), plan, fly
+  (`distance/(v_max*speed)` s; a new record that changes the plan ends the flight early), arrive;
+  on Loiter it waits until the region or the neighbourhood changes or a record arrives, retrying
+  the requests at a bounded rate;
+- `intake`: every brain message as it arrives — also while sensing or flying — handed to
+  `Brain.handle`; the agent acts on the events of the returned `Step` (region changed, records
+  fused) and sends its messages (DSF forwards, grants, acknowledgements);
+- `beacon`: pose beacons, and the neighbour set N_k (beacons heard recently within d_com,
+  dead-reckoned; departures from Zenoh liveliness) refreshed at every beacon sent or received;
+- `timers` (robust protocols): the brain's retransmission and grant-wait deadlines;
+- `stats` and telemetry: every sensing action, flight, region change and message goes to the
+  monitor on the unfaulted telemetry plane (`uavsearch.agents.telemetry` lists the events).
 
+Time is read only through the `Host`'s clock (`uavsearch.agents.config.Host`).
 The agent shares nothing with the others but its start-up arguments (scene file, UAV index,
 endpoints, profile, speed, mission id). Sensor outcomes are the scene's matched outcomes, so a
 mission is comparable trial by trial with the lockstep simulator.
@@ -246,6 +250,7 @@ class Agent:
             self.heard[msg.src] = body
             self.heard_at[msg.src] = self.clock()
             self.refresh_neighbours()
+            self.brain.heard(msg.src, self.mission_time())
             return
         if not isinstance(body, BRAIN_MESSAGE_TYPES):
             return
@@ -582,7 +587,11 @@ class Agent:
         if search.done() and not stop.done():
             search.result()  # the search loop never returns: re-raise its error
         search.cancel()
-        self.flight = None
+        f = self.flight
+        if f is not None:  # stopped mid-flight: the quiescence is spent where the UAV is
+            pos = self.position()
+            self.flight = None
+            self.brain.arrived(pos, math.atan2(f.to[1] - f.frm[1], f.to[0] - f.frm[0]) % (2 * math.pi))
 
     async def _drain_and_report(self) -> int:
         """Drain until `report`, send the final report, wait for `exit`; 4 if no `report` came."""

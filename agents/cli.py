@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from uavsearch.cli.options import SCENE_FIELDS, add_set_argument, set_values, usage_error
+from uavsearch.cli.options import SCENE_FIELDS, add_set_argument, positive_int, set_values, usage_error
 from uavsearch.cli.output import Progress, dumps, write_json
 from uavsearch.methods import METHODS
 from uavsearch.transport.logs import configure_logging
@@ -404,7 +404,9 @@ def _register_fidelity(sub: argparse._SubParsersAction) -> None:  # type: ignore
         "--zenoh-scenes", type=int, default=10, help="Zenoh missions, the first scenes (default 10)"
     )
     p.add_argument("--speed", type=float, default=50.0, help="Zenoh mission speed-up (default 50)")
-    p.add_argument("--workers", type=int, default=2, help="worker processes for the simulations (default 2)")
+    p.add_argument(
+        "--workers", type=positive_int, default=2, help="worker processes for the simulations (default 2)"
+    )
     p.add_argument("--json", metavar="PATH", help="write the results as JSON ('-' for stdout)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_fidelity)

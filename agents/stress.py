@@ -57,6 +57,7 @@ EXTRA_FIELDS = (
     "messages",
 )
 TIMING_FIELDS = ("cpu_s", "wall_s")
+CHANNEL_COUNTERS = ("sent", "delivered", "dropped", "duplicated", "rejected")
 
 
 class RowSpec(BaseModel):
@@ -161,28 +162,64 @@ def _run_async(spec: RowSpec, scene: Any, values: dict[str, Any]) -> dict[str, A
 
 
 def _run_zenoh(spec: RowSpec, scene: Any, values: dict[str, Any]) -> dict[str, Any]:
+    return fly_zenoh_mission(
+        scene, method=spec.method, profile=spec.profile, speed=spec.speed, params=values
+    )  # fmt: skip
+
+
+def fly_zenoh_mission(
+    scene: Any,
+    *,
+    method: str = "proposed",
+    profile: str = "ideal",
+    speed: float = 50.0,
+    params: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """One real mission over Zenoh (router, monitor, K agent processes) of `scene` in a temporary
+    folder, its router on a free loopback port; the monitor's metrics document."""
     from uavsearch.transport.session import free_port
 
     from .launcher import MissionOptions, run_mission
 
-    with tempfile.TemporaryDirectory(prefix="uavsearch-stress-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="uavsearch-mission-") as tmp:
         path = Path(tmp) / "scene.json"
         scene.save(path)
         opts = MissionOptions(
+            agents=len(scene.starts),
             scene=path,
             panel=None,
             seed=None,
-            method=spec.method,
-            profile=spec.profile,
-            speed=spec.speed,
-            endpoint=f"tcp/127.0.0.1:{free_port()}",  # a free port: never another mission's router
+            method=method,
+            profile=profile,
+            speed=speed,
+            endpoint=f"tcp/127.0.0.1:{free_port()}",  # never another mission's router
             out=Path(tmp) / "mission",
-            params_json=json.dumps(values) if values else None,
+            params_json=json.dumps(params) if params else None,
             progress=False,
             figures=False,
         )
         doc, _rc = run_mission(opts)
     return doc
+
+
+def run_row_safely(spec: RowSpec) -> dict[str, Any]:
+    """`run_row`, but a mission that raises gives a row that says so (`error`) instead of ending
+    the run: the other rows are kept, and the failed one can be replayed from its seeds."""
+    try:
+        return run_row(spec)
+    except Exception as exc:  # any failure of one mission: recorded in its row
+        row: dict[str, Any] = {"runtime": spec.runtime, **spec.model_dump(exclude={"runtime"})}
+        row["profile_source"] = spec.profile
+        row |= {f: None for f in ROW_FIELDS[4:] + EXTRA_FIELDS + TIMING_FIELDS}
+        row["error"] = f"{type(exc).__name__}: {exc}"[:500]
+        return row
+
+
+def parallel_map(fn: Callable[[Any], Any], items: Sequence[Any], workers: int) -> list[Any]:
+    """`fn` over `items` in spawned worker processes (quiet logging), results in input order."""
+    ctx = get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_quiet_worker) as pool:
+        return list(pool.map(fn, items))
 
 
 def run_rows(
@@ -208,12 +245,12 @@ def run_rows(
     if parallel:
         ctx = get_context("spawn")
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_quiet_worker) as pool:
-            futures = {pool.submit(run_row, specs[i]): i for i in parallel}
+            futures = {pool.submit(run_row_safely, specs[i]): i for i in parallel}
             for fut in _as_completed(futures):
                 finished(futures[fut], fut.result())
     for i, spec in enumerate(specs):
         if rows[i] is None:
-            finished(i, run_row(spec))
+            finished(i, run_row_safely(spec))
     return [r for r in rows if r is not None]
 
 
@@ -233,7 +270,8 @@ def _as_completed(futures: Iterable[Any]) -> Iterable[Any]:
 # --------------------------------------------------------------------------- summaries and replay
 
 
-def _mean(values: Sequence[Any]) -> float | None:
+def mean_of(values: Iterable[Any]) -> float | None:
+    """The mean of the values that are numbers (None and NaN skipped); None when there are none."""
     vals = [v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))]
     return sum(vals) / len(vals) if vals else None
 
@@ -251,22 +289,38 @@ def summarize_rows(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 "profile": prof,
                 "protocol": proto,
                 "runs": len(rs),
-                "C_first": _mean([r["C_first"] for r in rs]),
-                "C_all": _mean([r["C_all"] for r in rs]),
-                "P_succ": _mean([1.0 if r["success"] else 0.0 for r in rs]),
+                "C_first": mean_of([r["C_first"] for r in rs]),
+                "C_all": mean_of([r["C_all"] for r in rs]),
+                "P_succ": mean_of([1.0 if r["success"] else 0.0 for r in rs]),
                 "double_owned_max": max(int(r["double_owned_max"] or 0) for r in rs),
                 "runs_double_owned": sum(1 for r in rs if (r["double_owned_max"] or 0) > 0),
                 "orphan_cells_end_max": max(int(r["orphan_cells_end"] or 0) for r in rs),
-                "orphan_cells_end_mean": _mean([r["orphan_cells_end"] or 0 for r in rs]),
+                "orphan_cells_end_mean": mean_of([r["orphan_cells_end"] or 0 for r in rs]),
                 "runs_orphaned": sum(1 for r in rs if (r["orphan_cells_end"] or 0) > 0),
                 "dsf_consistency_min": min(cons) if cons else None,
-                "dsf_consistency_mean": _mean(cons),
-                "N_msg": _mean([r["N_msg"] for r in rs]),
-                "payload_bytes": _mean([r["payload_bytes"] for r in rs]),
-                "cpu_s": _mean([r.get("cpu_s") for r in rs]),
+                "dsf_consistency_mean": mean_of(cons),
+                "dsf_coverage_mean": mean_of([r["dsf_coverage"] for r in rs]),
+                "errors": sum(1 for r in rs if r.get("error")),
+                "messages": _channel_totals(rs),
+                "N_msg": mean_of([r["N_msg"] for r in rs]),
+                "payload_bytes": mean_of([r["payload_bytes"] for r in rs]),
+                "cpu_s": mean_of([r.get("cpu_s") for r in rs]),
             }
         )
     return out
+
+
+def _channel_totals(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, int]]:
+    """Per-channel message counters summed over rows (sent, delivered, dropped, duplicated, rejected)."""
+    total: dict[str, dict[str, int]] = {}
+    for r in rows:
+        for ch, c in (r.get("messages") or {}).items():
+            t = total.setdefault(
+                ch, dict.fromkeys(("sent", "delivered", "dropped", "duplicated", "rejected"), 0)
+            )
+            for f in t:
+                t[f] += int(c.get(f, 0) or 0)
+    return dict(sorted(total.items()))
 
 
 def summary_table(summary: Sequence[dict[str, Any]]) -> str:

@@ -9,7 +9,18 @@ import time
 from pathlib import Path
 from typing import Any
 
+from uavsearch.cli.options import positive_int
 from uavsearch.cli.output import Progress, write_json
+from uavsearch.methods import METHODS
+
+PROTOCOLS = ("paper", "robust")
+
+
+def _fail(message: str) -> SystemExit:
+    """A bad argument: the message on stderr and exit code 2 (as argparse's own errors)."""
+    print(f"uavsearch stress: {message}", file=sys.stderr)
+    return SystemExit(2)
+
 
 HELP = """Run many missions under fault profiles, one row per (profile, protocol, scene), and write the
 rows, a summary per (profile, protocol) and plots of the invariants.
@@ -35,11 +46,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="comma-separated profile names or TOML paths (default lossy-30,bursty,partition,laggy)",
     )
     p.add_argument("--protocols", default="paper,robust", help="comma-separated: paper, robust")
-    p.add_argument("--scenes", type=int, default=10, help="scenes per (profile, protocol) (default 10)")
+    p.add_argument(
+        "--scenes", type=positive_int, default=10, help="scenes per (profile, protocol) (default 10)"
+    )
     p.add_argument("--seed", type=int, default=9, help="first scene seed (default 9)")
     p.add_argument("--panel", choices=("A", "B"), default="A")
-    p.add_argument("--method", default="proposed")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: every core)")
+    p.add_argument("--method", choices=sorted(METHODS), default="proposed")
+    p.add_argument(
+        "--workers", type=positive_int, default=None, help="worker processes (default: every core)"
+    )
     p.add_argument("--speed", type=float, default=50.0, help="zenoh runtime: mission speed-up (default 50)")
     p.add_argument(
         "--loss-sweep",
@@ -65,7 +80,7 @@ def cmd_stress(args: argparse.Namespace) -> int:
         specs = stress.plan_rows(
             runtime=args.runtime,
             profiles=_profiles(args),
-            protocols=_list(args.protocols, "--protocols"),
+            protocols=_protocols(args.protocols),
             scenes=args.scenes,
             seed=args.seed,
             panel=args.panel,
@@ -91,14 +106,26 @@ def cmd_stress(args: argparse.Namespace) -> int:
     doc = {"runtime": args.runtime, "seed": args.seed, "wall_s": round(time.monotonic() - t0, 1)}
     doc |= {"rows": rows, "summary": summary}
     _write(doc, args, stress.summary_table(summary))
-    return 0
+    failed = [r for r in rows if r.get("error")]
+    for r in failed:
+        what = f"{r['profile']}/{r['protocol']} scene {r['scene_seed']}"
+        print(f"uavsearch stress: {what} failed: {r['error']}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _protocols(text: str) -> list[str]:
+    items = _list(text, "--protocols")
+    bad = [p for p in items if p not in PROTOCOLS]
+    if bad:
+        raise _fail(f"--protocols {','.join(bad)}: choose from {', '.join(PROTOCOLS)}")
+    return items
 
 
 def _profiles(args: argparse.Namespace) -> list[str]:
     if not args.loss_sweep:
         return _list(args.profiles, "--profiles")
     if args.out is None:
-        raise SystemExit("uavsearch stress: --loss-sweep writes its profiles under --out; give --out")
+        raise _fail("--loss-sweep writes its profiles under --out; give --out")
     return _sweep_profiles(args.loss_sweep, args.out / "profiles")
 
 
@@ -106,9 +133,9 @@ def _sweep_profiles(text: str, folder: Path) -> list[str]:
     try:
         start, stop, step = (float(x) for x in text.split(":"))
     except ValueError:
-        raise SystemExit(f"uavsearch stress: --loss-sweep {text!r}: expected START:STOP:STEP") from None
-    if not (0 <= start <= stop < 1 and step > 0):
-        raise SystemExit(f"uavsearch stress: --loss-sweep {text!r}: need 0 <= START <= STOP < 1, STEP > 0")
+        raise _fail(f"--loss-sweep {text!r}: expected START:STOP:STEP") from None
+    if not (0 <= start <= stop < 1 and step >= 0.01):  # profile names carry two decimals
+        raise _fail(f"--loss-sweep {text!r}: need 0 <= START <= STOP < 1 and STEP >= 0.01")
     folder.mkdir(parents=True, exist_ok=True)
     out, k = [], 0
     while start + k * step <= stop + 1e-9:
@@ -126,7 +153,7 @@ def _sweep_profiles(text: str, folder: Path) -> list[str]:
 def _list(text: str, flag: str) -> list[str]:
     items = [x.strip() for x in text.split(",") if x.strip()]
     if not items:
-        raise SystemExit(f"uavsearch stress: {flag} is empty")
+        raise _fail(f"{flag} is empty")
     return items
 
 
@@ -164,8 +191,10 @@ def _replay(path: Path) -> int:
 
     try:
         row = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(row, dict):
+            raise ValueError("expected one row (a JSON object, e.g. a line of rows.jsonl)")
         new, diff = stress.replay(row)
-    except (OSError, ValueError, KeyError) as exc:
+    except (OSError, ValueError, KeyError, TypeError) as exc:
         print(f"uavsearch stress --replay {path}: {exc}", file=sys.stderr)
         return 2
     if diff:

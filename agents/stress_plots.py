@@ -6,6 +6,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from .stress import mean_of
+
 PROTOCOL_COLOURS = {"paper": "#c0392b", "robust": "#2471a3"}
 
 
@@ -45,8 +47,8 @@ def _value(summary: Sequence[dict[str, Any]], prof: str, proto: str, key: str) -
     for s in summary:
         if s["profile"] == prof and s["protocol"] == proto:
             v = s.get(key)
-            return float(v) if v is not None else 0.0
-    return 0.0
+            return float(v) if v is not None else float("nan")  # nothing measured: no bar
+    return float("nan")
 
 
 def plot_loss_sweep(rows: Sequence[dict[str, Any]], path: Path) -> Path:
@@ -77,5 +79,5 @@ def plot_loss_sweep(rows: Sequence[dict[str, Any]], path: Path) -> Path:
 
 
 def _mean(rows: Sequence[dict[str, Any]], key: str) -> float:
-    vals = [float(r[key]) for r in rows if r.get(key) is not None]
-    return sum(vals) / len(vals) if vals else float("nan")
+    m = mean_of(r.get(key) for r in rows)
+    return float("nan") if m is None else m

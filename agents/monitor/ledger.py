@@ -162,6 +162,9 @@ class Ledger(MonitorBase):
             return
         for r in body.get("r", ()):
             self.offered.add((dst, (int(r[0]), int(r[1]))))
+        ids = body.get("i", ())  # robust: advertised ids (flat origin, seq pairs) the peer must end up with
+        for k in range(0, len(ids) - 1, 2):
+            self.offered.add((dst, (int(ids[k]), int(ids[k + 1]))))
 
     def _on_msg_recv(self, src: int, data: dict[str, Any], t: float) -> None:
         self.recv_by_channel[str(data["channel"])] += 1

@@ -15,16 +15,14 @@ lockstep run, with normal-approximation 95% CIs (`uavsearch.sim.metrics.paired_d
 
 from __future__ import annotations
 
-import tempfile
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
-from pathlib import Path
 from typing import Any
 
 from uavsearch.cli.output import format_table
 from uavsearch.sim.metrics import mean_sd, paired_difference, wilson_interval
+
+from ..stress import parallel_map
 
 FIELDS = ("C_first", "C_all", "success")
 RUNTIMES = ("lockstep", "async", "async, instant flights", "zenoh")
@@ -42,32 +40,20 @@ def _lockstep(panel: str, seed: int) -> dict[str, Any]:
 
 def _async(panel: str, seed: int, flight_time_scale: float) -> dict[str, Any]:
     from uavsearch.sim.scenes import generate_scene
-    from uavsearch.transport.logs import configure_logging
 
     from ..simulate import SimulatedMission, simulate_mission
 
-    configure_logging("error", force=True)
     run = SimulatedMission(scene=generate_scene(panel, seed), flight_time_scale=flight_time_scale)  # type: ignore[arg-type]
     doc = simulate_mission(run)
     return {f: doc[f] for f in FIELDS}
 
 
 def _zenoh(panel: str, seed: int, speed: float) -> dict[str, Any]:
-    from uavsearch.transport.session import free_port
+    from uavsearch.sim.scenes import generate_scene
 
-    from ..launcher import MissionOptions, run_mission
+    from ..stress import fly_zenoh_mission
 
-    with tempfile.TemporaryDirectory(prefix="uavsearch-fidelity-") as tmp:
-        opts = MissionOptions(
-            panel=panel,
-            seed=seed,
-            speed=speed,
-            endpoint=f"tcp/127.0.0.1:{free_port()}",
-            out=Path(tmp),
-            progress=False,
-            figures=False,
-        )
-        doc, _rc = run_mission(opts)
+    doc = fly_zenoh_mission(generate_scene(panel, seed), speed=speed)  # type: ignore[arg-type]
     return {f: doc.get(f) for f in FIELDS}
 
 
@@ -96,8 +82,7 @@ def compare_three(
     jobs = [("lockstep", panel, s, 0.0) for s in seeds]
     jobs += [("async", panel, s, 1.0) for s in seeds]
     jobs += [("async, instant flights", panel, s, 0.0) for s in seeds]
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-        results = list(pool.map(_job, jobs))
+    results = parallel_map(_job, jobs, workers)
     per: dict[str, list[dict[str, Any]]] = {r: [] for r in RUNTIMES}
     for (runtime, _p, _s, _a), res in zip(jobs, results, strict=True):
         per[runtime].append(res)
@@ -111,19 +96,22 @@ def compare_three(
 
 
 def _summary(per: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """Mean ± sd per runtime, and differences paired per scene against lockstep (a Zenoh mission
+    that failed to report is left out of its runtime's figures, and said so in `missing`)."""
     base = per["lockstep"]
     out = []
-    for runtime, rows in per.items():
-        if not rows:
+    for runtime, all_rows in per.items():
+        pairs = [(r, b) for r, b in zip(all_rows, base, strict=False) if r.get("C_first") is not None]
+        if not pairs:
             continue
-        n = len(rows)
-        row: dict[str, Any] = {"runtime": runtime, "scenes": n}
+        rows = [r for r, _ in pairs]
+        row: dict[str, Any] = {"runtime": runtime, "scenes": len(rows), "missing": len(all_rows) - len(rows)}
         for f in ("C_first", "C_all"):
             row[f] = mean_sd([r[f] for r in rows])
             if runtime != "lockstep":
-                row[f"d{f}"] = paired_difference([r[f] for r in rows], [b[f] for b in base[:n]])
+                row[f"d{f}"] = paired_difference([r[f] for r, _ in pairs], [b[f] for _, b in pairs])
         k = sum(1 for r in rows if r["success"])
-        row["P_succ"] = {"value": k / n, "ci95": list(wilson_interval(k, n))}
+        row["P_succ"] = {"value": k / len(rows), "ci95": list(wilson_interval(k, len(rows)))}
         out.append(row)
     return out
 

@@ -195,6 +195,8 @@ class Brain:
         self.records_by_cell: dict[Cell, list[Record]] = {}
         self.robust = p.protocol == "robust"
         backoff = Backoff(p.rto_s, p.rto_max_s, p.retry_budget)
+        self._backoff = backoff
+        self._renewed_at: dict[int, float] = {}  # robust: when `heard` last renewed a peer's budgets
         self.dsf: DsfNode | ReliableDsfNode = (
             ReliableDsfNode(uav, backoff, p.d_com) if self.robust else DsfNode(uav, p.n_r)
         )
@@ -247,6 +249,20 @@ class Brain:
                 self._contact(peer, entered=True)
             for peer in sorted(returned - entered):
                 self._contact(peer, entered=False)
+
+    def heard(self, peer: int, now: float) -> None:
+        """Robust: the host heard `peer` (a pose beacon). Once per `Backoff.bound_s()` mission
+        seconds this renews the retry budgets towards it, so an item whose budget ran out while the
+        peer stayed in contact is tried again: retransmissions stay bounded per such window (at
+        most `retry_budget` per item), and never stop for good while the link works at all, which
+        liveness under any loss rate below 1 needs."""
+        self._tick(now)
+        if not self.robust or peer == self.uav:
+            return
+        last = self._renewed_at.get(peer)
+        if last is None or self._now - last >= self._backoff.bound_s():
+            self._renewed_at[peer] = self._now
+            self._contact(peer, entered=False)
 
     def _contact(self, peer: int, entered: bool) -> None:
         assert isinstance(self.dsf, ReliableDsfNode)
@@ -598,10 +614,15 @@ class Brain:
         for c in grant.yielded:
             self.owner_view[c] = self.uav
         returned = set()
+        fused = []
         for rec in grant.records:
-            self._fuse(rec)
+            if self._fuse(rec):
+                fused.append(rec)
             self.inspected[rec.cell] = True
             returned.add(rec.cell)
+        if fused:
+            self.stats.fused_remote += len(fused)
+            self._events.append(RecordsFused(grant.src, tuple(fused)))
         for c in sorted(asked.difference(grant.yielded, returned)):
             if self.owner_view[c] == grant.src:
                 self.owner_view[c] = -1  # not (or no longer) the asked neighbour's: stop asking it

@@ -38,11 +38,13 @@ partition only parks retransmissions. Hence at most one MINE per cell, at all ti
 
 Liveness (no cell left without an owner once the network is connected long enough). A cell has no
 owner only in (b): OFFERED at l with k undecided, or decided "rejected" with the ack not yet at l.
-While k stays l's neighbour, l retransmits; each try round-trips with probability (1 - p)^2 under
-loss p < 1; k's round closes after grant_timeout, so every decision is final; the first ack that
-arrives settles the cell (released: k owns it; reclaimed: l owns it). A contact whose `budget`
-tries all fail (probability (1 - (1 - p)^2)^budget: 3e-3 for p = 0.3 and budget 8) parks the
-offer until the next contact or message from k, which brings a fresh budget.
+While k stays reachable from l, l retransmits; each try round-trips with probability (1 - p)^2
+under loss p < 1; k's round closes after grant_timeout, so every decision is final; the first ack
+that arrives settles the cell (released: k owns it; reclaimed: l owns it). A contact whose
+`budget` tries all fail (probability (1 - (1 - p)^2)^budget: 2e-5 for p = 0.3 and the default
+budget 16) parks the offer until the next contact, a message from k, or - while k's beacons keep
+arriving - the next renewal window (`Brain.heard`, once per `Backoff.bound_s()`), each of which
+brings a fresh budget; so the offer is settled with probability 1 over a long enough contact.
 
 Retry bounds: at most `budget` retransmissions of each pending offer per contact, each a copy of
 the same offer, over `Backoff.bound_s()` mission seconds; one ack per offer copy received.

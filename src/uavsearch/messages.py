@@ -145,6 +145,12 @@ class RegionRequest(_Body):
     cells: tuple[Cell, ...]
     nonce: int = Field(0, ge=0, description="requester's negotiation counter, echoed by the grant")
 
+    @model_validator(mode="after")
+    def _distinct_cells(self) -> RegionRequest:
+        if len(set(self.cells)) != len(self.cells):
+            raise ValueError("a request names each cell once")
+        return self
+
     def to_wire(self) -> dict[str, Any]:
         return {
             "q": [self.position[0], self.position[1]],
@@ -180,6 +186,8 @@ class RegionGrant(_Body):
 
     @model_validator(mode="after")
     def _check_offer(self) -> RegionGrant:
+        if len(set(self.yielded)) != len(self.yielded):
+            raise ValueError("a grant yields each cell once")
         if (self.tid is None) != (self.epochs is None):
             raise ValueError("tid and epochs come together (a robust offer) or not at all")
         if self.epochs is not None and len(self.epochs) != len(self.yielded):

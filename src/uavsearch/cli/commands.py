@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-from uavsearch.cli.options import add_set_argument, set_values
+from uavsearch.cli.options import add_set_argument, positive_int, set_values
 from uavsearch.cli.output import Progress, format_table, write_json
 from uavsearch.methods import METHODS
 from uavsearch.params import SearchParams
@@ -70,6 +70,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     params = _params_from_args(args)
     if args.runtime == "async":
         return _simulate_async(args, params)
+    if args.profile != "ideal":
+        print("uavsearch simulate: the lockstep reference has ideal delivery; use --runtime async for "
+              f"--profile {args.profile}", file=sys.stderr)  # fmt: skip
+        return 2
     if args.protocol != "paper" or params.protocol != "paper":
         print("uavsearch simulate: the lockstep reference runs the paper's protocol (ideal delivery); "
               "use --runtime async for --protocol robust", file=sys.stderr)  # fmt: skip
@@ -105,6 +109,9 @@ def _simulate_async(args: argparse.Namespace, params: SearchParams) -> int:
 
     configure_logging("error")
     overrides = params.model_dump(exclude_defaults=True)
+    if overrides.pop("protocol", args.protocol) != args.protocol:
+        print("uavsearch simulate: --set protocol disagrees with --protocol; give one", file=sys.stderr)
+        return 2
     try:
         specs = plan_rows(
             runtime="async", profiles=[args.profile], protocols=[args.protocol], scenes=args.scenes,
@@ -191,11 +198,20 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """The core subcommands: simulate, compare, scene, params, bench."""
+    _register_simulate(sub)
+    _register_others(sub)
+
+
+def _register_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "simulate",
-        help="Monte Carlo of one method in the lockstep reference simulator",
+        help="Monte Carlo of one method: the lockstep reference, or the async runtime simulated",
         description="Run METHOD on N scenes of a panel in the lockstep simulator (ideal delivery) "
-        "and print per-trial metrics and the Table 5/6 summary.",
+        "and print per-trial metrics and the Table 5/6 summary; with --runtime async, the agent "
+        "runtime's code on a virtual clock under --profile with --protocol (JSON trials then carry "
+        "double_owned_max, orphan_cells_end, dsf_consistency, dsf_coverage and per-channel messages, "
+        "and the summary an 'invariants' section).",
     )
     p.add_argument("--method", choices=sorted(METHODS), default="proposed", help="method (default proposed)")
     p.add_argument(
@@ -209,10 +225,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--profile", default="ideal", help="async: fault profile name or TOML path (default ideal)"
     )
     p.add_argument("--protocol", choices=("paper", "robust"), default="paper", help="async: protocols")
-    p.add_argument("--workers", type=int, default=None, help="async: worker processes (default every core)")
+    p.add_argument(
+        "--workers", type=positive_int, default=None, help="async: worker processes (default every core)"
+    )
     _add_common(p)
     p.set_defaults(func=cmd_simulate)
 
+
+def _register_others(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "compare",
         help="several methods on the same matched scenes, with paired differences",

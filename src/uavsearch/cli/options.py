@@ -146,3 +146,14 @@ def usage_error(message: str, *, prog: str = "uavsearch") -> NoReturn:
     """What `parser.error` does where the parser is out of reach: the message on stderr, exit code 2."""
     print(f"{prog}: error: {message}", file=sys.stderr)
     raise SystemExit(2)
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: an integer >= 1 (a bad value is argparse's error, exit code 2)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
+    return value

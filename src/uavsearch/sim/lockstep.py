@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from uavsearch.brain import Brain, FlyTo
+from uavsearch.brain import Brain, FlyTo, RegionChanged
 from uavsearch.dsf import coalesce_round
 from uavsearch.messages import BrainMessage, DsfMessage, RegionRequest
 from uavsearch.methods import MethodSpec, get_method
@@ -151,12 +151,18 @@ class _Lockstep:
         for r in requests:
             self.ev.on_message(r)
             by_owner.setdefault(r.dst, []).append(r)
-        grants = [
-            g for owner, reqs in sorted(by_owner.items()) for g in self.brains[owner].on_region_requests(reqs)
-        ]
-        before = [b.stats.region_changes for b in self.brains]
-        self.deliver(grants)
-        return any(b.stats.region_changes != x for b, x in zip(self.brains, before, strict=True))
+        now = self.mission_time
+        changed = False
+        grants: list[BrainMessage] = []
+        for owner, reqs in sorted(by_owner.items()):
+            step = self.brains[owner].answer_requests(reqs, now)
+            changed |= any(isinstance(e, RegionChanged) for e in step.events)
+            grants.extend(step.messages)
+        for g in grants:  # the brains say what changed: no counters to diff
+            self.ev.on_message(g)
+            step = self.brains[g.dst].handle(g, now)
+            changed |= any(isinstance(e, RegionChanged) for e in step.events)
+        return changed
 
     def plan_and_move(self) -> bool:
         """4. Plan and move: every UAV plans; a FlyTo is flown at v_max. True when any UAV moved."""
