@@ -197,6 +197,7 @@ def fly_zenoh_mission(
             params_json=json.dumps(params) if params else None,
             progress=False,
             figures=False,
+            log_level="error",  # the shim's expected rejections would flood stderr
         )
         doc, _rc = run_mission(opts)
     return doc

@@ -35,6 +35,7 @@ def plot_invariants(summary: Sequence[dict[str, Any]], path: Path) -> Path:
             ax.bar(xs, vals, width, label=proto, color=PROTOCOL_COLOURS.get(proto))
         ax.set_xticks(range(len(profiles)), profiles, rotation=20)
         ax.set_title(title, fontsize=10)
+        ax.set_ylim(bottom=0, top=max(1.0, ax.get_ylim()[1]))  # an all-zero panel still reads as zero
     axes[0].legend()
     fig.suptitle("uavsearch stress: invariants per profile and protocol", fontsize=11)
     fig.tight_layout()

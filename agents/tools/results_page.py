@@ -56,6 +56,42 @@ def payload_ratios(rows: Sequence[dict[str, Any]]) -> list[tuple[str, int, float
     ]
 
 
+def degradation(rows: Sequence[dict[str, Any]], protocol: str) -> list[tuple[str, int, str, str, str]]:
+    """Per profile, `protocol`'s rows against its own `ideal` rows on the same scenes: paired mean
+    change of C_first and C_all with 95% CIs, and the change in success rate."""
+    from uavsearch.sim.metrics import paired_difference
+
+    ideal = {r["scene_seed"]: r for r in rows if r["protocol"] == protocol and r["profile"] == "ideal"}
+    out = []
+    for prof in dict.fromkeys(r["profile"] for r in rows):
+        if prof == "ideal":
+            continue
+        pairs = [
+            (r, ideal[r["scene_seed"]])
+            for r in rows
+            if r["protocol"] == protocol and r["profile"] == prof and r["scene_seed"] in ideal
+        ]
+        if len(pairs) < 2:
+            continue
+        cells = []
+        for f in ("C_first", "C_all"):
+            d = paired_difference([a[f] for a, _ in pairs], [b[f] for _, b in pairs])
+            cells.append(f"{d['mean']:+.3f} [{d['ci95'][0]:+.3f}, {d['ci95'][1]:+.3f}]")
+        ds = sum(bool(a["success"]) - bool(b["success"]) for a, b in pairs) / len(pairs)
+        out.append((prof, len(pairs), cells[0], cells[1], f"{ds:+.2f}"))
+    return out
+
+
+def _degradation_section(rows: Sequence[dict[str, Any]]) -> list[str]:
+    header = ("profile", "scenes", "dC_first vs ideal", "dC_all vs ideal", "dP_succ")
+    out = ["### Degradation against the same protocol under `ideal` (paired by scene, 95% CIs)", ""]
+    for proto in ("paper", "robust"):
+        rows_p = degradation(rows, proto)
+        if rows_p:
+            out += [f"{proto}:", "", "```", format_table(header, rows_p), "```", ""]
+    return out
+
+
 def _invariant_verdict(summary: Sequence[dict[str, Any]]) -> list[str]:
     lines = []
     for s in summary:
@@ -91,6 +127,12 @@ def _stress_section(doc: dict[str, Any], folder: Path, figs: Path) -> list[str]:
         "",
         *_invariant_verdict(doc["summary"]),
         "",
+        "Under `radio` messages beyond d_com never arrive: a record offered to a peer that flew out of",
+        "range before the delivery was acknowledged cannot be completed until they meet again, which",
+        "may be after the quiescence. The robust DSF's guarantee covers peers that stay connected long",
+        "enough; those do not, so `dsf_consistency` can stay below 1 there (hand-offs still never",
+        "orphan or double-own a cell).",
+        "",
         "![invariants](figures/invariants.png)",
         "",
         "### The robust protocol's payload overhead (same scenes, same fault streams)",
@@ -104,6 +146,8 @@ def _stress_section(doc: dict[str, Any], folder: Path, figs: Path) -> list[str]:
         "```",
         format_table(("profile", "scenes", "bytes robust/paper (sums)", "mean per scene"), rows),
         "```",
+        "",
+        *_degradation_section(doc["rows"]),
     ]
     return out
 
@@ -132,6 +176,16 @@ def _fidelity_section(doc: dict[str, Any]) -> list[str]:
         "```",
         fidelity_table(doc["summary"]),
         "```",
+        "",
+        "How to read it. `async` is the agents' own code; `async, instant flights` is the same with",
+        "flights that take no time, as in a lockstep cycle (all UAVs reach their waypoints before anyone",
+        "senses again). The part of the async-lockstep gap that the instant-flight row removes is",
+        "asynchrony itself: while one UAV flies a long leg the others keep sensing, so the order of",
+        "sensing actions — which decides C_first and C_all — is not the lockstep order. What remains",
+        "with instant flights is the order of events within a cycle (a UAV plans as soon as its own",
+        "detection phase ends, not after a team-wide DSF barrier). The runtime artefact the issue named",
+        "(no re-planning when a record arrives during a flight) is fixed: a new record that changes",
+        "the plan ends the flight early (`agent.fly`).",
     ]
 
 
