@@ -89,6 +89,11 @@ class _Flight:
     t0: float  # wall (monotonic)
     duration: float  # wall seconds
 
+    @property
+    def heading(self) -> float:
+        """The direction of flight, in [0, 2 pi)."""
+        return math.atan2(self.to[1] - self.frm[1], self.to[0] - self.frm[0]) % (2 * math.pi)
+
 
 @dataclass
 class _Counters:
@@ -300,7 +305,7 @@ class Agent:
         while True:
             pos = self.position()
             f = self.flight
-            heading = math.atan2(f.to[1] - f.frm[1], f.to[0] - f.frm[0]) if f else self.brain.heading
+            heading = f.heading if f else self.brain.heading
             speed = self.params.v_max if f else 0.0
             try:
                 self.bus.send(
@@ -472,8 +477,8 @@ class Agent:
             if not (isinstance(again, FlyTo) and again.target == act.target):
                 break
         pos = self.position()
+        heading = self.flight.heading
         self.flight = None
-        heading = math.atan2(act.target[1] - frm[1], act.target[0] - frm[0]) % (2 * math.pi)
         self.brain.arrived(pos, heading)
         self.counters.replans += 1
         short = math.dist(pos, act.target)
@@ -591,7 +596,7 @@ class Agent:
         if f is not None:  # stopped mid-flight: the quiescence is spent where the UAV is
             pos = self.position()
             self.flight = None
-            self.brain.arrived(pos, math.atan2(f.to[1] - f.frm[1], f.to[0] - f.frm[0]) % (2 * math.pi))
+            self.brain.arrived(pos, f.heading)
 
     async def _drain_and_report(self) -> int:
         """Drain until `report`, send the final report, wait for `exit`; 4 if no `report` came."""

@@ -25,7 +25,7 @@ import math
 import os
 import tempfile
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Literal
@@ -162,9 +162,10 @@ def _run_async(spec: RowSpec, scene: Any, values: dict[str, Any]) -> dict[str, A
 
 
 def _run_zenoh(spec: RowSpec, scene: Any, values: dict[str, Any]) -> dict[str, Any]:
-    return fly_zenoh_mission(
+    doc, _rc = fly_zenoh_mission(
         scene, method=spec.method, profile=spec.profile, speed=spec.speed, params=values
     )  # fmt: skip
+    return doc
 
 
 def fly_zenoh_mission(
@@ -174,15 +175,21 @@ def fly_zenoh_mission(
     profile: str = "ideal",
     speed: float = 50.0,
     params: dict[str, Any] | None = None,
-) -> dict[str, Any]:
-    """One real mission over Zenoh (router, monitor, K agent processes) of `scene` in a temporary
-    folder, its router on a free loopback port; the monitor's metrics document."""
+    out: Path | None = None,
+    mission_id: str | None = None,
+    log_level: str = "error",  # the shim's expected rejections would flood stderr
+) -> tuple[dict[str, Any], int]:
+    """One real mission over Zenoh (router, monitor, K agent processes) of `scene`, its router on a
+    free loopback port, its files in `out` (default: a temporary folder, removed after);
+    the monitor's metrics document and the launcher's exit code."""
     from uavsearch.transport.session import free_port
 
     from .launcher import MissionOptions, run_mission
 
     with tempfile.TemporaryDirectory(prefix="uavsearch-mission-") as tmp:
-        path = Path(tmp) / "scene.json"
+        folder = out if out is not None else Path(tmp) / "mission"
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / "scene.json"
         scene.save(path)
         opts = MissionOptions(
             agents=len(scene.starts),
@@ -193,14 +200,14 @@ def fly_zenoh_mission(
             profile=profile,
             speed=speed,
             endpoint=f"tcp/127.0.0.1:{free_port()}",  # never another mission's router
-            out=Path(tmp) / "mission",
+            mission_id=mission_id,
+            out=folder,
             params_json=json.dumps(params) if params else None,
             progress=False,
             figures=False,
-            log_level="error",  # the shim's expected rejections would flood stderr
+            log_level=log_level,
         )
-        doc, _rc = run_mission(opts)
-    return doc
+        return run_mission(opts)
 
 
 def run_row_safely(spec: RowSpec) -> dict[str, Any]:
@@ -216,10 +223,14 @@ def run_row_safely(spec: RowSpec) -> dict[str, Any]:
         return row
 
 
+def _pool(workers: int) -> ProcessPoolExecutor:
+    """Spawned worker processes (never fork after a Zenoh session exists) that log errors only."""
+    return ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_quiet_worker)
+
+
 def parallel_map(fn: Callable[[Any], Any], items: Sequence[Any], workers: int) -> list[Any]:
-    """`fn` over `items` in spawned worker processes (quiet logging), results in input order."""
-    ctx = get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_quiet_worker) as pool:
+    """`fn` over `items` in worker processes, results in input order."""
+    with _pool(workers) as pool:
         return list(pool.map(fn, items))
 
 
@@ -244,10 +255,9 @@ def run_rows(
             progress(done, n, row)
 
     if parallel:
-        ctx = get_context("spawn")
-        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_quiet_worker) as pool:
+        with _pool(workers) as pool:
             futures = {pool.submit(run_row_safely, specs[i]): i for i in parallel}
-            for fut in _as_completed(futures):
+            for fut in as_completed(futures):
                 finished(futures[fut], fut.result())
     for i, spec in enumerate(specs):
         if rows[i] is None:
@@ -260,12 +270,6 @@ def _quiet_worker() -> None:
     from uavsearch.transport.logs import configure_logging
 
     configure_logging("error", force=True)
-
-
-def _as_completed(futures: Iterable[Any]) -> Iterable[Any]:
-    from concurrent.futures import as_completed
-
-    return as_completed(list(futures))
 
 
 # --------------------------------------------------------------------------- summaries and replay

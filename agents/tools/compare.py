@@ -13,9 +13,8 @@ from uavsearch.cli.output import format_table
 from uavsearch.params import SearchParams
 from uavsearch.sim.lockstep import run_trial
 from uavsearch.sim.scenes import generate_scene
-from uavsearch.transport.session import free_port
 
-from ..launcher import MissionOptions, run_mission
+from ..stress import fly_zenoh_mission
 
 FIELDS = ("C_first", "C_all", "success", "rho_rev", "N_msg")
 
@@ -36,20 +35,14 @@ def compare_runtimes(
     for s in seeds:
         scene = generate_scene(panel, s, params)  # type: ignore[arg-type]
         sim = run_trial(scene, method, params)
-        doc, rc = run_mission(
-            MissionOptions(
-                agents=len(scene.starts),
-                panel=panel,
-                seed=s,
-                method=method,
-                profile=profile,
-                speed=speed,
-                endpoint=f"tcp/127.0.0.1:{free_port()}",
-                mission_id=f"cmp{s}",
-                out=base / f"{panel}{s}-{profile}",
-                progress=False,
-                figures=False,
-            )
+        doc, rc = fly_zenoh_mission(
+            scene,
+            method=method,
+            profile=profile,
+            speed=speed,
+            out=base / f"{panel}{s}-{profile}",
+            mission_id=f"cmp{s}",
+            log_level="warning",
         )
         row: dict[str, Any] = {"scene_seed": s, "rc": rc}
         for f in FIELDS:

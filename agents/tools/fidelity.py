@@ -53,7 +53,7 @@ def _zenoh(panel: str, seed: int, speed: float) -> dict[str, Any]:
 
     from ..stress import fly_zenoh_mission
 
-    doc = fly_zenoh_mission(generate_scene(panel, seed), speed=speed)  # type: ignore[arg-type]
+    doc, _rc = fly_zenoh_mission(generate_scene(panel, seed), speed=speed)  # type: ignore[arg-type]
     return {f: doc.get(f) for f in FIELDS}
 
 
