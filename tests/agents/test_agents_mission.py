@@ -1,7 +1,11 @@
 """Multi-process missions over Zenoh: one OS process per UAV, the monitor and a router (launcher).
 
-Scene: panel A seed 3, on which the lockstep simulator finds all three targets (C_first 0.004,
-C_all 0.058). Speed x50 keeps each mission near 10 s of wall time on two cores.
+Scene: panel A seed 56 for the missions that must find every target: the lockstep simulator finds
+all three (C_first 0.049, C_all 0.079), and every UAV's first look at each target cell detects it
+(the scene's matched outcomes u < 0.70 < P_D(R_max) = 0.95), so no schedule of the real runtime can
+turn a target into a missed first look. (On seed 3 one UAV's first look at a target misses when it
+is sensed from farther than about 5 cells, which some Zenoh schedules do.) The other tests fly seed
+3. Speed x50 keeps each mission near 10 s of wall time on two cores.
 """
 
 from __future__ import annotations
@@ -21,9 +25,12 @@ from uavsearch.sim.scenes import generate_scene
 
 pytestmark = pytest.mark.timeout(150)
 
+KNOWN_SEED = 56  # see the module docstring
+
 
 def test_lockstep_reference_finds_all_targets_of_the_known_scene() -> None:
-    m = run_trial(generate_scene("A", 3, SearchParams()), "proposed")
+    scene = generate_scene("A", KNOWN_SEED, SearchParams())
+    m = run_trial(scene, "proposed")
     assert m.success and m.targets_found == 3
 
 
@@ -37,7 +44,7 @@ async def test_four_agents_ideal_find_all_targets_and_an_outside_session_sees_th
         "--panel",
         "A",
         "--seed",
-        "3",
+        str(KNOWN_SEED),
         "--profile",
         "ideal",
         "--speed",
@@ -81,7 +88,7 @@ async def test_agents_get_their_messages_through_the_fault_shim(tmp_path: Path, 
         "--panel",
         "A",
         "--seed",
-        "3",
+        str(KNOWN_SEED),
         "--profile",
         "lossy-30",
         "--speed",

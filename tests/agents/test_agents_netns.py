@@ -52,7 +52,8 @@ async def test_agents_on_separate_network_namespaces(tmp_path: Path) -> None:
         "50",
         "--profile",
         "ideal",
-        env={**os.environ, "PYTHON": sys.executable},
+        # seed 56: every first look at a target detects it (see test_agents_mission's docstring)
+        env={**os.environ, "PYTHON": sys.executable, "SEED": "56"},
         stdout=asyncio.subprocess.PIPE,
         stderr=asyncio.subprocess.STDOUT,
     )
