@@ -26,7 +26,7 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -38,10 +38,13 @@ from uavsearch.messages import (
     Cell,
     DsfAck,
     DsfMessage,
+    EstateShare,
     Record,
     RegionAck,
     RegionGrant,
     RegionRequest,
+    Resync,
+    ResyncReply,
 )
 from uavsearch.methods import MethodSpec
 from uavsearch.model import (
@@ -64,6 +67,7 @@ from uavsearch.region import (
 )
 from uavsearch.retry import Backoff
 from uavsearch.robust_dsf import ReliableDsfNode
+from uavsearch.succession import Round, Succession, key_of
 
 
 @dataclass(frozen=True)
@@ -115,13 +119,16 @@ class RegionChanged:
     """Cells changed hand-off state at this UAV ((50); robust: `uavsearch.handoff`).
 
     cause: "yield" (left R_k for `peer`), "adopt" (entered R_k from `peer`), "release" (an offered
-    cell is confirmed `peer`'s; R_k unchanged), "reclaim" (an offered cell is back in R_k)."""
+    cell is confirmed `peer`'s; R_k unchanged), "reclaim" (an offered cell is back in R_k);
+    robust succession (`uavsearch.succession`): "takeover" (cells of the UAVs `dead` entered R_k;
+    `peer` is the first of them), "void" (this UAV, declared dead, gave its region up)."""
 
-    cause: Literal["yield", "adopt", "release", "reclaim"]
+    cause: Literal["yield", "adopt", "release", "reclaim", "takeover", "void"]
     peer: int
     nonce: int
     tid: int | None
     cells: tuple[Cell, ...]
+    dead: tuple[tuple[int, int], ...] = ()  # takeover: the round's (uav, life) pairs; void: ours
 
 
 @dataclass(frozen=True)
@@ -149,7 +156,23 @@ class GrantTimedOut:
     nonce: int
 
 
-Event = RegionChanged | RecordsFused | Rejected | GrantTimedOut
+@dataclass(frozen=True)
+class SuccessionChanged:
+    """Robust succession: what a crash journal must keep changed (`Succession.state()`), before the
+    messages of the same step are sent."""
+
+    state: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Resumed:
+    """Robust succession: a suspended UAV may search again (`life` is its life from now on)."""
+
+    life: int
+    voided: bool  # it had been declared dead and gave its region up
+
+
+Event = RegionChanged | RecordsFused | Rejected | GrantTimedOut | Resumed | SuccessionChanged
 
 
 @dataclass(frozen=True)
@@ -173,6 +196,9 @@ class BrainStats:
     cells_reclaimed: int = 0  # robust: offered cells that came back
     retransmissions: int = 0  # robust: DSF deltas and offers sent again
     grant_timeouts: int = 0  # robust: (peer, nonce) rounds closed unanswered
+    takeovers: int = 0  # robust: succession rounds completed here
+    cells_taken_over: int = 0  # robust: cells of dead UAVs adopted here
+    cells_voided: int = 0  # robust: cells given up because this UAV had been declared dead
 
 
 class Brain:
@@ -180,6 +206,7 @@ class Brain:
         if not 0 <= uav < len(spec.starts):
             raise ValueError(f"uav {uav} is not one of the {len(spec.starts)} UAVs of the mission")
         self.uav = uav
+        self.spec = spec
         self.team_size = len(spec.starts)
         self.params = p = spec.params
         self.method = method
@@ -202,6 +229,7 @@ class Brain:
             ReliableDsfNode(uav, backoff, p.d_com) if self.robust else DsfNode(uav, p.n_r)
         )
         self.handoff = Handoff(uav, self.ledger, backoff, p.grant_timeout_s)
+        self.succession = Succession(uav, self.team_size, self.ledger, backoff)
         self.neighbours: dict[int, tuple[float, float]] = {}
         self.reachable: set[int] = set()  # robust: peers heard at all (see set_neighbours)
         self.stats = BrainStats()
@@ -272,6 +300,9 @@ class Brain:
         else:
             self.dsf.heard_from(peer, self._now)
         self.handoff.heard_from(peer, self._now)
+        rnd = self.succession.round
+        if rnd is not None and rnd.retry is not None and peer in rnd.missing():
+            rnd.retry.refresh(self._now, pending=True)
 
     def _tick(self, now: float) -> None:
         if not math.isfinite(now):
@@ -279,6 +310,9 @@ class Brain:
         self._now = max(self._now, float(now))
 
     def _step(self, messages: Sequence[BrainMessage]) -> Step:
+        if self.succession.dirty:
+            self.succession.dirty = False
+            self._events.append(SuccessionChanged(self.succession.state()))
         events, self._events = tuple(self._events), []
         return Step(tuple(messages), events)
 
@@ -297,6 +331,8 @@ class Brain:
         answer requests while the sensor is busy)."""
         if self._sensing is not None:
             return self._sensing
+        if self.succession.suspended:  # it may have been declared dead: its region is not yet its own
+            return None
         if self._confirm:
             self._sensing = Sense(self._confirm.pop(0), attempt=1)
             return self._sensing
@@ -386,7 +422,11 @@ class Brain:
         if not self.robust:
             return None
         assert isinstance(self.dsf, ReliableDsfNode)
-        times = [t for t in (self.dsf.next_timer(), self.handoff.next_timer()) if t is not None]
+        times = [
+            t
+            for t in (self.dsf.next_timer(), self.handoff.next_timer(), self._succession_timer())
+            if t is not None
+        ]
         return min(times, default=None)
 
     def on_timer(self, now: float) -> Step:
@@ -401,6 +441,7 @@ class Brain:
             out.extend(self.dsf.on_timer(self.reachable, self._now))
         offers, expired = self.handoff.on_timer(self._now, self.reachable)
         out.extend(offers)
+        out.extend(self._succession_on_timer())
         for peer, nonce in expired:
             self.stats.grant_timeouts += 1
             self._events.append(GrantTimedOut(peer, nonce))
@@ -481,6 +522,12 @@ class Brain:
             return []
         if self.robust:
             self._contact(msg.src, entered=False)  # any message from a peer renews its budgets
+            succession = self._succession_message(msg)
+            if succession is not None:
+                return succession
+        elif isinstance(msg, (EstateShare, Resync, ResyncReply)):
+            self._reject("succession_needs_robust", msg)
+            return []
         mine = self._method_message(msg)
         if mine is not None:
             return mine
@@ -516,6 +563,8 @@ class Brain:
             cells = list(msg.cells)
         elif isinstance(msg, RegionGrant):
             records, cells = msg.records, list(msg.yielded)
+        if isinstance(msg, EstateShare) and self._bad_estate(msg):
+            return "bad_estate_share"
         if any(r.origin >= team for r in records):
             return "unknown_origin"
         m, n = self.params.grid_size
@@ -546,7 +595,7 @@ class Brain:
 
     # -- region negotiation (section 5.2.2) -------------------------------------------------------
     def _region_requests(self) -> list[RegionRequest]:
-        if not self.method.adapt or not self.neighbours:
+        if not self.method.adapt or not self.neighbours or self.succession.suspended:
             return []
         high = high_value_set(self.belief, self.inspected, self.region, self.params)
         req = request_set(
@@ -579,6 +628,9 @@ class Brain:
     def _answer_requests(self, requests: Sequence[RegionRequest]) -> list[RegionGrant]:
         if not self.method.adapt:
             self._reject("adaptation_disabled", requests[0] if requests else None)
+            return []
+        if self.succession.suspended:  # what it holds may not be its own: it yields nothing
+            self._reject("suspended", requests[0] if requests else None)
             return []
         if self.robust:
             requests, dropped = self.handoff.fresh_requests(requests)
@@ -639,7 +691,11 @@ class Brain:
     def _on_offer(self, offer: RegionGrant) -> RegionAck:
         """Robust requester side (`uavsearch.handoff` step 3): every copy gets the same answer."""
         assert offer.tid is not None
-        d = self.handoff.decide(offer)  # adopts on acceptance
+        succ = self.succession
+        if succ.locked or succ.suspended:  # no cell may be gained now (see uavsearch.succession)
+            d = self.handoff.refuse(offer, "succession_lock" if succ.locked else "suspended")
+        else:
+            d = self.handoff.decide(offer)  # adopts on acceptance
         if d.fresh and not d.accepted:
             self._reject(d.reason or "rejected_offer", offer)
         elif d.fresh:
@@ -686,9 +742,243 @@ class Brain:
             )
             self._events.append(RegionChanged(cause, t.peer, t.offer.nonce, t.tid, settled.cells))
 
+    # -- succession of a UAV gone for good (robust, `uavsearch.succession`) -----------------------
+    def declare_dead(self, peer: int, now: float) -> Step:
+        """The host judged `peer` gone for good: a takeover round starts (robust only; a peer already
+        declared dead, this UAV or an unknown index change nothing)."""
+        self._tick(now)
+        succ = self.succession
+        if not self.robust or peer == self.uav or not 0 <= peer < self.team_size or peer in succ.gone:
+            return self._step(())
+        succ.gone.add(peer)
+        if peer not in succ.dead:
+            succ.dead[peer] = succ.lives[peer]
+            succ.dirty = True
+        return self._step(self._begin_round())
+
+    def peer_back(self, peer: int, now: float) -> Step:
+        """The host sees a peer it had judged gone for good again (its liveliness token is back):
+        a suspended UAV asks it too (robust only)."""
+        self._tick(now)
+        succ = self.succession
+        if not self.robust or peer not in succ.gone:
+            return self._step(())
+        succ.gone.discard(peer)
+        if not succ.suspended:
+            return self._step(())
+        succ.asked.add(peer)
+        return self._step([succ.question(peer)])
+
+    def suspend(self, now: float, peers: Iterable[int]) -> Step:
+        """The host suspects this UAV was declared dead (it was restarted from its journal, or frozen
+        past its session lease): stop searching, yielding and adopting, and ask `peers` (robust
+        only). `Resumed` among the events says when it may search again."""
+        self._tick(now)
+        if not self.robust:
+            return self._step(())
+        out: list[BrainMessage] = list(self.succession.begin_resync(set(peers), self._now))
+        return self._step(out + self._advance_resync())  # nobody to ask: it resumes at once
+
+    def _succession_message(self, msg: BrainMessage) -> list[BrainMessage] | None:
+        """Robust: succession messages, and messages from a UAV declared dead; None for the rest."""
+        succ = self.succession
+        if isinstance(msg, EstateShare):
+            return self._on_estate(msg)
+        if isinstance(msg, Resync):
+            return self._on_resync(msg)
+        if isinstance(msg, ResyncReply):
+            return self._on_resync_reply(msg)
+        if msg.src in succ.dead and not isinstance(msg, (DsfMessage, DsfAck)):
+            self._reject("declared_dead", msg)  # its region is void; records are still facts
+            return [succ.dead_notice(msg.src)]
+        return None
+
+    def _bad_estate(self, msg: EstateShare) -> bool:
+        m, n = self.params.grid_size
+        return (
+            len(msg.held) != (m * n + 7) // 8
+            or len(msg.lives) != self.team_size
+            or any(u >= self.team_size for u, _ in msg.dead)
+        )
+
+    def _begin_round(self) -> list[BrainMessage]:
+        """The view changed: reclaim what was offered to the dead, then lock, snapshot and send the
+        share of the round of the new view (steps 1-2); nothing if that round exists already."""
+        succ = self.succession
+        out: list[BrainMessage] = []
+        for peer in sorted(succ.gone):
+            if succ.suspended and peer in succ.asked and succ.phase in ("ask", "renew"):
+                # it cannot hear every peer any more, so it cannot prove it was not declared dead:
+                # it declares itself dead (the team takes its cells) and rejoins empty
+                out.extend(self._told_dead(succ.life))
+            succ.drop_peer(peer)
+        for peer in sorted(succ.dead):
+            for settled in self.handoff.abandon(peer):
+                if settled.action is Action.RECLAIM:
+                    for c in settled.cells:
+                        self.owner_view[c] = self.uav
+                    self.stats.cells_reclaimed += len(settled.cells)
+                    t = settled.transfer
+                    self._events.append(RegionChanged("reclaim", t.peer, t.offer.nonce, t.tid, settled.cells))
+        out.extend(self._advance_resync())  # the peer it still waited for may be gone
+        if succ.voided:  # dead in every view but its own: no survivor needs its share until it rejoins
+            succ.abandon()
+            return out
+        rnd = succ.snapshot(self.position, self._now)
+        if rnd is None:
+            return out
+        out.extend(succ.broadcast(rnd))
+        if not rnd.missing():
+            self._complete_round(rnd)
+        return out
+
+    def _complete_round(self, rnd: Round) -> None:
+        """Step 3: adopt this UAV's part of the estate."""
+        tk = self.succession.complete(rnd, self.params.grid_size)
+        assigned = tk.assignment >= 0
+        self.owner_view[assigned] = tk.assignment[assigned]
+        self.stats.takeovers += 1
+        cells = tk.cells
+        if cells and self.succession.voided:  # declared dead itself: it owns nothing of that life
+            self._reject("takeover_while_voided", None)
+            cells = ()
+        elif cells:
+            self.ledger.apply(cells, Input.TAKE)
+            for c in cells:
+                self.ledger.epoch[c] = tk.epoch
+            self.stats.cells_taken_over += len(cells)
+            self.stats.region_changes += 1
+        dead = tuple(sorted(tk.key[1]))
+        if cells or dead:
+            self._events.append(RegionChanged("takeover", dead[0][0] if dead else -1, 0, None, cells, dead))
+
+    def _on_estate(self, msg: EstateShare) -> list[BrainMessage]:
+        succ = self.succession
+        own = [life for u, life in msg.dead if u == self.uav]
+        if own and own[0] >= succ.life:  # a peer holds this UAV dead
+            return self._told_dead(own[0])
+        key = key_of(msg)
+        out: list[BrainMessage] = []
+        rnd = succ.round if succ.round is not None and succ.round.key == key else succ.past.get(key)
+        if rnd is None:
+            succ.join(msg)
+            out.extend(self._begin_round())  # the round of our (perhaps merged) view, if not begun
+            rnd = succ.round if succ.round is not None and succ.round.key == key else None
+            if rnd is None:  # its view is behind ours (or was merged into a new one): ours tells it
+                mine = succ.round if succ.round is not None else succ.past.get(succ.view())
+                if mine is not None and not any(isinstance(m, EstateShare) and m.dst == msg.src for m in out):
+                    out.append(succ.share_for(mine, msg.src))
+                return out
+        if msg.src in rnd.survivors:
+            rnd.shares.setdefault(msg.src, msg)  # a snapshot never changes: the first copy is it
+        if self.uav not in msg.have and not any(isinstance(m, EstateShare) and m.dst == msg.src for m in out):
+            out.append(succ.share_for(rnd, msg.src))
+        if rnd is succ.round and not rnd.missing():
+            self._complete_round(rnd)
+        return out
+
+    def _on_resync(self, msg: Resync) -> list[BrainMessage]:
+        """A returning UAV asks (survivor side); every change of the view starts its round."""
+        succ = self.succession
+        before = succ.view()
+        reply, action = succ.answer_resync(msg)
+        out: list[BrainMessage] = []
+        if action == "join":  # it knows it was declared dead in a life we did not: take part
+            succ.dead[msg.src] = reply.life
+            succ.dirty = True
+        if succ.view() != before:
+            out.extend(self._begin_round())
+            if action == "join":
+                reply = succ.dead_notice(msg.src)
+        out.append(reply)
+        return out
+
+    def _on_resync_reply(self, msg: ResyncReply) -> list[BrainMessage]:
+        """A peer's answer, or its unasked news that this UAV was declared dead (returning side)."""
+        succ = self.succession
+        out: list[BrainMessage] = []
+        if msg.status != "alive":
+            out.extend(self._told_dead(msg.life))
+        if not succ.suspended or msg.src not in succ.asked:
+            return out
+        if msg.status == "alive" and succ.phase == "ask":
+            succ.lives[self.uav] = max(succ.life, msg.life)  # a restarted UAV learns its life
+        succ.replies[msg.src] = msg
+        return out + self._advance_resync()
+
+    def _advance_resync(self) -> list[BrainMessage]:
+        succ = self.succession
+        out: list[BrainMessage] = []
+        while succ.suspended:
+            step = succ.advance()
+            if step is None:
+                break
+            if step == "resume":
+                life, voided = succ.resume()
+                self._events.append(Resumed(life, voided))
+                out.extend(self._begin_round())  # its new life is a new view
+                break
+            out.extend(succ.questions())
+        return out
+
+    def _told_dead(self, life: int) -> list[BrainMessage]:
+        """A peer holds this UAV dead in `life` (or it cannot prove otherwise: it declared a peer
+        dead while it asked): suspend (if not yet) and give the region up."""
+        succ = self.succession
+        if life < succ.life:
+            self._reject("stale_death_notice", None)
+            return []
+        out: list[BrainMessage] = []
+        if not succ.suspended:
+            out.extend(succ.begin_resync(range(self.team_size), self._now))
+        if succ.known_dead is None or life > succ.known_dead:
+            succ.declared_dead_in(life)
+            self._void(life)
+            succ.abandon()
+            out = [m for m in out if not isinstance(m, Resync)] + succ.questions()
+        return out
+
+    def _void(self, life: int) -> None:
+        cells = self.handoff.void()
+        mine = self.owner_view == self.uav
+        self.owner_view[mine] = -1
+        self.stats.cells_voided += len(cells)
+        if cells:
+            self.stats.region_changes += 1
+        self._events.append(RegionChanged("void", self.uav, 0, None, cells, ((self.uav, life),)))
+
+    def _succession_timer(self) -> float | None:
+        succ = self.succession
+        times = []
+        if succ.round is not None:
+            if succ.round.retry is not None and succ.round.retry.deadline is not None:
+                times.append(succ.round.retry.deadline)
+        if succ.suspended and succ.resync_retry is not None and succ.resync_retry.deadline is not None:
+            times.append(succ.resync_retry.deadline)
+        return min(times, default=None)
+
+    def _succession_on_timer(self) -> list[BrainMessage]:
+        """Shares to the survivors still missing, questions asked again."""
+        succ = self.succession
+        out: list[BrainMessage] = []
+        rnd = succ.round
+        if rnd is not None and rnd.retry is not None and rnd.retry.due(self._now):
+            if rnd.retry.fire(self._now, True):
+                out.extend(succ.share_for(rnd, p) for p in rnd.missing())
+        rt = succ.resync_retry
+        if succ.suspended and rt is not None and rt.due(self._now):
+            if rt.fire(self._now, True):
+                out.extend(succ.questions())
+            else:
+                rt.refresh(self._now, pending=True)  # a returning UAV never stops asking
+        self.stats.retransmissions += len(out)
+        return out
+
     # -- motion planning (section 5.2.3) ------------------------------------------------------------
     def plan(self) -> FlyTo | Loiter:
         """(52)-(63): the detection-gain waypoint over U_k (H_k first), flown in a straight line."""
+        if self.succession.suspended:
+            return Loiter("resynchronising: this UAV may have been declared dead")
         active = self._unsearched()  # U_k
         high = active & (self.belief >= self.params.eps_d)  # H_k
         choice = select_waypoint(self.belief, active, high, self.position, self.params)
@@ -704,12 +994,14 @@ class Brain:
         region: np.ndarray | None,
         position: tuple[float, float] | None,
         heading: float,
+        succession: dict[str, Any] | None = None,
     ) -> None:
         """A restarted UAV carries on from its journal: every record it had fused is fused again (its
         own mark their cells inspected and advance its sequence; positives are held for DSF again,
         so neighbours that lack one get it), `region` (the cells it owned, None: the initial) becomes
         R_k, and the detection phase starts at `position`. Cells it no longer owns have an unknown
-        owner until a neighbour says otherwise."""
+        owner until a neighbour says otherwise. `succession` (robust): the `Succession.state()` it
+        last journalled, so it carries on in the same lives and takeover round."""
         for rec in records:
             self._fuse(rec)
             if rec.origin == self.uav or rec.z == 1:
@@ -727,6 +1019,9 @@ class Brain:
             self.owner_view[mask] = self.uav
             self.ledger = CellLedger(mask)
             self.handoff = Handoff(self.uav, self.ledger, self._backoff, self.params.grant_timeout_s)
+            self.succession = Succession(self.uav, self.team_size, self.ledger, self._backoff)
+        if succession is not None and self.robust:
+            self.succession.load(succession)
         if position is not None:
             self.arrived(position, heading)
 

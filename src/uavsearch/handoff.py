@@ -56,7 +56,7 @@ from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass
 
 from uavsearch.messages import Cell, RegionAck, RegionGrant, RegionRequest
-from uavsearch.region import Action, CellLedger, Input
+from uavsearch.region import Action, CellLedger, Input, Ownership
 from uavsearch.retry import Backoff, Retry
 
 
@@ -209,6 +209,44 @@ class Handoff:
 
     def awaiting(self) -> bool:
         return bool(self.open)
+
+    def refuse(self, offer: RegionGrant, reason: str) -> Decision:
+        """Reject an offer without looking at it (this UAV may not adopt now: it is locked for a
+        takeover, or suspended); the decision is remembered like any other, so no later copy of the
+        offer can be accepted after the owner reclaimed it."""
+        assert offer.tid is not None
+        key = (offer.src, offer.tid)
+        if key in self.decided:
+            return Decision(self.decided[key], fresh=False)
+        self.open.pop((offer.src, offer.nonce), None)
+        self.decided[key] = False
+        return Decision(False, fresh=True, reason=reason)
+
+    # -- succession (`uavsearch.succession`) -----------------------------------------------------
+    def abandon(self, peer: int) -> list[Settled]:
+        """`peer` was declared dead: what was offered to it comes back (it will never acknowledge,
+        and its claim ends with its life), and rounds awaiting its grants close."""
+        settled = []
+        for tid in sorted(t for t, tr in self.transfers.items() if tr.peer == peer):
+            ack = RegionAck(src=peer, dst=self.uav, tid=tid, accepted=False)
+            s = self.on_ack(ack)
+            if s is not None:
+                settled.append(s)
+        for key in [k for k in self.open if k[0] == peer]:
+            del self.open[key]
+        return settled
+
+    def void(self) -> tuple[Cell, ...]:
+        """This UAV was declared dead: every cell it holds (MINE or OFFERED) becomes NOT_MINE, its
+        offers and open rounds are forgotten. Returns the cells given up."""
+        held = self.ledger.state_array()
+        ci, cj = ((held == Ownership.MINE) | (held == Ownership.OFFERED)).nonzero()
+        cells = tuple((int(i), int(j)) for i, j in zip(ci, cj, strict=True))
+        self.ledger.apply(cells, Input.VOID)
+        self.transfers.clear()
+        self._offered_in.clear()
+        self.open.clear()
+        return cells
 
     # -- contacts and timers -------------------------------------------------------------------
     def heard_from(self, peer: int, now: float) -> None:

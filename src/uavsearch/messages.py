@@ -295,9 +295,123 @@ class AuctionBids(_Body):
         return cls(src=src, dst=dst, claims=claims, done=tuple(v.get("d", ())))
 
 
-BrainMessage = DsfMessage | RegionRequest | RegionGrant | DsfAck | RegionAck | BeliefShare | AuctionBids
+class EstateShare(_Body):
+    """Robust succession (`uavsearch.succession`): the sender's part of one round that divides the
+    cells of the UAVs declared gone for good. `dead` (the round's key) names them with their lives
+    (how many times each was declared dead before) and `lives` every UAV's life, as the sender
+    views them; `held` is the sender's MINE-or-OFFERED mask at the
+    moment it locked for the round (row-major, `numpy.packbits`); `position` decides which survivor
+    takes which cell; `epoch_hi` is the highest cell epoch the sender knows; `have` lists the UAVs
+    whose share of this round the sender holds (a peer missing from it is sent the share again)."""
+
+    kind: ClassVar[str] = "estate"
+    lives: tuple[NonNegativeInt, ...] = Field(min_length=1)
+    dead: tuple[tuple[NonNegativeInt, NonNegativeInt], ...] = ()
+    held: bytes
+    position: tuple[float, float]
+    epoch_hi: NonNegativeInt = 0
+    have: tuple[NonNegativeInt, ...] = ()
+
+    @model_validator(mode="after")
+    def _check_dead(self) -> EstateShare:
+        uavs = [u for u, _ in self.dead]
+        if len(set(uavs)) != len(uavs) or list(self.dead) != sorted(self.dead):
+            raise ValueError("dead names each UAV once, sorted")
+        return self
+
+    def to_wire(self) -> dict[str, Any]:
+        return {
+            "l": list(self.lives),
+            "d": [x for pair in self.dead for x in pair],
+            "h": self.held,
+            "q": [self.position[0], self.position[1]],
+            "e": self.epoch_hi,
+            "v": list(self.have),
+        }
+
+    @classmethod
+    def from_wire(cls, src: int, dst: int, v: dict[str, Any]) -> EstateShare:
+        flat = v["d"]
+        if not isinstance(flat, (list, tuple)) or len(flat) % 2:
+            raise ValueError("dead must be a flat list of (uav, life) pairs")
+        dead = tuple((flat[k], flat[k + 1]) for k in range(0, len(flat), 2))
+        held = v["h"]
+        if isinstance(held, str):  # a JSON log of the wire form writes bytes as hex
+            held = bytes.fromhex(held)
+        return cls(
+            src=src,
+            dst=dst,
+            lives=tuple(v["l"]),
+            dead=dead,
+            held=held,
+            position=tuple(v["q"]),
+            epoch_hi=v["e"],
+            have=tuple(v["v"]),
+        )
+
+
+class Resync(_Body):
+    """Robust succession: a UAV that may have been declared dead (restarted, or woken after its
+    session lease expired) asks a peer what it knows. `known_dead`: the life the sender has learnt
+    it was declared dead in (so a peer that had not heard joins the takeover); `voided`: that life's
+    region has been given up, re-admit the sender; `renew`: nobody holds the sender dead in that
+    life, which ends now (a takeover of it still in flight is refused from now on)."""
+
+    kind: ClassVar[str] = "resync"
+    known_dead: NonNegativeInt | None = None
+    voided: NonNegativeInt | None = None
+    renew: NonNegativeInt | None = None
+
+    def to_wire(self) -> dict[str, Any]:
+        return {"k": self.known_dead, "x": self.voided, "r": self.renew}
+
+    @classmethod
+    def from_wire(cls, src: int, dst: int, v: dict[str, Any]) -> Resync:
+        return cls(src=src, dst=dst, known_dead=v.get("k"), voided=v.get("x"), renew=v.get("r"))
+
+
+class ResyncReply(_Body):
+    """Robust succession: what the sender knows of the receiver: "alive" in life `life`, or declared
+    dead in life `life` with the takeover still under way here ("dead") or finished here ("done")."""
+
+    kind: ClassVar[str] = "resync_reply"
+    status: Literal["alive", "dead", "done"]
+    life: NonNegativeInt
+
+    def to_wire(self) -> dict[str, Any]:
+        return {"s": self.status, "l": self.life}
+
+    @classmethod
+    def from_wire(cls, src: int, dst: int, v: dict[str, Any]) -> ResyncReply:
+        return cls(src=src, dst=dst, status=v["s"], life=v["l"])
+
+
+BrainMessage = (
+    DsfMessage
+    | RegionRequest
+    | RegionGrant
+    | DsfAck
+    | RegionAck
+    | BeliefShare
+    | AuctionBids
+    | EstateShare
+    | Resync
+    | ResyncReply
+)
 BRAIN_MESSAGE_KINDS: dict[str, type[_Body]] = {
-    m.kind: m for m in (DsfMessage, RegionRequest, RegionGrant, DsfAck, RegionAck, BeliefShare, AuctionBids)
+    m.kind: m
+    for m in (
+        DsfMessage,
+        RegionRequest,
+        RegionGrant,
+        DsfAck,
+        RegionAck,
+        BeliefShare,
+        AuctionBids,
+        EstateShare,
+        Resync,
+        ResyncReply,
+    )
 }
 
 

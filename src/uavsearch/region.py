@@ -38,6 +38,8 @@ class Input(enum.Enum):
     ADOPT = "adopt"  # requester: (50) adds a granted cell (paper grant or accepted robust offer)
     ACCEPTED = "accepted"  # robust owner: the requester acknowledged the offer: the cell is its now
     REJECTED = "rejected"  # robust owner: the requester refused the offer: the cell comes back
+    TAKE = "take"  # robust survivor: an estate cell of a UAV gone for good (`uavsearch.succession`)
+    VOID = "void"  # robust: a UAV declared dead gives its region up before it is re-admitted
 
 
 class Action(enum.Enum):
@@ -47,6 +49,8 @@ class Action(enum.Enum):
     ADOPT = "adopt"  # the cell entered R_k from its previous owner
     RELEASE = "release"  # an offered cell is confirmed gone (R_k unchanged)
     RECLAIM = "reclaim"  # an offered cell is back in R_k
+    TAKE = "takeover"  # a dead UAV's cell entered R_k
+    VOID = "void"  # the cell left R_k (or an offer) because this UAV was declared dead
 
 
 # (state, input) -> (action, next state), the h2 way; anything else is a ProtocolError. The paper
@@ -54,7 +58,9 @@ class Action(enum.Enum):
 # MINE at the requester, so between the two the cell has no owner, never two (Theorem 3). The robust
 # protocol replaces the first row by OFFER and settles the offer with the last two. (OFFERED, ADOPT)
 # is a cell offered to a peer that, having adopted it (the epoch proves it), offers it back before
-# its acknowledgement arrived.
+# its acknowledgement arrived. TAKE and VOID are the succession of a UAV gone for good
+# (`uavsearch.succession`): survivors take the cells nobody held, and the dead UAV, if it comes back,
+# gives up everything it held before it may own again.
 TRANSITIONS: dict[tuple[Ownership, Input], tuple[Action, Ownership]] = {
     (Ownership.MINE, Input.YIELD): (Action.YIELD, Ownership.NOT_MINE),
     (Ownership.MINE, Input.OFFER): (Action.YIELD, Ownership.OFFERED),
@@ -62,6 +68,9 @@ TRANSITIONS: dict[tuple[Ownership, Input], tuple[Action, Ownership]] = {
     (Ownership.OFFERED, Input.ADOPT): (Action.ADOPT, Ownership.MINE),
     (Ownership.OFFERED, Input.ACCEPTED): (Action.RELEASE, Ownership.NOT_MINE),
     (Ownership.OFFERED, Input.REJECTED): (Action.RECLAIM, Ownership.MINE),
+    (Ownership.NOT_MINE, Input.TAKE): (Action.TAKE, Ownership.MINE),
+    (Ownership.MINE, Input.VOID): (Action.VOID, Ownership.NOT_MINE),
+    (Ownership.OFFERED, Input.VOID): (Action.VOID, Ownership.NOT_MINE),
 }
 
 
@@ -98,6 +107,10 @@ class CellLedger:
 
     def state(self, cell: Cell) -> Ownership:
         return Ownership(int(self._state[cell]))
+
+    def state_array(self) -> np.ndarray:
+        """Every cell's state (a copy, as int8 `Ownership` values)."""
+        return self._state.copy()
 
     def count(self, state: Ownership) -> int:
         return int((self._state == state).sum())

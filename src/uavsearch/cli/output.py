@@ -2,7 +2,8 @@
 
 JSON is always valid: NaN and infinities become `null` (Python's `json` would write the invalid
 tokens `NaN`/`Infinity`; its `default=` hook never sees floats), numpy scalars and arrays become
-numbers and lists, tuples and sets become lists, pydantic models their `model_dump()`, paths strings.
+numbers and lists, tuples and sets become lists, pydantic models their `model_dump()`, paths
+strings, bytes hex strings.
 
 This module imports nothing of the project, so every room (`uavsearch`, `transport/`, `agents/`)
 may use it.
@@ -33,6 +34,8 @@ def jsonable(obj: Any) -> Any:
         return [jsonable(v) for v in sorted(obj, key=repr)]
     if isinstance(obj, Path):
         return str(obj)
+    if isinstance(obj, (bytes, bytearray)):
+        return bytes(obj).hex()
     dump = getattr(obj, "model_dump", None)
     if callable(dump):
         return jsonable(dump(mode="json"))

@@ -1,0 +1,398 @@
+"""Robust protocol: the cells of a UAV that is gone for good, and a UAV that comes back.
+
+The host (the agent) decides *when* a peer is gone for good (its liveliness token vanished and
+neither it nor a message from it came back within a timeout) and calls `Brain.declare_dead`; it
+decides when this UAV itself may have been declared dead (it was restarted from its journal, or its
+clock jumped: it was frozen for longer than its session lease) and calls `Brain.suspend`. This
+module is the protocol in between, sans-IO like the rest of the core.
+
+Lives. Each UAV has a life, the number of times it was declared dead before (0 at the start). A
+declaration names (uav, life); a UAV declared dead is re-admitted only after it gave that life's
+region up, and comes back in life + 1.
+
+Takeover round (survivor side). The round's key is the set D of (uav, life) currently declared
+dead; its survivors are the other UAVs. Declaring (or learning of) a death starts a new round:
+1. reclaim the cells this UAV had offered to a dead UAV (it will never acknowledge them), then
+   *lock*: take a snapshot of the cells this UAV holds (MINE or OFFERED) and refuse to adopt any
+   other cell (offers are rejected, `succession_lock`) until the round ends;
+2. send the snapshot (`EstateShare`: held mask, position, highest epoch known) to every survivor,
+   again every `rto` to those whose share is missing, and answer a share that lacks ours with ours;
+3. with every survivor's share: the estate is every cell that no survivor held; each estate cell
+   goes to the survivor nearest to it (positions of the shares; ties to the lower index), which
+   adopts its part with an epoch above every epoch any survivor knows; unlock.
+A round superseded by a new death is abandoned (never completed later). A round has no time-out:
+re-locking with a new snapshot under the same key after unlocking would be unsafe (a peer may
+complete with the old one), so a survivor stays locked until every share is in or a new death
+supersedes the round (a survivor that never answers is, in the end, declared dead itself).
+
+Safety (no cell with two live owners). Every survivor locks before it sends its share, and completes
+only with every share, so just before the first completion all survivors are locked at once; a
+locked UAV cannot gain a cell, so at that instant no survivor holds a cell that is not in some
+snapshot (a cell moving between two survivors is OFFERED at the giver, or already adopted by a
+receiver that was not yet locked, and then in that receiver's snapshot). Estate cells were held by
+no survivor at that instant and can be gained afterwards only by their one assignee: every
+survivor computes the same estate and the same assignment from the same shares. The dead UAV's own
+claim on them ends with its life: when it comes back it must void its region before it owns
+anything again (below). A cell whose takeover never completes stays unowned: never doubly owned.
+
+Resync (returning side). A suspended UAV senses nothing, plans nothing, yields nothing and adopts
+nothing; it asks every peer (`Resync`). All "alive": it resumes. Any "dead"/"done" (it was declared
+dead in life L): it voids its region at once (every cell NOT_MINE) and asks again naming L (a peer
+that had not heard of the death joins the takeover), until every peer answers "done" (every round
+about life L is complete there, so no snapshot can still miss a cell it might now gain); then it
+asks with `voided=L`, each peer re-admits it in life L + 1 and answers "alive", and it resumes with
+an empty region that it refills by ordinary requests. A UAV that receives "dead" unasked (it was cut
+off without noticing) suspends and voids at once; until that message arrives it may still search
+its old region (the window a partition of the liveliness plane itself leaves open).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Collection
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from uavsearch.messages import EstateShare, Resync, ResyncReply
+from uavsearch.region import CellLedger, Ownership
+from uavsearch.retry import Backoff, Retry
+
+# a round's key: every UAV's life and the (uav, life) pairs declared dead, as this UAV views them
+Key = tuple[tuple[int, ...], frozenset[tuple[int, int]]]
+
+
+def key_of(share: EstateShare) -> Key:
+    return (tuple(share.lives), frozenset(share.dead))
+
+
+def pack_mask(mask: np.ndarray) -> bytes:
+    return np.packbits(np.asarray(mask, dtype=bool).ravel()).tobytes()
+
+
+def unpack_mask(data: bytes, shape: tuple[int, int]) -> np.ndarray:
+    n = shape[0] * shape[1]
+    if len(data) != (n + 7) // 8:
+        raise ValueError(f"a {shape} mask packs into {(n + 7) // 8} bytes, got {len(data)}")
+    return np.unpackbits(np.frombuffer(data, dtype=np.uint8), count=n).astype(bool).reshape(shape)
+
+
+def assign_estate(estate: np.ndarray, positions: dict[int, tuple[float, float]]) -> np.ndarray:
+    """Each estate cell's new owner: the survivor nearest to it (ties to the lower index); -1 off
+    the estate. The same inputs give the same result at every survivor."""
+    owners = np.full(estate.shape, -1, dtype=np.int64)
+    if not positions or not estate.any():
+        return owners
+    ii, jj = np.nonzero(estate)
+    ids = sorted(positions)
+    d2 = np.stack(
+        [(ii - positions[k][0]) ** 2 + (jj - positions[k][1]) ** 2 for k in ids]
+    )  # argmin keeps the first (lowest index) of equal distances
+    owners[ii, jj] = np.asarray(ids)[np.argmin(d2, axis=0)]
+    return owners
+
+
+@dataclass
+class Round:
+    """One takeover round at one survivor."""
+
+    key: Key
+    survivors: frozenset[int]
+    mine: EstateShare  # this UAV's share (dst is a placeholder: copies are addressed per peer)
+    shares: dict[int, EstateShare] = field(default_factory=dict)
+    started: float = 0.0
+    retry: Retry | None = None
+
+    def missing(self) -> list[int]:
+        return sorted(self.survivors - set(self.shares))
+
+
+@dataclass(frozen=True)
+class Takeover:
+    """A completed round: the cells this UAV adopted and the epoch they got."""
+
+    key: Key
+    cells: tuple[tuple[int, int], ...]
+    epoch: int
+    assignment: np.ndarray  # the whole estate's new owners (-1 elsewhere)
+
+
+class Succession:
+    """One UAV's succession state, both roles (see the module docstring)."""
+
+    def __init__(self, uav: int, team_size: int, ledger: CellLedger, backoff: Backoff) -> None:
+        self.uav = uav
+        self.team_size = team_size
+        self.ledger = ledger
+        self.backoff = backoff
+        self.lives = [0] * team_size  # every UAV's current life as known here
+        self.dead: dict[int, int] = {}  # declared dead, not re-admitted: uav -> life
+        self.gone: set[int] = set()  # judged gone for good by this UAV's host (not asked; until it speaks)
+        self.round: Round | None = None  # in progress: adoption locked
+        self.past: dict[Key, Round] = {}  # completed or abandoned: their shares answer late peers
+        self.completed: set[Key] = set()
+        # returning side
+        self.suspended = False
+        self.phase: str | None = None  # while suspended: "ask", "renew", "wait_done", "rejoin"
+        self.known_dead: int | None = None  # the life this UAV learnt it was declared dead in
+        self.voided = False  # that life's region is given up
+        self.asked: set[int] = set()  # peers whose answer is awaited
+        self.replies: dict[int, ResyncReply] = {}
+        self.resync_retry: Retry | None = None
+        self.retransmissions = 0
+        self.dirty = False  # changed since the host last journalled `state()`
+
+    @property
+    def locked(self) -> bool:
+        return self.round is not None
+
+    # -- what a crash journal keeps ----------------------------------------------------------------
+    def state(self) -> dict[str, Any]:
+        """What a restarted UAV needs to carry on safely: lives, who is dead, the round it is locked
+        in with the snapshot it sent (a new snapshot under a key it already answered could contradict
+        the one its peers hold), and the rounds it finished (with its share, to answer late peers)."""
+
+        def share(r: Round) -> list[Any]:
+            m = r.mine
+            return [
+                list(m.lives),
+                [list(p) for p in m.dead],
+                m.held.hex(),
+                list(m.position),
+                m.epoch_hi,
+                r.started,
+            ]
+
+        return {
+            "lives": list(self.lives),
+            "dead": sorted([u, life] for u, life in self.dead.items()),
+            "round": None if self.round is None else share(self.round),
+            "past": [share(r) for r in self.past.values()],
+            "completed": [[list(k[0]), sorted(list(p) for p in k[1])] for k in self.completed],
+        }
+
+    def load(self, state: dict[str, Any]) -> None:
+        """Carry on from `state()` of an earlier incarnation (the round stays locked with its snapshot)."""
+
+        def round_of(v: list[Any]) -> Round:
+            mine = EstateShare(
+                src=self.uav,
+                dst=self.uav,
+                lives=tuple(int(x) for x in v[0]),
+                dead=tuple(sorted((int(u), int(life)) for u, life in v[1])),
+                held=bytes.fromhex(v[2]),
+                position=(float(v[3][0]), float(v[3][1])),
+                epoch_hi=int(v[4]),
+            )
+            key = key_of(mine)
+            survivors = frozenset(range(self.team_size)) - {u for u, _ in key[1]}
+            rnd = Round(
+                key, survivors, mine, {self.uav: mine}, started=float(v[5]), retry=Retry(self.backoff)
+            )
+            assert rnd.retry is not None
+            rnd.retry.refresh(float(v[5]), pending=True)
+            return rnd
+
+        self.lives = [int(x) for x in state["lives"]]
+        self.dead = {int(u): int(life) for u, life in state["dead"]}
+        self.round = None if state["round"] is None else round_of(state["round"])
+        self.past = {r.key: r for r in map(round_of, state["past"])}
+        self.completed = {
+            (tuple(int(x) for x in k[0]), frozenset((int(u), int(life)) for u, life in k[1]))
+            for k in state["completed"]
+        }
+        self.dirty = True
+
+    # -- survivor side ---------------------------------------------------------------------------
+    def view(self) -> Key:
+        """This UAV's view: the key of the round it must be in."""
+        return (tuple(self.lives), frozenset(self.dead.items()))
+
+    def snapshot(self, position: tuple[float, float], now: float) -> Round | None:
+        """Lock and start the round of the current view with what this UAV holds now; None when
+        that round exists already (a key is never given a second snapshot)."""
+        key = self.view()
+        if (self.round is not None and self.round.key == key) or key in self.past:
+            return None
+        states = self.ledger.state_array()
+        held = (states == Ownership.MINE) | (states == Ownership.OFFERED)
+        mine = EstateShare(
+            src=self.uav,
+            dst=self.uav,
+            lives=key[0],
+            dead=tuple(sorted(key[1])),
+            held=pack_mask(held),
+            position=position,
+            epoch_hi=int(self.ledger.epoch.max(initial=0)),
+        )
+        survivors = frozenset(range(self.team_size)) - {u for u, _ in key[1]}
+        rnd = Round(key, survivors, mine, {self.uav: mine}, started=now, retry=Retry(self.backoff))
+        assert rnd.retry is not None
+        rnd.retry.arm(now)
+        if self.round is not None:
+            self.past[self.round.key] = self.round  # superseded: abandoned, never completed
+        self.round = rnd
+        self.dirty = True
+        return rnd
+
+    def abandon(self) -> None:
+        """Leave the round in progress without completing it (this UAV is dead in its peers' views:
+        it holds nothing, and gains nothing, until it is re-admitted)."""
+        if self.round is not None:
+            self.past[self.round.key] = self.round
+            self.round = None
+            self.dirty = True
+
+    def share_for(self, rnd: Round, peer: int) -> EstateShare:
+        return rnd.mine.model_copy(update={"dst": peer, "have": tuple(sorted(rnd.shares))})
+
+    def broadcast(self, rnd: Round) -> list[EstateShare]:
+        return [self.share_for(rnd, p) for p in sorted(rnd.survivors - {self.uav})]
+
+    def join(self, share: EstateShare) -> bool:
+        """Merge a peer's view into this one (lives: the higher; a UAV is dead when some view holds
+        it dead in its highest life); True if this view changed. Views only grow, so every UAV's
+        view converges, and each change starts a round."""
+        lives = [max(a, b) for a, b in zip(self.lives, share.lives, strict=True)]
+        lives[self.uav] = self.lives[self.uav]  # its own life only it changes
+        dead = {
+            u: life for u, life in (*self.dead.items(), *share.dead) if u != self.uav and life == lives[u]
+        }
+        changed = lives != self.lives or dead != self.dead
+        if changed:
+            self.lives, self.dead = lives, dead
+            self.dirty = True
+        return changed
+
+    def complete(self, rnd: Round, shape: tuple[int, int]) -> Takeover:
+        """Every share is here: the estate, its division, and this UAV's part (not yet adopted)."""
+        held = np.zeros(shape, dtype=bool)
+        positions: dict[int, tuple[float, float]] = {}
+        for k, sh in rnd.shares.items():
+            held |= unpack_mask(sh.held, shape)
+            positions[k] = sh.position
+        owners = assign_estate(~held, positions)
+        ci, cj = np.nonzero(owners == self.uav)
+        epoch = max(sh.epoch_hi for sh in rnd.shares.values()) + 1
+        self.round = None
+        self.past[rnd.key] = rnd
+        self.completed.add(rnd.key)
+        self.dirty = True
+        cells = tuple((int(i), int(j)) for i, j in zip(ci, cj, strict=True))
+        return Takeover(rnd.key, cells, epoch, owners)
+
+    def pending_about(self, uav: int, life: int) -> bool:
+        """Whether a round about (uav, life) is still under way here."""
+        return self.round is not None and (uav, life) in self.round.key[1]
+
+    def answer_resync(self, msg: Resync) -> tuple[ResyncReply, str | None]:
+        """A returning UAV's question: (the reply, what the brain must do: "join" a takeover of
+        the asker, or "readmitted" it; None)."""
+        peer = msg.src
+        if peer in self.dead:
+            dead_life = self.dead[peer]
+            if msg.voided is not None and msg.voided >= dead_life:
+                del self.dead[peer]
+                self.lives[peer] = dead_life + 1
+                self.dirty = True
+                return ResyncReply(src=self.uav, dst=peer, status="alive", life=dead_life + 1), "readmitted"
+            return self.dead_notice(peer), None
+        life = self.lives[peer]
+        bump = max(x for x in (msg.voided, msg.renew, -1) if x is not None)
+        if bump >= life:  # it gave its life up, or renews it: that life can no longer be declared dead
+            self.lives[peer] = bump + 1
+            self.dirty = True
+            return ResyncReply(src=self.uav, dst=peer, status="alive", life=bump + 1), None
+        if msg.known_dead is not None and msg.known_dead == life:
+            return ResyncReply(src=self.uav, dst=peer, status="dead", life=life), "join"
+        return ResyncReply(src=self.uav, dst=peer, status="alive", life=life), None
+
+    def dead_notice(self, peer: int) -> ResyncReply:
+        """Told to a UAV declared dead here: "dead" while a takeover of it runs here, then "done"."""
+        life = self.dead[peer]
+        status = "dead" if self.pending_about(peer, life) else "done"
+        return ResyncReply(src=self.uav, dst=peer, status=status, life=life)
+
+    # -- returning side --------------------------------------------------------------------------
+    @property
+    def life(self) -> int:
+        return self.lives[self.uav]
+
+    def begin_resync(self, peers: Collection[int], now: float) -> list[Resync]:
+        """Suspend (if not yet) and ask `peers` (every other UAV not known dead)."""
+        if not self.suspended:
+            self.suspended = True
+            self.phase = "ask"
+            self.replies = {}
+            self.asked = {p for p in peers if p != self.uav and p not in self.gone}
+        self.resync_retry = Retry(self.backoff)
+        self.resync_retry.arm(now)
+        return self.questions()
+
+    def question(self, peer: int) -> Resync:
+        ph = self.phase
+        return Resync(
+            src=self.uav,
+            dst=peer,
+            renew=self.life if ph == "renew" else None,
+            known_dead=self.known_dead if ph == "wait_done" else None,
+            voided=self.known_dead if ph == "rejoin" else None,
+        )
+
+    def questions(self) -> list[Resync]:
+        return [self.question(p) for p in sorted(self.asked - self.satisfied())]
+
+    def _ok(self, r: ResyncReply) -> bool:
+        """Whether an answer is the one the current phase waits for."""
+        ph, dead = self.phase, self.known_dead
+        if ph == "ask":
+            return r.status == "alive"
+        if ph == "renew":
+            return r.status == "alive" and r.life > self.life
+        assert dead is not None
+        if ph == "wait_done":
+            return (r.status == "done" and r.life == dead) or (r.status == "alive" and r.life > dead)
+        return ph == "rejoin" and r.status == "alive" and r.life > dead
+
+    def satisfied(self) -> set[int]:
+        return {p for p, r in self.replies.items() if p in self.asked and self._ok(r)}
+
+    def declared_dead_in(self, life: int) -> None:
+        """This UAV learnt it was declared dead in `life` (its region is being voided)."""
+        self.known_dead = life
+        self.voided = True
+        self.phase = "wait_done"
+
+    def advance(self) -> str | None:
+        """When every asked peer answered what this phase waits for: "next" (the next phase began)
+        or "resume" (renewed or re-admitted); None while answers are missing."""
+        if self.satisfied() != self.asked:
+            return None
+        if self.phase == "ask":
+            self.phase = "renew"
+            return "next"
+        if self.phase == "wait_done":
+            self.phase = "rejoin"
+            return "next"
+        return "resume"
+
+    def resume(self) -> tuple[int, bool]:
+        """Leave the suspension: (the life from now on, whether the region had been voided)."""
+        voided = self.phase == "rejoin"
+        assert not voided or self.known_dead is not None
+        new_life = (self.known_dead or 0) + 1 if voided else self.life + 1
+        self.lives[self.uav] = new_life
+        self.dirty = True
+        self.suspended = False
+        self.phase = None
+        self.known_dead = None
+        self.voided = False
+        self.resync_retry = None
+        self.asked = set()
+        self.replies = {}
+        return new_life, voided
+
+    def drop_peer(self, peer: int) -> None:
+        """A peer declared dead is no longer asked."""
+        self.asked.discard(peer)
+        self.replies.pop(peer, None)

@@ -1,0 +1,302 @@
+"""The succession of a UAV gone for good (`uavsearch.succession`) over the fake network of
+`test_protocol_stateful`: UAVs are killed, frozen and woken, restarted from what a journal keeps, and
+declared dead by any survivor at any time, while messages are reordered, dropped and duplicated.
+
+Invariant after every step: no cell has two owners among the UAVs that act (alive and not
+suspended); a suspended UAV does nothing with its cells until it knows whether they are still its.
+After every frozen UAV wakes, every killed one is declared dead by every survivor and the network
+quiesces: no cell without a live owner.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import HealthCheck, settings
+from hypothesis import strategies as st
+from hypothesis.stateful import initialize, invariant, precondition, rule
+
+from uavsearch.brain import Brain, RegionChanged, Resumed
+from uavsearch.messages import BrainMessage, RegionGrant, ResyncReply
+from uavsearch.methods import get_method
+from uavsearch.region import Ownership
+
+from .test_protocol_stateful import QUIESCE_STEPS, FakeNetwork, Team, make_team
+
+
+class ChaosNetwork(FakeNetwork):
+    """A fake network whose UAVs can be killed (gone: nothing reaches them, they do nothing) or
+    frozen (nothing reaches them until they wake)."""
+
+    def __init__(self, brains: list[Brain]) -> None:
+        self.killed: set[int] = set()
+        self.frozen: set[int] = set()
+        super().__init__(brains)
+
+    def down(self) -> set[int]:
+        return self.killed | self.frozen
+
+    def regroup(self, groups: list[int]) -> None:
+        self.groups = groups
+        for b in self.brains:
+            if b.uav in self.down():
+                continue
+            b.set_neighbours(
+                {
+                    o.uav: o.position
+                    for o in self.brains
+                    if o is not b and groups[o.uav] == groups[b.uav] and o.uav not in self.down()
+                },
+                now=self.now,
+            )
+
+    def deliver(self, msg: BrainMessage) -> None:
+        if msg.dst in self.down():
+            return  # a dead or frozen process receives nothing
+        super().deliver(msg)
+
+    def timers(self) -> None:
+        for b in self.brains:
+            t = b.next_timer()
+            if b.uav not in self.down() and t is not None and t <= self.now:
+                self.inflight += b.on_timer(self.now).messages
+
+    def quiesce(self) -> None:
+        self.regroup(list(range(len(self.brains))))
+        self.regroup([0] * len(self.brains))
+        for _ in range(QUIESCE_STEPS):
+            if self.inflight:
+                self.deliver(self.inflight.pop(0))
+                continue
+            times = [t for b in self.brains if b.uav not in self.down() and (t := b.next_timer()) is not None]
+            if not times:
+                return
+            self.now = max(self.now, min(times))
+            self.timers()
+        raise AssertionError(f"not quiet after {QUIESCE_STEPS} steps")
+
+
+def acting_owners(brains: list[Brain], net: ChaosNetwork) -> np.ndarray:
+    acting = [b for b in brains if b.uav not in net.down() and not b.succession.suspended]
+    return sum((b.region.astype(int) for b in acting), np.zeros(brains[0].region.shape, dtype=int))
+
+
+class SuccessionTeam(Team):
+    """The robust team of `test_protocol_stateful` with crashes, freezes, restarts and takeovers."""
+
+    @initialize(seed=st.integers(0, 30), n=st.integers(3, 4))
+    def setup(self, seed: int, n: int) -> None:
+        self.brains = make_team("robust", seed, n)
+        self.net = ChaosNetwork(self.brains)
+        self.held = [set(b.records) for b in self.brains]
+        self.k = n
+
+    # a down UAV does nothing (what it sent before may still be in flight)
+    @rule(uav=st.integers(0, 3), zs=st.lists(st.integers(0, 1), min_size=1, max_size=6))
+    def sense(self, uav: int, zs: list[int]) -> None:
+        if uav % self.k not in self.net.down():
+            super().sense(uav, zs)
+
+    @rule(uav=st.integers(0, 3))
+    def deplete(self, uav: int) -> None:
+        if uav % self.k not in self.net.down():
+            super().deplete(uav)
+
+    @rule(uav=st.integers(0, 3))
+    def request(self, uav: int) -> None:
+        if uav % self.k not in self.net.down():
+            super().request(uav)
+
+    @rule(uav=st.integers(0, 3))
+    def flush(self, uav: int) -> None:
+        if uav % self.k not in self.net.down():
+            super().flush(uav)
+
+    @precondition(lambda self: len(self.net.down()) < self.k - 2)
+    @rule(uav=st.integers(0, 3), freeze=st.booleans())
+    def crash(self, uav: int, freeze: bool) -> None:
+        u = uav % self.k
+        (self.net.frozen if freeze else self.net.killed).add(u)
+        self.net.regroup(self.net.groups)
+
+    @rule(observer=st.integers(0, 3), uav=st.integers(0, 3))
+    def declare(self, observer: int, uav: int) -> None:
+        """A survivor judges a down peer gone for good (a frozen one may still come back)."""
+        o, u = observer % self.k, uav % self.k
+        if o not in self.net.down() and u in self.net.down():
+            self.net.inflight += self.brains[o].declare_dead(u, self.net.now).messages
+
+    @rule(uav=st.integers(0, 3), restart=st.booleans())
+    def wake(self, uav: int, restart: bool) -> None:
+        """A frozen UAV wakes (or is restarted from its journal) and asks what changed."""
+        u = uav % self.k
+        if u not in self.net.frozen:
+            return
+        self.net.frozen.discard(u)
+        if restart:
+            old = self.brains[u]
+            b = Brain(u, old.spec, get_method("proposed"))
+            state = old.succession.state()  # as journalled at its last change
+            b.restore(list(old.records.values()), old.region.copy(), old.position, old.heading, state)
+            self.brains[u] = b
+            self.net.brains[u] = b
+            self.held[u] = set(b.records)
+        self.net.regroup(self.net.groups)
+        for k in range(self.k):  # its token is back: who had judged it gone sees it again
+            if k != u and k not in self.net.down():
+                self.net.inflight += self.brains[k].peer_back(u, self.net.now).messages
+        peers = [k for k in range(self.k) if k != u]  # every other UAV, as the agent asks
+        self.net.inflight += self.brains[u].suspend(self.net.now, peers).messages
+
+    @invariant()
+    def safe(self) -> None:
+        assert acting_owners(self.brains, self.net).max() <= 1  # no cell with two acting owners
+        for k, b in enumerate(self.brains):
+            assert np.all((b.belief >= 0.0) & (b.belief <= 1.0))
+            assert self.held[k] <= b.records.keys()
+            self.held[k] = set(b.records)
+
+    def teardown(self) -> None:
+        if not hasattr(self, "net"):
+            return
+        for u in sorted(self.net.frozen):
+            self.wake(u, restart=False)
+        for o in range(self.k):
+            for u in sorted(self.net.killed):
+                if o not in self.net.down():
+                    self.net.inflight += self.brains[o].declare_dead(u, self.net.now).messages
+        self.net.quiesce()
+        self.safe()
+        live = [b for b in self.brains if b.uav not in self.net.killed]
+        assert not any(b.succession.suspended for b in live)
+        count = sum((b.region.astype(int) for b in live), np.zeros(live[0].region.shape, dtype=int))
+        assert int((count == 0).sum()) == 0, f"{int((count == 0).sum())} cells without a live owner"
+        assert count.max() == 1
+
+
+TestSuccessionTeam = SuccessionTeam.TestCase
+TestSuccessionTeam.settings = settings(
+    max_examples=60, stateful_step_count=50, deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
+
+
+# -- fixed scenarios ---------------------------------------------------------------------------------
+def team_after_kill(victim: int = 1) -> SuccessionTeam:
+    m = SuccessionTeam()
+    m.setup(seed=3, n=4)
+    m.crash(victim, freeze=False)
+    for o in range(4):
+        m.declare(o, victim)
+    m.net.quiesce()
+    m.safe()
+    return m
+
+
+def test_survivors_divide_a_dead_uavs_region_between_them() -> None:
+    before = make_team("robust", 3, 4)[1].region.sum()
+    m = team_after_kill(1)
+    live = [b for b in m.brains if b.uav != 1]
+    count = sum(b.region.astype(int) for b in live)
+    assert int((count == 0).sum()) == 0 and count.max() == 1
+    taken = sum(b.stats.cells_taken_over for b in live)
+    assert taken == before  # exactly the dead UAV's cells, nothing else moved through the estate
+    assert sum(b.stats.cells_taken_over > 0 for b in live) >= 2  # divided, not handed to one
+    assert all(b.stats.takeovers == 1 for b in live)
+
+
+def test_one_declaration_is_enough_the_others_learn_from_its_share() -> None:
+    m = SuccessionTeam()
+    m.setup(seed=3, n=4)
+    m.crash(2, freeze=False)
+    m.declare(0, 2)  # only UAV 0 judged it gone
+    m.net.quiesce()
+    live = [b for b in m.brains if b.uav != 2]
+    assert all(b.succession.dead == {2: 0} for b in live)
+    count = sum(b.region.astype(int) for b in live)
+    assert int((count == 0).sum()) == 0 and count.max() == 1
+
+
+def test_a_locked_survivor_refuses_offers_and_the_owner_gets_its_cells_back() -> None:
+    m = SuccessionTeam()
+    m.setup(seed=3, n=4)
+    m.deplete(0)
+    m.request(0)
+    requests = list(m.net.inflight)
+    m.net.inflight.clear()
+    m.crash(3, freeze=False)
+    m.net.inflight += m.brains[0].declare_dead(3, m.net.now).messages  # 0 locks before the offers come
+    shares = list(m.net.inflight)
+    m.net.inflight = []
+    for r in requests:
+        if r.dst != 3:
+            m.net.deliver(r)
+    offers = [x for x in m.net.inflight if isinstance(x, RegionGrant) and x.yielded]
+    assert offers, "the owners offered cells"
+    for o in offers:
+        ack = m.brains[0].handle(o, m.net.now).messages
+        assert ack and not ack[0].accepted  # type: ignore[union-attr]
+    assert m.brains[0].stats.rejected.get("succession_lock", 0) == len(offers)
+    m.net.inflight = [x for x in m.net.inflight if x not in offers] + shares
+    m.net.quiesce()
+    m.safe()
+    assert sum(b.stats.cells_reclaimed for b in m.brains) > 0
+
+
+def test_a_woken_uav_declared_dead_voids_its_region_then_rejoins_empty() -> None:
+    m = SuccessionTeam()
+    m.setup(seed=3, n=4)
+    region_before = m.brains[1].region.copy()
+    m.crash(1, freeze=True)
+    for o in (0, 2, 3):
+        m.declare(o, 1)
+    m.net.quiesce()  # the takeover completes while UAV 1 sleeps
+    assert (sum(m.brains[k].region.astype(int) for k in (0, 2, 3)) == 1).all()
+    m.wake(1, restart=False)
+    woken = m.brains[1]
+    assert woken.succession.suspended and woken.next_sense() is None
+    events: list[object] = []
+    for _ in range(QUIESCE_STEPS):
+        if not m.net.inflight:
+            break
+        msg = m.net.inflight.pop(0)
+        if msg.dst == 1:
+            st_ = woken.handle(msg, m.net.now)
+            events += st_.events
+            m.net.inflight += st_.messages
+        else:
+            m.net.deliver(msg)
+        m.safe()
+    voids = [e for e in events if isinstance(e, RegionChanged) and e.cause == "void"]
+    assert voids and set(voids[0].cells) == {tuple(map(int, c)) for c in np.argwhere(region_before)}
+    assert [e for e in events if isinstance(e, Resumed)] == [Resumed(life=1, voided=True)]
+    assert not woken.succession.suspended and woken.region.sum() == 0
+    assert all(m.brains[k].succession.dead == {} and m.brains[k].succession.lives[1] == 1 for k in (0, 2, 3))
+
+
+def test_a_woken_uav_nobody_declared_dead_keeps_its_region() -> None:
+    m = SuccessionTeam()
+    m.setup(seed=3, n=4)
+    region_before = m.brains[2].region.copy()
+    m.crash(2, freeze=True)
+    m.wake(2, restart=True)  # restarted from its journal before anyone judged it gone
+    m.net.quiesce()
+    b = m.brains[2]
+    assert not b.succession.suspended and (b.region == region_before).all()
+    # its life was renewed (a takeover of life 0 still in flight is refused everywhere from now on)
+    assert b.succession.lives[2] == 1 and b.stats.cells_voided == 0
+    assert all(m.brains[k].succession.lives[2] == 1 for k in (0, 1, 3))
+
+
+def test_a_dead_uav_that_still_speaks_is_told_and_gives_up() -> None:
+    m = team_after_kill(1)
+    ghost = m.brains[1]  # cut off without noticing, it still asks for cells
+    ghost.belief[ghost.region] = 0.01
+    ghost.set_neighbours({0: m.brains[0].position}, now=m.net.now)
+    reqs = ghost.request_regions(m.net.now).messages
+    assert reqs
+    answer = m.brains[0].handle(reqs[0], m.net.now)
+    assert m.brains[0].stats.rejected.get("declared_dead") == 1
+    notice = [x for x in answer.messages if isinstance(x, ResyncReply)]
+    assert notice and notice[0].status == "done" and notice[0].life == 0
+    ghost.handle(notice[0], m.net.now)
+    assert ghost.succession.suspended and ghost.region.sum() == 0
+    assert int((ghost.ledger.state_array() == Ownership.OFFERED).sum()) == 0
