@@ -13,6 +13,10 @@ Tasks on one asyncio loop:
 - `beacon`: pose beacons, and the neighbour set N_k (beacons heard recently within d_com,
   dead-reckoned; departures from Zenoh liveliness) refreshed at every beacon sent or received;
 - `timers` (robust protocols): the brain's retransmission and grant-wait deadlines;
+- `succession` (robust protocols, `uavsearch.succession`): a peer whose liveliness token vanished
+  and that neither came back nor spoke for `takeover_after_s` wall seconds is declared dead (the
+  team divides its cells); this UAV suspends itself and asks its peers what changed when it was
+  restarted from its journal or its clock jumped by more than `freeze_gap_s` (it was frozen);
 - `stats` and telemetry: every sensing action, flight, region change and message goes to the
   monitor on the unfaulted telemetry plane (`uavsearch.agents.telemetry` lists the events).
 
@@ -37,7 +41,7 @@ from typing import Any
 
 import structlog
 
-from uavsearch.brain import FlyTo, RecordsFused, RegionChanged, Step
+from uavsearch.brain import FlyTo, RecordsFused, RegionChanged, Resumed, Step, SuccessionChanged
 from uavsearch.messages import BrainMessage, RegionGrant, RegionRequest
 from uavsearch.methods import get_method, make_brain
 from uavsearch.region import ProtocolError
@@ -64,6 +68,9 @@ CHANNEL_OF_KIND = {
     "region_grant": keys.REGION_GRANT,
     "belief_share": keys.FUSION,
     "auction": keys.AUCTION,
+    "estate": keys.SUCCESSION,
+    "resync": keys.SUCCESSION,
+    "resync_reply": keys.SUCCESSION,
 }
 BRAIN_MESSAGE_TYPES = typing.get_args(BrainMessage)
 
@@ -86,6 +93,9 @@ class AgentConfig(ProcessConfig):
     warm_up: bool = True  # compile the brain's kernels before reporting ready (once per process)
     flight_time_scale: float = 1.0  # ablation only: 0 makes flights instant, as the lockstep cycle's
     state_dir: Path | None = None  # the crash journal's folder (`uavsearch.agents.journal`); None: none
+    takeover_after_s: float = 3.0  # robust: wall seconds a vanished peer has to come back or speak
+    freeze_gap_s: float = 2.0  # robust: a wall-clock jump this long means this process was frozen
+    monitor_grace_s: float = 2.0  # wall seconds the monitor's token may vanish before the agent stops
 
 
 @dataclass
@@ -157,6 +167,9 @@ class Agent:
         self.stop_reason = ""
         self.journal: Journal | None = None
         self.restored = 0  # journal entries this incarnation carried on from (0: a fresh start)
+        self.gone_since: dict[int, float] = {}  # robust: peers without token or word -> since (wall)
+        self.last_tick: float | None = None  # robust: the succession watchdog's last look (wall)
+        self.monitor_gone_since: float | None = None  # wall: the monitor's token vanished
         if cfg.state_dir is not None:
             self._restore(cfg.state_dir / f"uav-{cfg.uav}.jsonl")
 
@@ -168,8 +181,11 @@ class Agent:
                 None if old.region_hex is None else tm.region_from_hex(old.region_hex, self.params.grid_size)
             )
             pos, heading = old.pose if old.pose is not None else (None, self.brain.heading)
-            self.brain.restore(old.records, region, pos, heading)
+            self.brain.restore(old.records, region, pos, heading, old.succession)
             self.restored = old.entries
+            # robust: it may have been declared dead while it was down; until its peers say, it
+            # neither searches nor yields nor adopts (the questions go out once the bus is up)
+            self.brain.suspend(0.0, [k for k in range(len(self.scene.starts)) if k != self.cfg.uav])
             log.warning(
                 "restored", uav=self.cfg.uav, entries=old.entries, torn=old.torn, records=len(old.records)
             )
@@ -222,7 +238,7 @@ class Agent:
         try:
             self.bus.send_telemetry(Telemetry(src=self.cfg.uav, event=event, data=data))
         except Exception as exc:  # telemetry must never kill the UAV
-            log.warning("telemetry_failed", event=event, error=str(exc))
+            log.warning("telemetry_failed", telemetry_event=event, error=str(exc))
 
     def tele_region(self, cause: dict[str, Any]) -> None:
         self.tele(tm.EV_REGION, region=tm.region_to_hex(self.brain.region), cause=cause)
@@ -236,7 +252,10 @@ class Agent:
                 self.bus.send(ch, m, dst=m.dst)
             except ConnectionError:
                 return
-            self.tele(tm.EV_MSG_SENT, kind=m.kind, channel=ch, dst=m.dst, body=m.to_wire())
+            body = m.to_wire()
+            if isinstance(body.get("h"), bytes):  # an estate share's mask: telemetry carries plain data
+                body["h"] = body["h"].hex()
+            self.tele(tm.EV_MSG_SENT, kind=m.kind, channel=ch, dst=m.dst, body=body)
 
     # -- neighbourhood ------------------------------------------------------------------------------
     def refresh_neighbours(self) -> None:
@@ -278,6 +297,12 @@ class Agent:
 
     def on_received(self, msg: Received) -> None:
         body = msg.body
+        self.check_gap()
+        if msg.src in self.gone_since:  # it speaks: not gone (a late message restarts the timeout)
+            if msg.src in self.alive_peers:
+                del self.gone_since[msg.src]
+            else:
+                self.gone_since[msg.src] = self.clock()
         if isinstance(body, PoseBeacon):
             self.heard[msg.src] = body
             self.heard_at[msg.src] = self.clock()
@@ -305,9 +330,19 @@ class Agent:
         """Act on what the brain did (its events) and send what it returned."""
         for ev in step.events:
             if isinstance(ev, RegionChanged) and ev.cause != "release":  # release leaves R_k as it is
-                self.tele_region({"type": ev.cause, "peer": ev.peer, "nonce": ev.nonce, "tid": ev.tid})
+                cause: dict[str, Any] = {"type": ev.cause, "peer": ev.peer, "nonce": ev.nonce, "tid": ev.tid}
+                if ev.dead:
+                    cause["dead"] = [list(p) for p in ev.dead]
+                self.tele_region(cause)
                 if self.journal is not None:
                     self.journal.region(tm.region_to_hex(self.brain.region))
+                self.wake.set()
+            elif isinstance(ev, SuccessionChanged):
+                if self.journal is not None:
+                    self.journal.succession(ev.state)
+            elif isinstance(ev, Resumed):
+                self.tele(tm.EV_STATE, resync=False, life=ev.life, voided=ev.voided)
+                log.warning("resumed", uav=self.cfg.uav, life=ev.life, voided=ev.voided)
                 self.wake.set()
             elif isinstance(ev, RecordsFused):
                 if self.journal is not None:
@@ -332,9 +367,66 @@ class Agent:
                 self.refresh_neighbours()
                 self.apply(brain.on_timer(self.mission_time()))
 
+    # -- succession (robust) ------------------------------------------------------------------------
+    def check_gap(self) -> None:
+        """A wall-clock jump longer than `freeze_gap_s` since the watchdog last looked: this process
+        was frozen (SIGSTOP, a suspended VM), perhaps past its session lease, and the team may have
+        declared it dead meanwhile. It suspends before it acts on anything it received."""
+        if self.last_tick is None or not self.brain.robust:
+            return
+        now = self.clock()
+        gap = now - self.last_tick
+        self.last_tick = now
+        if gap > self.cfg.freeze_gap_s:
+            log.warning("woke_after_gap", uav=self.cfg.uav, gap_s=round(gap, 3))
+            self.tele(tm.EV_STATE, resync=True, reason=f"clock jumped {gap:.1f}s (frozen)")
+            if self.bus is not None:
+                self.bus.redeclare_alive()
+            for k in range(len(self.scene.starts)):  # we were away, not they: they get the full timeout
+                if k != self.cfg.uav:
+                    self.gone_since[k] = now
+            if self.monitor_gone_since is not None:
+                self.monitor_gone_since = now
+            self.suspend()
+
+    def suspend(self) -> None:
+        peers = [k for k in range(len(self.scene.starts)) if k != self.cfg.uav]
+        self.apply(self.brain.suspend(self.mission_time(), peers))
+
+    async def succession(self) -> None:
+        """Robust: the watchdog (freezes) and the judge of peers gone for good."""
+        self.last_tick = self.clock()
+        if self.restored:  # carried on from a journal: the team may have declared it dead meanwhile
+            self.tele(tm.EV_STATE, resync=True, reason="restarted from its journal")
+            self.suspend()
+        for k in range(len(self.scene.starts)):
+            if k != self.cfg.uav and k not in self.alive_peers:
+                self.gone_since.setdefault(k, self.clock())  # never seen since this start
+        while True:
+            await asyncio.sleep(0.1)
+            self.check_gap()
+            now = self.clock()
+            for peer, since in sorted(self.gone_since.items()):
+                if now - since >= self.cfg.takeover_after_s and peer not in self.brain.succession.dead:
+                    log.warning("declared_dead", uav=self.cfg.uav, peer=peer, after_s=round(now - since, 3))
+                    self.tele(tm.EV_STATE, declared_dead=peer)
+                    self.refresh_neighbours()
+                    self.apply(self.brain.declare_dead(peer, self.mission_time()))
+
+    def check_monitor(self) -> None:
+        since = self.monitor_gone_since
+        if since is None or self.exit.is_set() or self.clock() - since < self.cfg.monitor_grace_s:
+            return
+        log.warning("monitor_lost", uav=self.cfg.uav)
+        self.stop_reason = "monitor lost"
+        self.stopping.set()
+        self.report.set()
+        self.exit.set()
+
     async def beacon(self) -> None:
         assert self.bus is not None
         while True:
+            self.check_monitor()
             pos = self.position()
             f = self.flight
             heading = f.heading if f else self.brain.heading
@@ -356,19 +448,24 @@ class Agent:
                 self.exit.set()  # the monitor finished before its `exit` reached us
                 continue
             if uav == tm.MONITOR_ID and not alive and self.started.is_set():
-                # the monitor is gone (crashed host, Ctrl-C on it): nobody will stop or read us
-                log.warning("monitor_lost", uav=self.cfg.uav)
-                self.stop_reason = "monitor lost"
-                self.stopping.set()
-                self.report.set()
-                self.exit.set()
+                # the monitor may be gone (crashed host, Ctrl-C on it): unless its token comes back
+                # within `monitor_grace_s` (this process was frozen, a link blinked), nobody will
+                # stop or read us
+                self.monitor_gone_since = self.clock()
+                continue
+            if uav == tm.MONITOR_ID and alive:
+                self.monitor_gone_since = None
                 continue
             if uav == self.cfg.uav or uav >= len(self.scene.starts):
                 continue
             if alive:
                 self.alive_peers.add(uav)
+                self.gone_since.pop(uav, None)
+                if self.started.is_set():
+                    self.apply(self.brain.peer_back(uav, self.mission_time()))
             else:
                 self.alive_peers.discard(uav)
+                self.gone_since.setdefault(uav, self.clock())
                 self.heard.pop(uav, None)
                 self.heard_at.pop(uav, None)
                 self.refresh_neighbours()
@@ -566,6 +663,7 @@ class Agent:
                 tasks.append(asyncio.create_task(self.stats(), name="stats"))
                 if self.brain.robust:
                     tasks.append(asyncio.create_task(self.timers(), name="timers"))
+                    tasks.append(asyncio.create_task(self.succession(), name="succession"))
                 await self._search_until_stopped()
                 rc = await self._drain_and_report()
         except asyncio.CancelledError:
@@ -582,6 +680,17 @@ class Agent:
                 self.bus.close()
             close_session(session)
         return rc
+
+    async def _settle_resync(self, timeout_s: float = 10.0) -> None:
+        """A suspended UAV reports its region only once it knows whether it is still its own (or
+        after `timeout_s` wall seconds, saying so)."""
+        deadline = self.clock() + timeout_s
+        while self.brain.succession.suspended and self.clock() < deadline:
+            self.refresh_neighbours()
+            self.apply(self.brain.on_timer(self.mission_time()))
+            await asyncio.sleep(0.05)
+        if self.brain.succession.suspended:
+            log.warning("report_while_suspended", uav=self.cfg.uav)
 
     def _open_session(self) -> Any:
         if self.host.open_session is not None:
@@ -651,6 +760,7 @@ class Agent:
         except TimeoutError:
             log.warning("no_report", uav=cfg.uav)
             rc = 4
+        await self._settle_resync()
         final = self.snapshot()
         final.update(
             region=tm.region_to_hex(self.brain.region),

@@ -3,7 +3,8 @@
 What it keeps is what a restarted agent needs to carry on without losing a detection or owning a
 cell twice: every record it fused (its own outcomes, z = 0 or 1, and the positives it received),
 its responsibility region after every change (cells it offered are no longer in it, so a restart
-never reclaims a cell a peer may have adopted), and its pose on every arrival. A torn last line
+never reclaims a cell a peer may have adopted), its pose on every arrival, and (robust) its
+succession state after every change: lives, the dead, and the takeover round it is locked in. A torn last line
 (the process died mid-write) is skipped on reading; everything before it was fsync'd.
 """
 
@@ -25,6 +26,7 @@ class Restored:
     records: list[Record] = field(default_factory=list)
     region_hex: str | None = None
     pose: tuple[tuple[float, float], float] | None = None
+    succession: dict[str, Any] | None = None  # robust: the last `Succession.state()`
     entries: int = 0
     torn: int = 0  # lines that could not be read (a crash mid-write)
 
@@ -48,6 +50,9 @@ class Journal:
     def pose(self, position: tuple[float, float], heading: float) -> None:
         self._write({"e": "pose", "p": [position[0], position[1]], "h": heading})
 
+    def succession(self, state: dict[str, Any]) -> None:
+        self._write({"e": "succ", "s": state})
+
     def close(self) -> None:
         os.close(self._fd)
 
@@ -66,6 +71,8 @@ class Journal:
                     out.region_hex = str(entry["hex"])
                 elif kind == "pose":
                     out.pose = ((float(entry["p"][0]), float(entry["p"][1])), float(entry["h"]))
+                elif kind == "succ":
+                    out.succession = dict(entry["s"])
                 out.entries += 1
             except (ValueError, KeyError, TypeError, IndexError):
                 out.torn += 1

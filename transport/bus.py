@@ -510,6 +510,17 @@ class Bus:
         if self._alive is None:
             self._alive = self.session.liveliness().declare_token(keys.alive_key(self.mission, self.me))
 
+    def redeclare_alive(self) -> None:
+        """Declare the liveliness token again (after this process was frozen past its session lease,
+        the peers may have seen the token vanish)."""
+        if self._alive is not None:
+            try:
+                self._alive.undeclare()
+            except Exception:  # an already closed token must not stop the re-declaration
+                pass
+            self._alive = None
+        self.declare_alive()
+
     def watch_alive(self, maxsize: int = 256) -> asyncio.Queue[tuple[int, bool]]:
         """A queue of (uav, alive) liveliness changes, starting with the tokens already present."""
         loop = self._running_loop()

@@ -35,10 +35,11 @@ REGION_REQUEST = "region/request"
 REGION_GRANT = "region/grant"
 FUSION = "fusion"  # Hollinger-TRO: belief maps and planned paths
 AUCTION = "auction"  # Hou: task-auction bids
+SUCCESSION = "region/estate"  # robust: takeover shares of a UAV gone for good, resync of one back
 TELEMETRY = "telemetry"
 CONTROL = "control"
 MONITOR_ID = 9999  # the ground station's (monitor's) id in key expressions: no UAV index reaches it
-AGENT_CHANNELS = (POSE, DSF, REGION_REQUEST, REGION_GRANT, FUSION, AUCTION)
+AGENT_CHANNELS = (POSE, DSF, REGION_REQUEST, REGION_GRANT, FUSION, AUCTION, SUCCESSION)
 UNFAULTED_CHANNELS = TELEMETRY_PLANE_CHANNELS
 
 _MISSION = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")

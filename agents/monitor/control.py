@@ -71,7 +71,8 @@ class Monitor(Intake, Results):
         cfg = self.cfg
         if cfg.out is not None:
             cfg.out.mkdir(parents=True, exist_ok=True)
-            self.telemetry_file = open(cfg.out / "telemetry.jsonl", "w", encoding="utf-8")
+            # line-buffered: a monitor killed mid-mission leaves every event it took in so far
+            self.telemetry_file = open(cfg.out / "telemetry.jsonl", "w", encoding="utf-8", buffering=1)
         if self.host.open_session is not None:
             session = self.host.open_session()
         else:
@@ -120,6 +121,11 @@ class Monitor(Intake, Results):
             write_json({"wall_time": time.time(), "speed": cfg.speed}, cfg.out / "started.json", indent=None)
         self._mark_start()
         self.end_reason = await self._supervise()
+        self.mission_t_stop = self.mission_t
+        for uav in sorted(self.down):  # still gone at the end: no report will come
+            del self.down[uav]
+            if uav not in self.lost:
+                self.lost.append(uav)
         self.progress(f"stopping: {self.end_reason}")
         self.control(tm.CMD_STOP, reason=self.end_reason)
         await self._drain()
@@ -182,7 +188,8 @@ class Monitor(Intake, Results):
         if failure:
             return failure
         idle_wall = max(cfg.min_wall_s, cfg.idle_s / cfg.speed)
-        if all(self.loiter.values()) and now - self.last_activity > idle_wall:
+        idle = all(v for k, v in self.loiter.items() if k not in self.lost and k not in self.down)
+        if idle and now - self.last_activity > idle_wall and not self.takeover_pending():
             return "every UAV loiters with nothing left"
         if now - (self.wall_start or now) > cfg.mission_timeout_s:
             return f"mission timeout ({cfg.mission_timeout_s:.0f}s wall)"

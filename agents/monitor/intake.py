@@ -96,6 +96,7 @@ class Intake(Ledger):
             if alive:
                 self.alive.add(uav)
                 self.ever_alive.add(uav)
+                self.down.pop(uav, None)  # back (woken from a freeze, or a new incarnation)
             else:
                 self.alive.discard(uav)
                 if uav in self.ready and uav not in self.finals and uav not in self.lost:

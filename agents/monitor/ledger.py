@@ -37,6 +37,11 @@ class Ledger(MonitorBase):
             k: [(float(spec.starts[k][0]), float(spec.starts[k][1]))] for k in range(self.k)
         }
         self.yields_seen: set[tuple[int, int, int]] = set()  # (owner, requester, nonce)
+        # robust succession: whose region (of which life) the team took over, who gave one up
+        self.taken: dict[int, int] = {}
+        self.voided: dict[int, int] = {}
+        self.takeovers = 0  # takeover rounds completed, summed over the agents
+        self.stale_regions = 0  # region events of a life the team had taken over (ignored)
         self.double_owned_max = 0
         self.region_changes = 0
         # who takes part
@@ -67,6 +72,7 @@ class Ledger(MonitorBase):
         self.t_end_mission: float | None = None
         self.t_end_wall: float | None = None
         self.mission_t = 0.0
+        self.mission_t_stop: float | None = None  # the mission time when `stop` was commanded
         self.handlers: dict[str, Handler] = {
             tm.EV_READY: self._on_ready,
             tm.EV_STARTED: self._on_started,
@@ -139,12 +145,29 @@ class Ledger(MonitorBase):
             self.ev.travel -= float(data.get("short", 0.0))
 
     def _on_state(self, src: int, data: dict[str, Any], t: float) -> None:
-        self.loiter[src] = bool(data.get("loiter"))
+        if "loiter" in data:
+            self.loiter[src] = bool(data["loiter"])
         self.last_activity = self.clock()
 
     def _on_region(self, src: int, data: dict[str, Any], t: float) -> None:
-        self.set_region(src, tm.region_from_hex(data["region"], self.grid))
         cause = data.get("cause") or {}
+        kind = cause.get("type")
+        dead = [(int(u), int(life)) for u, life in cause.get("dead") or ()]
+        if kind == "void":
+            for u, life in dead:
+                if u == src:
+                    self.voided[src] = max(self.voided.get(src, -1), life)
+        elif src in self.taken and self.voided.get(src, -1) < self.taken[src]:
+            self.stale_regions += 1  # sent in a life whose region is the team's now
+            return
+        if kind == "takeover":
+            self.takeovers += 1
+            for u, life in dead:  # the dead UAV's claim ends with that life: first, so no false double
+                if self.voided.get(u, -1) < life:
+                    self.taken[u] = max(self.taken.get(u, -1), life)
+                    self.regions[u] = np.zeros(self.grid, dtype=bool)
+            self.last_activity = self.clock()
+        self.set_region(src, tm.region_from_hex(data["region"], self.grid))
         if cause.get("type") == "yield":
             self.yields_seen.add((src, int(cause["peer"]), int(cause["nonce"])))
         if cause.get("type") in ("yield", "adopt", "reclaim"):
@@ -198,12 +221,21 @@ class Ledger(MonitorBase):
         owners = self.owner_count()
         self.double_owned_max = max(self.double_owned_max, int((owners >= 2).sum()))
 
+    def survivable(self) -> bool:
+        """Robust: the team goes on without a lost agent (its neighbours take its cells over)."""
+        return self.params.protocol == "robust"
+
+    def takeover_pending(self) -> bool:
+        """Robust: an agent that is down or lost still owns cells in the monitor's view: the team has
+        not taken them over yet, so a team that only loiters is waiting for them, not done."""
+        return self.survivable() and any(self.regions[k].any() for k in set(self.down) | set(self.lost))
+
     def owner_count(self) -> np.ndarray:
         """How many UAVs own each cell, in the monitor's causal view of the regions."""
         return np.sum(np.stack([r.astype(np.int16) for r in self.regions.values()]), axis=0)
 
     def _failure(self) -> str | None:
-        if self.lost:
+        if self.lost and not self.survivable():
             return "agent " + ", ".join(map(str, self.lost)) + " lost (liveliness token gone)"
         if self.crashed:
             k, d = next(iter(self.crashed.items()))

@@ -131,6 +131,24 @@ class Results(Ledger):
         held = {(int(r[0]), int(r[1])) for f in self.finals.values() for r in f.get("dsf_records", [])}
         return len(self.positives - held)
 
+    def _unsurvived(self) -> str | None:
+        """Robust: a lost agent whose cells the team did not all take over is a failure after all."""
+        if not (self.survivable() and self.lost):
+            return None
+        orphans = int(self._ownership()["orphan_cells_end"])
+        if orphans == 0:
+            return None
+        lost = ", ".join(map(str, self.lost))
+        return f"agent {lost} lost (liveliness token gone); {orphans} of its cells never taken over"
+
+    def _mission_time(self) -> float:
+        """The mission's length: T_end's mission time when it was reached, else the time at `stop`
+        (events of the drain after it, or of an agent that woke late, do not lengthen it)."""
+        if self.t_end_mission is not None:
+            return float(self.t_end_mission)
+        stop = self.mission_t_stop
+        return float(self.mission_t if stop is None else min(stop, self.mission_t))
+
     def _traffic_fields(self) -> dict[str, Any]:
         return {
             "messages": self.message_counters(),
@@ -144,14 +162,17 @@ class Results(Ledger):
         return {
             "end_reason": self.end_reason,
             "failed_agents": sorted(set(self.lost) | set(self.crashed)),
-            "failure": self._failure(),
+            "failure": self._failure() or self._unsurvived(),
+            "losses_survived": sorted(self.lost) if self.survivable() and not self._unsurvived() else [],
+            "takeovers": self.takeovers,
+            "stale_region_events": self.stale_regions,
             "protocol_errors": dict(self.protocol_errors),
             "region_changes": self.region_changes,
             "causal_waits": self.causal_waits,
             "bad_telemetry": dict(self.bad_telemetry),
             "causal_timeouts": self.causal_timeouts,
             "t_end_mission_s": self.t_end_mission,
-            "mission_time_s": self.mission_t,
+            "mission_time_s": self._mission_time(),
             "cells_transferred": sum(
                 int(f.get("brain", {}).get("cells_adopted", 0)) for f in self.finals.values()
             ),
