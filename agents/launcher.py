@@ -6,6 +6,12 @@ order. Children also carry PR_SET_PDEATHSIG (see `uavsearch.transport.process.di
 a launcher killed with SIGKILL still leaves none behind. On every exit path — success, an agent
 failing, Ctrl-C, SIGTERM — every child still running is terminated (SIGTERM), then killed after a
 grace period.
+
+The router's death ends a `--secure` mission (every process is its client). In peer mode it does
+not: the agents and the monitor have connected to each other directly (Zenoh gossip, which the
+router relays), so they go on without it and `metrics.json` records `router_exit`. A monitor that
+dies without writing its metrics (a signal, a crash) has its measurements rebuilt from the
+`telemetry.jsonl` it wrote as it went (`uavsearch.agents.monitor.replay`).
 """
 
 from __future__ import annotations
@@ -46,7 +52,8 @@ class Terminated(Exception):
 
 
 class MissionAborted(RuntimeError):
-    """The mission could not go on (the router failed); what was flown so far is still written."""
+    """The mission could not go on (the router of a secure mission failed); what was flown so far is
+    still written."""
 
 
 @dataclass
@@ -180,6 +187,9 @@ class Mission:
         # a fresh mission key per mission (never written to disk): outsiders cannot put messages
         self.key = os.environ.get(KEY_ENV) or secrets.token_hex(32)
         self.rc_monitor: int | None = None
+        self.router_exit: str | None = None  # how the router ended, when it died during a peer mission
+        self.notes: list[str] = []  # what the launcher saw that the monitor's metrics do not say
+        self.monitor_death_t: float | None = None  # mission seconds when the monitor was seen dead
 
     def spawn(self, name: str, args: list[str]) -> subprocess.Popen[bytes]:
         env = dict(os.environ)
@@ -252,7 +262,7 @@ class Mission:
             return doc, EXIT_FAILED
         if interrupted:
             return doc, EXIT_SIGTERM if interrupted.startswith("terminated") else EXIT_SIGINT
-        ok = self.rc_monitor == 0 and not doc["failed_agents"]
+        ok = self.rc_monitor == 0 and not doc.get("failure")
         return doc, EXIT_OK if ok else EXIT_FAILED
 
     # -- preparation -----------------------------------------------------------------------------------
@@ -387,20 +397,63 @@ class Mission:
         monitor: subprocess.Popen[bytes],
         agents: dict[int, subprocess.Popen[bytes]],
     ) -> None:
-        """Until the monitor exits; a failed agent leaves the monitor 30 s to end the mission."""
+        """Until the monitor exits. A failed agent leaves the monitor 30 s to end the mission, except
+        under the robust protocol (the team goes on without it). The router's death ends a secure
+        mission; in peer mode the peers go on without it."""
         grace_until: float | None = None
+        router_gone = False
         while True:
             self.rc_monitor = monitor.poll()
             if self.rc_monitor is not None:
+                if self.rc_monitor < 0:
+                    self.monitor_death_t = self._death_t("monitor")
                 return
-            if self._note_failed_agents(agents):
+            if self._note_failed_agents(agents) and not self._robust():
                 grace_until = time.monotonic() + 30.0
-            if router.poll() is not None:
-                raise MissionAborted(f"the router {_describe_exit(router.returncode)} during the mission")
+            if not router_gone and router.poll() is not None:
+                self._router_died(router.returncode)
+                router_gone = True
             if grace_until is not None and time.monotonic() > grace_until:
                 self.say("the monitor did not end the mission after an agent failed: stopping everything")
                 return
             time.sleep(0.1)
+
+    def _router_died(self, rc: int) -> None:
+        """Fatal where every process is the router's client (--secure); in peer mode the agents and
+        the monitor have connected to each other directly (gossip), so they go on without it."""
+        self.router_exit = how = _describe_exit(rc)
+        if self.opts.secure:
+            raise MissionAborted(f"the router {how} during the mission")
+        t = self._death_t("router")
+        at = "" if t is None else f" at mission t={t:.1f}s"
+        self.notes.append(
+            f"the router {how}{at}; the agents and the monitor, Zenoh peers connected to each other, "
+            "went on without it (no process could join the mission after that)"
+        )
+        self.say(f"the router {how}{at}: the agents and the monitor are peers and go on without it")
+
+    def _death_t(self, who: str) -> float | None:
+        """Mission seconds when `who` died: when the chaos killed it, else now (it was just seen dead);
+        None before the monitor's start (`started.json`)."""
+        started = self._started_wall()
+        if started is None:
+            return None
+        done = list(self.chaos.done) if self.chaos is not None else []
+        kills = [f["wall_time"] for f in done if f["who"] == who and f["kind"] == "kill"]
+        wall = float(kills[-1]) if kills else time.time()  # type: ignore[arg-type]
+        return (wall - started) * self.opts.speed
+
+    def _started_wall(self) -> float | None:
+        """The wall time (`time.time()`) the monitor started the mission at, or None before."""
+        try:
+            return float(json.loads((self.out / "started.json").read_text())["wall_time"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+
+    def _robust(self) -> bool:
+        """The mission runs the robust protocol (`--protocol robust` reaches us as params_json)."""
+        values = json.loads(self.opts.params_json) if self.opts.params_json else {}
+        return bool(values.get("protocol") == "robust")
 
     def _note_failed_agents(self, agents: dict[int, subprocess.Popen[bytes]]) -> bool:
         """Record the agents that exited with an error since the last look; True if there were any."""
@@ -412,9 +465,8 @@ class Mission:
                 continue  # the incarnation that was killed on purpose, about to be replaced
             if rc is not None and rc != 0 and k not in self.failed:
                 self.failed[k] = _describe_exit(rc)
-                self.say(
-                    f"agent {k} (pid {p.pid}) {self.failed[k]}; waiting for the monitor to end the mission"
-                )
+                then = "the robust team may go on without it" if self._robust() else "waiting for the monitor"
+                self.say(f"agent {k} (pid {p.pid}) {self.failed[k]}; {then}")
                 new = True
         return new
 
@@ -435,12 +487,8 @@ class Mission:
         """The monitor's metrics completed with the processes' exits and failures; `out/metrics.json`."""
         metrics_path = out / "metrics.json"
         mon = self.procs.get("monitor")
-        # whatever the monitor wrote, also when it was stopped early (it writes what was flown so far)
-        doc: dict[str, Any] = (
-            json.loads(metrics_path.read_text())
-            if metrics_path.exists() and mon is not None and mon.poll() is not None
-            else {}
-        )
+        doc, monitor_death = self._monitor_doc(mission, out)
+        abnormal = abnormal or monitor_death
         doc.setdefault("runtime", "zenoh")
         doc["mission"] = mission
         doc["endpoint"] = self.opts.endpoint
@@ -449,14 +497,13 @@ class Mission:
         doc["monitor_exit"] = (
             None if mon is None or mon.returncode is None else _describe_exit(mon.returncode)
         )
+        if self.router_exit is not None:
+            doc["router_exit"] = self.router_exit
+        if self.notes:
+            doc["notes"] = [*(doc.get("notes") or []), *self.notes]
         if self.opts.faults:
             doc["chaos"] = self.faults_done
-        if mon is not None and mon.returncode is not None and mon.returncode < 0 and not abnormal:
-            abnormal = f"the monitor {_describe_exit(mon.returncode)}: its measurements are lost"
-        named = sorted(set(self.failed) | set(doc.get("failed_agents") or []))
-        doc["failed_agents"] = named
-        if named and not doc.get("failure"):
-            doc["failure"] = "; ".join(f"agent {k} {self.failed.get(k, 'lost')}" for k in named)
+        self._failed_agents(doc)
         if abnormal:  # the launcher's reason overrides: the monitor did not end this mission
             doc["failure"] = doc["end_reason"] = abnormal
         elif doc.get("failure") and not doc.get("end_reason"):
@@ -467,6 +514,62 @@ class Mission:
         if leftover:  # cannot happen after cleanup(); say so loudly if it ever does
             doc["leftover_processes"] = leftover
         return doc
+
+    def _failed_agents(self, doc: dict[str, Any]) -> None:
+        """`failed_agents`: every agent that failed or was lost; those the team survived (the monitor's
+        `losses_survived`, robust protocol) are no `failure`."""
+        named = sorted(set(self.failed) | set(doc.get("failed_agents") or []))
+        doc["failed_agents"] = named
+        survived = set(doc.get("losses_survived") or [])
+        fatal = [k for k in named if k not in survived]
+        if fatal and not doc.get("failure"):
+            doc["failure"] = "; ".join(f"agent {k} {self.failed.get(k, 'lost')}" for k in fatal)
+
+    def _monitor_doc(self, mission: str, out: Path) -> tuple[dict[str, Any], str]:
+        """(the monitor's metrics, "" or how it died). Whatever it wrote when it ended by itself (also
+        when stopped early: it writes what was flown so far); when it died without writing them (a
+        signal, a crash), its measurements rebuilt from its telemetry log."""
+        mon = self.procs.get("monitor")
+        if mon is None or mon.poll() is None:
+            return {}, ""
+        metrics_path = out / "metrics.json"
+        if mon.returncode >= 0 and metrics_path.exists():
+            try:
+                return json.loads(metrics_path.read_text()), ""
+            except ValueError:
+                pass  # torn: rebuilt below
+        at = "" if self.monitor_death_t is None else f" at mission t={self.monitor_death_t:.1f}s"
+        death = f"the monitor {_describe_exit(mon.returncode)}{at}"
+        telemetry = out / "telemetry.jsonl"
+        if not telemetry.exists():
+            return {}, f"{death}: its measurements are lost"
+        reason = f"{death}; measurements rebuilt from telemetry.jsonl up to its death"
+        try:
+            doc = self._rebuild(mission, out, telemetry, reason)
+        except Exception as exc:  # a failed rebuild must not lose the launcher's own record
+            return {}, f"{death}: its measurements are lost (rebuilding them failed: {one_line(exc)})"
+        self.say(f"{death}: its measurements were rebuilt from {telemetry}")
+        return doc, reason
+
+    def _rebuild(self, mission: str, out: Path, telemetry: Path, reason: str) -> dict[str, Any]:
+        from .monitor import MonitorConfig
+        from .monitor.replay import rebuild_from_telemetry
+
+        o = self.opts
+        cfg = MonitorConfig(
+            scene=out / "scene.json",
+            agents=o.agents,
+            out=out,
+            figures=o.figures,
+            progress=False,
+            mission=mission,
+            method=o.method,
+            profile=o.profile,
+            speed=o.speed,
+            params_json=o.params_json,
+        )
+        started = self._started_wall()
+        return rebuild_from_telemetry(cfg, telemetry, reason, started_wall=started)
 
     def _agents_section(self, doc: dict[str, Any]) -> list[dict[str, Any]]:
         """The monitor's view of each agent (pid, host, netns) with its process's exit."""

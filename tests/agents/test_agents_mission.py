@@ -18,6 +18,8 @@ from pathlib import Path
 import pytest
 
 from tests.helpers import async_wait_until, launch_mission, no_process_left
+from uavsearch.agents.monitor import MonitorConfig
+from uavsearch.agents.monitor.replay import rebuild_from_telemetry
 from uavsearch.agents.tools.watch import watch
 from uavsearch.params import SearchParams
 from uavsearch.sim.lockstep import run_trial
@@ -125,19 +127,34 @@ async def test_hollinger_maps_cross_zenoh_through_the_fault_shim(tmp_path: Path,
     assert "payload bytes" in "\n".join(lm.stdout)
 
 
-async def test_a_killed_router_ends_the_mission_with_what_was_flown(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
+async def test_a_killed_router_leaves_the_peers_to_end_the_mission(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
+    # peer mode: the agents and the monitor have connected to each other through the router's gossip
     lm = await launch_mission(
-        tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "50", "--no-figures",
-        "--kill", "router@20",
+        tmp_path, "--agents", "4", "--panel", "A", "--seed", str(KNOWN_SEED), "--profile", "ideal",
+        "--speed", "50", "--no-figures", "--kill", "router@20",
     )  # fmt: skip
     cleanup_launched.append(lm)
     rc = await lm.wait(120)
-    assert rc == 1  # the exit-code table: an abnormal end
+    assert rc == 0, "\n".join(lm.stderr[-30:])
     doc = lm.metrics()
-    assert "router" in doc["failure"] and doc["end_reason"] == doc["failure"]
-    assert doc["sensing_actions"] > 0 and doc["C_end"] > 0  # the monitor wrote what was flown
+    assert doc["end_reason"].startswith("T_end") and not doc.get("failure"), doc["end_reason"]
+    assert doc["success"] and doc["targets_found"] == 3 and doc["t_end_mission_s"] > 20
+    assert doc["router_exit"] == "killed by SIGKILL" and "router" in doc["notes"][0]
     assert [f["who"] for f in doc["chaos"]] == ["router"] and doc["chaos"][0]["kind"] == "kill"
+    assert lm.saw(r"the router killed by SIGKILL.*go on without it")
     await no_process_left(lm.processes())
+    # the monitor's complete telemetry log rebuilds its own measurements (agents.monitor.replay)
+    log = lm.out / "telemetry.jsonl"
+    size = log.stat().st_size
+    cfg = MonitorConfig(
+        scene=lm.out / "scene.json", agents=4, figures=False, progress=False, mission=doc["mission"],
+        speed=50.0, params_json='{"protocol": "robust"}',
+    )  # fmt: skip
+    rebuilt = rebuild_from_telemetry(cfg, log, "replayed")
+    assert log.stat().st_size == size  # read, never rewritten
+    same = ("sensing_actions", "C_end", "C_first", "C_all", "targets_found", "N_msg", "L_team", "rho_rev")
+    assert {k: rebuilt[k] for k in same} == {k: doc[k] for k in same}
+    assert rebuilt["double_owned_max"] == doc["double_owned_max"] == 0
 
 
 async def test_a_killed_agent_started_again_carries_on_from_its_journal(
@@ -159,10 +176,51 @@ async def test_a_killed_agent_started_again_carries_on_from_its_journal(
     await no_process_left(lm.processes())
 
 
-async def test_killing_one_agent_ends_the_mission_naming_it(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
+async def test_a_robust_team_divides_a_dead_agents_cells_and_completes(
+    tmp_path: Path, cleanup_launched
+) -> None:  # type: ignore[no-untyped-def]
     lm = await launch_mission(
-        tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "10", "--no-figures"
-    )
+        tmp_path, "--agents", "4", "--panel", "A", "--seed", "2", "--profile", "ideal", "--speed", "50",
+        "--protocol", "robust", "--no-figures", "--kill", "1@10",
+    )  # fmt: skip
+    cleanup_launched.append(lm)
+    rc = await lm.wait(120)
+    assert rc == 0, "\n".join(lm.stderr[-30:])
+    doc = lm.metrics()
+    assert doc["failed_agents"] == [1] and doc["losses_survived"] == [1] and doc["failure"] is None
+    assert doc["takeovers"] >= 1 and doc["orphan_cells_end"] == 0 and doc["double_owned_max"] == 0, doc
+    assert doc["success"] and doc["end_reason"].startswith("T_end")
+    assert doc["brain_stats"]["cells_taken_over"] > 0
+    await no_process_left(lm.processes())
+
+
+async def test_a_frozen_agent_wakes_gives_up_its_taken_region_and_rejoins(
+    tmp_path: Path, cleanup_launched
+) -> None:  # type: ignore[no-untyped-def]
+    # at speed 10 the mission outlasts the freeze: the agent wakes while the team still searches
+    lm = await launch_mission(
+        tmp_path, "--agents", "4", "--panel", "A", "--seed", "2", "--profile", "ideal", "--speed", "10",
+        "--protocol", "robust", "--no-figures", "--freeze", "1@10:15",
+    )  # fmt: skip
+    cleanup_launched.append(lm)
+    rc = await lm.wait(150)
+    assert rc == 0, "\n".join(lm.stderr[-30:])
+    doc = lm.metrics()
+    assert doc["double_owned_max"] == 0 and doc["orphan_cells_end"] == 0 and doc["success"], doc
+    assert doc["takeovers"] >= 1 and doc["failed_agents"] == []  # it came back and reported
+    assert doc["brain_stats"]["cells_voided"] > 0  # it gave the region the team had taken up
+    assert doc["mission_time_s"] == doc["t_end_mission_s"]
+    assert lm.saw(r"woke_after_gap") and lm.saw(r'"voided": true')
+    await no_process_left(lm.processes())
+
+
+async def test_killing_one_agent_of_the_paper_protocol_ends_the_mission_naming_it(
+    tmp_path: Path, cleanup_launched
+) -> None:  # type: ignore[no-untyped-def]
+    lm = await launch_mission(
+        tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "10", "--no-figures",
+        "--protocol", "paper",
+    )  # fmt: skip
     cleanup_launched.append(lm)
     await async_wait_until(lambda: lm.saw(r"mission started"), 60, step=0.05, what="the mission start")
     victim = lm.processes()["agent 2"]
@@ -204,6 +262,11 @@ async def test_agents_stop_by_themselves_when_the_monitor_dies(tmp_path: Path, c
     )
     cleanup_launched.append(lm)
     await async_wait_until(lambda: lm.saw(r"mission started"), 60, step=0.05, what="the mission start")
+    log = lm.out / "telemetry.jsonl"
+    # some of the mission in the monitor's log (it writes through an 8 KiB file buffer)
+    await async_wait_until(
+        lambda: log.exists() and log.stat().st_size > 40_000, 60, step=0.05, what="telemetry written"
+    )
     procs = lm.processes()
     os.kill(procs["monitor"], signal.SIGKILL)
     rc = await lm.wait(60)
@@ -213,3 +276,27 @@ async def test_agents_stop_by_themselves_when_the_monitor_dies(tmp_path: Path, c
     text = "\n".join(lm.stderr)
     assert "monitor_lost" in text
     await no_process_left(procs)
+    # what the monitor measured until it died, rebuilt from its telemetry log
+    doc = lm.metrics()
+    assert doc["monitor_exit"] == "killed by SIGKILL" and doc["rebuilt_from_telemetry"] is True
+    assert doc["failure"] == doc["end_reason"]
+    assert "the monitor killed by SIGKILL" in doc["failure"] and "telemetry.jsonl" in doc["failure"]
+    assert doc["sensing_actions"] > 0 and doc["C_end"] > 0 and doc["N_msg"] > 0
+    assert doc["telemetry_lines_replayed"] > 100 and log.stat().st_size > 40_000
+    assert doc["started"] is True and doc["failed_agents"] == []
+
+
+async def test_a_monitor_killed_by_chaos_leaves_its_measurements(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
+    lm = await launch_mission(
+        tmp_path, "--agents", "4", "--panel", "A", "--seed", "2", "--profile", "ideal", "--speed", "50",
+        "--no-figures", "--kill", "monitor@20",
+    )  # fmt: skip
+    cleanup_launched.append(lm)
+    rc = await lm.wait(120)
+    assert rc == 1  # an abnormal end
+    doc = lm.metrics()
+    assert doc["failure"] == doc["end_reason"] and "at mission t=20" in doc["failure"]
+    assert doc["rebuilt_from_telemetry"] is True and doc["sensing_actions"] > 0 and doc["C_end"] > 0
+    assert [f["who"] for f in doc["chaos"]] == ["monitor"]
+    assert lm.saw(r"measurements were rebuilt from")
+    await no_process_left(lm.processes())
