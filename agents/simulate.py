@@ -12,6 +12,9 @@ time, never wall time; there is no thread; so one (scene, method, profile, run s
 bit-identical mission. Mission time runs at speed 1 (one simulated second is one mission second).
 
 `run_seed` seeds everything random of a run that the scene does not: the fault profile's streams.
+`attack` adds an outsider on the same network forging messages under real UAVs' keys
+(`uavsearch.agents.tools.attack`); with a `mission_key` the agents tag and check every message, the
+outsider has no key, and the attacked mission must equal the unattacked one.
 """
 
 from __future__ import annotations
@@ -46,6 +49,9 @@ class SimulatedMission:
     params: dict[str, Any] = field(default_factory=dict)  # SearchParams overrides
     mission_timeout_s: float = 3000.0  # simulated seconds from the start to the stop command
     flight_time_scale: float = 1.0  # ablation: 0 = instant flights, as in the lockstep cycle
+    mission_key: str | None = None  # hex; None: messages are not tagged
+    attack: tuple[str, ...] = ()  # forgeries of `uavsearch.agents.tools.attack.KINDS`, none by default
+    attack_every: int = 2  # one round of forgeries per this many pose beacons overheard
 
     def load_profile(self) -> Profile:
         """The profile with its streams seeded by `run_seed` (its own TOML seed is replaced)."""
@@ -80,6 +86,7 @@ async def _mission(run: SimulatedMission) -> dict[str, Any]:
         profile=run.profile,
         speed=1.0,
         params_json=json.dumps(run.params) if run.params else None,
+        mission_key=run.mission_key,
     )
     k = len(run.scene.starts)
     monitor = Monitor(
@@ -93,11 +100,51 @@ async def _mission(run: SimulatedMission) -> dict[str, Any]:
         for u in range(k)
     ]
     tasks = [asyncio.create_task(a.run(), name=f"agent {u}") for u, a in enumerate(agents)]
+    sent: dict[str, int] = {}
+    forger = asyncio.create_task(_forge(net, run, sent)) if run.attack else None
     try:
         doc = await monitor.run()
         codes = await asyncio.gather(*tasks)
     finally:
-        for t in tasks:
+        for t in [*tasks, *([forger] if forger else [])]:
             t.cancel()
     doc["agent_exit_codes"] = list(codes)
+    if run.attack:
+        doc["attack"] = {"kinds": list(run.attack), "sent": sent}
     return doc
+
+
+async def _forge(net: MemoryNetwork, run: SimulatedMission, sent: dict[str, int]) -> None:
+    """The outsider: a session of its own that answers every `run.attack_every`-th pose beacon it
+    overhears with one round of `run.attack` forgeries. Driven by the traffic, it adds no timer to
+    the simulated schedule, so an attack that changes nothing leaves the mission bit-identical."""
+    from uavsearch.transport import keys
+
+    from .tools.attack import forged_messages
+
+    session = net.session()
+    m, n = run.scene.grid_size
+    heard = [0]
+    echoes: set[bytes] = set()  # its own forged beacons come back on the same channel
+
+    def overheard(sample: Any) -> None:
+        data = sample.payload.to_bytes()
+        if data in echoes:
+            echoes.discard(data)
+            return
+        heard[0] += 1
+        if heard[0] % run.attack_every:
+            return
+        i = heard[0] // run.attack_every
+        for expr, data in forged_messages("sim", len(run.scene.starts), 1, (m - 1, n - 1), i, run.attack):
+            session.put(expr, data)
+            channel = expr.split("/")[2]
+            if channel == keys.POSE:
+                echoes.add(data)
+            sent[channel] = sent.get(channel, 0) + 1
+
+    sub = session.declare_subscriber(keys.broadcast_selector("sim", keys.POSE), overheard)
+    try:
+        await asyncio.Event().wait()  # until cancelled with the mission
+    finally:
+        sub.undeclare()

@@ -66,3 +66,29 @@ def test_the_other_methods_fly_the_async_runtime_under_loss(scene, method: str) 
         assert sent["sent"] > 0 and sent["dropped_by"].get("loss:bernoulli", 0) > 0, sent
         assert doc["N_msg"] > 0 and doc["payload_bytes"] > 0
     assert doc["rho_rev"] > 0  # none of them has regions
+
+
+@pytest.mark.parametrize(
+    ("key", "refusals"),
+    [("ab" * 32, {"dsf": "unauthenticated", "region/grant": "unauthenticated", "pose": "unauthenticated"}),
+     (None, {"dsf": "epoch_conflict", "region/grant": "epoch_conflict", "pose": "future_epoch"})],
+)  # fmt: skip
+def test_an_outsiders_forgeries_change_nothing_in_a_simulated_mission(
+    key: str | None, refusals: dict[str, str]
+) -> None:
+    """Without --secure: an outsider forging DSF positives at a far cell, grants never asked for and
+    far-future epochs under every UAV's key, all mission long, leaves the mission exactly as it was
+    without the attack. With the mission key every forgery fails its tag; without one, the replay
+    guard's epoch rules refuse them (a forger that knew a sender's epoch would get past those: the
+    brains' own checks and the key are what remain, see docs/reliability.md)."""
+    scene = generate_scene("A", 56)
+    calm = simulate_mission(SimulatedMission(scene=scene, mission_key=key))
+    hit = simulate_mission(SimulatedMission(scene=scene, mission_key=key, attack=("dsf", "grant", "epoch")))
+    assert hit["attack"]["sent"]["dsf"] > 100 and hit["attack"]["sent"]["pose"] > 100
+    for f in ("C_first", "C_all", "C_end", "success", "targets_found", "rho_rev", "N_msg", "mission_time_s"):
+        assert hit[f] == calm[f], (f, hit[f], calm[f])
+    assert hit["success"] and hit["dsf_consistency"] == 1.0 and not hit["protocol_errors"]
+    for ch, reason in refusals.items():
+        assert hit["messages"][ch]["rejected_by"].get(reason, 0) > 0, hit["messages"][ch]
+        assert not calm["messages"][ch]["rejected_by"]
+    assert hit["messages"]["pose"]["delivered"] == calm["messages"]["pose"]["delivered"]
