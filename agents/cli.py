@@ -180,7 +180,12 @@ def cmd_agent(args: argparse.Namespace) -> int:
     from .agent import AgentConfig, run_agent
 
     configure_logging(args.log_level)
-    cfg = AgentConfig(uav=args.uav, state_dir=args.state_dir, **_process_config(args))
+    cfg = AgentConfig(
+        uav=args.uav,
+        state_dir=args.state_dir,
+        takeover_after_s=args.takeover_after,
+        **_process_config(args),
+    )
     return run_agent(cfg)
 
 
@@ -455,6 +460,15 @@ def _register_agent(sub: argparse._SubParsersAction) -> None:  # type: ignore[ty
         metavar="DIR",
         help="keep a crash journal in DIR/uav-K.jsonl; an agent started again with the same DIR and "
         "--uav carries on from it (records, region, pose) and rejoins the running mission",
+    )
+    p.add_argument(
+        "--takeover-after",
+        type=positive_float,
+        default=3.0,
+        metavar="SECONDS",
+        help="robust protocol: wall seconds a peer whose liveliness token vanished has to come back "
+        "or speak before this agent declares it gone for good and the team divides its cells "
+        "(default 3)",
     )
     _add_network(p)
     _add_run(p)

@@ -461,7 +461,10 @@ class Mission:
         for k in agents:
             p = self.procs[f"agent {k}"]  # the current incarnation (a restarted agent is a new process)
             rc = p.poll()
-            if rc is not None and k in self.restarted and p is agents[k]:
+            planned = k in self.restarted or any(
+                f.restart and f.who == f"agent {k}" for f in self.opts.faults
+            )  # the chaos thread restarts it right after the kill: the launcher may look in between
+            if rc is not None and planned and p is agents[k]:
                 continue  # the incarnation that was killed on purpose, about to be replaced
             if rc is not None and rc != 0 and k not in self.failed:
                 self.failed[k] = _describe_exit(rc)

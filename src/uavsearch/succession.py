@@ -1,49 +1,65 @@
 """Robust protocol: the cells of a UAV that is gone for good, and a UAV that comes back.
 
 The host (the agent) decides *when* a peer is gone for good (its liveliness token vanished and
-neither it nor a message from it came back within a timeout) and calls `Brain.declare_dead`; it
-decides when this UAV itself may have been declared dead (it was restarted from its journal, or its
-clock jumped: it was frozen for longer than its session lease) and calls `Brain.suspend`. This
-module is the protocol in between, sans-IO like the rest of the core.
+neither the token nor a message came back within `takeover_after_s`) and calls `Brain.declare_dead`;
+it calls `Brain.peer_back` when such a peer's token reappears; and it decides when this UAV itself
+may have been declared dead (it was restarted from its journal, or its clock jumped: it was frozen,
+perhaps past its session lease) and calls `Brain.suspend`. This module is the protocol in between,
+sans-IO like the rest of the core. Its state is journalled (`Succession.state`) at every change,
+before the messages of that step leave, so a restarted UAV carries on in the same lives and round.
 
-Lives. Each UAV has a life, the number of times it was declared dead before (0 at the start). A
-declaration names (uav, life); a UAV declared dead is re-admitted only after it gave that life's
-region up, and comes back in life + 1.
+Lives and views. Each UAV has a life, the number of times its life ended before (0 at the start).
+A UAV's view is every UAV's life and the (uav, life) pairs it holds dead; views only grow (lives
+rise, a UAV is dead when some view holds it dead in its highest life) and merge on contact
+(`join`), so they converge. A dead UAV is re-admitted only after it gave that life's region up,
+and comes back in life + 1; a UAV that renews a life nobody held dead also moves to life + 1.
 
-Takeover round (survivor side). The round's key is the set D of (uav, life) currently declared
-dead; its survivors are the other UAVs. Declaring (or learning of) a death starts a new round:
+Takeover round (survivor side). Every change of the view starts the round of the new view (its
+key; a key gets one snapshot, ever); its survivors are the UAVs the view does not hold dead:
 1. reclaim the cells this UAV had offered to a dead UAV (it will never acknowledge them), then
    *lock*: take a snapshot of the cells this UAV holds (MINE or OFFERED) and refuse to adopt any
    other cell (offers are rejected, `succession_lock`) until the round ends;
-2. send the snapshot (`EstateShare`: held mask, position, highest epoch known) to every survivor,
-   again every `rto` to those whose share is missing, and answer a share that lacks ours with ours;
-3. with every survivor's share: the estate is every cell that no survivor held; each estate cell
-   goes to the survivor nearest to it (positions of the shares; ties to the lower index), which
-   adopts its part with an epoch above every epoch any survivor knows; unlock.
-A round superseded by a new death is abandoned (never completed later). A round has no time-out:
+2. send the snapshot (`EstateShare`: view, held mask, position, highest epoch known) to every
+   survivor, again every `rto` to those whose share is missing, and answer a share that lacks ours
+   with ours; a share of another view is merged into ours, and ours is sent back;
+3. with every survivor's share: the estate is every cell that no survivor held (the dead's cells,
+   and any cell left without an owner before: a round also sweeps orphans); each estate cell goes to
+   the survivor nearest to it (positions of the shares; ties to the lower index), which adopts its
+   part with an epoch above every epoch any survivor knows; unlock.
+A round superseded by a new view is abandoned (never completed later). A round has no time-out:
 re-locking with a new snapshot under the same key after unlocking would be unsafe (a peer may
-complete with the old one), so a survivor stays locked until every share is in or a new death
-supersedes the round (a survivor that never answers is, in the end, declared dead itself).
+complete with the old one), so a survivor stays locked until every share is in or the view
+changes (a survivor that never answers is, in the end, declared dead itself).
 
-Safety (no cell with two live owners). Every survivor locks before it sends its share, and completes
-only with every share, so just before the first completion all survivors are locked at once; a
-locked UAV cannot gain a cell, so at that instant no survivor holds a cell that is not in some
-snapshot (a cell moving between two survivors is OFFERED at the giver, or already adopted by a
+Safety (no cell with two acting owners). Every survivor locks before it sends its share, and
+completes only with every share, so just before the first completion all survivors are locked at
+once; a locked UAV cannot gain a cell, so at that instant no survivor holds a cell that is not in
+some snapshot (a cell moving between two survivors is OFFERED at the giver, or already adopted by a
 receiver that was not yet locked, and then in that receiver's snapshot). Estate cells were held by
 no survivor at that instant and can be gained afterwards only by their one assignee: every
 survivor computes the same estate and the same assignment from the same shares. The dead UAV's own
 claim on them ends with its life: when it comes back it must void its region before it owns
-anything again (below). A cell whose takeover never completes stays unowned: never doubly owned.
+anything again, and a UAV that knows it is dead takes no part in rounds and adopts nothing until it
+is re-admitted. A cell whose takeover never completes stays unowned: never doubly owned.
 
 Resync (returning side). A suspended UAV senses nothing, plans nothing, yields nothing and adopts
-nothing; it asks every peer (`Resync`). All "alive": it resumes. Any "dead"/"done" (it was declared
-dead in life L): it voids its region at once (every cell NOT_MINE) and asks again naming L (a peer
-that had not heard of the death joins the takeover), until every peer answers "done" (every round
-about life L is complete there, so no snapshot can still miss a cell it might now gain); then it
-asks with `voided=L`, each peer re-admits it in life L + 1 and answers "alive", and it resumes with
-an empty region that it refills by ordinary requests. A UAV that receives "dead" unasked (it was cut
-off without noticing) suspends and voids at once; until that message arrives it may still search
-its old region (the window a partition of the liveliness plane itself leaves open).
+nothing; it asks every peer not judged gone (`Resync`), in phases:
+- ask: all "alive": renew (below). Any "dead"/"done" (it was declared dead in life L): it voids its
+  region at once (every cell NOT_MINE) and goes to wait_done;
+- renew: it asks with `renew=L`; each peer that does not hold it dead moves it to life L + 1 (a
+  takeover of life L still in flight is refused there from now on) and answers "alive"; all "alive":
+  it resumes in life L + 1 with its region. A peer that learnt of its death meanwhile answers
+  "dead": void, wait_done;
+- wait_done: it asks naming L (a peer that had not heard of the death joins the takeover) until
+  every peer answers "done" (every round about life L is complete there, so no snapshot can still
+  miss a cell it might gain once re-admitted);
+- rejoin: it asks with `voided=L`; each peer re-admits it in life L + 1 and answers "alive"; it
+  resumes with an empty region that it refills by ordinary requests.
+A suspended UAV that judges a peer gone before it has been renewed cannot prove that nobody holds
+it dead, so it declares itself dead (voids) and goes to wait_done. A UAV that receives "dead"
+unasked (it was cut off without noticing) suspends and voids at once; until that message arrives it
+may still search its old region: the window a partition of the liveliness plane itself leaves open
+(two halves that each judge the other gone own the same cells until they hear from each other).
 """
 
 from __future__ import annotations
