@@ -41,7 +41,7 @@ from typing import Any
 
 import structlog
 
-from uavsearch.brain import FlyTo, RecordsFused, RegionChanged, Resumed, Step, SuccessionChanged
+from uavsearch.brain import FlyTo, ProtocolState, RecordsFused, RegionChanged, Resumed, Step
 from uavsearch.messages import BrainMessage, RegionGrant, RegionRequest
 from uavsearch.methods import get_method, make_brain
 from uavsearch.region import ProtocolError
@@ -94,7 +94,9 @@ class AgentConfig(ProcessConfig):
     flight_time_scale: float = 1.0  # ablation only: 0 makes flights instant, as the lockstep cycle's
     state_dir: Path | None = None  # the crash journal's folder (`uavsearch.agents.journal`); None: none
     takeover_after_s: float = 3.0  # robust: wall seconds a vanished peer has to come back or speak
-    freeze_gap_s: float = 2.0  # robust: a wall-clock jump this long means this process was frozen
+    # robust: a wall-clock jump this long means this process was frozen; below the session lease
+    # (10 s) plus takeover_after_s, so every freeze that can get it declared dead is noticed
+    freeze_gap_s: float = 5.0
     monitor_grace_s: float = 2.0  # wall seconds the monitor's token may vanish before the agent stops
 
 
@@ -337,7 +339,7 @@ class Agent:
                 if self.journal is not None:
                     self.journal.region(tm.region_to_hex(self.brain.region))
                 self.wake.set()
-            elif isinstance(ev, SuccessionChanged):
+            elif isinstance(ev, ProtocolState):
                 if self.journal is not None:
                     self.journal.succession(ev.state)
             elif isinstance(ev, Resumed):
@@ -358,6 +360,7 @@ class Agent:
         because a message handled meanwhile may have brought an earlier deadline."""
         brain = self.brain
         while True:
+            self.check_gap()  # woken from a freeze: suspend before retransmitting anything
             now = self.mission_time()
             nxt = brain.next_timer()
             wait = self.cfg.timer_poll_s if nxt is None else min(self.cfg.timer_poll_s, max(0.0, nxt - now))
@@ -407,7 +410,7 @@ class Agent:
             self.check_gap()
             now = self.clock()
             for peer, since in sorted(self.gone_since.items()):
-                if now - since >= self.cfg.takeover_after_s and peer not in self.brain.succession.dead:
+                if now - since >= self.cfg.takeover_after_s and peer not in self.brain.succession.gone:
                     log.warning("declared_dead", uav=self.cfg.uav, peer=peer, after_s=round(now - since, 3))
                     self.tele(tm.EV_STATE, declared_dead=peer)
                     self.refresh_neighbours()
@@ -515,6 +518,7 @@ class Agent:
         brain = self.brain
         while (s := brain.next_sense()) is not None:
             await asyncio.sleep(self.params.tau_s / self.cfg.speed)
+            self.check_gap()
             z = self.sensor.sense(self.cfg.uav, s.cell, brain.position)
             rec = brain.observe(s.cell, z)
             if self.journal is not None:

@@ -26,7 +26,7 @@ class Restored:
     records: list[Record] = field(default_factory=list)
     region_hex: str | None = None
     pose: tuple[tuple[float, float], float] | None = None
-    succession: dict[str, Any] | None = None  # robust: the last `Succession.state()`
+    succession: dict[str, Any] | None = None  # robust: the last `Brain.protocol_state()`
     entries: int = 0
     torn: int = 0  # lines that could not be read (a crash mid-write)
 

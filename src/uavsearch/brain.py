@@ -60,6 +60,7 @@ from uavsearch.region import (
     Action,
     CellLedger,
     Input,
+    Ownership,
     adaptation_trigger,
     high_value_set,
     request_set,
@@ -67,7 +68,7 @@ from uavsearch.region import (
 )
 from uavsearch.retry import Backoff
 from uavsearch.robust_dsf import ReliableDsfNode
-from uavsearch.succession import Round, Succession, key_of
+from uavsearch.succession import Round, Succession, key_of, pack_mask, unpack_mask, unresolved
 
 
 @dataclass(frozen=True)
@@ -157,9 +158,10 @@ class GrantTimedOut:
 
 
 @dataclass(frozen=True)
-class SuccessionChanged:
-    """Robust succession: what a crash journal must keep changed (`Succession.state()`), before the
-    messages of the same step are sent."""
+class ProtocolState:
+    """Robust: what a crash journal must keep changed (`Brain.protocol_state()`: the cell states and
+    epochs, the hand-off's ids and decisions, the succession), to be written before the messages
+    of the same step are sent."""
 
     state: dict[str, Any]
 
@@ -172,7 +174,7 @@ class Resumed:
     voided: bool  # it had been declared dead and gave its region up
 
 
-Event = RegionChanged | RecordsFused | Rejected | GrantTimedOut | Resumed | SuccessionChanged
+Event = RegionChanged | RecordsFused | Rejected | GrantTimedOut | Resumed | ProtocolState
 
 
 @dataclass(frozen=True)
@@ -310,9 +312,9 @@ class Brain:
         self._now = max(self._now, float(now))
 
     def _step(self, messages: Sequence[BrainMessage]) -> Step:
-        if self.succession.dirty:
-            self.succession.dirty = False
-            self._events.append(SuccessionChanged(self.succession.state()))
+        if self.robust and (self.succession.dirty or self.handoff.dirty):
+            self.succession.dirty = self.handoff.dirty = False
+            self._events.append(ProtocolState(self.protocol_state()))
         events, self._events = tuple(self._events), []
         return Step(tuple(messages), events)
 
@@ -612,6 +614,7 @@ class Brain:
         ci, cj = np.nonzero(req)
         cells = tuple((int(i), int(j)) for i, j in zip(ci, cj, strict=True))
         self._nonce += 1
+        self.handoff.dirty = True  # a restarted UAV must not reuse a nonce its peers answered
         peers = sorted(self.neighbours)
         if self.robust:
             self.handoff.open_round(peers, self._nonce, cells, self._now)
@@ -752,8 +755,7 @@ class Brain:
             return self._step(())
         succ.gone.add(peer)
         if peer not in succ.dead:
-            succ.dead[peer] = succ.lives[peer]
-            succ.dirty = True
+            succ.add_death(peer, succ.lives[peer])
         return self._step(self._begin_round())
 
     def peer_back(self, peer: int, now: float) -> Step:
@@ -767,6 +769,9 @@ class Brain:
         if not succ.suspended:
             return self._step(())
         succ.asked.add(peer)
+        if succ.resync_retry is not None:
+            succ.resync_retry.refresh(self._now, pending=False)
+            succ.resync_retry.arm(self._now)
         return self._step([succ.question(peer)])
 
     def suspend(self, now: float, peers: Iterable[int]) -> Step:
@@ -776,7 +781,10 @@ class Brain:
         self._tick(now)
         if not self.robust:
             return self._step(())
-        out: list[BrainMessage] = list(self.succession.begin_resync(set(peers), self._now))
+        succ = self.succession
+        out: list[BrainMessage] = list(succ.begin_resync(set(peers), self._now))
+        if succ.gone and succ.phase in ("ask", "renew"):  # it cannot ask everyone: it cannot prove it lived
+            out.extend(self._told_dead(succ.life))
         return self._step(out + self._advance_resync())  # nobody to ask: it resumes at once
 
     def _succession_message(self, msg: BrainMessage) -> list[BrainMessage] | None:
@@ -848,16 +856,16 @@ class Brain:
                 self.ledger.epoch[c] = tk.epoch
             self.stats.cells_taken_over += len(cells)
             self.stats.region_changes += 1
-        dead = tuple(sorted(tk.key[1]))
+        dead = tuple(sorted(unresolved(tk.key).items()))
         if cells or dead:
             self._events.append(RegionChanged("takeover", dead[0][0] if dead else -1, 0, None, cells, dead))
 
     def _on_estate(self, msg: EstateShare) -> list[BrainMessage]:
         succ = self.succession
-        own = [life for u, life in msg.dead if u == self.uav]
-        if own and own[0] >= succ.life:  # a peer holds this UAV dead
-            return self._told_dead(own[0])
         key = key_of(msg)
+        own = unresolved(key).get(self.uav)
+        if own is not None and own >= succ.life:  # a peer holds this UAV dead
+            return self._told_dead(own)
         out: list[BrainMessage] = []
         rnd = succ.round if succ.round is not None and succ.round.key == key else succ.past.get(key)
         if rnd is None:
@@ -884,8 +892,7 @@ class Brain:
         reply, action = succ.answer_resync(msg)
         out: list[BrainMessage] = []
         if action == "join":  # it knows it was declared dead in a life we did not: take part
-            succ.dead[msg.src] = reply.life
-            succ.dirty = True
+            succ.add_death(msg.src, reply.life)
         if succ.view() != before:
             out.extend(self._begin_round())
             if action == "join":
@@ -967,10 +974,10 @@ class Brain:
                 out.extend(succ.share_for(rnd, p) for p in rnd.missing())
         rt = succ.resync_retry
         if succ.suspended and rt is not None and rt.due(self._now):
+            if rt.tries_left <= 1:  # a returning UAV never stops asking (at rto_max at most)
+                rt.tries_left = rt.backoff.budget
             if rt.fire(self._now, True):
                 out.extend(succ.questions())
-            else:
-                rt.refresh(self._now, pending=True)  # a returning UAV never stops asking
         self.stats.retransmissions += len(out)
         return out
 
@@ -994,14 +1001,15 @@ class Brain:
         region: np.ndarray | None,
         position: tuple[float, float] | None,
         heading: float,
-        succession: dict[str, Any] | None = None,
+        protocol: dict[str, Any] | None = None,
     ) -> None:
         """A restarted UAV carries on from its journal: every record it had fused is fused again (its
         own mark their cells inspected and advance its sequence; positives are held for DSF again,
         so neighbours that lack one get it), `region` (the cells it owned, None: the initial) becomes
         R_k, and the detection phase starts at `position`. Cells it no longer owns have an unknown
-        owner until a neighbour says otherwise. `succession` (robust): the `Succession.state()` it
-        last journalled, so it carries on in the same lives and takeover round."""
+        owner until a neighbour says otherwise. `protocol` (robust): the `protocol_state()` it last
+        journalled; its cell states replace `region`, and it carries on with the same transfer ids,
+        decisions, lives and takeover round."""
         for rec in records:
             self._fuse(rec)
             if rec.origin == self.uav or rec.z == 1:
@@ -1020,10 +1028,40 @@ class Brain:
             self.ledger = CellLedger(mask)
             self.handoff = Handoff(self.uav, self.ledger, self._backoff, self.params.grant_timeout_s)
             self.succession = Succession(self.uav, self.team_size, self.ledger, self._backoff)
-        if succession is not None and self.robust:
-            self.succession.load(succession)
+        if protocol is not None and self.robust:
+            self._load_protocol(protocol)
         if position is not None:
             self.arrived(position, heading)
+
+    def protocol_state(self) -> dict[str, Any]:
+        """Robust: everything of the hand-off and the succession a restarted UAV must carry on with."""
+        states = self.ledger.state_array()
+        ei, ej = np.nonzero(self.ledger.epoch)
+        return {
+            "mine": pack_mask(states == Ownership.MINE).hex(),
+            "offered": pack_mask(states == Ownership.OFFERED).hex(),
+            "epochs": [[int(i), int(j), int(self.ledger.epoch[i, j])] for i, j in zip(ei, ej, strict=True)],
+            "nonce": self._nonce,
+            "handoff": self.handoff.state(),
+            "succession": self.succession.state(),
+        }
+
+    def _load_protocol(self, state: dict[str, Any]) -> None:
+        shape = self.params.grid_size
+        mine = unpack_mask(bytes.fromhex(state["mine"]), shape)
+        offered = unpack_mask(bytes.fromhex(state["offered"]), shape)
+        states = np.where(mine, Ownership.MINE, np.where(offered, Ownership.OFFERED, Ownership.NOT_MINE))
+        epoch = np.zeros(shape, dtype=np.int64)
+        for i, j, e in state["epochs"]:
+            epoch[int(i), int(j)] = int(e)
+        self.ledger = CellLedger.from_states(states, epoch)
+        self.owner_view[(self.owner_view == self.uav) & ~mine] = -1
+        self.owner_view[mine] = self.uav
+        self.handoff = Handoff(self.uav, self.ledger, self._backoff, self.params.grant_timeout_s)
+        self.handoff.load(state["handoff"], self._now)
+        self.succession = Succession(self.uav, self.team_size, self.ledger, self._backoff)
+        self.succession.load(state["succession"])
+        self._nonce = max(self._nonce, int(state["nonce"]))
 
     def arrived(self, position: tuple[float, float], heading: float) -> None:
         """The UAV reached a waypoint: a new stationary detection phase begins there."""

@@ -109,6 +109,38 @@ class Handoff:
         ] = {}  # (owner, nonce) -> asked, deadline
         self.decided: dict[tuple[int, int], bool] = {}  # (owner, tid) -> accepted
         self.retransmissions = 0
+        self.dirty = False  # changed since the host last journalled `state()`
+
+    # -- what a crash journal keeps ----------------------------------------------------------------
+    def state(self) -> dict[str, object]:
+        """What a restarted UAV needs: its transfer ids, the offers awaiting an ack (their cells are
+        OFFERED in the ledger), the requests answered, and every decision on an offer (a copy that
+        arrives after the restart must get the same answer, or the owner would reclaim a cell this
+        UAV adopted). Open rounds are not kept: after a restart a late offer is refused, and the
+        owner takes its cells back."""
+        return {
+            "next_tid": self._next_tid,
+            "last_nonce": sorted([k, n] for k, n in self._last_nonce.items()),
+            "decided": sorted([o, t, a] for (o, t), a in self.decided.items()),
+            "transfers": [
+                [t.tid, t.peer, t.offer.to_wire(), sorted([list(c) for c in t.cells])]
+                for t in self.transfers.values()
+            ],
+        }
+
+    def load(self, state: dict[str, object], now: float) -> None:
+        """Carry on from `state()` (the ledger, with its OFFERED cells, is restored by the caller)."""
+        self._next_tid = int(state["next_tid"])  # type: ignore[call-overload]
+        self._last_nonce = {int(k): int(n) for k, n in state["last_nonce"]}  # type: ignore[attr-defined]
+        self.decided = {(int(o), int(t)): bool(a) for o, t, a in state["decided"]}  # type: ignore[attr-defined]
+        for tid, peer, wire, cells in state["transfers"]:  # type: ignore[attr-defined]
+            offer = RegionGrant.from_wire(self.uav, int(peer), wire)
+            retry = Retry(self.backoff)
+            retry.arm(now)
+            t = Transfer(int(tid), int(peer), offer, {(int(c[0]), int(c[1])) for c in cells}, retry)
+            self.transfers[t.tid] = t
+            for c in t.cells:
+                self._offered_in[c] = t.tid
 
     # -- owner side ----------------------------------------------------------------------------
     def fresh_requests(self, requests: Sequence[RegionRequest]) -> tuple[list[RegionRequest], int]:
@@ -127,6 +159,7 @@ class Handoff:
                 fresh.append(r)
         for req in fresh:
             self._last_nonce[req.src] = req.nonce
+            self.dirty = True
         return fresh, len(requests) - len(fresh)
 
     def offer(self, grant: RegionGrant, now: float) -> RegionGrant:
@@ -141,6 +174,7 @@ class Handoff:
             self.ledger.epoch[c] = e
             self._offered_in[c] = tid
         offer = grant.model_copy(update={"tid": tid, "epochs": epochs})
+        self.dirty = True
         retry = Retry(self.backoff)
         retry.arm(now)
         self.transfers[tid] = Transfer(tid, grant.dst, offer, set(grant.yielded), retry)
@@ -152,6 +186,7 @@ class Handoff:
         if t is None or t.peer != ack.src:
             return None
         del self.transfers[ack.tid]
+        self.dirty = True
         cells = tuple(sorted(t.cells))
         for c in cells:
             del self._offered_in[c]
@@ -179,6 +214,7 @@ class Handoff:
         asked = frozenset() if entry is None else entry[0]
         reason = self._refusal(offer, entry is not None, asked)
         self.decided[key] = reason is None
+        self.dirty = True
         if reason is not None:
             return Decision(False, fresh=True, reason=reason, asked=asked)
         for c, e in zip(offer.yielded, offer.epochs, strict=True):
@@ -220,6 +256,7 @@ class Handoff:
             return Decision(self.decided[key], fresh=False)
         self.open.pop((offer.src, offer.nonce), None)
         self.decided[key] = False
+        self.dirty = True
         return Decision(False, fresh=True, reason=reason)
 
     # -- succession (`uavsearch.succession`) -----------------------------------------------------
@@ -246,6 +283,7 @@ class Handoff:
         self.transfers.clear()
         self._offered_in.clear()
         self.open.clear()
+        self.dirty = True
         return cells
 
     # -- contacts and timers -------------------------------------------------------------------

@@ -296,17 +296,18 @@ class AuctionBids(_Body):
 
 
 class EstateShare(_Body):
-    """Robust succession (`uavsearch.succession`): the sender's part of one round that divides the
-    cells of the UAVs declared gone for good. `dead` (the round's key) names them with their lives
-    (how many times each was declared dead before) and `lives` every UAV's life, as the sender
-    views them; `held` is the sender's MINE-or-OFFERED mask at the
-    moment it locked for the round (row-major, `numpy.packbits`); `position` decides which survivor
-    takes which cell; `epoch_hi` is the highest cell epoch the sender knows; `have` lists the UAVs
-    whose share of this round the sender holds (a peer missing from it is sent the share again)."""
+    """Robust succession (`uavsearch.succession`): the sender's part of one takeover round. The
+    round's key is the sender's view: `lives` (every UAV's life), `dead` (every (uav, life) ever
+    declared dead) and `readmitted` (the deaths whose UAV gave that life's region up). `held` is the
+    sender's MINE-or-OFFERED mask at the moment it locked for the round (row-major,
+    `numpy.packbits`); `position` decides which survivor takes which cell; `epoch_hi` is the highest
+    cell epoch the sender knows; `have` lists the UAVs whose share of this round the sender holds
+    (a peer missing from it is sent the share again)."""
 
     kind: ClassVar[str] = "estate"
     lives: tuple[NonNegativeInt, ...] = Field(min_length=1)
     dead: tuple[tuple[NonNegativeInt, NonNegativeInt], ...] = ()
+    readmitted: tuple[tuple[NonNegativeInt, NonNegativeInt], ...] = ()
     held: bytes
     position: tuple[float, float]
     epoch_hi: NonNegativeInt = 0
@@ -314,15 +315,18 @@ class EstateShare(_Body):
 
     @model_validator(mode="after")
     def _check_dead(self) -> EstateShare:
-        uavs = [u for u, _ in self.dead]
-        if len(set(uavs)) != len(uavs) or list(self.dead) != sorted(self.dead):
-            raise ValueError("dead names each UAV once, sorted")
+        for name, pairs in (("dead", self.dead), ("readmitted", self.readmitted)):
+            if len(set(pairs)) != len(pairs) or list(pairs) != sorted(pairs):
+                raise ValueError(f"{name} names each (uav, life) once, sorted")
+        if not set(self.readmitted) <= set(self.dead):
+            raise ValueError("only a death can be re-admitted")
         return self
 
     def to_wire(self) -> dict[str, Any]:
         return {
             "l": list(self.lives),
             "d": [x for pair in self.dead for x in pair],
+            "a": [x for pair in self.readmitted for x in pair],
             "h": self.held,
             "q": [self.position[0], self.position[1]],
             "e": self.epoch_hi,
@@ -335,6 +339,10 @@ class EstateShare(_Body):
         if not isinstance(flat, (list, tuple)) or len(flat) % 2:
             raise ValueError("dead must be a flat list of (uav, life) pairs")
         dead = tuple((flat[k], flat[k + 1]) for k in range(0, len(flat), 2))
+        back = v.get("a", ())
+        if not isinstance(back, (list, tuple)) or len(back) % 2:
+            raise ValueError("readmitted must be a flat list of (uav, life) pairs")
+        readmitted = tuple((back[k], back[k + 1]) for k in range(0, len(back), 2))
         held = v["h"]
         if isinstance(held, str):  # a JSON log of the wire form writes bytes as hex
             held = bytes.fromhex(held)
@@ -343,6 +351,7 @@ class EstateShare(_Body):
             dst=dst,
             lives=tuple(v["l"]),
             dead=dead,
+            readmitted=readmitted,
             held=held,
             position=tuple(v["q"]),
             epoch_hi=v["e"],

@@ -108,6 +108,14 @@ class CellLedger:
     def state(self, cell: Cell) -> Ownership:
         return Ownership(int(self._state[cell]))
 
+    @classmethod
+    def from_states(cls, states: np.ndarray, epoch: np.ndarray) -> CellLedger:
+        """A ledger exactly as journalled (`state_array`, `epoch`): a restarted UAV's, nothing else."""
+        ledger = cls(np.asarray(states) == Ownership.MINE)
+        ledger._state[...] = np.asarray(states, dtype=np.int8)
+        ledger.epoch[...] = np.asarray(epoch, dtype=np.int64)
+        return ledger
+
     def state_array(self) -> np.ndarray:
         """Every cell's state (a copy, as int8 `Ownership` values)."""
         return self._state.copy()

@@ -9,10 +9,12 @@ sans-IO like the rest of the core. Its state is journalled (`Succession.state`) 
 before the messages of that step leave, so a restarted UAV carries on in the same lives and round.
 
 Lives and views. Each UAV has a life, the number of times its life ended before (0 at the start).
-A UAV's view is every UAV's life and the (uav, life) pairs it holds dead; views only grow (lives
-rise, a UAV is dead when some view holds it dead in its highest life) and merge on contact
-(`join`), so they converge. A dead UAV is re-admitted only after it gave that life's region up,
-and comes back in life + 1; a UAV that renews a life nobody held dead also moves to life + 1.
+A UAV's view is every UAV's life, every death (uav, life) it has heard of, and the deaths resolved
+by a re-admission; a UAV is dead in a view while one of its deaths there is unresolved. Views only
+grow (lives rise, deaths and re-admissions are never forgotten) and merge on contact (`join`), so
+they converge. A dead UAV is re-admitted only after it gave that life's region up, and comes back
+in life + 1; a UAV that renews a life nobody held dead also moves to life + 1, and a renewal fails
+at any peer that holds that life dead (so a takeover, once begun anywhere, is never undone).
 
 Takeover round (survivor side). Every change of the view starts the round of the new view (its
 key; a key gets one snapshot, ever); its survivors are the UAVs the view does not hold dead:
@@ -74,12 +76,20 @@ from uavsearch.messages import EstateShare, Resync, ResyncReply
 from uavsearch.region import CellLedger, Ownership
 from uavsearch.retry import Backoff, Retry
 
-# a round's key: every UAV's life and the (uav, life) pairs declared dead, as this UAV views them
-Key = tuple[tuple[int, ...], frozenset[tuple[int, int]]]
+# a round's key: every UAV's life, the (uav, life) pairs ever declared dead and those re-admitted
+Key = tuple[tuple[int, ...], frozenset[tuple[int, int]], frozenset[tuple[int, int]]]
 
 
 def key_of(share: EstateShare) -> Key:
-    return (tuple(share.lives), frozenset(share.dead))
+    return (tuple(share.lives), frozenset(share.dead), frozenset(share.readmitted))
+
+
+def unresolved(key: Key) -> dict[int, int]:
+    """The UAVs a view holds dead: uav -> the life it died in and has not given up yet."""
+    out: dict[int, int] = {}
+    for u, life in sorted(key[1] - key[2]):
+        out[u] = max(out.get(u, life), life)
+    return out
 
 
 def pack_mask(mask: np.ndarray) -> bytes:
@@ -142,7 +152,8 @@ class Succession:
         self.ledger = ledger
         self.backoff = backoff
         self.lives = [0] * team_size  # every UAV's current life as known here
-        self.dead: dict[int, int] = {}  # declared dead, not re-admitted: uav -> life
+        self.deaths: set[tuple[int, int]] = set()  # (uav, life) ever declared dead (never forgotten)
+        self.readmitted: set[tuple[int, int]] = set()  # deaths whose UAV gave that life's region up
         self.gone: set[int] = set()  # judged gone for good by this UAV's host (not asked; until it speaks)
         self.round: Round | None = None  # in progress: adoption locked
         self.past: dict[Key, Round] = {}  # completed or abandoned: their shares answer late peers
@@ -162,6 +173,16 @@ class Succession:
     def locked(self) -> bool:
         return self.round is not None
 
+    @property
+    def dead(self) -> dict[int, int]:
+        """Who this UAV holds dead now: uav -> the life it died in and has not given up."""
+        return unresolved(self.view())
+
+    def add_death(self, uav: int, life: int) -> None:
+        if (uav, life) not in self.deaths:
+            self.deaths.add((uav, life))
+            self.dirty = True
+
     # -- what a crash journal keeps ----------------------------------------------------------------
     def state(self) -> dict[str, Any]:
         """What a restarted UAV needs to carry on safely: lives, who is dead, the round it is locked
@@ -173,6 +194,7 @@ class Succession:
             return [
                 list(m.lives),
                 [list(p) for p in m.dead],
+                [list(p) for p in m.readmitted],
                 m.held.hex(),
                 list(m.position),
                 m.epoch_hi,
@@ -181,11 +203,14 @@ class Succession:
 
         return {
             "lives": list(self.lives),
-            "dead": sorted([u, life] for u, life in self.dead.items()),
+            "deaths": sorted(list(p) for p in self.deaths),
+            "readmitted": sorted(list(p) for p in self.readmitted),
             "round": None if self.round is None else share(self.round),
             "past": [share(r) for r in self.past.values()],
-            "completed": [[list(k[0]), sorted(list(p) for p in k[1])] for k in self.completed],
-        }
+            "completed": [share(self.past[k]) for k in self.completed if k in self.past],
+            "resync": {"suspended": self.suspended, "phase": self.phase, "known_dead": self.known_dead,
+                       "voided": self.voided},
+        }  # fmt: skip
 
     def load(self, state: dict[str, Any]) -> None:
         """Carry on from `state()` of an earlier incarnation (the round stays locked with its snapshot)."""
@@ -196,33 +221,41 @@ class Succession:
                 dst=self.uav,
                 lives=tuple(int(x) for x in v[0]),
                 dead=tuple(sorted((int(u), int(life)) for u, life in v[1])),
-                held=bytes.fromhex(v[2]),
-                position=(float(v[3][0]), float(v[3][1])),
-                epoch_hi=int(v[4]),
+                readmitted=tuple(sorted((int(u), int(life)) for u, life in v[2])),
+                held=bytes.fromhex(v[3]),
+                position=(float(v[4][0]), float(v[4][1])),
+                epoch_hi=int(v[5]),
             )
             key = key_of(mine)
-            survivors = frozenset(range(self.team_size)) - {u for u, _ in key[1]}
+            survivors = frozenset(range(self.team_size)) - set(unresolved(key))
             rnd = Round(
-                key, survivors, mine, {self.uav: mine}, started=float(v[5]), retry=Retry(self.backoff)
+                key, survivors, mine, {self.uav: mine}, started=float(v[6]), retry=Retry(self.backoff)
             )
             assert rnd.retry is not None
-            rnd.retry.refresh(float(v[5]), pending=True)
+            rnd.retry.refresh(float(v[6]), pending=True)
             return rnd
 
         self.lives = [int(x) for x in state["lives"]]
-        self.dead = {int(u): int(life) for u, life in state["dead"]}
+        self.deaths = {(int(u), int(life)) for u, life in state["deaths"]}
+        self.readmitted = {(int(u), int(life)) for u, life in state["readmitted"]}
         self.round = None if state["round"] is None else round_of(state["round"])
         self.past = {r.key: r for r in map(round_of, state["past"])}
-        self.completed = {
-            (tuple(int(x) for x in k[0]), frozenset((int(u), int(life)) for u, life in k[1]))
-            for k in state["completed"]
-        }
+        done = [round_of(v) for v in state["completed"]]
+        self.past.update((r.key, r) for r in done)
+        self.completed = {r.key for r in done}
+        rs = state.get("resync") or {}
+        if rs.get("suspended"):  # it was asking when it died: it goes on from that phase
+            self.suspended = True
+            self.phase = rs.get("phase") or "ask"
+            self.known_dead = rs.get("known_dead")
+            self.voided = bool(rs.get("voided"))
+            self.asked = set(range(self.team_size)) - {self.uav}
         self.dirty = True
 
     # -- survivor side ---------------------------------------------------------------------------
     def view(self) -> Key:
         """This UAV's view: the key of the round it must be in."""
-        return (tuple(self.lives), frozenset(self.dead.items()))
+        return (tuple(self.lives), frozenset(self.deaths), frozenset(self.readmitted))
 
     def snapshot(self, position: tuple[float, float], now: float) -> Round | None:
         """Lock and start the round of the current view with what this UAV holds now; None when
@@ -237,11 +270,12 @@ class Succession:
             dst=self.uav,
             lives=key[0],
             dead=tuple(sorted(key[1])),
+            readmitted=tuple(sorted(key[2])),
             held=pack_mask(held),
             position=position,
             epoch_hi=int(self.ledger.epoch.max(initial=0)),
         )
-        survivors = frozenset(range(self.team_size)) - {u for u, _ in key[1]}
+        survivors = frozenset(range(self.team_size)) - set(unresolved(key))
         rnd = Round(key, survivors, mine, {self.uav: mine}, started=now, retry=Retry(self.backoff))
         assert rnd.retry is not None
         rnd.retry.arm(now)
@@ -266,17 +300,18 @@ class Succession:
         return [self.share_for(rnd, p) for p in sorted(rnd.survivors - {self.uav})]
 
     def join(self, share: EstateShare) -> bool:
-        """Merge a peer's view into this one (lives: the higher; a UAV is dead when some view holds
-        it dead in its highest life); True if this view changed. Views only grow, so every UAV's
-        view converges, and each change starts a round."""
+        """Merge a peer's view into this one (lives: the higher; deaths and re-admissions: the
+        union; a death is never forgotten, only resolved by the dead UAV giving that life up); True
+        if this view changed. Views only grow, so every UAV's view converges, and each change
+        starts a round."""
         lives = [max(a, b) for a, b in zip(self.lives, share.lives, strict=True)]
         lives[self.uav] = self.lives[self.uav]  # its own life only it changes
-        dead = {
-            u: life for u, life in (*self.dead.items(), *share.dead) if u != self.uav and life == lives[u]
-        }
-        changed = lives != self.lives or dead != self.dead
+        readmitted = self.readmitted | set(share.readmitted)
+        # its own deaths enter its view only once resolved (an unresolved one is a death notice)
+        deaths = self.deaths | {p for p in share.dead if p[0] != self.uav or p in readmitted}
+        changed = lives != self.lives or deaths != self.deaths or readmitted != self.readmitted
         if changed:
-            self.lives, self.dead = lives, dead
+            self.lives, self.deaths, self.readmitted = lives, deaths, readmitted
             self.dirty = True
         return changed
 
@@ -299,20 +334,22 @@ class Succession:
 
     def pending_about(self, uav: int, life: int) -> bool:
         """Whether a round about (uav, life) is still under way here."""
-        return self.round is not None and (uav, life) in self.round.key[1]
+        return self.round is not None and unresolved(self.round.key).get(uav) == life
 
     def answer_resync(self, msg: Resync) -> tuple[ResyncReply, str | None]:
         """A returning UAV's question: (the reply, what the brain must do: "join" a takeover of
         the asker, or "readmitted" it; None)."""
         peer = msg.src
-        if peer in self.dead:
-            dead_life = self.dead[peer]
+        dead_life = self.dead.get(peer)
+        if dead_life is not None:
             if msg.voided is not None and msg.voided >= dead_life:
-                del self.dead[peer]
-                self.lives[peer] = dead_life + 1
+                self.readmitted |= {(u, life) for u, life in self.deaths if u == peer and life <= msg.voided}
+                self.lives[peer] = max(self.lives[peer], msg.voided + 1)
                 self.dirty = True
-                return ResyncReply(src=self.uav, dst=peer, status="alive", life=dead_life + 1), "readmitted"
-            return self.dead_notice(peer), None
+                return ResyncReply(
+                    src=self.uav, dst=peer, status="alive", life=self.lives[peer]
+                ), "readmitted"
+            return self.dead_notice(peer), None  # a renewal of a life someone holds dead fails here
         life = self.lives[peer]
         bump = max(x for x in (msg.voided, msg.renew, -1) if x is not None)
         if bump >= life:  # it gave its life up, or renews it: that life can no longer be declared dead

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import initialize, invariant, precondition, rule
 
 from uavsearch.brain import Brain, RegionChanged, Resumed
-from uavsearch.messages import BrainMessage, RegionGrant, ResyncReply
+from uavsearch.messages import BrainMessage, EstateShare, RegionGrant, RegionRequest, Resync, ResyncReply
 from uavsearch.methods import get_method
 from uavsearch.region import Ownership
 
@@ -135,7 +135,7 @@ class SuccessionTeam(Team):
         if restart:
             old = self.brains[u]
             b = Brain(u, old.spec, get_method("proposed"))
-            state = old.succession.state()  # as journalled at its last change
+            state = old.protocol_state()  # as journalled at its last change
             b.restore(list(old.records.values()), old.region.copy(), old.position, old.heading, state)
             self.brains[u] = b
             self.net.brains[u] = b
@@ -300,3 +300,120 @@ def test_a_dead_uav_that_still_speaks_is_told_and_gives_up() -> None:
     ghost.handle(notice[0], m.net.now)
     assert ghost.succession.suspended and ghost.region.sum() == 0
     assert int((ghost.ledger.state_array() == Ownership.OFFERED).sum()) == 0
+
+
+# -- scenarios an independent review found against an earlier version (each failed there) ------------
+def pump(m: SuccessionTeam, pred, limit: int = 2000) -> None:  # type: ignore[no-untyped-def]
+    """Deliver the in-flight messages that match `pred`, oldest first; the others stay in flight."""
+    for _ in range(limit):
+        idx = next((i for i, x in enumerate(m.net.inflight) if pred(x)), None)
+        if idx is None:
+            return
+        m.net.deliver(m.net.inflight.pop(idx))
+        m.safe()
+
+
+def drop(m: SuccessionTeam, pred) -> None:  # type: ignore[no-untyped-def]
+    m.net.inflight = [x for x in m.net.inflight if not pred(x)]
+
+
+def quiet(m: SuccessionTeam) -> None:
+    """Deliver everything and run the timers until nothing is left; safe after every step."""
+    net = m.net
+    for _ in range(QUIESCE_STEPS):
+        if net.inflight:
+            net.deliver(net.inflight.pop(0))
+        else:
+            times = [t for b in m.brains if b.uav not in net.down() and (t := b.next_timer()) is not None]
+            if not times:
+                return
+            net.now = max(net.now, min(times))
+            net.timers()
+        m.safe()
+    raise AssertionError(f"not quiet after {QUIESCE_STEPS} steps")
+
+
+def test_a_restarted_requester_keeps_its_decision_on_an_offer_it_accepted() -> None:
+    m = SuccessionTeam()
+    m.setup(seed=3, n=4)
+    m.deplete(0)
+    m.request(0)
+    pump(m, lambda x: isinstance(x, RegionRequest))
+    offer = next(x for x in m.net.inflight if isinstance(x, RegionGrant) and x.yielded)
+    m.net.inflight.remove(offer)
+    m.net.deliver(offer)  # accepted: the cells are UAV 0's
+    drop(m, lambda x: True)  # the ack (and everything else) is lost
+    m.crash(0, freeze=True)
+    m.wake(0, restart=True)  # from its journal; the owner retransmits the offer
+    quiet(m)
+    assert m.brains[0].stats.rejected.get("suspended", 0) == 0  # the copy got the remembered answer
+
+
+def test_a_death_learnt_and_then_renewed_elsewhere_does_not_give_back_a_reclaimed_offer() -> None:
+    d, g, h = 0, 1, 2
+    m = SuccessionTeam()
+    m.setup(seed=3, n=3)
+    m.deplete(d)
+    m.request(d)
+    pump(m, lambda x: isinstance(x, RegionRequest) and x.dst == g)
+    drop(m, lambda x: isinstance(x, RegionRequest))
+    offer = next(x for x in m.net.inflight if isinstance(x, RegionGrant) and x.src == g and x.yielded)
+    m.net.inflight.remove(offer)
+    m.net.deliver(offer)
+    drop(m, lambda x: True)  # the ack is lost
+    m.crash(d, freeze=True)
+    m.wake(d, restart=False)
+    pump(m, lambda x: (isinstance(x, Resync) and x.renew is None) or isinstance(x, ResyncReply))
+    pump(m, lambda x: isinstance(x, Resync) and x.dst == h)  # h renews d's life
+    keep = [x for x in m.net.inflight if isinstance(x, EstateShare) and x.src == h and x.dst == g]
+    drop(m, lambda x: True)
+    m.net.inflight += keep
+    m.crash(d, freeze=True)
+    m.declare(g, d)  # g reclaims its offer to d
+    assert m.brains[g].stats.cells_reclaimed == len(offer.yielded)
+    drop(m, lambda x: isinstance(x, EstateShare) and x.src == g)
+    pump(m, lambda x: x in keep)  # h's renewal reaches g: the death stays until d gives its life up
+    assert m.brains[g].succession.dead == {d: 0}
+    m.wake(d, restart=False)
+    quiet(m)
+
+
+def test_a_completed_takeover_is_never_undone_by_a_late_renewal() -> None:
+    d, g, h, p = 0, 1, 2, 3
+    m = SuccessionTeam()
+    m.setup(seed=3, n=4)
+    m.crash(d, freeze=True)
+    m.wake(d, restart=False)
+    pump(m, lambda x: (isinstance(x, Resync) and x.renew is None) or isinstance(x, ResyncReply))
+    pump(m, lambda x: isinstance(x, Resync) and x.dst == p)  # p renews d's life; its share is lost
+    pump(m, lambda x: isinstance(x, ResyncReply) and x.dst == d)
+    drop(m, lambda x: True)
+    m.crash(d, freeze=True)
+    m.crash(p, freeze=True)
+    for o in (g, h):
+        for u in (d, p):
+            m.declare(o, u)
+    quiet(m)  # g and h took d's and p's cells
+    m.wake(p, restart=False)  # p's old share (d in life 1) arrives at g and h
+    m.net.now += 30
+    m.net.timers()
+    pump(m, lambda x: isinstance(x, EstateShare) and x.src == p)
+    m.wake(d, restart=False)
+    quiet(m)
+    assert m.brains[d].stats.cells_voided > 0  # d had to give up what g and h had taken
+
+
+def test_a_returning_uav_never_stops_asking() -> None:
+    m = SuccessionTeam()
+    m.setup(seed=3, n=3)
+    m.crash(0, freeze=True)
+    m.wake(0, restart=False)
+    b = m.brains[0]
+    for _ in range(40):  # every question lost for longer than one retry budget
+        drop(m, lambda x: x.src == 0 and isinstance(x, Resync))
+        t = b.next_timer()
+        assert t is not None, "the suspended UAV stopped asking"
+        m.net.now = max(m.net.now, t)
+        m.net.timers()
+    quiet(m)
+    assert not b.succession.suspended
