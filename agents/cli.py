@@ -239,6 +239,12 @@ def cmd_mission(args: argparse.Namespace) -> int:
     )
     if args.secure and opts.endpoint == DEFAULT_ENDPOINT:
         opts.endpoint = DEFAULT_SECURE_ENDPOINT
+    if args.restart and not any(f.who.startswith("agent ") for f in args.kill or []):
+        print(
+            "uavsearch mission: --restart starts a killed agent again: give --kill UAV@SECONDS",
+            file=sys.stderr,
+        )
+        return 2
     try:
         doc, rc = run_mission(opts)
     except ValueError as exc:  # a bad argument or file, found before anything started

@@ -101,6 +101,9 @@ BAD_LAUNCHES = [
     (["--scene", "{broken}"], "--scene"),
     (["--mission-timeout", "0"], "--mission-timeout"),
     (["--agents", "0"], "--agents 0"),
+    (["--restart"], "--restart"),
+    (["--kill", "9@10"], "--kill agent 9"),
+    (["--freeze", "1@x"], "--freeze"),
 ]
 
 
