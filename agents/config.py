@@ -45,10 +45,11 @@ class ProcessConfig:
 
 
 def mission_params(scene: Scene, overrides: str | None = None) -> SearchParams:
-    """Table 3 defaults fitted to the scene (grid, UAV count), with JSON overrides from the launcher."""
+    """Table 3 defaults fitted to the scene (grid, UAV count, a generated case's own values such as
+    the 60x60 case's d_com), with JSON overrides from the launcher."""
     values: dict[str, Any] = json.loads(overrides) if overrides else {}
-    values.setdefault("grid_size", tuple(scene.grid_size))
-    values.setdefault("n_uavs", len(scene.starts))
+    for name, value in scene.params_defaults().items():
+        values.setdefault(name, value)
     return SearchParams(**values)
 
 

@@ -4,13 +4,15 @@ function of the library."""
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from uavsearch.cli.options import add_set_argument, positive_int, set_values
-from uavsearch.cli.output import Progress, format_table, write_json
+from uavsearch.cli.output import Progress, format_table, one_line, write_json
 from uavsearch.methods import METHODS
 from uavsearch.params import SearchParams
 
@@ -136,20 +138,99 @@ def _simulate_async(args: argparse.Namespace, params: SearchParams) -> int:
 
 
 def cmd_scene(args: argparse.Namespace) -> int:
-    from uavsearch.sim.scenes import generate_scene
+    from uavsearch.sim.scenes import design_scene, generate_scene
 
-    params = params_from_args(args)
-    scene = generate_scene(args.panel, args.seed, params)
+    try:
+        design = scene_design_from_args(args)
+        if design is None:
+            scene = generate_scene(args.panel, args.seed, params_from_args(args))
+        else:
+            values = {**design.params, **set_values(args)}
+            values.update(grid_size=design.grid, n_uavs=design.agents, n_targets=design.targets)
+            scene = design_scene(design, args.seed, SearchParams(**values))
+    except ValueError as exc:  # a design that cannot be placed, or a bad case: one line, exit 2
+        print(f"uavsearch scene: {one_line(exc)}", file=sys.stderr)
+        return 2
+    what = f"panel {args.panel}" if design is None else (design.name or "generated")
     if args.output == "-":
         sys.stdout.write(scene.model_dump_json(indent=1) + "\n")
     else:
         scene.save(args.output)
         print(
-            f"panel {args.panel} scene {args.seed} written to {args.output}: "
+            f"{what} scene {args.seed} written to {args.output}: {len(scene.starts)} UAVs on "
+            f"{scene.grid_size[0]}x{scene.grid_size[1]}, {len(scene.truth.targets)} targets, "
             f"hotspots {list(scene.hotspots)}, UAV starts {list(scene.starts)}",
             file=sys.stderr,
         )
     return 0
+
+
+def scene_design_from_args(args: argparse.Namespace) -> Any:
+    """The `SceneDesign` that --case / --agents / --grid / --targets / --clusters / --layout /
+    --starts ask for, or None for a panel scene."""
+    from uavsearch.sim.designs import SceneDesign, preset
+
+    if args.case:
+        return preset(args.case)
+    given = {
+        "agents": args.agents,
+        "grid": args.grid,
+        "targets": args.targets,
+        "clusters": args.clusters,
+        "layout": args.layout,
+        "starts": args.starts,
+    }
+    given = {k: v for k, v in given.items() if v is not None}
+    if not given:
+        return None
+    if "starts" not in given and given.get("agents", 4) != 4:
+        given["starts"] = "ring"  # the corner rule places four
+    return SceneDesign(**given)
+
+
+def _grid_arg(text: str) -> tuple[int, int]:
+    try:
+        m, n = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give MxN, e.g. 80x80") from None
+    if m < 16 or n < 16:
+        raise argparse.ArgumentTypeError(f"{text!r}: each side must be at least 16 cells")
+    return m, n
+
+
+def _starts_arg(text: str) -> Any:
+    if text in ("corners", "ring", "midline"):
+        return text
+    try:
+        pts = json.loads(Path(text).read_text())
+        return tuple((int(p[0]), int(p[1])) for p in pts)
+    except (OSError, ValueError, TypeError, IndexError):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: corners, ring, midline, or a JSON file of [x, y] start cells"
+        ) from None
+
+
+def add_design_arguments(p: argparse.ArgumentParser) -> None:
+    """--case and the scene generator's options (`uavsearch.sim.designs`)."""
+    g = p.add_argument_group("generated scenes (instead of a panel scene; see uavsearch.sim.designs)")
+    g.add_argument(
+        "--case",
+        metavar="table8:CASE",
+        help="a named case of the paper's Table 8, e.g. table8:K=6, table8:60x60",
+    )
+    g.add_argument("--agents", type=positive_int, help="team size K (default 4)")
+    g.add_argument("--grid", type=_grid_arg, metavar="MxN", help="map size (default 40x40)")
+    g.add_argument("--targets", type=positive_int, help="number of targets (default 3)")
+    g.add_argument(
+        "--clusters", type=positive_int, help="local clusters the targets are split among (default 1)"
+    )
+    g.add_argument("--layout", choices=("compact", "two-clusters", "dispersed"), help="target layout")
+    g.add_argument(
+        "--starts",
+        type=_starts_arg,
+        metavar="corners|ring|midline|FILE",
+        help="UAV starts (default corners for 4 UAVs, ring otherwise)",
+    )
 
 
 def cmd_params(args: argparse.Namespace) -> int:
@@ -216,6 +297,7 @@ def _register_others(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
     p.add_argument("--seed", type=int, required=True)
     p.add_argument("-o", "--output", required=True, help="output path ('-' for stdout)")
     add_set_argument(p, help="override a SearchParams field (repeatable)")
+    add_design_arguments(p)
     p.set_defaults(func=cmd_scene)
 
     p = sub.add_parser("params", help="list the parameters (Table 3) with defaults")

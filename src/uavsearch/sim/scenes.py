@@ -1,5 +1,7 @@
 """Scenes of the paper's section 7.1 (panels A and B), saved and loaded as JSON, and the
-counter-based matched sensor outcomes every method and runtime shares."""
+counter-based matched sensor outcomes every method and runtime shares. Scenes of any team size,
+map and layout (and the paper's Table 8 cases) come from `design_scene` (`uavsearch.sim.designs`)
+in the same format, `panel` "custom" with their `design`."""
 
 from __future__ import annotations
 
@@ -16,6 +18,14 @@ from pydantic import BaseModel, ConfigDict, Field
 from uavsearch.brain import MissionSpec
 from uavsearch.model import cell_centres, detection_probability, voronoi_owner
 from uavsearch.params import SearchParams
+from uavsearch.sim.designs import (
+    SceneDesign,
+    cluster_centres,
+    connected,
+    design_rng,
+    dispersed_targets,
+    start_positions,
+)
 
 Panel = Literal["A", "B"]
 _PANEL_CODE = {"A": 0xA, "B": 0xB}
@@ -34,7 +44,7 @@ class Scene(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     format: int = SCENE_FORMAT
-    panel: Panel
+    panel: Literal["A", "B", "custom"]
     seed: int
     grid_size: tuple[int, int]
     hotspots: tuple[tuple[int, int], ...]
@@ -42,6 +52,15 @@ class Scene(BaseModel):
     headings: tuple[float, ...]
     outcome_key: int = Field(ge=0, description="key of the matched-outcome generator")
     truth: SceneTruth
+    design: SceneDesign | None = None  # a generated scene's design (None: a panel scene)
+
+    def params_defaults(self) -> dict[str, object]:
+        """SearchParams values the scene needs (its grid and team; a design's own, e.g. d_com 45)."""
+        values: dict[str, object] = {"grid_size": tuple(self.grid_size), "n_uavs": len(self.starts)}
+        if self.design is not None:
+            values["n_targets"] = self.design.targets
+            values.update(self.design.params)
+        return values
 
     def prior(self, params: SearchParams) -> np.ndarray:
         """p = p_min + (p_peak - p_min) g, g the unit-max sum of the hotspot Gaussians (width sigma_h)."""
@@ -176,6 +195,56 @@ def generate_scene(panel: Panel, seed: int, params: SearchParams | None = None) 
             truth=SceneTruth(targets=tuple(targets), source_hotspot=source),
         )
     raise RuntimeError(f"no panel {panel} scene found for seed {seed}")
+
+
+def design_scene(design: SceneDesign, seed: int, params: SearchParams | None = None) -> Scene:
+    """Scene number `seed` of `design` (`uavsearch.sim.designs` has the placement rules); a design
+    that cannot be placed, or whose starts are not connected at d_com, is refused with a ValueError."""
+    m, n = design.grid
+    p = params or SearchParams(
+        grid_size=design.grid, n_uavs=design.agents, n_targets=design.targets, **design.params
+    )
+    rng, key = design_rng(design, seed)
+    if design.layout == "dispersed":
+        hotspots, targets = _hotspots(rng, m, n), dispersed_targets(rng, design)
+    else:
+        hotspots = cluster_centres(rng, design)
+        c = len(hotspots)
+        counts = [design.targets // c + (1 if i < design.targets % c else 0) for i in range(c)]
+        if max(counts) > 29:
+            raise ValueError(f"--targets {design.targets} in {c} clusters: at most 29 targets per cluster")
+        targets = sorted(
+            t for h, k in zip(hotspots, counts, strict=True) for t in _targets(rng, h, k, (m, n))
+        )
+        while len(hotspots) < 3:  # decoys: the visible prior has three hotspots, as the panels'
+            cand = (int(rng.integers(6, m - 6)), int(rng.integers(6, n - 6)))
+            if all(math.dist(cand, h) >= 12 for h in hotspots) or rng.random() < 0.01:
+                hotspots.append(cand)
+    starts = start_positions(rng, design)
+    for _ in range(1000 if design.starts == "corners" else 0):  # the panels' rule: resample until connected
+        if connected(starts, p.d_com):
+            break
+        starts = start_positions(rng, design)
+    if len(set(starts)) != len(starts):
+        raise ValueError(f"--starts {design.starts}: two UAVs start on one cell; use a larger ring or grid")
+    if len(starts) > 1 and not connected(starts, p.d_com):
+        raise ValueError(
+            f"the starts {starts} are not connected at d_com={p.d_com:g}: the initial communication "
+            "graph must be connected (raise d_com with --set d_com=..., or choose other --starts)"
+        )
+    cx, cy = (m - 1) / 2, (n - 1) / 2
+    heads = [math.atan2(cy - y, cx - x) % (2 * math.pi) if (x, y) != (cx, cy) else 0.0 for x, y in starts]
+    return Scene(
+        panel="custom",
+        seed=seed,
+        grid_size=(m, n),
+        hotspots=tuple(hotspots),
+        starts=tuple(starts),
+        headings=tuple(heads),
+        outcome_key=key,
+        truth=SceneTruth(targets=tuple(targets), source_hotspot=0),
+        design=design,
+    )
 
 
 # --- matched outcomes -----------------------------------------------------------------------------------
