@@ -32,8 +32,10 @@ import asyncio
 import json
 import math
 import os
+import resource
 import signal
 import socket
+import time
 import typing
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -727,6 +729,8 @@ class Agent:
             "profile": self.profile.name,
             "netns": _netns_id(),
             "restored": self.restored,
+            # wall seconds from the start of the process (None on a simulated clock)
+            "startup_s": round(time.monotonic() - _PROCESS_T0, 3) if self.host is REAL_HOST else None,
             "region": tm.region_to_hex(self.brain.region),
         }
         deadline = self.clock() + cfg.start_timeout_s
@@ -767,6 +771,7 @@ class Agent:
         await self._settle_resync()
         final = self.snapshot()
         final.update(
+            rss_mb_max=peak_rss_mb(),
             region=tm.region_to_hex(self.brain.region),
             dsf_records=sorted([list(k) for k in self.brain.dsf.records]),
             stop_reason=self.stop_reason,
@@ -777,6 +782,14 @@ class Agent:
         except TimeoutError:
             log.warning("no_exit", uav=cfg.uav)
         return rc
+
+
+_PROCESS_T0 = time.monotonic()  # import of this module: the agent's start-up begins about here
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident set size in MiB (Linux reports ru_maxrss in KiB)."""
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
 
 
 def _netns_id() -> int | None:

@@ -217,7 +217,17 @@ def cmd_mission(args: argparse.Namespace) -> int:
         args.set = [*(args.set or []), f"protocol={args.protocol}"]
     if args.scene is None and args.seed is None:
         args.seed = 3
+    from uavsearch.cli.commands import scene_design_from_args
+
+    try:
+        design = None if args.scene is not None else scene_design_from_args(args, mission=True)
+    except ValueError as exc:
+        print(f"uavsearch mission: {one_line(exc)}", file=sys.stderr)
+        return 2
+    if design is not None and args.case:
+        args.agents = design.agents
     opts = MissionOptions(
+        design=design,
         agents=args.agents,
         panel=args.panel,
         seed=args.seed,
@@ -398,6 +408,9 @@ def _register_mission(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("--panel", choices=("A", "B"), default="A", help="scene panel (default A)")
     p.add_argument("--seed", type=int, help="scene seed (default 3)")
     p.add_argument("--scene", type=Path, metavar="FILE", help="scene JSON file instead of --panel/--seed")
+    from uavsearch.cli.commands import add_design_arguments
+
+    add_design_arguments(p, agents=False)
     _add_run(p)
     p.set_defaults(speed=50.0)
     p.add_argument(

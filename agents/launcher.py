@@ -78,6 +78,7 @@ class MissionOptions:
     secure: bool = False  # mutual TLS and the access policy (uavsearch.transport.secure)
     certs: Path | None = None  # with secure: the certificates; None: fresh ones in out/certs
     faults: list[Fault] = field(default_factory=list)  # --kill / --freeze (uavsearch.agents.chaos)
+    design: Any = None  # a `uavsearch.sim.designs.SceneDesign` to generate scene `seed` from
 
 
 def _endpoint_addr(endpoint: str) -> tuple[str, int]:
@@ -271,6 +272,12 @@ class Mission:
         o = self.opts
         if o.scene is not None:
             scene = Scene.load(o.scene)
+        elif o.design is not None:
+            from uavsearch.sim.scenes import design_scene
+
+            values = {**o.design.params, **(json.loads(o.params_json) if o.params_json else {})}
+            values.update(grid_size=o.design.grid, n_uavs=o.design.agents, n_targets=o.design.targets)
+            scene = design_scene(o.design, 3 if o.seed is None else o.seed, SearchParams(**values))
         else:
             if o.panel is None or o.seed is None:
                 raise ValueError("give --scene FILE or --panel A|B with --seed S")

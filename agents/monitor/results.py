@@ -100,7 +100,8 @@ class Results(Ledger):
         """How the mission was run: runtime, method, profile, speed, scene and agents."""
         cfg = self.cfg
         agents = [
-            {key: self.ready.get(k, {}).get(key) for key in ("pid", "host", "netns")} | {"uav": k}
+            {key: self.ready.get(k, {}).get(key) for key in ("pid", "host", "netns", "startup_s")}
+            | {"uav": k, "rss_mb_max": self.finals.get(k, {}).get("rss_mb_max")}
             for k in range(self.k)
         ]
         return {

@@ -8,6 +8,7 @@ import sys
 import pytest
 
 from uavsearch.cli import build_parser
+from uavsearch.sim.scenes import generate_scene
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -36,20 +37,13 @@ def test_registered_in_the_main_cli() -> None:
 
 
 def test_mission_refuses_a_wrong_agent_count(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    r = run(
-        "mission",
-        "--agents",
-        "3",
-        "--panel",
-        "A",
-        "--seed",
-        "3",
-        "--out",
-        str(tmp_path),
-        "--endpoint",
-        "tcp/127.0.0.1:1",
-    )
-    assert r.returncode == 2 and "--agents 3" in r.stderr
+    scene = tmp_path / "panel.json"
+    generate_scene("A", 3).save(scene)
+    r = run("mission", "--agents", "3", "--scene", str(scene), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "--agents 3" in r.stderr, r.stderr
+    # without a scene, --agents K generates one; three UAVs on the radius-10 ring cannot talk at d_com 15
+    r = run("mission", "--agents", "3", "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "not connected at d_com=15" in r.stderr, r.stderr
 
 
 def test_mission_refuses_an_any_interface_endpoint(tmp_path) -> None:  # type: ignore[no-untyped-def]

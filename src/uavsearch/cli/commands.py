@@ -165,7 +165,7 @@ def cmd_scene(args: argparse.Namespace) -> int:
     return 0
 
 
-def scene_design_from_args(args: argparse.Namespace) -> Any:
+def scene_design_from_args(args: argparse.Namespace, mission: bool = False) -> Any:
     """The `SceneDesign` that --case / --agents / --grid / --targets / --clusters / --layout /
     --starts ask for, or None for a panel scene."""
     from uavsearch.sim.designs import SceneDesign, preset
@@ -173,7 +173,7 @@ def scene_design_from_args(args: argparse.Namespace) -> Any:
     if args.case:
         return preset(args.case)
     given = {
-        "agents": args.agents,
+        "agents": getattr(args, "agents", None),
         "grid": args.grid,
         "targets": args.targets,
         "clusters": args.clusters,
@@ -181,8 +181,10 @@ def scene_design_from_args(args: argparse.Namespace) -> Any:
         "starts": args.starts,
     }
     given = {k: v for k, v in given.items() if v is not None}
-    if not given:
-        return None
+    if given.get("agents", 1) < 1:
+        raise ValueError(f"--agents {given['agents']}: a team has at least one UAV")
+    if not given or set(given) == {"agents"} and given["agents"] == 4 and mission:
+        return None  # a panel scene (a mission's --agents alone is not a design)
     if "starts" not in given and given.get("agents", 4) != 4:
         given["starts"] = "ring"  # the corner rule places four
     return SceneDesign(**given)
@@ -210,15 +212,17 @@ def _starts_arg(text: str) -> Any:
         ) from None
 
 
-def add_design_arguments(p: argparse.ArgumentParser) -> None:
-    """--case and the scene generator's options (`uavsearch.sim.designs`)."""
+def add_design_arguments(p: argparse.ArgumentParser, agents: bool = True) -> None:
+    """--case and the scene generator's options (`uavsearch.sim.designs`); `agents`: add --agents
+    too (a mission has its own)."""
     g = p.add_argument_group("generated scenes (instead of a panel scene; see uavsearch.sim.designs)")
     g.add_argument(
         "--case",
         metavar="table8:CASE",
         help="a named case of the paper's Table 8, e.g. table8:K=6, table8:60x60",
     )
-    g.add_argument("--agents", type=positive_int, help="team size K (default 4)")
+    if agents:
+        g.add_argument("--agents", type=positive_int, help="team size K (default 4)")
     g.add_argument("--grid", type=_grid_arg, metavar="MxN", help="map size (default 40x40)")
     g.add_argument("--targets", type=positive_int, help="number of targets (default 3)")
     g.add_argument(
