@@ -11,6 +11,7 @@ dropped grant orphans its cells), and a test shows it, so the check can fail.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -65,26 +66,33 @@ class FakeNetwork:
             return  # lost in the partition
         self.inflight += self.brains[msg.dst].handle(msg, self.now).messages
 
+    def running(self) -> list[Brain]:
+        """The brains whose timers run (all of them here)."""
+        return self.brains
+
     def timers(self) -> None:
-        for b in self.brains:
+        for b in self.running():
             t = b.next_timer()
             if t is not None and t <= self.now:
                 self.inflight += b.on_timer(self.now).messages
 
-    def quiesce(self) -> None:
+    def quiesce(self, check: Callable[[], None] | None = None) -> None:
         """The network reconnects (every link a fresh contact) and stays up: deliver everything in
-        order, jump the clock to the next timer when nothing is in flight, until all is quiet."""
+        order, jump the clock to the next timer when nothing is in flight, until all is quiet
+        (`check` runs after every step)."""
         self.regroup(list(range(len(self.brains))))
         self.regroup([0] * len(self.brains))
         for _ in range(QUIESCE_STEPS):
             if self.inflight:
                 self.deliver(self.inflight.pop(0))
-                continue
-            times = [t for b in self.brains if (t := b.next_timer()) is not None]
-            if not times:
-                return
-            self.now = max(self.now, min(times))
-            self.timers()
+            else:
+                times = [t for b in self.running() if (t := b.next_timer()) is not None]
+                if not times:
+                    return
+                self.now = max(self.now, min(times))
+                self.timers()
+            if check is not None:
+                check()
         raise AssertionError(f"not quiet after {QUIESCE_STEPS} steps")
 
 

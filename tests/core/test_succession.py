@@ -54,25 +54,8 @@ class ChaosNetwork(FakeNetwork):
             return  # a dead or frozen process receives nothing
         super().deliver(msg)
 
-    def timers(self) -> None:
-        for b in self.brains:
-            t = b.next_timer()
-            if b.uav not in self.down() and t is not None and t <= self.now:
-                self.inflight += b.on_timer(self.now).messages
-
-    def quiesce(self) -> None:
-        self.regroup(list(range(len(self.brains))))
-        self.regroup([0] * len(self.brains))
-        for _ in range(QUIESCE_STEPS):
-            if self.inflight:
-                self.deliver(self.inflight.pop(0))
-                continue
-            times = [t for b in self.brains if b.uav not in self.down() and (t := b.next_timer()) is not None]
-            if not times:
-                return
-            self.now = max(self.now, min(times))
-            self.timers()
-        raise AssertionError(f"not quiet after {QUIESCE_STEPS} steps")
+    def running(self) -> list[Brain]:
+        return [b for b in self.brains if b.uav not in self.down()]
 
 
 def acting_owners(brains: list[Brain], net: ChaosNetwork) -> np.ndarray:
@@ -319,18 +302,7 @@ def drop(m: SuccessionTeam, pred) -> None:  # type: ignore[no-untyped-def]
 
 def quiet(m: SuccessionTeam) -> None:
     """Deliver everything and run the timers until nothing is left; safe after every step."""
-    net = m.net
-    for _ in range(QUIESCE_STEPS):
-        if net.inflight:
-            net.deliver(net.inflight.pop(0))
-        else:
-            times = [t for b in m.brains if b.uav not in net.down() and (t := b.next_timer()) is not None]
-            if not times:
-                return
-            net.now = max(net.now, min(times))
-            net.timers()
-        m.safe()
-    raise AssertionError(f"not quiet after {QUIESCE_STEPS} steps")
+    m.net.quiesce(check=m.safe)
 
 
 def test_a_restarted_requester_keeps_its_decision_on_an_offer_it_accepted() -> None:
