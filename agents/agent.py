@@ -771,7 +771,7 @@ class Agent:
         await self._settle_resync()
         final = self.snapshot()
         final.update(
-            rss_mb_max=peak_rss_mb(),
+            rss_mb_max=peak_rss_mb() if self.host is REAL_HOST else None,  # one process runs them all
             region=tm.region_to_hex(self.brain.region),
             dsf_records=sorted([list(k) for k in self.brain.dsf.records]),
             stop_reason=self.stop_reason,
