@@ -43,6 +43,7 @@ from typing import Any
 
 import structlog
 
+from uavsearch import kernels
 from uavsearch.brain import FlyTo, ProtocolState, RecordsFused, RegionChanged, Resumed, Step
 from uavsearch.messages import BrainMessage, RegionGrant, RegionRequest
 from uavsearch.methods import get_method, make_brain
@@ -83,6 +84,9 @@ class AgentConfig(ProcessConfig):
 
     uav: int
     beacon_period_s: float = 0.5  # mission seconds between pose beacons
+    # at most this many beacons reach an agent per wall second, whatever the team size: a team of K
+    # beacons at least (K - 1) / budget wall seconds apart (beacons are all-to-all, K^2 deliveries)
+    beacon_budget_per_s: float = 200.0
     neighbour_timeout_s: float = 2.0  # mission seconds after which an unheard neighbour is dropped
     grant_timeout_s: float = 1.0  # mission seconds to wait for the grants of one request round
     loiter_retry_s: float = 2.0  # mission seconds between request retries while loitering
@@ -100,6 +104,9 @@ class AgentConfig(ProcessConfig):
     # (10 s) plus takeover_after_s, so every freeze that can get it declared dead is noticed
     freeze_gap_s: float = 5.0
     monitor_grace_s: float = 2.0  # wall seconds the monitor's token may vanish before the agent stops
+    # the kernels' backend in this process (`uavsearch.kernels`, same bits either way), set by
+    # `run_agent`: numpy keeps numba (about 60 MiB) out of an agent process
+    kernels: str = "numpy"
 
 
 @dataclass
@@ -269,7 +276,7 @@ class Agent:
         one beacon period ahead: beacons from beyond radio range never arrive, and a UAV flying away
         must not stay a neighbour at the last position it was heard from."""
         now = self.clock()
-        horizon = max(self.cfg.neighbour_timeout_min_wall_s, self.wall(self.cfg.neighbour_timeout_s))
+        horizon = self.neighbour_horizon()
         me = self.position()
         nb: dict[int, tuple[float, float]] = {}
         heard: list[int] = []  # reachable at all: heard recently and alive, within d_com or not
@@ -278,7 +285,7 @@ class Agent:
             if age > horizon or k not in self.alive_peers:
                 continue
             heard.append(k)
-            step = b.speed * min(age, 2 * self.wall(self.cfg.beacon_period_s)) * self.cfg.speed
+            step = b.speed * min(age, 2 * self.beacon_wall()) * self.cfg.speed
             pos = (
                 b.position[0] + step * math.cos(b.heading),
                 b.position[1] + step * math.sin(b.heading),
@@ -289,6 +296,32 @@ class Agent:
             self.counters.neighbour_changes += 1
             self.wake.set()
         self.brain.set_neighbours(nb, self.mission_time(), reachable=heard)
+
+    def beacon_wall(self) -> float:
+        """Wall seconds between this agent's pose beacons: the mission's period, stretched for big
+        teams so that no agent receives more than `beacon_budget_per_s` beacons per wall second."""
+        k = len(self.scene.starts)
+        return max(self.wall(self.cfg.beacon_period_s), (k - 1) / self.cfg.beacon_budget_per_s)
+
+    def neighbour_horizon(self) -> float:
+        """Wall seconds an unheard neighbour stays one: the timeout, and never under 3 beacon periods."""
+        cfg = self.cfg
+        timeout = max(cfg.neighbour_timeout_min_wall_s, self.wall(cfg.neighbour_timeout_s))
+        return max(timeout, 3 * self.beacon_wall())
+
+    def on_beacon(self, src: int, beacon: PoseBeacon) -> None:
+        """A pose beacon: O(1) unless it changes who the neighbours are. Only the sender's standing
+        can change with its beacon; when it stays as it was (in range and heard, or out of range),
+        the full `refresh_neighbours` waits for this agent's own beacon tick or next message, which
+        take up the sender's newer position. With K UAVs that is O(K) work per beacon period, not
+        per beacon received."""
+        self.heard[src] = beacon
+        self.heard_at[src] = self.clock()
+        brain = self.brain
+        near = math.dist(self.position(), beacon.position) <= self.params.d_com
+        settled = src in self.alive_peers and src in brain.reachable and (src in brain.neighbours) == near
+        if not settled:
+            self.refresh_neighbours()
 
     # -- tasks ---------------------------------------------------------------------------------------
     async def intake(self, sub: Any) -> None:
@@ -308,9 +341,7 @@ class Agent:
             else:
                 self.gone_since[msg.src] = self.clock()
         if isinstance(body, PoseBeacon):
-            self.heard[msg.src] = body
-            self.heard_at[msg.src] = self.clock()
-            self.refresh_neighbours()
+            self.on_beacon(msg.src, body)
             self.brain.heard(msg.src, self.mission_time())
             return
         if not isinstance(body, BRAIN_MESSAGE_TYPES):
@@ -443,8 +474,8 @@ class Agent:
                 )
             except ConnectionError:
                 return
-            self.refresh_neighbours()  # expire the unheard
-            await asyncio.sleep(self.wall(self.cfg.beacon_period_s))
+            self.refresh_neighbours()  # expire the unheard, take up the neighbours' newer positions
+            await asyncio.sleep(self.beacon_wall())
 
     async def liveliness(self, q: asyncio.Queue[tuple[int, bool]]) -> None:
         while True:
@@ -803,6 +834,7 @@ def _netns_id() -> int | None:
 def run_agent(cfg: AgentConfig) -> int:
     """Run one agent to completion in this process (SIGINT/SIGTERM end it cleanly)."""
     die_with_parent()
+    kernels.set_backend(cfg.kernels)
     agent = Agent(cfg)
 
     async def main() -> int:

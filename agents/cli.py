@@ -184,6 +184,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
         uav=args.uav,
         state_dir=args.state_dir,
         takeover_after_s=args.takeover_after,
+        kernels=args.kernels,
         **_process_config(args),
     )
     return run_agent(cfg)
@@ -488,6 +489,14 @@ def _register_agent(sub: argparse._SubParsersAction) -> None:  # type: ignore[ty
         help="robust protocol: wall seconds a peer whose liveliness token vanished has to come back "
         "or speak before this agent declares it gone for good and the team divides its cells "
         "(default 3)",
+    )
+    p.add_argument(
+        "--kernels",
+        choices=("numpy", "numba"),
+        default="numpy",
+        help="the belief and planning kernels' backend (the same results, bit for bit): numpy keeps "
+        "numba's ~60 MiB out of the agent process (default numpy; Hollinger and Hou plan paths "
+        "with numba either way)",
     )
     _add_network(p)
     _add_run(p)

@@ -100,3 +100,21 @@ def test_importing_the_core_loads_no_runtime() -> None:
         "uavsearch.cli",
     }
     assert not forbidden & loaded, forbidden & loaded
+
+
+def test_an_agent_process_loads_no_numba_plotting_or_statistics() -> None:
+    """What an agent process imports (its entry point and the agent module) is what it needs: no
+    numba (the kernels' numpy twins run there), no matplotlib, no scipy, no test tools. Each of
+    those costs tens of MiB in every one of dozens of processes."""
+    code = (
+        "import json, sys\n"
+        "from uavsearch.agents.__main__ import main\n"
+        "import uavsearch.agents.agent\n"
+        "print(json.dumps(sorted(sys.modules)))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
+    loaded = {m.split(".")[0] for m in json.loads(out.stdout)}
+    assert "zenoh" in loaded and "numpy" in loaded  # it did import the agent
+    assert not loaded & {"numba", "llvmlite", "matplotlib", "scipy", "hypothesis", "pytest"}

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
-from uavsearch import kernels
+from uavsearch import kernels, kernels_jit
 from uavsearch.model import (
     Event,
     belief_update,
@@ -21,6 +21,7 @@ from uavsearch.model import (
     detection_probability,
     field_of_view,
     product_form_posterior,
+    update_window,
     voronoi_owner,
 )
 from uavsearch.params import SearchParams
@@ -159,7 +160,7 @@ def test_clipping_bounds_and_its_order_effect_is_real() -> None:
     assert belief_update(prior, strong, params, clip=False)[2, 2] == 0.0
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(
     rows=st.integers(1, 30),
     cols=st.integers(1, 30),
@@ -168,34 +169,66 @@ def test_clipping_bounds_and_its_order_effect_is_real() -> None:
     pd=st.floats(0.0, 1.0),
     pf=st.floats(0.001, 0.3),
     clip=st.booleans(),
+    window=st.booleans(),
 )
-def test_numba_kernel_equals_numpy_reference(rows, cols, seed, z, pd, pf, clip) -> None:
+def test_numba_kernel_and_numpy_twin_give_the_same_bits(rows, cols, seed, z, pd, pf, clip, window) -> None:
+    """The two backends of `uavsearch.kernels` must agree exactly (not closely): an agent process runs
+    the numpy twin, the simulators the numba kernel, and a trial must not depend on which."""
     params = SearchParams(grid_size=(rows, cols), n_targets=1, eta=1.1, r=2.5, sigma=1.7)
     l1, l0 = conditional_tables(params)
     rng = np.random.default_rng(seed)
     p = rng.uniform(0.001, 0.999, size=(rows, cols))
     n, m = int(rng.integers(rows)), int(rng.integers(cols))
     lo, hi = (1e-6, 1 - 1e-6) if clip else (0.0, 1.0)
+    win = update_window((n, m), params) if window else (0, -1, 0, -1)
     a, b = p.copy(), p.copy()
-    kernels.belief_update_kernel(a, n, m, z, pd, pf, l1, l0, lo, hi)
-    kernels.belief_update_reference(b, n, m, z, pd, pf, l1, l0, lo, hi)
-    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+    kernels_jit.belief_update(a, n, m, z, pd, pf, l1, l0, lo, hi, *win)
+    kernels.belief_update_reference(b, n, m, z, pd, pf, l1, l0, lo, hi, *win)
+    np.testing.assert_array_equal(a, b)
 
 
-def test_no_detection_kernel_equals_reference() -> None:
+@settings(max_examples=60, deadline=None)
+@given(
+    rows=st.integers(5, 40),
+    cols=st.integers(5, 40),
+    seed=st.integers(0, 10**6),
+    waypoints=st.integers(0, 20),
+    active_share=st.floats(0.0, 1.0),
+)
+def test_no_detection_kernel_and_twin_give_the_same_bits(rows, cols, seed, waypoints, active_share) -> None:
     from uavsearch.planning import fov_templates
 
-    params = SearchParams(grid_size=(25, 18))
-    rng = np.random.default_rng(5)
-    p = rng.uniform(0, 0.8, size=(25, 18))
-    active = rng.uniform(size=(25, 18)) < 0.6
-    wx = rng.integers(0, 25, size=15)
-    wy = rng.integers(0, 18, size=15)
+    params = SearchParams(grid_size=(rows, cols))
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(0, 0.95, size=(rows, cols))
+    active = rng.uniform(size=(rows, cols)) < active_share
+    wx = rng.integers(-3, rows + 3, size=waypoints)  # some waypoints near or past the edge
+    wy = rng.integers(-3, cols + 3, size=waypoints)
     t = fov_templates(params)
-    a = kernels.no_detection_kernel(p, active, wx, wy, t.off_i, t.off_j, t.off_pd, t.starts)
+    a = kernels_jit.no_detection(p, active, wx, wy, t.off_i, t.off_j, t.off_pd, t.starts)
     b = kernels.no_detection_reference(p, active, wx, wy, t.off_i, t.off_j, t.off_pd, t.starts)
-    np.testing.assert_allclose(a, b, rtol=1e-12)
-    assert (a < 1).any()
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (waypoints, len(t.starts) - 1)
+
+
+def test_a_trial_is_the_same_on_either_kernel_backend() -> None:
+    """The whole trial (every belief update and waypoint choice) is bit-identical on the numpy twins,
+    which is what lets an agent process run without numba."""
+    from uavsearch.sim.lockstep import run_trial
+    from uavsearch.sim.scenes import generate_scene
+
+    scene = generate_scene("A", 12)
+    assert kernels.backend() == "numba"
+    jit = run_trial(scene, "proposed").model_dump()
+    try:
+        kernels.set_backend("numpy")
+        twin = run_trial(scene, "proposed").model_dump()
+    finally:
+        kernels.set_backend("numba")
+    assert twin == jit
+    assert jit["targets_found"] > 0
+    with pytest.raises(ValueError, match="'cuda'"):
+        kernels.set_backend("cuda")
 
 
 @settings(max_examples=50, deadline=None)
