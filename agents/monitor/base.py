@@ -26,7 +26,7 @@ class MonitorConfig(ProcessConfig):
     min_wall_s: float = 0.5  # floor of the idle period in wall seconds
     quiescence_s: float = 30.0  # mission seconds after `stop` before the final reports (any protocol)
     report_timeout_s: float = 8.0  # wall: waiting for the agents' final reports
-    causal_timeout_s: float = 2.0  # wall: longest an adoption waits for its yield
+    causal_timeout_s: float = 30.0  # wall: longest an adoption waits for a yield that can still come
     rejoin_s: float = 20.0  # wall: how long an agent whose token vanished has to come back before it is lost
 
 

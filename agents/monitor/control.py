@@ -87,6 +87,7 @@ class Monitor(Intake, Results):
                 clock=self.clock,
                 epoch=self.host.epoch,
                 key=cfg.key,
+                intake_limit=200_000,  # a big team's telemetry backlog on a loaded host: held, not lost
             )
             async with bus:
                 self.bus = bus

@@ -1,9 +1,12 @@
 """The monitor's intake: telemetry and liveliness as they arrive, put into the ledger in causal order.
 
 Every telemetry event is appended to `telemetry.jsonl` as it arrives, then queued per source and
-applied by the causal pump: a region adoption waits (at most `causal_timeout_s` wall seconds) for
-the owner's matching yield (same peer and nonce), so that a reordering of telemetry between two
-agents cannot fake a double ownership (a yield always precedes its grant). A malformed event is
+applied by the causal pump: a region adoption carries the hand-off it completes (the owner and the
+request's nonce) and waits for the owner's matching yield, so that a reordering of telemetry between
+two agents cannot fake a double ownership (a yield always precedes its grant). It waits as long as
+the yield can still come (the owner has not reported its final state, nor been lost), up to
+`causal_timeout_s` wall seconds (30: far beyond the few seconds a loaded host delays telemetry; a
+wait that long is counted in `causal_timeouts`). A malformed event is
 counted and logged, never raised.
 """
 
@@ -46,10 +49,20 @@ class Intake(Ledger):
             return False
         if (cause.get("peer"), src, cause.get("nonce")) in self.yields_seen:
             return False
+        if not self._may_still_yield(cause.get("peer")):
+            return False
         if self.clock() - since > self.cfg.causal_timeout_s:
             self.causal_timeouts += 1
             return False
         return True
+
+    def _may_still_yield(self, peer: Any) -> bool:
+        """Whether the yield an adoption depends on can still arrive: its owner is one of the team,
+        has not reported its final state (its telemetry is in order, so the yield would have come
+        before) and has not been lost or crashed."""
+        if not isinstance(peer, int) or not 0 <= peer < self.k:
+            return False
+        return peer not in self.finals and peer not in self.lost and peer not in self.crashed
 
     def pump(self) -> None:
         """Apply every queued event whose cause has been applied (or has waited long enough)."""

@@ -4,10 +4,20 @@ The agents' sensing actions, flights and messages are replayed into the simulato
 `Evaluator` (`uavsearch.sim.metrics`); beside it the ledger keeps the responsibility regions in
 causal order (and the most cells ever owned twice), the DSF records offered to and held by each UAV,
 the per-channel message counts, and who was ready, started, crashed or lost.
+
+Two evaluators: the live one takes events as they arrive and only decides when to stop the mission;
+the measurements come from `causal_evaluator`, which replays the same events in mission-time order
+(every agent stamps each event with the shared mission clock). Telemetry from a loaded host arrives
+seconds late and interleaved differently from how it happened, and coverage, C_first, C_all and
+T_end depend on the order of sensing actions across UAVs: in arrival order a late sense can end the
+mission after one that came later in fact. When the live evaluator ends, the events it has seen all
+happened by the latest mission time among them, and they already pass the threshold, so the causal
+T_end is no later than that: the mission always runs past it.
 """
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
@@ -44,6 +54,8 @@ class Ledger(MonitorBase):
         self.stale_regions = 0  # region events of a life the team had taken over (ignored)
         self.double_owned_max = 0
         self.region_changes = 0
+        # the evaluator's inputs as (mission time, arrival index, what, args), for `causal_evaluator`
+        self.timeline: list[tuple[float, int, str, tuple[Any, ...]]] = []
         # who takes part
         self.ready: dict[int, dict[str, Any]] = {}
         self.started: set[int] = set()
@@ -92,6 +104,8 @@ class Ledger(MonitorBase):
         """Account one telemetry event (in causal order: see `Intake.pump`); unknown events only
         advance the mission clock."""
         t = float(data.get("t", 0.0))
+        if not math.isfinite(t):
+            raise ValueError(f"mission time {t!r}")  # counted as bad telemetry by `apply_safely`
         self.mission_t = max(self.mission_t, t)
         handler = self.handlers.get(event)
         if handler is not None:
@@ -119,6 +133,7 @@ class Ledger(MonitorBase):
             self.positives.add(rid)
             self.offered.add((src, rid))
         self.last_activity = self.clock()
+        self._record(t, "sense", (src, cell, z))
         if self.ev.ended:
             self.after_t_end["sense"] += 1
             return
@@ -130,6 +145,7 @@ class Ledger(MonitorBase):
     def _on_move(self, src: int, data: dict[str, Any], t: float) -> None:
         self.paths[src].append((float(data["to"][0]), float(data["to"][1])))
         self.last_activity = self.clock()
+        self._record(t, "move", (float(data["distance"]),))
         if self.ev.ended:
             self.after_t_end["move"] += 1
         else:
@@ -141,6 +157,7 @@ class Ledger(MonitorBase):
         if not data.get("aborted"):
             return
         self.paths[src][-1] = (float(data["pos"][0]), float(data["pos"][1]))
+        self._record(t, "short", (float(data.get("short", 0.0)),))
         if not self.ev.ended:
             self.ev.travel -= float(data.get("short", 0.0))
 
@@ -183,10 +200,12 @@ class Ledger(MonitorBase):
         model = BRAIN_MESSAGE_KINDS.get(kind)
         if model is None:
             return
+        msg = model.from_wire(src, int(data["dst"]), data["body"])  # type: ignore[attr-defined]
+        self._record(t, "message", (msg,))
         if self.ev.ended:
             self.after_t_end[f"msg_{kind}"] += 1
             return
-        self.ev.on_message(model.from_wire(src, int(data["dst"]), data["body"]))  # type: ignore[attr-defined]
+        self.ev.on_message(msg)
 
     def _note_offer(self, dst: int, body: dict[str, Any]) -> None:
         """The records of one DSF message become pairs that `dst` could hold at the end."""
@@ -214,6 +233,28 @@ class Ledger(MonitorBase):
     def _on_final(self, src: int, data: dict[str, Any], t: float) -> None:
         self.finals[src] = data
         self.set_region(src, tm.region_from_hex(data["region"], self.grid))
+
+    # -- the causal evaluation ---------------------------------------------------------------------
+    def _record(self, t: float, what: str, args: tuple[Any, ...]) -> None:
+        self.timeline.append((t, len(self.timeline), what, args))
+
+    def causal_evaluator(self) -> tuple[Evaluator, float | None]:
+        """The evaluator fed every recorded sense, move and message in mission-time order (ties in
+        arrival order, which keeps each agent's own order), up to T_end; and T_end's mission time
+        (None when the coverage threshold was never passed)."""
+        ev = Evaluator(self.scene.truth.targets, self.grid, self.params.coverage_stop)
+        for t, _, what, args in sorted(self.timeline, key=lambda e: (e[0], e[1])):
+            if what == "sense":
+                ev.on_sense(*args)
+                if ev.ended:
+                    return ev, t
+            elif what == "move":
+                ev.on_move(*args)
+            elif what == "short":
+                ev.travel -= args[0]
+            else:
+                ev.on_message(*args)
+        return ev, None
 
     # -- regions and failures ------------------------------------------------------------------------
     def set_region(self, src: int, region: np.ndarray) -> None:

@@ -14,6 +14,7 @@ import numpy as np
 
 from uavsearch.cli.output import format_pairs, write_json
 from uavsearch.cli.output import format_table as format_columns
+from uavsearch.transport import keys
 
 from ..config import REAL_HOST, Host
 from .base import MonitorConfig, log
@@ -142,6 +143,15 @@ class Results(Ledger):
         lost = ", ".join(map(str, self.lost))
         return f"agent {lost} lost (liveliness token gone); {orphans} of its cells never taken over"
 
+    def _telemetry_lost(self) -> int | None:
+        """Telemetry events the monitor's own intake dropped (its backlog limit, or a full queue): a
+        mission measured with losses says so. None when rebuilt from the log (no intake then)."""
+        bus = getattr(self, "bus", None)
+        if bus is None:
+            return None
+        c = bus.counters().get(keys.TELEMETRY, {})
+        return sum(int(n) for n in dict(c.get("overflow", {})).values())
+
     def _mission_time(self) -> float:
         """The mission's length: T_end's mission time when it was reached, else the time at `stop`
         (events of the drain after it, or of an agent that woke late, do not lengthen it)."""
@@ -172,6 +182,7 @@ class Results(Ledger):
             "causal_waits": self.causal_waits,
             "bad_telemetry": dict(self.bad_telemetry),
             "causal_timeouts": self.causal_timeouts,
+            "telemetry_lost": self._telemetry_lost(),
             "t_end_mission_s": self.t_end_mission,
             "mission_time_s": self._mission_time(),
             "cells_transferred": sum(
@@ -189,7 +200,13 @@ class Results(Ledger):
     def finish(self, *, started: bool) -> dict[str, Any]:
         """The metrics document; written to `out/metrics.json` (with the figures) when `out` is set."""
         ownership = self._ownership()  # first: it also updates double_owned_max
+        # the measurements in mission-time order, not in the order telemetry happened to arrive
+        live_t_end = self.t_end_mission
+        self.ev, causal_t_end = self.causal_evaluator()
+        if causal_t_end is not None or live_t_end is None:
+            self.t_end_mission = causal_t_end
         fields = self._run_fields() | ownership | self._dsf_fields() | self._traffic_fields()
+        fields["t_end_arrival_order_s"] = live_t_end
         trial = self.ev.result(self.scene.seed, **fields, **self._outcome_fields(started))
         doc = trial.model_dump(mode="json")
         if self.cfg.out is not None:
