@@ -37,6 +37,7 @@ import signal
 import socket
 import time
 import typing
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -107,6 +108,11 @@ class AgentConfig(ProcessConfig):
     # the kernels' backend in this process (`uavsearch.kernels`, same bits either way), set by
     # `run_agent`: numpy keeps numba (about 60 MiB) out of an agent process
     kernels: str = "numpy"
+    nice: int = 0  # added to the process's niceness by `run_agent`
+    max_start_lag_s: float = 60.0  # a longer lag behind the monitor's `start` means unsynchronised clocks
+    # wall seconds between periodic stats: 0.5, and longer for big teams, so that the monitor gets at
+    # most `stats_budget_per_s` of them per wall second from the whole team
+    stats_budget_per_s: float = 16.0
 
 
 @dataclass
@@ -161,6 +167,7 @@ class Agent:
         self.brain = make_brain(cfg.uav, self.spec, get_method(cfg.method))
         self.sensor = MatchedSensor(self.scene, self.params)  # the only truth reader in the agent
         self.counters = _Counters()
+        self.brain_recv: Counter[str] = Counter()  # brain messages that reached the brain, per channel
         self.heard: dict[int, PoseBeacon] = {}  # uav -> its latest beacon
         self.heard_at: dict[int, float] = {}  # uav -> wall time of that beacon
         self.alive_peers: set[int] = set()
@@ -346,7 +353,7 @@ class Agent:
             return
         if not isinstance(body, BRAIN_MESSAGE_TYPES):
             return
-        self.tele(tm.EV_MSG_RECV, kind=body.kind, channel=msg.channel, src=msg.src)
+        self.brain_recv[msg.channel] += 1  # counted, not reported one by one (the stats carry it)
         self.refresh_neighbours()  # forwards go to the neighbours of now
         try:
             step = self.brain.handle(body, self.mission_time())
@@ -516,7 +523,7 @@ class Agent:
             if body.command == tm.CMD_START and not self.started.is_set():
                 # a restarted agent joins a running mission: its clock starts at the mission's time
                 elapsed = float(body.args.get("mission_t", 0.0)) if self.restored else 0.0
-                self.t_start = self.clock() - elapsed / self.cfg.speed
+                self.t_start = self.clock() - elapsed / self.cfg.speed - self.start_lag(body.args)
                 self.started.set()
                 self.tele(tm.EV_STARTED)
             elif body.command == tm.CMD_START:
@@ -530,9 +537,22 @@ class Agent:
             elif body.command == tm.CMD_EXIT:
                 self.exit.set()
 
+    def start_lag(self, args: dict[str, Any]) -> float:
+        """Wall seconds since the monitor started the mission (the `start` carries its wall time), so
+        that every agent's mission clock reads the same: on a loaded host an agent may take the
+        command seconds after another, which at --speed 20 would skew its clock by a minute of
+        mission time and put its telemetry out of order with the team's. 0 when the clocks cannot
+        be compared (no wall time sent, or a lag that is negative or over `max_start_lag_s`)."""
+        sent = args.get("wall")
+        if not isinstance(sent, (int, float)):
+            return 0.0
+        lag = self.host.wall() - float(sent)
+        return lag if 0.0 <= lag <= self.cfg.max_start_lag_s else 0.0
+
     async def stats(self) -> None:
+        period = max(0.5, len(self.scene.starts) / self.cfg.stats_budget_per_s)
         while True:
-            await asyncio.sleep(0.5)
+            await asyncio.sleep(period)
             self.tele(tm.EV_STATS, **self.snapshot())
 
     def snapshot(self) -> dict[str, Any]:
@@ -541,6 +561,7 @@ class Agent:
             "counters": self.bus.counters(),
             "brain": asdict(self.brain.stats),
             "agent": asdict(self.counters),
+            "brain_recv": dict(self.brain_recv),
             "pos": list(self.position()),
         }
 
@@ -835,6 +856,8 @@ def run_agent(cfg: AgentConfig) -> int:
     """Run one agent to completion in this process (SIGINT/SIGTERM end it cleanly)."""
     die_with_parent()
     kernels.set_backend(cfg.kernels)
+    if cfg.nice:
+        os.nice(cfg.nice)
     agent = Agent(cfg)
 
     async def main() -> int:

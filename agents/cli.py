@@ -185,6 +185,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
         state_dir=args.state_dir,
         takeover_after_s=args.takeover_after,
         kernels=args.kernels,
+        nice=args.nice,
         **_process_config(args),
     )
     return run_agent(cfg)
@@ -491,6 +492,15 @@ def _register_agent(sub: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "(default 3)",
     )
     p.add_argument(
+        "--nice",
+        type=int,
+        default=0,
+        choices=range(20),
+        metavar="N",
+        help="add N (0-19) to this process's scheduling niceness (the mission launcher runs its agents "
+        "at 5, so that the monitor and the router go first on a shared host; default 0)",
+    )
+    p.add_argument(
         "--kernels",
         choices=("numpy", "numba"),
         default="numpy",
@@ -597,10 +607,12 @@ def cmd_fidelity(args: argparse.Namespace) -> int:
 def _register_figures(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "figures",
-        help="the paper's Fig. 7/8 for one scene from the lockstep simulator, one pair per method",
+        help="the paper's figures: Fig. 7/8 for one scene per method; support maps (Figs. 9-10)",
         description="Runs each method on one scene in the lockstep simulator and draws its trajectories over "
         "the initial and final regions (Fig. 7) and its inspection-status map (Fig. 8) as PNG files "
-        "METHOD-trajectories_regions.png and METHOD-inspection_status.png under --out.",
+        "METHOD-trajectories_regions.png and METHOD-inspection_status.png under --out. The positive-event "
+        "support maps (section 7.4): `figures support DIR` (a Zenoh mission's --out folder or a lockstep "
+        "trial folder), `figures fig9` and `figures fig10` (see `uavsearch figures fig9 --help`).",
         epilog="Example: uavsearch figures --panel A --seed 3 --methods proposed static-voronoi no-dsf "
         "--out out/fig",
     )
@@ -617,6 +629,152 @@ def _register_figures(sub: argparse._SubParsersAction) -> None:  # type: ignore[
         "--out", type=Path, default=Path("out/figures"), help="output folder (default out/figures)"
     )
     p.set_defaults(func=cmd_figures)
+    _register_support_figures(p)
+
+
+SUPPORT_CHOICES = (
+    "Support maps (uavsearch.sim.support): each positive record a UAV holds at the end (own and received) "
+    "adds an isotropic Gaussian exp(-d^2/(2 sigma_corr^2)) at its cell; the sum is multiplied by the "
+    "visible initial prior; the team average is the mean of the per-UAV maps; all support panels of a "
+    "figure are divided by their largest value (one colour scale, no ground truth used). sigma_corr is "
+    "not given by the paper: 2.2 cells (Table 3's sigma) unless --sigma-corr."
+)
+
+
+def _register_support_figures(p: argparse.ArgumentParser) -> None:
+    """`figures support|fig9|fig10`: optional sub-commands, so `figures --panel ...` stays as it was."""
+    from uavsearch.cli.options import positive_float
+
+    figs = p.add_subparsers(dest="figure", metavar="{support,fig9,fig10}", required=False)
+    s = figs.add_parser(
+        "support",
+        help="per-UAV and team-average positive-event support maps of one trial or mission",
+        description="Draws support.png: every UAV's prior-weighted positive-event support, the team average "
+        "and the ground truth (targets as white stars), for DIR (a Zenoh mission's --out folder: "
+        "scene.json + telemetry.jsonl; or a lockstep trial folder: scene.json + positives.json), or, "
+        "without DIR, for a lockstep trial of --method on --panel/--seed (or --scene), whose trial folder "
+        "is written to --out first. " + SUPPORT_CHOICES,
+        epilog="Examples: uavsearch figures support out/demo; "
+        "uavsearch figures support --panel A --seed 3 --method no-dsf --out out/figures/support",
+    )
+    s.add_argument("dir", nargs="?", type=Path, help="a mission's --out folder or a trial folder")
+    s.add_argument("--panel", choices=("A", "B"), default="A", help="without DIR: the panel (default A)")
+    s.add_argument("--seed", type=int, default=3, help="without DIR: the scene seed (default 3)")
+    s.add_argument("--scene", type=Path, metavar="FILE", help="without DIR: a scene JSON instead")
+    s.add_argument(
+        "--method", choices=sorted(METHODS), default="proposed", help="without DIR (default proposed)"
+    )
+    s.add_argument("--out", type=Path, help="output folder (default DIR, or out/figures/support)")
+    s.add_argument(
+        "--sigma-corr", type=positive_float, default=2.2, help="kernel width in cells (default 2.2)"
+    )
+    s.set_defaults(func=cmd_figures_support)
+    for name, what in (
+        ("fig9", "initial prior, team-average support of Proposed and of No-DSF, ground truth"),
+        ("fig10", "the support held by each Proposed UAV, the team average, ground truth"),
+    ):
+        f = figs.add_parser(
+            name,
+            help=f"the paper's {name.replace('fig', 'Fig. ')}: {what}",
+            description=f"The paper's {name.replace('fig', 'Fig. ')} on one boundary scene (panel A by "
+            f"default) from lockstep trials: {what}. Writes {name}_support.png and the trial folders "
+            "(re-drawable with `figures support DIR`) under --out. " + SUPPORT_CHOICES,
+            epilog=f"Example: uavsearch figures {name} --seed 3 --out out/figures/{name}",
+        )
+        f.add_argument(
+            "--panel", choices=("A", "B"), default="A", help="A: boundary-crossing scenes (default)"
+        )
+        f.add_argument("--seed", type=int, default=3, help="scene seed (default 3)")
+        f.add_argument(
+            "--out", type=Path, default=Path(f"out/figures/{name}"), help=f"default out/figures/{name}"
+        )
+        f.add_argument(
+            "--sigma-corr", type=positive_float, default=2.2, help="kernel width in cells (default 2.2)"
+        )
+        f.set_defaults(func=cmd_fig9 if name == "fig9" else cmd_fig10)
+
+
+def _support_trial(scene: Any, method: str, folder: Path) -> tuple[Any, Any]:
+    """A lockstep trial of `method` on `scene`, saved as a trial folder; (its metrics, its source)."""
+    import numpy as np
+
+    from uavsearch.params import SearchParams
+    from uavsearch.sim.lockstep import Trace, run_trial
+
+    from .tools.support_figures import load_source, save_trial
+
+    params = SearchParams(**scene.params_defaults())
+    trace = Trace(paths=[], initial_owner=np.zeros(1))
+    t = run_trial(scene, method, params, trace=trace)
+    save_trial(folder, scene, trace, method, t)
+    return t, load_source(folder)
+
+
+def _say_trial(method: str, t: Any, folder: Path) -> None:
+    print(f"{method:<15} C_first={t.C_first:.3f} C_all={t.C_all:.3f} success={'yes' if t.success else 'no'} "
+          f"-> trial folder {folder}")  # fmt: skip
+
+
+def _figure_scene(args: argparse.Namespace) -> Any:
+    from uavsearch.sim.scenes import Scene, generate_scene
+
+    if getattr(args, "scene", None):
+        return Scene.load(args.scene)
+    return generate_scene(args.panel, args.seed)
+
+
+def cmd_figures_support(args: argparse.Namespace) -> int:
+    """`figures support`: the support maps of a mission or trial folder, or of a fresh lockstep trial."""
+    from .tools.support_figures import draw_support, load_source
+
+    try:
+        if args.dir is not None:
+            source = load_source(args.dir)
+            out = args.out or args.dir
+        else:
+            out = args.out or Path("out/figures/support")
+            t, source = _support_trial(_figure_scene(args), args.method, out)
+            _say_trial(args.method, t, out)
+        dest = draw_support(source, out / "support.png", args.sigma_corr)
+    except (ValueError, OSError) as exc:
+        print(f"uavsearch figures support: {one_line(exc)}", file=sys.stderr)
+        return 2
+    print(f"support maps of {source.label} -> {dest}")
+    return 0
+
+
+def cmd_fig9(args: argparse.Namespace) -> int:
+    """Fig. 9: Proposed against No-DSF on one scene, team-average support beside the prior and truth."""
+    from .tools.support_figures import draw_fig9
+
+    try:
+        scene = _figure_scene(args)
+        sources = []
+        for m in ("proposed", "no-dsf"):
+            t, src = _support_trial(scene, m, args.out / m)
+            _say_trial(m, t, args.out / m)
+            sources.append(src)
+        dest = draw_fig9(sources[0], sources[1], args.out / "fig9_support.png", args.sigma_corr)
+    except (ValueError, OSError) as exc:
+        print(f"uavsearch figures fig9: {one_line(exc)}", file=sys.stderr)
+        return 2
+    print(f"Fig. 9 -> {dest}")
+    return 0
+
+
+def cmd_fig10(args: argparse.Namespace) -> int:
+    """Fig. 10: the support held by each Proposed UAV, their team average and the ground truth."""
+    from .tools.support_figures import draw_support
+
+    try:
+        t, src = _support_trial(_figure_scene(args), "proposed", args.out / "proposed")
+        _say_trial("proposed", t, args.out / "proposed")
+        dest = draw_support(src, args.out / "fig10_support.png", args.sigma_corr, name="Fig. 10")
+    except (ValueError, OSError) as exc:
+        print(f"uavsearch figures fig10: {one_line(exc)}", file=sys.stderr)
+        return 2
+    print(f"Fig. 10 -> {dest}")
+    return 0
 
 
 def cmd_figures(args: argparse.Namespace) -> int:

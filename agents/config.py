@@ -61,10 +61,13 @@ class Host:
     `ProcessConfig`, the scene file named there. The deterministic simulation
     (`uavsearch.agents.simulate`) hands the same agent and monitor code a virtual clock
     (`VirtualClockLoop.time`), sessions of a loop-scheduled in-memory network and a scene already
-    loaded. Agent and monitor code read time only through `clock`, never `time.monotonic()`.
+    loaded. Agent and monitor code read time only through `clock`, never `time.monotonic()`, and
+    `wall` (the clock every process of a mission shares: the time of day on real hosts, the virtual
+    clock in a simulation) only to agree on when the mission started.
     """
 
     clock: Callable[[], float] = time.monotonic
+    wall: Callable[[], float] = time.time
     open_session: Callable[[], Any] | None = None  # None: Zenoh, from the ProcessConfig
     scene: Scene | None = None  # None: loaded from ProcessConfig.scene
     epoch: int | None = None  # the Bus's incarnation id; None: wall time in ns

@@ -46,6 +46,8 @@ EXIT_USAGE = 2  # a bad argument or file: nothing was started
 EXIT_SIGINT = 130  # Ctrl-C (128 + SIGINT)
 EXIT_SIGTERM = 143  # SIGTERM (128 + SIGTERM)
 
+AGENT_NICENESS = 5  # the agents' scheduling niceness (os.nice) on the launcher's host
+
 
 class Terminated(Exception):
     """SIGTERM reached the launcher."""
@@ -386,6 +388,10 @@ class Mission:
                 *common,
                 "--state-dir",
                 str(self.out / "state"),
+                # on one host the monitor takes every agent's telemetry and the router routes it
+                # all: under contention they go first, or the instrument falls behind the team
+                "--nice",
+                str(AGENT_NICENESS),
                 *self.opts.extra_agent_args,
             ]
             for k in range(self.opts.agents)

@@ -74,6 +74,7 @@ async def _mission(run: SimulatedMission) -> dict[str, Any]:
     net = MemoryNetwork(loop=loop)
     host = Host(
         clock=loop.time,
+        wall=loop.time,
         open_session=net.session,
         scene=run.scene,
         epoch=1,

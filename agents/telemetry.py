@@ -13,9 +13,9 @@ Telemetry events (channel `telemetry`, unfaulted; body `uavsearch.transport.wire
 | `state`     | loiter entered / left                 | t, loiter (bool), reason                           |
 | `region`    | the responsibility region changed     | t, region (hex bitmap), cause {type,peer,nonce,tid} |
 | `msg_sent`  | a brain message was put on the wire   | t, kind, channel, dst, body (its `to_wire()`)      |
-| `msg_recv`  | a brain message reached the brain     | t, kind, channel, src                              |
+| `msg_recv`  | (no longer sent: `brain_recv` counts) | t, kind, channel, src (read in older logs)         |
 | `error`     | a ProtocolError or a crash            | t, what, detail                                    |
-| `stats`     | periodically                          | t, counters (Bus.counters()), brain stats          |
+| `stats`     | every 0.5 s (K/16 s for K > 8 UAVs)   | t, counters (Bus.counters()), brain stats, brain_recv|
 | `final`     | after the `report` command            | everything of `stats`, region, dsf_records, pos    |
 
 A region cause's type is initial, yield, adopt or reclaim (robust: an offered cell came back).

@@ -26,7 +26,8 @@ class MonitorConfig(ProcessConfig):
     min_wall_s: float = 0.5  # floor of the idle period in wall seconds
     quiescence_s: float = 30.0  # mission seconds after `stop` before the final reports (any protocol)
     report_timeout_s: float = 8.0  # wall: waiting for the agents' final reports
-    causal_timeout_s: float = 30.0  # wall: longest an adoption waits for a yield that can still come
+    causal_timeout_s: float = 120.0  # wall: longest an adoption waits for an owner whose telemetry stopped
+    causal_margin_s: float = 10.0  # mission s the owner's telemetry must pass an adoption without its yield
     rejoin_s: float = 20.0  # wall: how long an agent whose token vanished has to come back before it is lost
 
 

@@ -4,15 +4,18 @@ Every telemetry event is appended to `telemetry.jsonl` as it arrives, then queue
 applied by the causal pump: a region adoption carries the hand-off it completes (the owner and the
 request's nonce) and waits for the owner's matching yield, so that a reordering of telemetry between
 two agents cannot fake a double ownership (a yield always precedes its grant). It waits as long as
-the yield can still come (the owner has not reported its final state, nor been lost), up to
-`causal_timeout_s` wall seconds (30: far beyond the few seconds a loaded host delays telemetry; a
-wait that long is counted in `causal_timeouts`). A malformed event is
+the yield can still come: until the owner's own telemetry has gone past the adoption's mission time
+(by `causal_margin_s`) without it, or the owner reported its final state, or was lost. No wall-clock
+guess decides it, so a monitor that falls minutes behind a big team still judges right; only an
+owner whose telemetry stops altogether is given up on, after `causal_timeout_s` wall seconds
+(counted in `causal_timeouts`). A malformed event is
 counted and logged, never raised.
 """
 
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 from collections import deque
 from typing import Any, TextIO
@@ -49,20 +52,24 @@ class Intake(Ledger):
             return False
         if (cause.get("peer"), src, cause.get("nonce")) in self.yields_seen:
             return False
-        if not self._may_still_yield(cause.get("peer")):
+        if not self._may_still_yield(cause.get("peer"), float(data.get("t", 0.0))):
             return False
         if self.clock() - since > self.cfg.causal_timeout_s:
             self.causal_timeouts += 1
             return False
         return True
 
-    def _may_still_yield(self, peer: Any) -> bool:
-        """Whether the yield an adoption depends on can still arrive: its owner is one of the team,
-        has not reported its final state (its telemetry is in order, so the yield would have come
-        before) and has not been lost or crashed."""
+    def _may_still_yield(self, peer: Any, t_adopt: float) -> bool:
+        """Whether the yield an adoption (at mission time `t_adopt`) depends on can still arrive: its
+        owner is one of the team, has not been lost or crashed, and its telemetry (which arrives in
+        the order it was sent) has not yet passed the adoption's time by `causal_margin_s`, nor
+        reached its final report. The yield comes before the grant, so once the owner's stream is
+        past that point without it, there was none."""
         if not isinstance(peer, int) or not 0 <= peer < self.k:
             return False
-        return peer not in self.finals and peer not in self.lost and peer not in self.crashed
+        if peer in self.finals or peer in self.lost or peer in self.crashed:
+            return False
+        return self.applied_t.get(peer, -math.inf) <= t_adopt + self.cfg.causal_margin_s
 
     def pump(self) -> None:
         """Apply every queued event whose cause has been applied (or has waited long enough)."""

@@ -56,6 +56,7 @@ class Ledger(MonitorBase):
         self.region_changes = 0
         # the evaluator's inputs as (mission time, arrival index, what, args), for `causal_evaluator`
         self.timeline: list[tuple[float, int, str, tuple[Any, ...]]] = []
+        self.applied_t: dict[int, float] = {}  # the latest mission time applied from each UAV
         # who takes part
         self.ready: dict[int, dict[str, Any]] = {}
         self.started: set[int] = set()
@@ -107,6 +108,7 @@ class Ledger(MonitorBase):
         if not math.isfinite(t):
             raise ValueError(f"mission time {t!r}")  # counted as bad telemetry by `apply_safely`
         self.mission_t = max(self.mission_t, t)
+        self.applied_t[src] = max(self.applied_t.get(src, -math.inf), t)
         handler = self.handlers.get(event)
         if handler is not None:
             handler(src, data, t)

@@ -143,6 +143,16 @@ class Results(Ledger):
         lost = ", ".join(map(str, self.lost))
         return f"agent {lost} lost (liveliness token gone); {orphans} of its cells never taken over"
 
+    def _reaching_brains(self) -> dict[str, int]:
+        """Brain messages that reached a brain, per channel: summed from the agents' final (or last)
+        snapshots, which count them (`brain_recv`); a log from agents that reported each one as a
+        `msg_recv` event is counted from those."""
+        total: Counter[str] = Counter(self.recv_by_channel)
+        for k in range(self.k):
+            for ch, n in dict(self._snapshot(k).get("brain_recv", {})).items():
+                total[str(ch)] += int(n)
+        return dict(total)
+
     def _telemetry_lost(self) -> int | None:
         """Telemetry events the monitor's own intake dropped (its backlog limit, or a full queue): a
         mission measured with losses says so. None when rebuilt from the log (no intake then)."""
@@ -164,7 +174,7 @@ class Results(Ledger):
         return {
             "messages": self.message_counters(),
             "messages_sent_by_agents": dict(self.sent_by_channel),
-            "messages_reaching_brains": dict(self.recv_by_channel),
+            "messages_reaching_brains": self._reaching_brains(),
             "after_t_end": dict(self.after_t_end),
         }
 

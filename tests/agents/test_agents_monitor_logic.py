@@ -120,6 +120,19 @@ def test_an_adoption_stops_waiting_when_its_yield_can_no_longer_come(tmp_path: P
     assert monitor.double_owned_max == 1 and monitor.causal_timeouts == 0
 
 
+def test_an_adoption_stops_waiting_once_the_owners_telemetry_passed_it(tmp_path: Path) -> None:
+    """The owner's telemetry arrives in the order it was sent and its yield would precede the grant:
+    once its stream is `causal_margin_s` past the adoption without that yield, there was none."""
+    monitor, _ = _clocked_monitor(tmp_path)
+    cell, adopt, _ = _handoff(monitor)
+    monitor.push(1, C.EV_REGION, adopt)
+    monitor.push(0, C.EV_STATE, {"t": adopt["t"] + monitor.cfg.causal_margin_s, "loiter": False})
+    assert not monitor.regions[1][cell]  # not past it yet
+    monitor.push(0, C.EV_STATE, {"t": adopt["t"] + monitor.cfg.causal_margin_s + 0.1, "loiter": False})
+    assert monitor.regions[1][cell] and monitor.regions[0][cell]
+    assert monitor.double_owned_max == 1 and monitor.causal_timeouts == 0
+
+
 def test_measurements_follow_mission_time_not_arrival_order(tmp_path: Path) -> None:
     """UAV 1 found a target at t=1 but its telemetry arrives after UAV 0's sensing up to t=3: C_first
     and T_end are judged in mission-time order, as the lockstep evaluator would judge them."""
