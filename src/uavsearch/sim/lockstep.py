@@ -32,6 +32,9 @@ class Trace:
     initial_owner: np.ndarray
     final_owner: np.ndarray | None = None
     inspectors: dict[tuple[int, int], set[int]] = field(default_factory=dict)
+    # per UAV, the positive records it holds at the end, own and received, as (origin, seq, i, j)
+    # (the support maps of Figs. 9-10, `uavsearch.sim.support`)
+    held_positives: dict[int, list[tuple[int, int, int, int]]] = field(default_factory=dict)
 
 
 def neighbour_sets(
@@ -189,6 +192,10 @@ class _Lockstep:
                 owner[b.region] = b.uav
             self.trace.final_owner = owner
             self.trace.inspectors = {c: set(s) for c, s in self.ev.inspectors.items()}
+            self.trace.held_positives = {
+                b.uav: sorted((r.origin, r.seq, *r.cell) for r in b.records.values() if r.z == 1)
+                for b in brains
+            }
         double = int(np.sum([b.region for b in brains], axis=0, dtype=np.int64).max())
         return self.ev.result(
             self.scene.seed,
