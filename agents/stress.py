@@ -9,8 +9,9 @@ on the same scene, so their rows are paired. A subset run therefore reproduces t
 
 Runtimes: `async` is the deterministic simulation (`uavsearch.agents.simulate`): a row replays bit
 for bit (`--replay ROW.json`), and rows run in parallel on every core (`--workers`, spawned worker
-processes). `zenoh` flies real agent processes through the shim (`uavsearch.agents.launcher`), one
-mission at a time at `--speed`; its rows are measurements, not replayable.
+processes) or on a Dask cluster (`--cluster`), through `uavsearch.sim.sweep.map_ordered`. `zenoh`
+flies real agent processes through the shim (`uavsearch.agents.launcher`), one mission at a time at
+`--speed`, on this machine; its rows are measurements, not replayable.
 
 Invariants per row (measured by the monitor, the same code in both runtimes): `double_owned_max`
 (over the whole run), `orphan_cells_end` and `dsf_consistency` (after the quiescence that follows
@@ -22,15 +23,14 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import tempfile
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
+
+from uavsearch.sim.designs import SceneDesign
 
 ROW_FIELDS = (
     "profile",
@@ -74,6 +74,7 @@ class RowSpec(BaseModel):
     run_seed: int
     speed: float = Field(50.0, gt=0, description="zenoh runtime only")
     params: dict[str, Any] = Field(default_factory=dict, description="SearchParams overrides")
+    design: SceneDesign | None = Field(None, description="a generated scene's design (None: the panel's)")
 
 
 def run_seed(seed: int, profile: str, scene_seed: int) -> int:
@@ -100,6 +101,7 @@ def plan_rows(
     method: str = "proposed",
     speed: float = 50.0,
     params: dict[str, Any] | None = None,
+    design: SceneDesign | None = None,
 ) -> list[RowSpec]:
     """The rows of one invocation, profile-major then protocol then scene."""
     if scenes < 1:
@@ -121,6 +123,7 @@ def plan_rows(
                         run_seed=run_seed(seed, name, s),
                         speed=speed,
                         params=dict(params or {}),
+                        design=design,
                     )
                 )
     return out
@@ -136,13 +139,17 @@ def _mission_params(spec: RowSpec) -> dict[str, Any]:
 def run_row(spec: RowSpec) -> dict[str, Any]:
     """Fly one row's mission and return the row."""
     from uavsearch.params import SearchParams
-    from uavsearch.sim.scenes import generate_scene
+    from uavsearch.sim.scenes import design_scene, generate_scene
+    from uavsearch.sim.sweep import design_params
 
     values = _mission_params(spec)
-    params = SearchParams(**{k: v for k, v in values.items() if k in SearchParams.model_fields})
-    scene = generate_scene(spec.panel, spec.scene_seed, params)
+    known = {k: v for k, v in values.items() if k in SearchParams.model_fields}
+    if spec.design is None:
+        scene = generate_scene(spec.panel, spec.scene_seed, SearchParams(**known))
+    else:
+        scene = design_scene(spec.design, spec.scene_seed, design_params(spec.design, known))
     doc = _run_async(spec, scene, values) if spec.runtime == "async" else _run_zenoh(spec, scene, values)
-    row: dict[str, Any] = {"runtime": spec.runtime, **spec.model_dump(exclude={"runtime"})}
+    row = _spec_fields(spec)
     row["profile"] = profile_name(spec.profile)
     row["profile_source"] = spec.profile
     for f in ROW_FIELDS[4:] + EXTRA_FIELDS:
@@ -216,22 +223,28 @@ def run_row_safely(spec: RowSpec) -> dict[str, Any]:
     try:
         return run_row(spec)
     except Exception as exc:  # any failure of one mission: recorded in its row
-        row: dict[str, Any] = {"runtime": spec.runtime, **spec.model_dump(exclude={"runtime"})}
+        row = _spec_fields(spec)
         row["profile_source"] = spec.profile
         row |= {f: None for f in ROW_FIELDS[4:] + EXTRA_FIELDS + TIMING_FIELDS}
         row["error"] = f"{type(exc).__name__}: {exc}"[:500]
         return row
 
 
-def _pool(workers: int) -> ProcessPoolExecutor:
-    """Spawned worker processes (never fork after a Zenoh session exists) that log errors only."""
-    return ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_quiet_worker)
+def _spec_fields(spec: RowSpec) -> dict[str, Any]:
+    """The row's copy of its spec (a panel row has no `design` key, as before designs existed)."""
+    exclude = {"runtime"} if spec.design is not None else {"runtime", "design"}
+    return {"runtime": spec.runtime, **spec.model_dump(exclude=exclude)}
 
 
-def parallel_map(fn: Callable[[Any], Any], items: Sequence[Any], workers: int) -> list[Any]:
-    """`fn` over `items` in worker processes, results in input order."""
-    with _pool(workers) as pool:
-        return list(pool.map(fn, items))
+def parallel_map(
+    fn: Callable[[Any], Any], items: Sequence[Any], workers: int, cluster: str | None = None
+) -> list[Any]:
+    """`fn` over `items` on `workers` spawned processes (1: in this process) or on the Dask
+    scheduler at `cluster`, results in input order (`uavsearch.sim.sweep.map_ordered`); worker
+    processes log errors only."""
+    from uavsearch.sim.sweep import map_ordered
+
+    return map_ordered(fn, items, workers=workers, cluster=cluster, initializer=_quiet_worker)
 
 
 def run_rows(
@@ -239,12 +252,15 @@ def run_rows(
     *,
     workers: int | None = None,
     progress: Callable[[int, int, dict[str, Any]], None] | None = None,
+    cluster: str | None = None,
 ) -> list[dict[str, Any]]:
-    """Run rows (async ones on `workers` spawned processes, default every core), in input order."""
+    """Run rows, in input order: the async ones on `workers` spawned processes (default every core;
+    1: in this process) or on the Dask scheduler at `cluster`; the zenoh ones here, one at a time
+    (each is a set of real processes on this machine)."""
+    from uavsearch.sim.sweep import map_ordered
+
     n = len(specs)
     rows: list[dict[str, Any] | None] = [None] * n
-    workers = workers or os.cpu_count() or 1
-    parallel = [i for i, s in enumerate(specs) if s.runtime == "async"] if workers > 1 else []
     done = 0
 
     def finished(i: int, row: dict[str, Any]) -> None:
@@ -254,11 +270,16 @@ def run_rows(
         if progress is not None:
             progress(done, n, row)
 
-    if parallel:
-        with _pool(workers) as pool:
-            futures = {pool.submit(run_row_safely, specs[i]): i for i in parallel}
-            for fut in as_completed(futures):
-                finished(futures[fut], fut.result())
+    sweep = [i for i, s in enumerate(specs) if s.runtime == "async"]
+    if sweep:  # (a zenoh-only run asks nothing of a cluster)
+        map_ordered(
+            run_row_safely,
+            [specs[i] for i in sweep],
+            workers=workers,
+            cluster=cluster,
+            initializer=_quiet_worker,
+            progress=lambda _d, _n, k, row: finished(sweep[k], row),
+        )
     for i, spec in enumerate(specs):
         if rows[i] is None:
             finished(i, run_row_safely(spec))

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from uavsearch.cli.options import positive_float, positive_int
+from uavsearch.cli.options import add_sweep_arguments, positive_float, positive_int
 from uavsearch.cli.output import Progress, write_json
 from uavsearch.methods import METHODS
 
@@ -27,7 +27,8 @@ rows, a summary per (profile, protocol) and plots of the invariants.
 
 --runtime async (default) is the deterministic simulation of the agent runtime (the real agent and
 monitor code on a virtual clock and an in-memory network, through the same fault shim): rows run on
-every core and any row replays bit for bit with --replay ROW.json. --runtime zenoh flies real agent
+every core (--workers) or on a Dask cluster (--cluster ADDRESS), with the same results either way,
+and any row replays bit for bit with --replay ROW.json. --runtime zenoh flies real agent
 processes over Zenoh through the shim, one mission at a time at --speed.
 
 A row's seeds depend only on (--seed, profile, scene): scene_seed = SEED + i, run_seed (the fault
@@ -52,9 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--seed", type=int, default=9, help="first scene seed (default 9)")
     p.add_argument("--panel", choices=("A", "B"), default="A")
     p.add_argument("--method", choices=sorted(METHODS), default="proposed")
-    p.add_argument(
-        "--workers", type=positive_int, default=None, help="worker processes (default: every core)"
-    )
+    add_sweep_arguments(p, zenoh=True)
     p.add_argument(
         "--speed", type=positive_float, default=50.0, help="zenoh runtime: mission speed-up (default 50)"
     )
@@ -103,7 +102,13 @@ def cmd_stress(args: argparse.Namespace) -> int:
             f"dsf={_short(row['dsf_consistency'])} C_all={_short(row['C_all'])}"
         )
 
-    rows = stress.run_rows(specs, workers=args.workers, progress=progress)
+    from uavsearch.sim.sweep import ClusterError
+
+    try:
+        rows = stress.run_rows(specs, workers=args.workers, cluster=args.cluster, progress=progress)
+    except ClusterError as exc:
+        print(f"uavsearch stress: {exc}", file=sys.stderr)
+        return 2
     summary = stress.summarize_rows(rows)
     doc = {"runtime": args.runtime, "seed": args.seed, "wall_s": round(time.monotonic() - t0, 1)}
     doc |= {"rows": rows, "summary": summary}

@@ -17,14 +17,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from uavsearch.cli.options import add_set_argument, positive_int
+from uavsearch.cli.options import add_set_argument, add_sweep_arguments, positive_int
 from uavsearch.cli.output import Progress, format_table, write_json
 from uavsearch.cli.report import TRIAL_FIELDS
 from uavsearch.methods import METHODS
 from uavsearch.params import SearchParams
 from uavsearch.sim import paper
 from uavsearch.sim.metrics import TrialMetrics, paired_test
-from uavsearch.sim.sweep import default_workers
+from uavsearch.sim.sweep import ClusterError, default_workers
 
 PAIRED_METRICS = TRIAL_FIELDS[1:]  # every per-trial metric (`success` is P_succ)
 CSV_FIELDS = (
@@ -68,14 +68,16 @@ def run_comparison(
     params: SearchParams,
     workers: int | None,
     say: Progress | None = None,
+    cluster: str | None = None,
 ) -> dict[str, Any]:
-    """Every (panel, method, scene) trial; the JSON document of the comparison."""
+    """Every (panel, method, scene) trial, on `workers` processes or the Dask scheduler at `cluster`
+    (`uavsearch.sim.sweep.map_ordered`); the JSON document of the comparison."""
     from uavsearch.cli.report import experiment_document
     from uavsearch.sim.lockstep import scene_seeds
     from uavsearch.sim.sweep import TrialJob, run_jobs
 
     jobs = [TrialJob(m, p, s, params) for p in panels for m in methods for s in scene_seeds(seed, scenes)]
-    results = run_jobs(jobs, workers, _progress_bar(say, len(jobs)) if say else None)
+    results = run_jobs(jobs, workers, _progress_bar(say, len(jobs)) if say else None, cluster=cluster)
     base = baseline_of(methods)
     doc: dict[str, Any] = {"panels": {}, "baseline": base}
     for p in panels:
@@ -305,9 +307,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
     panels = ["A", "B"] if args.panel == "both" else [args.panel]
     say = Progress("compare", enabled=not args.quiet)
     t0 = time.monotonic()
-    doc = run_comparison(panels, args.scenes, args.seed, methods, params, args.workers, say)
+    try:
+        doc = run_comparison(panels, args.scenes, args.seed, methods, params, args.workers, say, args.cluster)
+    except ClusterError as exc:
+        print(f"uavsearch compare: {exc}", file=sys.stderr)
+        return 2
     doc["wall_s"] = round(time.monotonic() - t0, 1)
-    doc["workers"] = args.workers or default_workers()
+    if args.cluster:
+        doc["cluster"] = args.cluster
+    else:
+        doc["workers"] = args.workers or default_workers()
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -331,8 +340,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "compare",
         help="the paper's comparison (Tables 5 and 6): methods on the same matched scenes",
         description="Every method on the same matched scenes (trial i of a panel uses scene seed SEED+i), "
-        "trials on every core; Tables 5 and 6 beside the paper's rows, paired differences against "
-        "proposed (t-test), a CSV of every trial. Deterministic: --workers never changes a result.",
+        "trials on every core (--workers) or on a Dask cluster (--cluster); Tables 5 and 6 beside the "
+        "paper's rows, paired differences against proposed (t-test), a CSV of every trial. "
+        "Deterministic: neither --workers nor --cluster changes a result.",
     )
     p.add_argument("--panel", choices=("A", "B", "both"), default="A", help="A, B or both (default A)")
     p.add_argument("--scenes", type=positive_int, default=20, help="scenes per panel (default 20)")
@@ -344,9 +354,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         metavar="M",
         help=f"'all' (default) or names, comma- or space-separated: {', '.join(METHODS)}",
     )
-    p.add_argument(
-        "--workers", type=positive_int, default=None, help="worker processes (default: every core)"
-    )
+    add_sweep_arguments(p)
     p.add_argument(
         "--out",
         metavar="DIR",

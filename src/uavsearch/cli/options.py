@@ -171,6 +171,28 @@ def positive_float(text: str) -> float:
     return value
 
 
+def add_sweep_arguments(p: argparse.ArgumentParser, zenoh: bool = False) -> None:
+    """--workers and --cluster, which exclude each other: where the trials run (never what they
+    return: every trial is a pure function of its scene, method and parameters)."""
+    title = "where the trials run (the results are the same either way)"
+    g = p.add_argument_group(title).add_mutually_exclusive_group()
+    g.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        help="worker processes on this machine (default: every core; 1: in this process, one trial "
+        "after the other)",
+    )
+    local = "; zenoh missions still fly here, one at a time" if zenoh else ""
+    g.add_argument(
+        "--cluster",
+        metavar="ADDRESS",
+        help="send the trials to the Dask scheduler at ADDRESS (tcp://HOST:PORT, started with `dask "
+        "scheduler`; its `dask worker`s need uavsearch installed, and a profile given as a TOML path at "
+        f"the same path){local}",
+    )
+
+
 class Parser(argparse.ArgumentParser):
     """An ArgumentParser whose usage errors are one line (`PROG: error: MESSAGE (see PROG --help)`)
     and exit code 2, for every subcommand (`add_subparsers` makes its parsers of the same class)."""

@@ -1,31 +1,74 @@
-"""Monte Carlo sweeps of lockstep trials on every core: the same trials, and the same results, as a
-serial run (each trial is a pure function of its method, panel, scene seed and parameters)."""
+"""Monte Carlo sweeps: the same trials, and the same results, in this process, on every core, or on
+a Dask distributed cluster. Each trial is a pure function of its job (method, scene, parameters), so
+where it runs cannot change what it returns; `map_ordered` only decides where, and puts the results
+back in job order.
+
+- `workers=1`: in this process, one job after the other (the serial reference);
+- `workers=N`: N spawned worker processes (spawn, never fork: a host may hold a Zenoh session, and
+  numba's compiled kernels are shared through its on-disk cache, not through a forked image);
+- `cluster="tcp://HOST:PORT"`: the jobs go to an existing Dask scheduler (`dask scheduler`, with
+  `dask worker` processes that have uavsearch installed) through `distributed.Client`, imported only
+  then. An address that is malformed, a scheduler that does not answer within `connect_timeout`, one
+  without workers, or a missing `distributed` package is one `ClusterError` naming the address.
+"""
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
+from typing import Any, TypeVar
 
 from uavsearch.params import SearchParams
+from uavsearch.sim.designs import SceneDesign
 from uavsearch.sim.lockstep import run_trial
 from uavsearch.sim.metrics import TrialMetrics
-from uavsearch.sim.scenes import generate_scene
+from uavsearch.sim.scenes import Scene, design_scene, generate_scene
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+CONNECT_TIMEOUT_S = 10.0
+"""How long `--cluster` waits for the scheduler to answer, and then for a worker to be there."""
+
+
+class ClusterError(RuntimeError):
+    """`--cluster ADDRESS` cannot be used; the message is one line and starts with the address."""
+
+
+# ------------------------------------------------------------------------------------------ trials
 
 
 @dataclass(frozen=True)
 class TrialJob:
+    """One lockstep trial: `method` on scene `scene_seed` of `panel`, or of `design` when given (then
+    `params` must fit the design: see `design_params`)."""
+
     method: str
     panel: str
     scene_seed: int
     params: SearchParams
+    design: SceneDesign | None = None
+
+    def scene(self) -> Scene:
+        if self.design is not None:
+            return design_scene(self.design, self.scene_seed, self.params)
+        return generate_scene(self.panel, self.scene_seed, self.params)  # type: ignore[arg-type]
+
+
+def design_params(design: SceneDesign, overrides: Mapping[str, Any] | None = None) -> SearchParams:
+    """The parameters of a generated scene: Table 3 defaults, the design's own values (e.g. the 60x60
+    case's d_com), the overrides, and the design's grid, team size and target count (which no
+    override may change: the scene fixes them), as `uavsearch scene` and `mission` build them."""
+    values = {**design.params, **(overrides or {})}
+    values.update(grid_size=design.grid, n_uavs=design.agents, n_targets=design.targets)
+    return SearchParams(**values)
 
 
 def run_job(job: TrialJob) -> TrialMetrics:
-    scene = generate_scene(job.panel, job.scene_seed, job.params)  # type: ignore[arg-type]
-    return run_trial(scene, job.method, job.params)
+    return run_trial(job.scene(), job.method, job.params)
 
 
 def default_workers() -> int:
@@ -36,26 +79,159 @@ def run_jobs(
     jobs: Sequence[TrialJob],
     workers: int | None = None,
     progress: Callable[[int, int, TrialJob, TrialMetrics], None] | None = None,
+    *,
+    cluster: str | None = None,
 ) -> list[TrialMetrics]:
-    """Every job, on `workers` spawned processes (default: every core; 1: in this process), results in
-    job order. `progress(done, total, job, metrics)` is called as trials finish."""
+    """Every job (see `map_ordered` for where), results in job order. `progress(done, total, job,
+    metrics)` is called as trials finish."""
+    report = None if progress is None else (lambda d, n, i, t: progress(d, n, jobs[i], t))
+    return map_ordered(run_job, jobs, workers=workers, cluster=cluster, progress=report)
+
+
+# ------------------------------------------------------------------------------------- ordered map
+
+
+def map_ordered(
+    fn: Callable[[T], R],
+    items: Iterable[T],
+    *,
+    workers: int | None = None,
+    cluster: str | None = None,
+    progress: Callable[[int, int, int, R], None] | None = None,
+    initializer: Callable[[], None] | None = None,
+    chunksize: int = 1,
+    connect_timeout: float | None = None,
+) -> list[R]:
+    """`[fn(x) for x in items]`, computed in this process (`workers=1`), on `workers` spawned
+    processes (default every core), or on the Dask scheduler at `cluster` (then `workers` is not
+    used). `fn` and the items must pickle (a module-level function and plain data).
+
+    `progress(done, total, index, result)` is called in this process as results arrive (index: the
+    item's position). `initializer` runs once in each worker process before its first item (not in
+    this process). `chunksize` items travel as one task, which saves the per-task round trip when
+    items are tiny (each chunk reports its items when it ends). A failing item raises its exception
+    here, after the items not yet started are cancelled."""
+    todo = list(items)
+    n = len(todo)
+    if chunksize < 1:
+        raise ValueError(f"chunksize must be >= 1, got {chunksize}")
+    out: list[Any] = [None] * n
+    count = 0
+
+    def finished(start: int, results: Sequence[R]) -> None:
+        nonlocal count
+        for k, r in enumerate(results):
+            out[start + k] = r
+            count += 1
+            if progress is not None:
+                progress(count, n, start + k, r)
+
+    chunks = [(i, todo[i : i + chunksize]) for i in range(0, n, chunksize)]
+    if cluster is not None and chunks:
+        timeout = CONNECT_TIMEOUT_S if connect_timeout is None else connect_timeout
+        _on_cluster(fn, chunks, cluster, initializer, finished, timeout)
+        return out
     workers = default_workers() if workers is None else workers
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    n = len(jobs)
-    out: list[TrialMetrics | None] = [None] * n
     if workers == 1 or n <= 1:
-        for i, job in enumerate(jobs):
-            out[i] = run_job(job)
-            if progress is not None:
-                progress(i + 1, n, job, out[i])  # type: ignore[arg-type]
-        return [t for t in out if t is not None]
-    # spawn, never fork: a host may hold a Zenoh session, and numba's cache is shared through files
-    with ProcessPoolExecutor(min(workers, n), mp_context=get_context("spawn")) as pool:
-        futures = {pool.submit(run_job, job): i for i, job in enumerate(jobs)}
-        for done, fut in enumerate(as_completed(futures), 1):
-            i = futures[fut]
-            out[i] = fut.result()
-            if progress is not None:
-                progress(done, n, jobs[i], out[i])  # type: ignore[arg-type]
-    return [t for t in out if t is not None]
+        for i, item in enumerate(todo):
+            finished(i, [fn(item)])
+        return out
+    with ProcessPoolExecutor(min(workers, len(chunks)), mp_context=get_context("spawn"),
+                             initializer=initializer) as pool:  # fmt: skip
+        futures = {pool.submit(_run_chunk, fn, chunk): start for start, chunk in chunks}
+        _collect(futures, as_completed(futures), finished, cancel=lambda: [f.cancel() for f in futures])
+    return out
+
+
+def _run_chunk(
+    fn: Callable[[T], R], chunk: Sequence[T], initializer: Callable[[], None] | None = None
+) -> list[R]:
+    """The task a worker runs: `fn` over one chunk (after `initializer`, once per process)."""
+    if initializer is not None:
+        name = f"{initializer.__module__}.{initializer.__qualname__}"
+        if name not in _INITIALIZED:
+            initializer()
+            _INITIALIZED.add(name)
+    return [fn(x) for x in chunk]
+
+
+_INITIALIZED: set[str] = set()  # the initializers this (worker) process has run, by name
+
+
+def _collect(
+    futures: Mapping[Any, int],
+    arriving: Iterable[Any],
+    finished: Callable[[int, Sequence[Any]], None],
+    cancel: Callable[[], object],
+) -> None:
+    """Hand each finished chunk to `finished`; on a failure (or Ctrl-C), cancel what has not started
+    so the error surfaces now, not after every remaining trial has run."""
+    try:
+        for fut in arriving:
+            finished(futures[fut], fut.result())
+    except BaseException:
+        cancel()
+        raise
+
+
+# ----------------------------------------------------------------------------------------- cluster
+
+
+def check_cluster_address(address: str) -> str:
+    """The scheduler address as Dask reads it (`tcp://HOST:PORT`, `tls://HOST:PORT`, or `HOST:PORT`
+    for tcp); a ClusterError naming it otherwise. Checked before any connection, so a typo costs no
+    timeout."""
+    try:
+        from distributed.comm import parse_address
+        from distributed.comm.addressing import parse_host_port
+    except ImportError:
+        raise ClusterError(
+            f"--cluster {address}: needs the Dask 'distributed' package (pip install 'uavsearch[cluster]')"
+        ) from None
+    try:
+        scheme, loc = parse_address(address)
+        host, _port = parse_host_port(loc) if scheme in ("tcp", "tls") else (loc, None)
+    except (ValueError, TypeError) as exc:
+        raise ClusterError(
+            f"--cluster {address}: not a scheduler address ({exc}); give tcp://HOST:PORT"
+        ) from None
+    if not host:
+        raise ClusterError(f"--cluster {address}: no host; give tcp://HOST:PORT")
+    return address
+
+
+def _on_cluster(
+    fn: Callable[[Any], Any],
+    chunks: Sequence[tuple[int, Sequence[Any]]],
+    address: str,
+    initializer: Callable[[], None] | None,
+    finished: Callable[[int, Sequence[Any]], None],
+    timeout: float,
+) -> None:
+    """The chunks as tasks of the Dask scheduler at `address`, collected as they finish."""
+    check_cluster_address(address)
+    import distributed
+
+    try:
+        client = distributed.Client(address, timeout=timeout, set_as_default=False)
+    except (OSError, TimeoutError):
+        raise ClusterError(f"--cluster {address}: no Dask scheduler answered within {timeout:g} s") from None
+    with client:
+        try:
+            client.wait_for_workers(1, timeout=timeout)
+        except (OSError, TimeoutError):
+            raise ClusterError(
+                f"--cluster {address}: the scheduler has no workers after {timeout:g} s "
+                f"(start some with `dask worker {address}`)"
+            ) from None
+        futures: dict[distributed.Future, int] = {
+            client.submit(_run_chunk, fn, chunk, initializer, pure=False): start for start, chunk in chunks
+        }
+        _collect(
+            futures,
+            distributed.as_completed(list(futures), loop=client.loop),
+            finished,
+            cancel=lambda: client.cancel(list(futures)),
+        )

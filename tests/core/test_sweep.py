@@ -1,0 +1,127 @@
+"""Monte Carlo sweeps (`uavsearch.sim.sweep`): on worker processes and on a real Dask cluster the
+trials return exactly what the serial run returns, in the same order; an unusable `--cluster` is one
+line and exit code 2, in bounded time; `simulate` flies generated scene designs."""
+
+from __future__ import annotations
+
+import json
+import operator
+import sys
+import time
+
+import pytest
+
+from uavsearch.cli import main
+from uavsearch.cli.compare import run_comparison
+from uavsearch.params import SearchParams
+from uavsearch.sim import sweep
+from uavsearch.sim.lockstep import run_experiment
+from uavsearch.sim.sweep import ClusterError, TrialJob, map_ordered, run_job, run_jobs
+
+METHODS = ("proposed", "static-voronoi")
+
+
+def _dumps(trials: list) -> list[dict]:
+    return [t.model_dump() for t in trials]
+
+
+def test_workers_return_the_serial_results_in_job_order() -> None:
+    p = SearchParams()
+    jobs = [TrialJob(m, "A", s, p) for m in METHODS for s in (5, 6, 7)]
+    seen: list[tuple[int, int]] = []
+    serial = run_jobs(jobs, workers=1)
+    parallel = map_ordered(
+        run_job, jobs, workers=2, chunksize=2, progress=lambda d, n, i, _t: seen.append((d, i))
+    )
+    assert _dumps(parallel) == _dumps(serial)
+    assert [t.scene_seed for t in parallel] == [5, 6, 7, 5, 6, 7]
+    assert [d for d, _ in seen] == list(range(1, 7)) and sorted(i for _, i in seen) == list(range(6))
+    # and the serial sweep is the lockstep reference run
+    assert _dumps(serial[:3]) == _dumps(run_experiment("proposed", "A", 3, 5, p))
+
+
+def test_a_failing_item_raises_here() -> None:
+    with pytest.raises(ValueError, match="'x'"):
+        map_ordered(int, ["1", "x", "3"], workers=2)
+    assert map_ordered(operator.neg, [1, 2, 3], workers=1) == [-1, -2, -3]
+    with pytest.raises(ValueError, match="workers"):
+        map_ordered(operator.neg, [1], workers=0)
+
+
+@pytest.fixture(scope="module")
+def cluster_address():
+    """A real Dask scheduler on a loopback tcp port, with two workers (threads of this process: the
+    tasks still travel pickled through the scheduler's tcp address, as to a remote cluster)."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=False,
+        host="127.0.0.1",
+        protocol="tcp",
+        dashboard_address="127.0.0.1:0",  # loopback, any free port (never a fixed 8787)
+    ) as lc:
+        assert lc.scheduler_address.startswith("tcp://127.0.0.1:")
+        yield lc.scheduler_address
+
+
+def test_the_cluster_returns_the_serial_results(cluster_address: str) -> None:
+    p = SearchParams()
+    serial = run_comparison(["A"], 2, 7, list(METHODS), p, workers=1)
+    remote = run_comparison(["A"], 2, 7, list(METHODS), p, workers=None, cluster=cluster_address)
+    assert remote == serial
+
+
+def test_simulate_on_the_cluster_equals_in_process(cluster_address: str, capsys) -> None:
+    args = ["simulate", "--agents", "6", "--grid", "50x50", "--scenes", "2", "--seed", "3", "--quiet"]
+    assert main([*args, "--workers", "1", "--json", "-"]) == 0
+    here = json.loads(capsys.readouterr().out)
+    assert main([*args, "--cluster", cluster_address, "--json", "-"]) == 0
+    there = json.loads(capsys.readouterr().out)
+    assert there["trials"] == here["trials"] and len(here["trials"]) == 2
+
+
+def test_a_cluster_nobody_answers_is_one_line_and_exit_2(monkeypatch, capfd) -> None:
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(sweep, "CONNECT_TIMEOUT_S", 1.0)
+    address = "tcp://127.0.0.1:1"  # nothing listens on port 1
+    t0 = time.monotonic()
+    assert main(["compare", "--scenes", "1", "--out", "", "--quiet", "--cluster", address]) == 2
+    assert time.monotonic() - t0 < 8.0
+    err = capfd.readouterr().err.strip().splitlines()  # the file descriptor: dask's own logging too
+    assert len(err) == 1 and address in err[0] and "no Dask scheduler answered" in err[0], err
+    assert main(["simulate", "--scenes", "1", "--quiet", "--cluster", "nonsense"]) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--cluster nonsense" in err[0], err
+    with pytest.raises(ClusterError, match="no host"):
+        sweep.check_cluster_address("tcp://:8786")
+    with pytest.raises(SystemExit) as exc:  # one place decides where: not both
+        main(["compare", "--scenes", "1", "--out", "", "--workers", "2", "--cluster", address])
+    assert exc.value.code == 2 and "not allowed with" in capfd.readouterr().err
+    monkeypatch.setitem(sys.modules, "distributed.comm", None)  # as if the package were not installed
+    with pytest.raises(ClusterError, match=r"needs the Dask 'distributed' package"):
+        map_ordered(operator.neg, [1], cluster=address)
+
+
+def test_a_scheduler_without_workers_is_refused() -> None:
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=0, processes=False, host="127.0.0.1", protocol="tcp", dashboard_address="127.0.0.1:0"
+    ) as lc:
+        with pytest.raises(ClusterError, match="no workers"):
+            map_ordered(operator.neg, [1, 2], cluster=lc.scheduler_address, connect_timeout=0.5)
+
+
+def test_simulate_flies_a_design_and_refuses_a_bad_one(capsys) -> None:
+    args = ["simulate", "--agents", "6", "--grid", "50x50", "--scenes", "1", "--seed", "4", "--quiet"]
+    assert main([*args, "--workers", "1", "--json", "-"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["design"]["agents"] == 6 and doc["design"]["grid"] == [50, 50]
+    assert [t["scene_seed"] for t in doc["trials"]] == [4]
+    assert main(["simulate", "--agents", "6", "--starts", "corners", "--scenes", "1", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--starts corners places 4 UAVs, not 6" in err[0], err
+    assert main([*args, "--set", "grid_size=60x60"]) == 2
+    assert "--grid" in capsys.readouterr().err
+    assert main(["simulate", "--case", "table8:K=7", "--scenes", "1"]) == 2
+    assert "table8:K=7" in capsys.readouterr().err
