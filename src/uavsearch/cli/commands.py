@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from uavsearch.cli.options import add_set_argument, positive_int, set_values
+from uavsearch.cli.options import add_set_argument, add_sweep_arguments, positive_int, set_values
 from uavsearch.cli.output import Progress, format_table, one_line, write_json
 from uavsearch.methods import METHODS
 from uavsearch.params import SearchParams
@@ -37,7 +37,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--scenes",
-        type=int,
+        type=positive_int,
         default=20,
         help="number of scenes (trial i uses scene seed SEED+i; default 20)",
     )
@@ -66,12 +66,14 @@ def _progress(enabled: bool, label: str) -> Callable[[int, int, TrialMetrics], N
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from uavsearch.cli.report import experiment_document, summary_table, trials_table
-    from uavsearch.sim.lockstep import run_experiment
-
-    params = params_from_args(args)
+    try:
+        design = scene_design_from_args(args)
+        params = _simulate_params(args, design)
+    except ValueError as exc:
+        print(f"uavsearch simulate: {one_line(exc)}", file=sys.stderr)
+        return 2
     if args.runtime == "async":
-        return _simulate_async(args, params)
+        return _simulate_async(args, design)
     if args.profile != "ideal":
         print("uavsearch simulate: the lockstep reference has ideal delivery; use --runtime async for "
               f"--profile {args.profile}", file=sys.stderr)  # fmt: skip
@@ -80,16 +82,50 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print("uavsearch simulate: the lockstep reference runs the paper's protocol (ideal delivery); "
               "use --runtime async for --protocol robust", file=sys.stderr)  # fmt: skip
         return 2
+    return _simulate_lockstep(args, params, design)
+
+
+def _simulate_params(args: argparse.Namespace, design: Any) -> SearchParams:
+    """The trials' parameters: --set on Table 3 for a panel scene; for a generated scene, on the
+    design's own values, with the design's grid, team and targets (which --set may not change)."""
+    if design is None:
+        return params_from_args(args)
+    from uavsearch.sim.scenes import design_scene
+    from uavsearch.sim.sweep import design_params
+
+    values = set_values(args)
+    if getattr(args, "early_balance", False):
+        values["early_balance"] = True
+    fixed = {"grid_size": "--grid", "n_uavs": "--agents", "n_targets": "--targets"}
+    for name, option in fixed.items():
+        if name in values:
+            raise ValueError(f"--set {name}: a generated scene takes it from the design (give {option})")
+    params = design_params(design, values)
+    design_scene(design, args.seed, params)  # a design that cannot be placed: refused before any trial
+    return params
+
+
+def _simulate_lockstep(args: argparse.Namespace, params: SearchParams, design: Any) -> int:
+    """`simulate --runtime lockstep`: the sweep of `uavsearch.sim.sweep` (in this process, on every
+    core or on a Dask cluster), the same trials and results as the serial `run_experiment`."""
+    from uavsearch.cli.report import experiment_document, summary_table, trials_table
+    from uavsearch.sim.lockstep import scene_seeds
+    from uavsearch.sim.sweep import ClusterError, TrialJob, run_jobs
+
+    jobs = [TrialJob(args.method, args.panel, s, params, design) for s in scene_seeds(args.seed, args.scenes)]
+    report = _progress(not args.quiet, args.method)
     t0 = time.monotonic()
-    trials = run_experiment(
-        args.method,
-        args.panel,
-        args.scenes,
-        args.seed,
-        params,
-        progress=_progress(not args.quiet, args.method),
+    try:
+        trials = run_jobs(jobs, args.workers, lambda i, n, _job, t: report(i, n, t), cluster=args.cluster)
+    except (ValueError, ClusterError) as exc:
+        print(f"uavsearch simulate: {one_line(exc)}", file=sys.stderr)
+        return 2
+    what = f"panel {args.panel}" if design is None else (design.name or "generated")
+    doc = experiment_document(
+        args.method, args.panel if design is None else what, args.scenes, args.seed, trials
     )
-    doc = experiment_document(args.method, args.panel, args.scenes, args.seed, trials)
+    if design is not None:
+        doc["design"] = design.model_dump(mode="json")
     doc["wall_s"] = time.monotonic() - t0
     if args.json:
         write_json(doc, args.json)
@@ -97,38 +133,50 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print(trials_table(trials))
         print()
         print(summary_table([(args.method, doc["summary"])]))
-        print(f"\n{args.scenes} panel {args.panel} scenes from seed {args.seed} in {doc['wall_s']:.1f}s")
+        print(f"\n{args.scenes} {what} scenes from seed {args.seed} in {doc['wall_s']:.1f}s")
     return 0
 
 
-def _simulate_async(args: argparse.Namespace, params: SearchParams) -> int:
+def _simulate_async(args: argparse.Namespace, design: Any) -> int:
     """`simulate --runtime async`: the rows of `uavsearch.agents.stress` for one (profile, protocol),
     with today's trial JSON plus the invariants and per-channel counters."""
     from uavsearch.agents.stress import plan_rows, run_rows, summarize_rows, summary_table
     from uavsearch.cli.report import experiment_document
     from uavsearch.sim.metrics import TrialMetrics
+    from uavsearch.sim.sweep import ClusterError
     from uavsearch.transport.logs import configure_logging
 
     configure_logging("error")
-    overrides = params.model_dump(exclude_defaults=True)
+    overrides = params_from_args(args).model_dump(exclude_defaults=True)
     if overrides.pop("protocol", args.protocol) != args.protocol:
         print("uavsearch simulate: --set protocol disagrees with --protocol; give one", file=sys.stderr)
         return 2
+    say = Progress(f"{args.method} async", enabled=not args.quiet)
     try:
         specs = plan_rows(
             runtime="async", profiles=[args.profile], protocols=[args.protocol], scenes=args.scenes,
-            seed=args.seed, panel=args.panel, method=args.method, params=overrides,
+            seed=args.seed, panel=args.panel, method=args.method, params=overrides, design=design,
         )  # fmt: skip
-    except ValueError as exc:
-        print(f"uavsearch simulate: {exc}", file=sys.stderr)
+        rows = run_rows(
+            specs, workers=args.workers, cluster=args.cluster,
+            progress=lambda i, n, r: say(f"{i}/{n} scene {r['scene_seed']}"),
+        )  # fmt: skip
+    except (ValueError, ClusterError) as exc:
+        print(f"uavsearch simulate: {one_line(exc)}", file=sys.stderr)
         return 2
-    say = Progress(f"{args.method} async", enabled=not args.quiet)
-    rows = run_rows(
-        specs, workers=args.workers, progress=lambda i, n, r: say(f"{i}/{n} scene {r['scene_seed']}")
-    )
+    failed = [r for r in rows if r.get("error")]
+    if failed:
+        print(
+            f"uavsearch simulate: scene {failed[0]['scene_seed']} failed: {failed[0]['error']}",
+            file=sys.stderr,
+        )
+        return 1
     trials = [TrialMetrics.model_validate(r) for r in rows]
-    doc = experiment_document(args.method, args.panel, args.scenes, args.seed, trials)
+    label = args.panel if design is None else (design.name or "generated")
+    doc = experiment_document(args.method, label, args.scenes, args.seed, trials)
     doc |= {"runtime": "async", "profile": args.profile, "protocol": args.protocol}
+    if design is not None:
+        doc["design"] = design.model_dump(mode="json")
     doc["invariants"] = summarize_rows(rows)
     if args.json:
         write_json(doc, args.json)
@@ -139,15 +187,14 @@ def _simulate_async(args: argparse.Namespace, params: SearchParams) -> int:
 
 def cmd_scene(args: argparse.Namespace) -> int:
     from uavsearch.sim.scenes import design_scene, generate_scene
+    from uavsearch.sim.sweep import design_params
 
     try:
         design = scene_design_from_args(args)
         if design is None:
             scene = generate_scene(args.panel, args.seed, params_from_args(args))
         else:
-            values = {**design.params, **set_values(args)}
-            values.update(grid_size=design.grid, n_uavs=design.agents, n_targets=design.targets)
-            scene = design_scene(design, args.seed, SearchParams(**values))
+            scene = design_scene(design, args.seed, design_params(design, set_values(args)))
     except ValueError as exc:  # a design that cannot be placed, or a bad case: one line, exit 2
         print(f"uavsearch scene: {one_line(exc)}", file=sys.stderr)
         return 2
@@ -246,19 +293,13 @@ def cmd_params(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_bench(args: argparse.Namespace) -> int:
-    from uavsearch.cli.bench import run_bench
-
-    run_bench(json_dest=args.json, repeats=args.repeats, trials=args.trials)
-    return 0
-
-
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """The core subcommands: simulate, compare (`uavsearch.cli.compare`), scene, params, bench."""
-    from uavsearch.cli import compare
+    from uavsearch.cli import compare, study
 
     _register_simulate(sub)
     compare.register(sub)
+    study.register(sub)
     _register_others(sub)
 
 
@@ -266,11 +307,13 @@ def _register_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore
     p = sub.add_parser(
         "simulate",
         help="Monte Carlo of one method: the lockstep reference, or the async runtime simulated",
-        description="Run METHOD on N scenes of a panel in the lockstep simulator (ideal delivery) "
+        description="Run METHOD on N scenes of a panel (or of a generated design: --case, --agents, "
+        "--grid, ...; trial i flies scene seed SEED+i) in the lockstep simulator (ideal delivery) "
         "and print per-trial metrics and the Table 5/6 summary; with --runtime async, the agent "
         "runtime's code on a virtual clock under --profile with --protocol (JSON trials then carry "
         "double_owned_max, orphan_cells_end, dsf_consistency, dsf_coverage and per-channel messages, "
-        "and the summary an 'invariants' section).",
+        "and the summary an 'invariants' section). Trials run on every core (--workers) or on a Dask "
+        "cluster (--cluster); where a trial runs never changes its result.",
     )
     p.add_argument("--method", choices=sorted(METHODS), default="proposed", help="method (default proposed)")
     p.add_argument(
@@ -284,10 +327,9 @@ def _register_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore
         "--profile", default="ideal", help="async: fault profile name or TOML path (default ideal)"
     )
     p.add_argument("--protocol", choices=("paper", "robust"), default="paper", help="async: protocols")
-    p.add_argument(
-        "--workers", type=positive_int, default=None, help="async: worker processes (default every core)"
-    )
+    add_sweep_arguments(p, zenoh=False)
     _add_common(p)
+    add_design_arguments(p)
     p.set_defaults(func=cmd_simulate)
 
 
@@ -307,13 +349,6 @@ def _register_others(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
     p = sub.add_parser("params", help="list the parameters (Table 3) with defaults")
     p.set_defaults(func=cmd_params)
 
-    p = sub.add_parser(
-        "bench",
-        help="benchmark the belief-update kernels and the simulator",
-        description="Per-event belief update, numba kernel against the numpy reference in the same run, "
-        "at 40x40 and 200x200; seconds per Proposed trial.",
-    )
-    p.add_argument("--repeats", type=int, default=200, help="events timed per grid size (default 200)")
-    p.add_argument("--trials", type=int, default=10, help="Proposed trials timed (default 10)")
-    p.add_argument("--json", metavar="PATH", help="write figures as JSON to PATH ('-' for stdout)")
-    p.set_defaults(func=cmd_bench)
+    from uavsearch.cli.bench import register_bench  # its parser and command live with the benchmarks
+
+    register_bench(sub)
