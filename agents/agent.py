@@ -840,7 +840,17 @@ _PROCESS_T0 = time.monotonic()  # import of this module: the agent's start-up be
 
 
 def peak_rss_mb() -> float:
-    """This process's peak resident set size in MiB (Linux reports ru_maxrss in KiB)."""
+    """This process's peak resident set size in MiB: Linux's VmHWM (the high-water mark of this
+    program's own memory). Not `ru_maxrss`, which Linux carries across exec from the process that
+    forked it: an agent started by a big parent (a benchmark, a test runner) would report the
+    parent's size. `ru_maxrss` (KiB) only where /proc is missing."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return round(int(line.split()[1]) / 1024, 1)
+    except (OSError, ValueError, IndexError):
+        pass
     return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
 
 

@@ -280,6 +280,7 @@ def cmd_router(args: argparse.Namespace) -> int:
     from uavsearch.transport.router import run_router
 
     die_with_parent()
+    configure_logging("warning")  # to stderr: a mission's `--json -` on stdout stays clean
     return run_router(_session_spec(args, "router"), quiet=args.quiet)
 
 
