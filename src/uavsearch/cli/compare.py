@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import os
 import sys
 import time
 from collections.abc import Sequence
@@ -18,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from uavsearch.cli.options import add_set_argument, add_sweep_arguments, positive_int
-from uavsearch.cli.output import Progress, format_table, write_json
+from uavsearch.cli.output import Progress, check_writable, format_table, write_json
 from uavsearch.cli.report import TRIAL_FIELDS
 from uavsearch.methods import METHODS
 from uavsearch.params import SearchParams
@@ -271,22 +270,6 @@ def stdout_summary(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _check_writable(out: str | None, json_path: str | None) -> None:
-    """--out and --json are checked before hours of trials, not after."""
-    if out:
-        try:
-            Path(out).mkdir(parents=True, exist_ok=True)
-            probe = Path(out) / ".write-test"
-            probe.write_bytes(b"")
-            probe.unlink()
-        except OSError as exc:
-            raise ValueError(f"--out {out}: cannot write there ({exc.strerror})") from None
-    if json_path and json_path != "-":
-        parent = Path(json_path).resolve().parent
-        if not parent.is_dir() or not os.access(parent, os.W_OK):
-            raise ValueError(f"--json {json_path}: cannot write in {parent}")
-
-
 def cmd_compare(args: argparse.Namespace) -> int:
     from uavsearch.cli.commands import params_from_args
 
@@ -300,7 +283,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         print("uavsearch compare: the lockstep reference runs the paper's protocol", file=sys.stderr)
         return 2
     try:
-        _check_writable(args.out, args.json)
+        check_writable(args.out, args.json)
     except ValueError as exc:
         print(f"uavsearch compare: {exc}", file=sys.stderr)
         return 2

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -163,3 +164,20 @@ def one_line(exc: BaseException) -> str:
         except (TypeError, IndexError, KeyError):
             pass
     return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+
+
+def check_writable(out: str | None, json_path: str | None) -> None:
+    """Refuse an --out folder or a --json file that cannot be written (ValueError naming it), so that a
+    command checks them before hours of trials, not after."""
+    if out:
+        try:
+            Path(out).mkdir(parents=True, exist_ok=True)
+            probe = Path(out) / ".write-test"
+            probe.write_bytes(b"")
+            probe.unlink()
+        except OSError as exc:
+            raise ValueError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+    if json_path and json_path != "-":
+        parent = Path(json_path).resolve().parent
+        if not parent.is_dir() or not os.access(parent, os.W_OK):
+            raise ValueError(f"--json {json_path}: cannot write in {parent}")

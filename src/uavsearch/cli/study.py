@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from uavsearch.cli.options import add_sweep_arguments, positive_float, positive_int
-from uavsearch.cli.output import Progress, format_table, one_line, write_json
+from uavsearch.cli.output import Progress, check_writable, format_table, one_line, write_json
 from uavsearch.cli.report import TRIAL_FIELDS
 from uavsearch.sim.metrics import TrialMetrics
 from uavsearch.sim.studies import REPEAT_MODES, STUDIES, StudyJob, StudyPlan
@@ -181,22 +181,6 @@ def stdout_table(doc: dict[str, Any]) -> str:
         for r in doc["rows"]
     ]  # fmt: skip
     return format_table(header, rows, align="><<>>>>>><")
-
-
-def check_writable(out: str | None, json_path: str | None) -> None:
-    """--out and --json are checked before any trial, not after."""
-    if out:
-        try:
-            Path(out).mkdir(parents=True, exist_ok=True)
-            probe = Path(out) / ".write-test"
-            probe.write_bytes(b"")
-            probe.unlink()
-        except OSError as exc:
-            raise ValueError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
-    if json_path and json_path != "-":
-        parent = Path(json_path).resolve().parent
-        if not parent.is_dir() or not os.access(parent, os.W_OK):
-            raise ValueError(f"--json {json_path}: cannot write in {parent}")
 
 
 def _fail(message: str, code: int = 2) -> int:
