@@ -59,6 +59,13 @@ def test_scene_command_writes_a_loadable_scene(tmp_path: Path, capsys) -> None:
     assert Scene.load(out).seed == 5
 
 
+def test_scene_command_refuses_an_unwritable_output_in_one_line(tmp_path: Path, capsys) -> None:
+    missing = tmp_path / "no-such-folder" / "scene.json"
+    assert main(["scene", "--panel", "A", "--seed", "5", "-o", str(missing)]) == 2
+    err = capsys.readouterr().err
+    assert "cannot write it" in err and len(err.strip().splitlines()) == 1
+
+
 def test_bad_parameter_names_the_field() -> None:
     r = subprocess.run(
         [sys.executable, "-m", "uavsearch.cli", "simulate", "--scenes", "1", "--set", "eta=-2"],

@@ -109,3 +109,12 @@ def test_the_scene_command_refuses_bad_designs_in_one_line(
     assert r.returncode == 2 and named in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "s.json").exists()
+
+
+@pytest.mark.parametrize(("agents", "grid"), [(12, (20, 20)), (40, (16, 16)), (6, (16, 16))])
+def test_a_start_rule_that_leaves_the_grid_is_refused(agents: int, grid: tuple[int, int]) -> None:
+    """A radius-10 ring on a small map would put UAVs on cells that do not exist."""
+    design = SceneDesign(agents=agents, grid=grid, starts="ring")
+    params = SearchParams(grid_size=grid, n_uavs=agents)
+    with pytest.raises(ValueError, match=rf"off the {grid[0]}x{grid[1]} grid"):
+        design_scene(design, 1, params)

@@ -202,7 +202,12 @@ def cmd_scene(args: argparse.Namespace) -> int:
     if args.output == "-":
         sys.stdout.write(scene.model_dump_json(indent=1) + "\n")
     else:
-        scene.save(args.output)
+        try:
+            scene.save(args.output)
+        except OSError as exc:
+            why = exc.strerror or exc
+            print(f"uavsearch scene: -o {args.output}: cannot write it ({why})", file=sys.stderr)
+            return 2
         print(
             f"{what} scene {args.seed} written to {args.output}: {len(scene.starts)} UAVs on "
             f"{scene.grid_size[0]}x{scene.grid_size[1]}, {len(scene.truth.targets)} targets, "

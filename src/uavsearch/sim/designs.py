@@ -122,6 +122,21 @@ def dispersed_targets(rng: np.random.Generator, design: SceneDesign) -> list[tup
 
 
 def start_positions(rng: np.random.Generator, design: SceneDesign) -> list[tuple[int, int]]:
+    """The UAVs' start cells by the design's rule; a rule that would put a UAV off the grid (a ring
+    wider than a small map, a corner box outside it) is refused, naming the rule and the grid."""
+    pts = _start_rule(rng, design)
+    m, n = design.grid
+    off = [p for p in pts if not (0 <= p[0] < m and 0 <= p[1] < n)]
+    if off:
+        rule = design.starts if isinstance(design.starts, str) else "file"
+        raise ValueError(
+            f"--starts {rule} puts {len(off)} of {len(pts)} UAVs off the {m}x{n} grid (e.g. {off[0]}): "
+            "give a bigger --grid or another --starts"
+        )
+    return pts
+
+
+def _start_rule(rng: np.random.Generator, design: SceneDesign) -> list[tuple[int, int]]:
     m, n = design.grid
     k = design.agents
     cx, cy = (m - 1) / 2, (n - 1) / 2
