@@ -88,3 +88,11 @@ def test_bad_parameter_names_the_field() -> None:
         timeout=60,
     )
     assert r.returncode != 0 and "nope" in r.stderr
+
+
+def test_a_case_fixes_the_scene_and_refuses_other_design_options(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "k6.json"
+    assert main(["scene", "--seed", "1", "--case", "table8:K=6", "--agents", "3", "-o", str(out)]) == 2
+    assert "drop --agents" in capsys.readouterr().err and not out.exists()
+    assert main(["scene", "--seed", "1", "--case", "table8:K=6", "-o", str(out)]) == 0
+    assert len(Scene.load(out).starts) == 6

@@ -118,3 +118,9 @@ def test_a_start_rule_that_leaves_the_grid_is_refused(agents: int, grid: tuple[i
     params = SearchParams(grid_size=grid, n_uavs=agents)
     with pytest.raises(ValueError, match=rf"off the {grid[0]}x{grid[1]} grid"):
         design_scene(design, 1, params)
+
+
+def test_more_clusters_than_targets_is_refused() -> None:
+    with pytest.raises(ValueError, match="every cluster holds a target"):
+        SceneDesign(targets=3, clusters=5)
+    assert SceneDesign(targets=3, clusters=3).n_clusters() == 3

@@ -222,8 +222,6 @@ def scene_design_from_args(args: argparse.Namespace, mission: bool = False) -> A
     --starts ask for, or None for a panel scene."""
     from uavsearch.sim.designs import SceneDesign, preset
 
-    if args.case:
-        return preset(args.case)
     given = {
         "agents": getattr(args, "agents", None),
         "grid": args.grid,
@@ -233,6 +231,13 @@ def scene_design_from_args(args: argparse.Namespace, mission: bool = False) -> A
         "starts": args.starts,
     }
     given = {k: v for k, v in given.items() if v is not None}
+    if args.case:
+        design = preset(args.case)
+        # a mission's --agents has a default of its own (the case sets the team size there)
+        clash = [k for k in given if not (mission and k == "agents")]
+        if clash:
+            raise ValueError(f"--case {args.case} fixes the scene: drop --{clash[0]} (or give no --case)")
+        return design
     if given.get("agents", 1) < 1:
         raise ValueError(f"--agents {given['agents']}: a team has at least one UAV")
     if not given or set(given) == {"agents"} and given["agents"] == 4 and mission:

@@ -159,8 +159,9 @@ def one_line(exc: BaseException) -> str:
     if callable(errors):
         try:
             first = errors()[0]
-            where = ".".join(str(x) for x in first.get("loc", ())) or "value"
-            return f"{where}: {first.get('msg', exc)}"
+            msg = str(first.get("msg", exc)).removeprefix("Value error, ")
+            where = ".".join(str(x) for x in first.get("loc", ()))
+            return f"{where}: {msg}" if where else msg  # a whole-model check names its fields itself
         except (TypeError, IndexError, KeyError):
             pass
     return str(exc).splitlines()[0] if str(exc) else type(exc).__name__

@@ -31,7 +31,7 @@ import math
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 Layout = Literal["compact", "two-clusters", "dispersed"]
 StartRule = Literal["corners", "ring", "midline"]
@@ -57,6 +57,14 @@ class SceneDesign(BaseModel):
         if min(v) < 16:
             raise ValueError(f"grid {v[0]}x{v[1]}: each side must be at least 16 cells")
         return v
+
+    @model_validator(mode="after")
+    def _clusters_hold_targets(self) -> SceneDesign:
+        if self.layout is None and self.clusters > self.targets:
+            raise ValueError(
+                f"--clusters {self.clusters} for --targets {self.targets}: every cluster holds a target"
+            )
+        return self
 
     def n_clusters(self) -> int:
         return {"compact": 1, "two-clusters": 2}.get(self.layout or "", self.clusters)
