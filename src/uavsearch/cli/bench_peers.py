@@ -44,6 +44,8 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from uavsearch.transport.selftest import percentile  # the transport self-test's quantile
+
 PATHS = ("bare", "afr", "bus")
 MISSION = "peers"
 SRC, ME = 0, 1
@@ -116,17 +118,6 @@ class PoseTemplate:
 
 
 # ----------------------------------------------------------------------------------- statistics
-
-
-def percentile(xs: Sequence[float], q: float) -> float:
-    """Linear-interpolated quantile q in [0, 1] (NaN for no data)."""
-    if not xs:
-        return math.nan
-    s = sorted(xs)
-    pos = q * (len(s) - 1)
-    lo = int(math.floor(pos))
-    hi = min(lo + 1, len(s) - 1)
-    return s[lo] + (s[hi] - s[lo]) * (pos - lo)
 
 
 def median_ci(xs: Sequence[float], z: float = 1.96) -> tuple[float, float]:
