@@ -13,7 +13,7 @@ Tasks on one asyncio loop:
 - `beacon`: pose beacons, and the neighbour set N_k (beacons heard recently within d_com,
   dead-reckoned; departures from Zenoh liveliness) refreshed at every beacon sent or received;
 - `timers` (robust protocols): the brain's retransmission and grant-wait deadlines;
-- `succession` (robust protocols, `uavsearch.succession`): a peer whose liveliness token vanished
+- `succession` (robust protocols, `uavsearch.protocols.succession`): a peer whose liveliness token vanished
   and that neither came back nor spoke for `takeover_after_s` wall seconds is declared dead (the
   team divides its cells); this UAV suspends itself and asks its peers what changed when it was
   restarted from its journal or its clock jumped by more than `freeze_gap_s` (it was frozen);
@@ -44,11 +44,11 @@ from typing import Any
 
 import structlog
 
-from uavsearch import kernels
 from uavsearch.brain import FlyTo, ProtocolState, RecordsFused, RegionChanged, Resumed, Step
-from uavsearch.messages import BrainMessage, RegionGrant, RegionRequest
 from uavsearch.methods import get_method, make_brain
-from uavsearch.region import ProtocolError
+from uavsearch.model import kernels
+from uavsearch.protocols.messages import BrainMessage, RegionGrant, RegionRequest
+from uavsearch.protocols.region import ProtocolError
 from uavsearch.sim.scenes import MatchedSensor
 from uavsearch.transport import keys
 from uavsearch.transport.bus import Bus, Received
@@ -105,7 +105,7 @@ class AgentConfig(ProcessConfig):
     # (10 s) plus takeover_after_s, so every freeze that can get it declared dead is noticed
     freeze_gap_s: float = 5.0
     monitor_grace_s: float = 2.0  # wall seconds the monitor's token may vanish before the agent stops
-    # the kernels' backend in this process (`uavsearch.kernels`, same bits either way), set by
+    # the kernels' backend in this process (`uavsearch.model.kernels`, same bits either way), set by
     # `run_agent`: numpy keeps numba (about 60 MiB) out of an agent process
     kernels: str = "numpy"
     nice: int = 0  # added to the process's niceness by `run_agent`
@@ -155,7 +155,7 @@ class Agent:
     def __init__(self, cfg: AgentConfig, host: Host = REAL_HOST) -> None:
         self.cfg = cfg
         self.host = host
-        self.clock = host.clock
+        self.clock = host.clock.monotonic
         self.scene = host.load_scene(cfg)
         self.params = mission_params(self.scene, cfg.params_json)
         if not 0 <= cfg.uav < len(self.scene.starts):
@@ -402,10 +402,10 @@ class Agent:
         while True:
             self.check_gap()  # woken from a freeze: suspend before retransmitting anything
             now = self.mission_time()
-            nxt = brain.next_timer()
+            nxt = brain.next_deadline()
             wait = self.cfg.timer_poll_s if nxt is None else min(self.cfg.timer_poll_s, max(0.0, nxt - now))
             await asyncio.sleep(self.wall(wait))
-            nxt = brain.next_timer()
+            nxt = brain.next_deadline()
             if nxt is not None and nxt <= self.mission_time():
                 self.refresh_neighbours()
                 self.apply(brain.on_timer(self.mission_time()))
@@ -450,7 +450,7 @@ class Agent:
             self.check_gap()
             now = self.clock()
             for peer, since in sorted(self.gone_since.items()):
-                if now - since >= self.cfg.takeover_after_s and peer not in self.brain.succession.gone:
+                if now - since >= self.cfg.takeover_after_s and peer not in self.brain.gone:
                     log.warning("declared_dead", uav=self.cfg.uav, peer=peer, after_s=round(now - since, 3))
                     self.tele(tm.EV_STATE, declared_dead=peer)
                     self.refresh_neighbours()
@@ -546,7 +546,7 @@ class Agent:
         sent = args.get("wall")
         if not isinstance(sent, (int, float)):
             return 0.0
-        lag = self.host.wall() - float(sent)
+        lag = self.host.clock.wall() - float(sent)
         return lag if 0.0 <= lag <= self.cfg.max_start_lag_s else 0.0
 
     async def stats(self) -> None:
@@ -743,11 +743,11 @@ class Agent:
         """A suspended UAV reports its region only once it knows whether it is still its own (or
         after `timeout_s` wall seconds, saying so)."""
         deadline = self.clock() + timeout_s
-        while self.brain.succession.suspended and self.clock() < deadline:
+        while self.brain.suspended and self.clock() < deadline:
             self.refresh_neighbours()
             self.apply(self.brain.on_timer(self.mission_time()))
             await asyncio.sleep(0.05)
-        if self.brain.succession.suspended:
+        if self.brain.suspended:
             log.warning("report_while_suspended", uav=self.cfg.uav)
 
     def _open_session(self) -> Any:

@@ -699,7 +699,7 @@ def _support_trial(scene: Any, method: str, folder: Path) -> tuple[Any, Any]:
     """A lockstep trial of `method` on `scene`, saved as a trial folder; (its metrics, its source)."""
     import numpy as np
 
-    from uavsearch.params import SearchParams
+    from uavsearch.model.params import SearchParams
     from uavsearch.sim.lockstep import Trace, run_trial
 
     from .tools.support_figures import load_source, save_trial
@@ -782,7 +782,7 @@ def cmd_figures(args: argparse.Namespace) -> int:
     """Lockstep trials with a Trace, drawn by the same code as a mission's figures."""
     import numpy as np
 
-    from uavsearch.params import SearchParams
+    from uavsearch.model.params import SearchParams
     from uavsearch.sim.lockstep import Trace, run_trial
     from uavsearch.sim.scenes import Scene, generate_scene
 

@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import json
-import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
 from uavsearch.sim.scenes import Scene
+from uavsearch.transport.clock import Clock
 from uavsearch.transport.faults import Profile, load_profile
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -57,17 +57,16 @@ def mission_params(scene: Scene, overrides: str | None = None) -> SearchParams:
 class Host:
     """What a mission process takes from whatever hosts it: its clock, its network and its scene.
 
-    The defaults are the real ones: `time.monotonic`, a Zenoh session built from the process's
+    The defaults are the real ones: the real `Clock`, a Zenoh session built from the process's
     `ProcessConfig`, the scene file named there. The deterministic simulation
     (`uavsearch.agents.simulate`) hands the same agent and monitor code a virtual clock
-    (`VirtualClockLoop.time`), sessions of a loop-scheduled in-memory network and a scene already
-    loaded. Agent and monitor code read time only through `clock`, never `time.monotonic()`, and
-    `wall` (the clock every process of a mission shares: the time of day on real hosts, the virtual
-    clock in a simulation) only to agree on when the mission started.
+    (`uavsearch.transport.clock.virtual_clock`), sessions of a loop-scheduled in-memory network and
+    a scene already loaded. Agent and monitor code read time only through `clock`: its monotonic
+    clock for timeouts, and its time of day (the clock every process of a mission shares) only to
+    agree on when the mission started.
     """
 
-    clock: Callable[[], float] = time.monotonic
-    wall: Callable[[], float] = time.time
+    clock: Clock = field(default_factory=Clock)
     open_session: Callable[[], Any] | None = None  # None: Zenoh, from the ProcessConfig
     scene: Scene | None = None  # None: loaded from ProcessConfig.scene
     epoch: int | None = None  # the Bus's incarnation id; None: wall time in ns

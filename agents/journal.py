@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from uavsearch.messages import Record
+from uavsearch.protocols.messages import Record
 
 
 @dataclass

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from uavsearch.cli.output import Progress, one_line, write_json
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
 from uavsearch.sim.scenes import Scene, generate_scene
 from uavsearch.transport.process import PARENT_ENV
 

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from uavsearch.sim.scenes import Scene
+from uavsearch.transport.clock import virtual_clock
 from uavsearch.transport.faults import Profile, load_profile
 from uavsearch.transport.memory import MemoryNetwork
 from uavsearch.transport.vloop import run_virtual
@@ -73,8 +74,7 @@ async def _mission(run: SimulatedMission) -> dict[str, Any]:
     loop = asyncio.get_running_loop()
     net = MemoryNetwork(loop=loop)
     host = Host(
-        clock=loop.time,
-        wall=loop.time,
+        clock=virtual_clock(loop),
         open_session=net.session,
         scene=run.scene,
         epoch=1,

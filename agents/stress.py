@@ -138,7 +138,7 @@ def _mission_params(spec: RowSpec) -> dict[str, Any]:
 
 def run_row(spec: RowSpec) -> dict[str, Any]:
     """Fly one row's mission and return the row."""
-    from uavsearch.params import SearchParams
+    from uavsearch.model.params import SearchParams
     from uavsearch.sim.scenes import design_scene, generate_scene
     from uavsearch.sim.sweep import design_params
 

@@ -18,6 +18,6 @@ Modules (import them directly; this package imports nothing so that `uavsearch -
 | `selftest`   | `run_selftest`, `run_bench` (`uavsearch transport selftest|bench`)                    |
 
 `process.run` turns SIGINT/SIGTERM into cancellation of the main task. The brain's own message bodies
-(and the payload bytes the simulator counts) are in the core, `uavsearch.messages`; this package adds
-the envelope around them.
+(and the payload bytes the simulator counts) are in the core, `uavsearch.protocols.messages`; this
+package adds the envelope around them.
 """

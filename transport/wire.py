@@ -42,7 +42,7 @@ from typing import Any, NamedTuple
 import msgpack
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from uavsearch.messages import BRAIN_MESSAGE_KINDS
+from uavsearch.protocols.messages import BRAIN_MESSAGE_KINDS
 from uavsearch.transport.wire_kinds import RUNTIME_MESSAGE_KINDS
 
 WIRE_VERSION = 1

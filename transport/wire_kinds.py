@@ -1,7 +1,7 @@
 """Message bodies of the runtime that are not brain messages: pose beacons, telemetry, control, self-test
 probes.
 
-They follow the same interface as the brain bodies of `uavsearch.messages` (a `kind` class variable,
+They follow the same interface as the brain bodies of `uavsearch.protocols.messages` (a `kind` class variable,
 `to_wire()` giving a compact msgpack-ready structure, `from_wire(src, dst, v)` rebuilding the model) so
 that `uavsearch.transport.wire` can carry every body through one registry.
 """

@@ -37,7 +37,7 @@ class MonitorBase:
     def __init__(self, cfg: MonitorConfig, host: Host = REAL_HOST) -> None:
         self.cfg = cfg
         self.host = host
-        self.clock = host.clock  # the monitor reads time only through it
+        self.clock = host.clock.monotonic  # the monitor reads time only through its host's clock
         self.scene = host.load_scene(cfg)
         self.params = mission_params(self.scene, cfg.params_json)
         if cfg.agents != len(self.scene.starts):

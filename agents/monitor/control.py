@@ -151,7 +151,7 @@ class Monitor(Intake, Results):
     async def _start_barrier(self) -> None:
         """Resend `start` until every agent confirms (10 s at most, or until one fails)."""
         t_start = self.clock()
-        wall = self.host.wall()  # every resend names the same start: the agents' clocks agree
+        wall = self.host.clock.wall()  # every resend names the same start: the agents' clocks agree
         while len(self.started) < self.k and self.clock() - t_start < 10.0 and not self._failure():
             self.control(tm.CMD_START, wall=wall)
             await self._until(lambda: len(self.started) == self.k, 0.5)

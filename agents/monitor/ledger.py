@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from uavsearch.messages import BRAIN_MESSAGE_KINDS
+from uavsearch.protocols.messages import BRAIN_MESSAGE_KINDS
 from uavsearch.sim.metrics import Evaluator
 
 from .. import telemetry as tm

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from uavsearch.cli.output import write_json
+from uavsearch.transport.clock import Clock
 
 from ..config import Host
 from .base import MonitorConfig
@@ -73,7 +74,7 @@ def rebuild_from_telemetry(
     ended for `end_reason`; `started_wall` is the mission start (`started.json`'s `wall_time`),
     from which `wall_s` counts. With `cfg.out` set, `metrics.json` is written there."""
     clock = _LogClock(started_wall or 0.0)
-    mon = Monitor(cfg, Host(clock=clock))
+    mon = Monitor(cfg, Host(clock=Clock(monotonic=clock)))
     replayed = skipped = 0
     for line in telemetry_lines(telemetry):
         if line is None:

@@ -21,7 +21,7 @@ import time
 from collections import Counter
 from typing import Any
 
-from uavsearch.messages import DsfMessage, Record, RegionGrant
+from uavsearch.protocols.messages import DsfMessage, Record, RegionGrant
 from uavsearch.transport import keys, wire
 from uavsearch.transport.session import SessionSpec, open_session
 from uavsearch.transport.wire_kinds import PoseBeacon

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from uavsearch.cli.output import format_table
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
 from uavsearch.sim.lockstep import run_trial
 from uavsearch.sim.scenes import generate_scene
 

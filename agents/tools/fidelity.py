@@ -30,7 +30,7 @@ RUNTIMES = ("lockstep", "async", "async, instant flights", "zenoh")
 
 def _lockstep(panel: str, seed: int) -> dict[str, Any]:
     from uavsearch.methods import get_method
-    from uavsearch.params import SearchParams
+    from uavsearch.model.params import SearchParams
     from uavsearch.sim.lockstep import run_trial
     from uavsearch.sim.scenes import generate_scene
 

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
 from uavsearch.sim.scenes import Scene
 from uavsearch.sim.support import (
     NORMALISATION,

@@ -16,8 +16,8 @@ Two ways to drive the protocols, selected by nothing but the host's choice:
   last `now` the brain was given).
 
 `SearchParams.protocol` selects the protocols: "paper" (Algorithm 2 and the grants (47)-(50),
-bit-identical to the original brain, no timers) or "robust" (`uavsearch.robust_dsf`,
-`uavsearch.handoff`: acknowledged, retransmitted, safe under loss; it needs `on_timer`).
+bit-identical to the original brain, no timers) or "robust" (`uavsearch.protocols.robust_dsf`,
+`uavsearch.protocols.handoff`: acknowledged, retransmitted, safe under loss; it needs `on_timer`).
 """
 
 from __future__ import annotations
@@ -30,10 +30,20 @@ from typing import Any, Literal
 
 import numpy as np
 
-from uavsearch import kernels
-from uavsearch.dsf import DsfNode
-from uavsearch.handoff import Handoff
-from uavsearch.messages import (
+from uavsearch.methods import MethodSpec
+from uavsearch.model import kernels
+from uavsearch.model.belief import (
+    conditional_tables,
+    detection_probability,
+    field_of_view,
+    update_window,
+    voronoi_owner,
+)
+from uavsearch.model.params import SearchParams
+from uavsearch.model.planning import select_waypoint
+from uavsearch.protocols.dsf import DsfNode
+from uavsearch.protocols.handoff import Handoff
+from uavsearch.protocols.messages import (
     BrainMessage,
     Cell,
     DsfAck,
@@ -46,17 +56,7 @@ from uavsearch.messages import (
     Resync,
     ResyncReply,
 )
-from uavsearch.methods import MethodSpec
-from uavsearch.model import (
-    conditional_tables,
-    detection_probability,
-    field_of_view,
-    update_window,
-    voronoi_owner,
-)
-from uavsearch.params import SearchParams
-from uavsearch.planning import select_waypoint
-from uavsearch.region import (
+from uavsearch.protocols.region import (
     Action,
     CellLedger,
     Input,
@@ -66,9 +66,9 @@ from uavsearch.region import (
     request_set,
     resolve_requests,
 )
-from uavsearch.retry import Backoff
-from uavsearch.robust_dsf import ReliableDsfNode
-from uavsearch.succession import Round, Succession, key_of, pack_mask, unpack_mask, unresolved
+from uavsearch.protocols.retry import Backoff
+from uavsearch.protocols.robust_dsf import ReliableDsfNode
+from uavsearch.protocols.succession import Round, Succession, key_of, pack_mask, unpack_mask, unresolved
 
 
 @dataclass(frozen=True)
@@ -117,11 +117,11 @@ class Loiter:
 # -- events: what a call did, beside the messages it returns -----------------------------------------
 @dataclass(frozen=True)
 class RegionChanged:
-    """Cells changed hand-off state at this UAV ((50); robust: `uavsearch.handoff`).
+    """Cells changed hand-off state at this UAV ((50); robust: `uavsearch.protocols.handoff`).
 
     cause: "yield" (left R_k for `peer`), "adopt" (entered R_k from `peer`), "release" (an offered
     cell is confirmed `peer`'s; R_k unchanged), "reclaim" (an offered cell is back in R_k);
-    robust succession (`uavsearch.succession`): "takeover" (cells of the UAVs `dead` entered R_k;
+    robust succession (`uavsearch.protocols.succession`): "takeover" (cells of the UAVs `dead` entered R_k;
     `peer` is the first of them), "void" (this UAV, declared dead, gave its region up)."""
 
     cause: Literal["yield", "adopt", "release", "reclaim", "takeover", "void"]
@@ -250,6 +250,20 @@ class Brain:
     def region(self) -> np.ndarray:
         """R_k: a read-only boolean view of the cells this UAV owns (MINE in `ledger`)."""
         return self.ledger.region
+
+    @property
+    def suspended(self) -> bool:
+        """Robust succession: this UAV may have been declared dead and waits for its peers' word."""
+        return self.succession.suspended
+
+    @property
+    def gone(self) -> frozenset[int]:
+        """The peers this UAV's host judged gone for good (`declare_dead`) and not seen since."""
+        return frozenset(self.succession.gone)
+
+    def next_deadline(self) -> float | None:
+        """The earliest mission time at which `on_timer` has work, or None."""
+        return self.next_timer()
 
     # -- neighbourhood -------------------------------------------------------------------------
     def set_neighbours(
@@ -480,7 +494,8 @@ class Brain:
 
     def on_region_requests(self, requests: Sequence[RegionRequest]) -> list[RegionGrant]:
         """Owner side: the tie-break (46), yields (47) and returned records (48); yields leave R_l
-        at once (50), before the grant is sent (robust: they become offers, see `uavsearch.handoff`)."""
+        at once (50), before the grant is sent (robust: they become offers, see
+        `uavsearch.protocols.handoff`)."""
         out = self._answer_requests(requests)
         self._events.clear()
         return out
@@ -491,7 +506,7 @@ class Brain:
         self._on_grant(grant)
         self._events.clear()
 
-    # -- what the other methods replace (uavsearch.baselines, .hollinger, .hou) ------------------
+    # -- what the other methods replace (uavsearch.methods.baselines, .hollinger, .hou) ------------------
     def _sense_mask(self, fi: np.ndarray, fj: np.ndarray) -> np.ndarray:
         """Which cells of the current FoV (index arrays) may be sensed now: C_k = F_k cap R_k minus
         D_k (section 5.1)."""
@@ -692,10 +707,10 @@ class Brain:
         return []
 
     def _on_offer(self, offer: RegionGrant) -> RegionAck:
-        """Robust requester side (`uavsearch.handoff` step 3): every copy gets the same answer."""
+        """Robust requester side (`uavsearch.protocols.handoff` step 3): every copy gets the same answer."""
         assert offer.tid is not None
         succ = self.succession
-        if succ.locked or succ.suspended:  # no cell may be gained now (see uavsearch.succession)
+        if succ.locked or succ.suspended:  # no cell may be gained now (see uavsearch.protocols.succession)
             d = self.handoff.refuse(offer, "succession_lock" if succ.locked else "suspended")
         else:
             d = self.handoff.decide(offer)  # adopts on acceptance
@@ -728,7 +743,7 @@ class Brain:
             self._events.append(RegionChanged("adopt", grant.src, grant.nonce, grant.tid, grant.yielded))
 
     def _on_region_ack(self, ack: RegionAck) -> None:
-        """Robust owner side (`uavsearch.handoff` step 4): release or reclaim the offered cells."""
+        """Robust owner side (`uavsearch.protocols.handoff` step 4): release or reclaim the offered cells."""
         settled = self.handoff.on_ack(ack)
         if settled is None:
             self._reject("stale_ack", ack)
@@ -745,7 +760,7 @@ class Brain:
             )
             self._events.append(RegionChanged(cause, t.peer, t.offer.nonce, t.tid, settled.cells))
 
-    # -- succession of a UAV gone for good (robust, `uavsearch.succession`) -----------------------
+    # -- succession of a UAV gone for good (robust, `uavsearch.protocols.succession`) -----------------------
     def declare_dead(self, peer: int, now: float) -> Step:
         """The host judged `peer` gone for good: a takeover round starts (robust only; a peer already
         declared dead, this UAV or an unknown index change nothing)."""
@@ -1078,9 +1093,10 @@ class Brain:
 
 class UnregionedBrain(Brain):
     """The brain of a method without responsibility regions at sensing time (the five methods of
-    `uavsearch.baselines`, `uavsearch.hollinger` and `uavsearch.hou`): it senses every visible cell
-    it has not inspected itself (F_k minus D_k), and the base waypoint selection considers the whole
-    grid. The initial Voronoi region stays as it was (never renegotiated): a Lawnmower sweeps it."""
+    `uavsearch.methods.baselines`, `uavsearch.methods.hollinger` and `uavsearch.methods.hou`): it
+    senses every visible cell it has not inspected itself (F_k minus D_k), and the base waypoint
+    selection considers the whole grid. The initial Voronoi region stays as it was (never
+    renegotiated): a Lawnmower sweeps it."""
 
     def _sense_mask(self, fi: np.ndarray, fj: np.ndarray) -> np.ndarray:
         return ~self.inspected[fi, fj]

@@ -21,7 +21,7 @@ from tests.helpers import async_wait_until, launch_mission, no_process_left
 from uavsearch.agents.monitor import MonitorConfig
 from uavsearch.agents.monitor.replay import rebuild_from_telemetry
 from uavsearch.agents.tools.watch import watch
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
 from uavsearch.sim.lockstep import run_trial
 from uavsearch.sim.scenes import generate_scene
 

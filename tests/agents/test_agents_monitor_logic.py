@@ -10,8 +10,9 @@ import pytest
 
 from uavsearch.agents import telemetry as C
 from uavsearch.agents.monitor import Monitor, MonitorConfig, format_table
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
 from uavsearch.sim.scenes import generate_scene
+from uavsearch.transport.clock import Clock
 
 
 @pytest.fixture()
@@ -79,7 +80,7 @@ def _clocked_monitor(tmp_path: Path, params: SearchParams | None = None) -> tupl
     clock = _Clock()
     params_json = None if params is None else params.model_dump_json(exclude_defaults=True)
     cfg = MonitorConfig(scene=path, agents=4, progress=False, params_json=params_json)
-    return Monitor(cfg, Host(clock=clock)), clock
+    return Monitor(cfg, Host(clock=Clock(monotonic=clock))), clock
 
 
 def _handoff(monitor: Monitor) -> tuple[tuple[int, int], dict, dict]:
@@ -219,7 +220,7 @@ def test_malformed_telemetry_is_counted_not_raised(monitor: Monitor) -> None:
 
 def test_every_brain_message_kind_has_an_agent_channel() -> None:
     from uavsearch.agents.agent import BRAIN_MESSAGE_TYPES, CHANNEL_OF_KIND
-    from uavsearch.messages import BRAIN_MESSAGE_KINDS
+    from uavsearch.protocols.messages import BRAIN_MESSAGE_KINDS
     from uavsearch.transport import keys
 
     assert set(CHANNEL_OF_KIND) == set(BRAIN_MESSAGE_KINDS)

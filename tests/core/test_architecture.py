@@ -23,7 +23,19 @@ import uavsearch
 ROOT = Path(uavsearch.__file__).resolve().parent
 REPO = ROOT.parent.parent
 SUBPACKAGES = {"sim", "cli", "transport", "agents"}
-PURE = sorted(m.name for m in pkgutil.iter_modules([str(ROOT)]) if not m.ispkg and m.name != "__main__")
+CORE_PACKAGES = ("model", "protocols", "methods")
+PURE = sorted(
+    [m.name for m in pkgutil.iter_modules([str(ROOT)]) if not m.ispkg and m.name != "__main__"]
+    + [f"{pkg}.{m.name}" for pkg in CORE_PACKAGES for m in pkgutil.iter_modules([str(ROOT / pkg)])]
+    + list(CORE_PACKAGES)
+)
+
+
+def _path(name: str) -> Path:
+    base = ROOT.joinpath(*name.split("."))
+    return base / "__init__.py" if base.is_dir() else base.with_suffix(".py")
+
+
 BANNED_IN_CORE = {"asyncio", "zenoh", "time", "random", "socket", "subprocess", "threading", "structlog"}
 
 
@@ -48,13 +60,13 @@ def _roots(names: set[str]) -> set[str]:
 
 
 def test_the_pure_set_is_the_papers_code() -> None:
-    assert {"brain", "model", "dsf", "region", "planning", "kernels", "messages", "params"} <= set(PURE)
+    assert {"brain", "model.belief", "protocols.dsf", "protocols.region", "model.planning"} <= set(PURE)
     assert not {"sim", "scenes", "metrics", "cli", "commands", "wire", "report", "bench"} & set(PURE)
 
 
 def test_core_modules_import_nothing_impure() -> None:
     for name in PURE:
-        imported = _imports(ROOT / f"{name}.py")
+        imported = _imports(_path(name))
         assert not BANNED_IN_CORE & _roots(imported), (name, BANNED_IN_CORE & _roots(imported))
         for sub in SUBPACKAGES:
             assert not any(i == f"uavsearch.{sub}" or i.startswith(f"uavsearch.{sub}.") for i in imported), (
@@ -82,7 +94,7 @@ def test_importing_the_core_loads_no_runtime() -> None:
     code = (
         "import sys, json\n"
         + "".join(f"import uavsearch.{m}\n" for m in PURE)
-        + "from uavsearch.model import Event, belief_update, detection_probability\n"
+        + "from uavsearch.model.belief import DetectionEvent, belief_update, detection_probability\n"
         + "from uavsearch import SearchParams\n"
         + "print(json.dumps(sorted(sys.modules)))\n"
     )
@@ -90,7 +102,7 @@ def test_importing_the_core_loads_no_runtime() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
     )
     loaded = set(json.loads(out.stdout))
-    assert "uavsearch.brain" in loaded and "uavsearch.model" in loaded
+    assert "uavsearch.brain" in loaded and "uavsearch.model.belief" in loaded
     forbidden = {
         "zenoh",
         "asyncio",

@@ -10,9 +10,9 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 from uavsearch.brain import Brain, FlyTo
-from uavsearch.messages import BrainMessage
 from uavsearch.methods import get_method
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
+from uavsearch.protocols.messages import BrainMessage
 from uavsearch.sim.scenes import MatchedSensor, generate_scene
 
 
@@ -99,7 +99,7 @@ TestFaultyTeam.settings = settings(max_examples=25, stateful_step_count=40, dead
 
 def test_cell_under_the_sensor_is_never_yielded() -> None:
     """An asynchronous owner answers requests while sensing: the committed cell stays its own."""
-    from uavsearch.messages import RegionRequest
+    from uavsearch.protocols.messages import RegionRequest
 
     params = SearchParams()
     scene = generate_scene("A", 11, params)
@@ -123,7 +123,7 @@ def test_bad_peer_messages_are_dropped_and_counted_not_raised() -> None:
     import pytest
     from pydantic import ValidationError
 
-    from uavsearch.messages import DsfMessage, Record, RegionGrant, RegionRequest
+    from uavsearch.protocols.messages import DsfMessage, Record, RegionGrant, RegionRequest
 
     params = SearchParams()
     spec = generate_scene("A", 11, params).mission_spec(params)
@@ -151,7 +151,7 @@ def test_records_from_strangers_and_grants_not_asked_for_change_nothing() -> Non
     """A record whose origin is no UAV of the mission, a message from no UAV of the mission or from
     this UAV's own id, a grant that yields a cell not asked for or already owned: refused, counted,
     and the round stays open for the owner's real grant."""
-    from uavsearch.messages import DsfMessage, Record, RegionGrant
+    from uavsearch.protocols.messages import DsfMessage, Record, RegionGrant
 
     params = SearchParams()
     spec = generate_scene("A", 11, params).mission_spec(params)

@@ -13,7 +13,7 @@ import pytest
 from uavsearch.cli import main
 from uavsearch.cli.compare import parse_methods, run_comparison
 from uavsearch.methods import METHODS
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
 from uavsearch.sim.metrics import paired_test
 
 

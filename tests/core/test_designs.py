@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from uavsearch.methods import get_method
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
 from uavsearch.sim.designs import SceneDesign, preset, table8_cases
 from uavsearch.sim.lockstep import run_trial
 from uavsearch.sim.scenes import Scene, design_scene, generate_scene

@@ -8,8 +8,8 @@ import random
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uavsearch.dsf import DsfNode, coalesce_round
-from uavsearch.messages import DsfMessage, Record
+from uavsearch.protocols.dsf import DsfNode, coalesce_round
+from uavsearch.protocols.messages import DsfMessage, Record
 
 
 def _random_connected_graph(rng: random.Random, n: int, extra: int) -> dict[int, set[int]]:

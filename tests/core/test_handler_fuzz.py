@@ -9,9 +9,16 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from uavsearch.brain import Brain
-from uavsearch.messages import AuctionBids, BeliefShare, DsfMessage, Record, RegionGrant, RegionRequest
 from uavsearch.methods import make_brain
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
+from uavsearch.protocols.messages import (
+    AuctionBids,
+    BeliefShare,
+    DsfMessage,
+    Record,
+    RegionGrant,
+    RegionRequest,
+)
 from uavsearch.sim.scenes import generate_scene
 
 PARAMS = SearchParams()

@@ -1,5 +1,5 @@
 """The cell transition table (every legal row, every illegal pair) and the robust hand-off
-(`uavsearch.handoff`) under duplicated, reordered, late and lost offers and acks: two protocol
+(`uavsearch.protocols.handoff`) under duplicated, reordered, late and lost offers and acks: two protocol
 objects over a hand-driven link, no network."""
 
 from __future__ import annotations
@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from uavsearch.brain import Brain, GrantTimedOut, RegionChanged, Step
-from uavsearch.handoff import Handoff
-from uavsearch.messages import BRAIN_MESSAGE_KINDS, RegionAck, RegionGrant, RegionRequest
 from uavsearch.methods import get_method
-from uavsearch.params import SearchParams
-from uavsearch.region import TRANSITIONS, Action, CellLedger, Input, Ownership, ProtocolError, step
-from uavsearch.retry import Backoff
+from uavsearch.model.params import SearchParams
+from uavsearch.protocols.handoff import Handoff
+from uavsearch.protocols.messages import BRAIN_MESSAGE_KINDS, RegionAck, RegionGrant, RegionRequest
+from uavsearch.protocols.region import TRANSITIONS, Action, CellLedger, Input, Ownership, ProtocolError, step
+from uavsearch.protocols.retry import Backoff
 from uavsearch.sim.scenes import generate_scene
 
 BACKOFF = Backoff(rto=1.0, rto_max=4.0, budget=3)
@@ -302,7 +302,7 @@ def test_paper_step_api_equals_the_original_calls() -> None:
 
 
 def test_new_kinds_round_trip_and_paper_wire_forms_are_unchanged() -> None:
-    from uavsearch.messages import DsfAck, DsfMessage, Record
+    from uavsearch.protocols.messages import DsfAck, DsfMessage, Record
 
     rec = Record(origin=1, seq=2, cell=(3, 4), z=1, pd=0.9, pf=0.03)
     paper_grant = RegionGrant(src=0, dst=1, yielded=((1, 2),), records=(rec,), nonce=3)

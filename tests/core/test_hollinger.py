@@ -1,4 +1,4 @@
-"""Hollinger-TRO (`uavsearch.hollinger`): the min-fused "not yet found" map, the map and path
+"""Hollinger-TRO (`uavsearch.methods.hollinger`): the min-fused "not yet found" map, the map and path
 exchange, implicit coordination, one lattice step per cycle, and a whole deterministic trial."""
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from uavsearch.brain import Brain, FlyTo, Loiter, MissionSpec
-from uavsearch.hollinger import HollingerBrain, fuse_min, negative_update
-from uavsearch.messages import BeliefShare
 from uavsearch.methods import get_method, make_brain
-from uavsearch.params import SearchParams
+from uavsearch.methods.hollinger import HollingerBrain, fuse_min, negative_update
+from uavsearch.model.params import SearchParams
+from uavsearch.protocols.messages import BeliefShare
 from uavsearch.sim.lockstep import Trace, run_trial
 from uavsearch.sim.scenes import generate_scene
 

@@ -1,4 +1,4 @@
-"""Hou CVT-Auction-RHPC (`uavsearch.hou`): the CVT, bid and merge against their loop references,
+"""Hou CVT-Auction-RHPC (`uavsearch.methods.hou`): the CVT, bid and merge against their loop references,
 the uncertainty update, bad auction messages, auction convergence, the 45 degree turn limit over a
 whole trial, and a deterministic trial."""
 
@@ -12,7 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from uavsearch.brain import FlyTo, MissionSpec
-from uavsearch.hou import (
+from uavsearch.methods import get_method
+from uavsearch.methods.hou import (
     N_TASKS,
     HouBrain,
     choose_task,
@@ -25,11 +26,10 @@ from uavsearch.hou import (
     task_bids,
     task_bids_reference,
 )
-from uavsearch.messages import AuctionBids
-from uavsearch.methods import get_method
-from uavsearch.model import detection_probability
-from uavsearch.params import SearchParams
-from uavsearch.paths import heading_angle, nearest_heading
+from uavsearch.model.belief import detection_probability
+from uavsearch.model.params import SearchParams
+from uavsearch.model.paths import heading_angle, nearest_heading
+from uavsearch.protocols.messages import AuctionBids
 from uavsearch.sim.lockstep import neighbour_sets, run_trial
 from uavsearch.sim.scenes import generate_scene
 

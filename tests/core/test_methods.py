@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from uavsearch.baselines import LawnmowerBrain, RandomWaypointBrain, sweep_route
 from uavsearch.brain import Brain, FlyTo
 from uavsearch.methods import METHODS, REGION_METHODS, get_method, make_brain
-from uavsearch.params import SearchParams
+from uavsearch.methods.baselines import LawnmowerBrain, RandomWaypointBrain, sweep_route
+from uavsearch.model.params import SearchParams
 from uavsearch.sim.lockstep import Trace, run_trial
 from uavsearch.sim.scenes import generate_scene
 

@@ -12,9 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
-from uavsearch import kernels, kernels_jit
-from uavsearch.model import (
-    Event,
+from uavsearch.model import kernels, kernels_jit
+from uavsearch.model.belief import (
+    DetectionEvent,
     belief_update,
     conditional_tables,
     correlation_kernel,
@@ -24,7 +24,7 @@ from uavsearch.model import (
     update_window,
     voronoi_owner,
 )
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
 
 
 def test_detector_calibration_matches_table3() -> None:
@@ -100,7 +100,7 @@ def test_public_api_matches_independent_implementation(grid, eta, r, sigma, s, b
         events.append((c[0], c[1], int(rng.integers(2)), pd, pf))
     ours = belief_update(
         prior,
-        [Event(cell=(e[0], e[1]), z=e[2], pd=e[3], pf=e[4]) for e in events],
+        [DetectionEvent(cell=(e[0], e[1]), z=e[2], pd=e[3], pf=e[4]) for e in events],
         params,
         clip=clip,
     )
@@ -114,13 +114,13 @@ def test_public_api_matches_independent_implementation(grid, eta, r, sigma, s, b
 def test_belief_update_out_in_place_and_errors() -> None:
     params = SearchParams(grid_size=(6, 4))
     p = np.full((6, 4), 0.2)
-    e = [Event(cell=(1, 2), z=1, pd=0.9, pf=0.03)]
+    e = [DetectionEvent(cell=(1, 2), z=1, pd=0.9, pf=0.03)]
     expected = belief_update(p, e, params)
     res = belief_update(p, e, params, out=p)
     assert res is p
     np.testing.assert_array_equal(p, expected)
     with pytest.raises(ValueError, match="outside grid_size"):
-        belief_update(p, [Event(cell=(6, 0), z=0, pd=0.9, pf=0.03)], params)
+        belief_update(p, [DetectionEvent(cell=(6, 0), z=0, pd=0.9, pf=0.03)], params)
     with pytest.raises(ValueError, match="shape"):
         belief_update(np.zeros((4, 6)), e, params)
 
@@ -143,7 +143,7 @@ _events = st.lists(
 def test_theorem1_order_invariance_unclipped(events, perm_seed) -> None:
     params = SearchParams(grid_size=(9, 7))
     prior = np.linspace(0.02, 0.6, 63).reshape(9, 7)
-    evs = [Event(cell=(a, b), z=z, pd=pd, pf=pf) for a, b, z, pd, pf in events]
+    evs = [DetectionEvent(cell=(a, b), z=z, pd=pd, pf=pf) for a, b, z, pd, pf in events]
     perm = np.random.default_rng(perm_seed).permutation(len(evs))
     one = belief_update(prior, evs, params, clip=False)
     two = belief_update(prior, [evs[i] for i in perm], params, clip=False)
@@ -154,7 +154,7 @@ def test_theorem1_order_invariance_unclipped(events, perm_seed) -> None:
 def test_clipping_bounds_and_its_order_effect_is_real() -> None:
     params = SearchParams(grid_size=(5, 5))
     prior = np.full((5, 5), 0.5)
-    strong = [Event(cell=(2, 2), z=0, pd=1.0, pf=0.03)]
+    strong = [DetectionEvent(cell=(2, 2), z=0, pd=1.0, pf=0.03)]
     out = belief_update(prior, strong, params)
     assert out.min() >= params.clip and out.max() <= 1 - params.clip
     assert belief_update(prior, strong, params, clip=False)[2, 2] == 0.0
@@ -172,7 +172,7 @@ def test_clipping_bounds_and_its_order_effect_is_real() -> None:
     window=st.booleans(),
 )
 def test_numba_kernel_and_numpy_twin_give_the_same_bits(rows, cols, seed, z, pd, pf, clip, window) -> None:
-    """The two backends of `uavsearch.kernels` must agree exactly (not closely): an agent process runs
+    """The two backends of `uavsearch.model.kernels` must agree exactly (not closely): an agent process runs
     the numpy twin, the simulators the numba kernel, and a trial must not depend on which."""
     params = SearchParams(grid_size=(rows, cols), n_targets=1, eta=1.1, r=2.5, sigma=1.7)
     l1, l0 = conditional_tables(params)
@@ -196,7 +196,7 @@ def test_numba_kernel_and_numpy_twin_give_the_same_bits(rows, cols, seed, z, pd,
     active_share=st.floats(0.0, 1.0),
 )
 def test_no_detection_kernel_and_twin_give_the_same_bits(rows, cols, seed, waypoints, active_share) -> None:
-    from uavsearch.planning import fov_templates
+    from uavsearch.model.planning import fov_templates
 
     params = SearchParams(grid_size=(rows, cols))
     rng = np.random.default_rng(seed)
@@ -282,14 +282,14 @@ def test_bad_config_values_are_refused_naming_the_field(kwargs, field) -> None:
 def test_kernel_tolerance_window_error_is_bounded(events, tol, clip) -> None:
     """Paper section 3 (Algorithm 1 with the correlation kernel (1)): the windowed update (only cells
     with kappa >= tol) stays within the proven bound of the full one."""
-    from uavsearch.model import kernel_radius, window_error_bound
+    from uavsearch.model.belief import kernel_radius, window_error_bound
 
     full = SearchParams(grid_size=(40, 33), n_targets=3)
     win = full.model_copy(update={"kernel_tol": tol})
     rad = kernel_radius(win)
     assert rad is not None and float(correlation_kernel(rad, win)) < tol
     prior = np.linspace(0.01, 0.7, 40 * 33).reshape(40, 33)
-    evs = [Event(cell=(a * 4, b * 4), z=z, pd=pd, pf=pf) for a, b, z, pd, pf in events]
+    evs = [DetectionEvent(cell=(a * 4, b * 4), z=z, pd=pd, pf=pf) for a, b, z, pd, pf in events]
     a = belief_update(prior, evs, full, clip=clip)
     b = belief_update(prior, evs, win, clip=clip)
     # odds move by at most prod(1 + eps_e); |dp| <= p(1-p) |d log odds| <= |d log odds| / 4

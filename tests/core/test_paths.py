@@ -8,8 +8,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uavsearch.params import SearchParams
-from uavsearch.paths import MOVES, best_path, best_path_reference, heading_angle, nearest_heading
+from uavsearch.model.params import SearchParams
+from uavsearch.model.paths import MOVES, best_path, best_path_reference, heading_angle, nearest_heading
 
 PARAMS = SearchParams(grid_size=(16, 16), n_uavs=1)
 

@@ -9,9 +9,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uavsearch.model import detection_probability, field_of_view
-from uavsearch.params import SearchParams
-from uavsearch.planning import detection_order, expected_detection_time, select_waypoint
+from uavsearch.model.belief import detection_probability, field_of_view
+from uavsearch.model.params import SearchParams
+from uavsearch.model.planning import detection_order, expected_detection_time, select_waypoint
 
 
 @settings(max_examples=80, deadline=None)

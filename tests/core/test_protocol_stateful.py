@@ -27,9 +27,9 @@ from hypothesis.stateful import (
 )
 
 from uavsearch.brain import Brain, RecordsFused, RegionChanged
-from uavsearch.messages import BrainMessage, RegionGrant
 from uavsearch.methods import get_method
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
+from uavsearch.protocols.messages import BrainMessage, RegionGrant
 from uavsearch.sim.scenes import generate_scene
 
 QUIESCE_STEPS = 3000

@@ -10,10 +10,10 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
 from uavsearch.brain import Brain, MissionSpec
-from uavsearch.messages import RegionRequest
 from uavsearch.methods import get_method
-from uavsearch.params import SearchParams
-from uavsearch.region import Ownership, ProtocolError, resolve_requests, transition
+from uavsearch.model.params import SearchParams
+from uavsearch.protocols.messages import RegionRequest
+from uavsearch.protocols.region import Ownership, ProtocolError, resolve_requests, transition
 
 GRID = (14, 12)
 
@@ -100,7 +100,7 @@ def test_tie_break_nearest_then_lowest_index() -> None:
 
 
 def test_inspected_requested_cells_return_records_not_ownership() -> None:
-    from uavsearch.messages import Record
+    from uavsearch.protocols.messages import Record
 
     region = np.ones((3, 3), dtype=bool)
     inspected = np.zeros((3, 3), dtype=bool)

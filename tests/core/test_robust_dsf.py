@@ -1,5 +1,5 @@
-"""Robust DSF (`uavsearch.robust_dsf`): every positive record reaches every connected node under loss,
-duplicates and contacts, with bounded retransmissions; and its ideal-delivery payload stays within
+"""Robust DSF (`uavsearch.protocols.robust_dsf`): every positive record reaches every connected node
+under loss, duplicates and contacts, with bounded retransmissions; and its ideal-delivery payload stays within
 1.5x Algorithm 2's, in a small synchronous graph and over whole missions (Step-API driver)."""
 
 from __future__ import annotations
@@ -14,12 +14,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from uavsearch.brain import Brain, FlyTo
-from uavsearch.dsf import DsfNode, coalesce_round
-from uavsearch.messages import BrainMessage, DsfAck, DsfMessage, Record, RegionRequest
 from uavsearch.methods import get_method
-from uavsearch.params import SearchParams
-from uavsearch.retry import Backoff
-from uavsearch.robust_dsf import ReliableDsfNode
+from uavsearch.model.params import SearchParams
+from uavsearch.protocols.dsf import DsfNode, coalesce_round
+from uavsearch.protocols.messages import BrainMessage, DsfAck, DsfMessage, Record, RegionRequest
+from uavsearch.protocols.retry import Backoff
+from uavsearch.protocols.robust_dsf import ReliableDsfNode
 from uavsearch.sim.lockstep import neighbour_sets
 from uavsearch.sim.metrics import Evaluator
 from uavsearch.sim.scenes import MatchedSensor, generate_scene

@@ -12,8 +12,8 @@ import pytest
 
 import uavsearch
 from uavsearch.brain import MissionSpec
-from uavsearch.model import voronoi_owner
-from uavsearch.params import SearchParams
+from uavsearch.model.belief import voronoi_owner
+from uavsearch.model.params import SearchParams
 from uavsearch.sim.lockstep import Trace, run_experiment, run_trial
 from uavsearch.sim.metrics import Evaluator, summarize, wilson_interval
 from uavsearch.sim.scenes import MatchedSensor, Scene, generate_scene, outcome_uniform
@@ -124,8 +124,12 @@ def test_brain_cannot_reach_ground_truth() -> None:
     assert "truth" not in MissionSpec.__dataclass_fields__
     assert not any("target" in f for f in MissionSpec.__dataclass_fields__)
     root = Path(uavsearch.__file__).parent
-    for mod in ("brain", "planning", "region", "dsf", "model", "kernels", "messages"):
-        tree = ast.parse((root / f"{mod}.py").read_text())
+    core = [root / "brain.py", *root.glob("brain/*.py")]
+    core += [f for pkg in ("model", "protocols", "methods") for f in (root / pkg).glob("*.py")]
+    assert len(core) > 10
+    for path in core:
+        mod = path.name
+        tree = ast.parse(path.read_text())
         imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} | {
             a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
         }

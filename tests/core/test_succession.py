@@ -1,4 +1,4 @@
-"""The succession of a UAV gone for good (`uavsearch.succession`) over the fake network of
+"""The succession of a UAV gone for good (`uavsearch.protocols.succession`) over the fake network of
 `test_protocol_stateful`: UAVs are killed, frozen and woken, restarted from what a journal keeps, and
 declared dead by any survivor at any time, while messages are reordered, dropped and duplicated.
 
@@ -16,9 +16,16 @@ from hypothesis import strategies as st
 from hypothesis.stateful import initialize, invariant, precondition, rule
 
 from uavsearch.brain import Brain, RegionChanged, Resumed
-from uavsearch.messages import BrainMessage, EstateShare, RegionGrant, RegionRequest, Resync, ResyncReply
 from uavsearch.methods import get_method
-from uavsearch.region import Ownership
+from uavsearch.protocols.messages import (
+    BrainMessage,
+    EstateShare,
+    RegionGrant,
+    RegionRequest,
+    Resync,
+    ResyncReply,
+)
+from uavsearch.protocols.region import Ownership
 
 from .test_protocol_stateful import QUIESCE_STEPS, FakeNetwork, Team, make_team
 

@@ -79,7 +79,7 @@ def test_telemetry_gives_own_positives_and_the_records_a_uav_reports_holding() -
 
 
 def test_a_lockstep_trace_holds_each_uavs_positive_records() -> None:
-    from uavsearch.params import SearchParams
+    from uavsearch.model.params import SearchParams
     from uavsearch.sim.lockstep import Trace, run_trial
     from uavsearch.sim.scenes import generate_scene
 

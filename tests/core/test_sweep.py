@@ -13,7 +13,7 @@ import pytest
 
 from uavsearch.cli import main
 from uavsearch.cli.compare import run_comparison
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
 from uavsearch.sim import sweep
 from uavsearch.sim.lockstep import run_experiment
 from uavsearch.sim.sweep import ClusterError, TrialJob, map_ordered, run_job, run_jobs

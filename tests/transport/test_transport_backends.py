@@ -13,7 +13,7 @@ import weakref
 import pytest
 
 from tests.helpers import async_wait_until, next_item, prof, recv_n
-from uavsearch.messages import DsfMessage
+from uavsearch.protocols.messages import DsfMessage
 from uavsearch.transport import keys
 from uavsearch.transport.bus import Bus
 from uavsearch.transport.session import close_session

@@ -10,7 +10,7 @@ import pytest
 from structlog.testing import capture_logs
 
 from tests.helpers import async_wait_until, prof, recv_n
-from uavsearch.messages import DsfMessage, Record
+from uavsearch.protocols.messages import DsfMessage, Record
 from uavsearch.transport import keys, wire
 from uavsearch.transport.bus import Bus
 from uavsearch.transport.wire_kinds import Control, PoseBeacon, Telemetry

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from uavsearch.messages import DsfMessage, Record, RegionGrant, RegionRequest
+from uavsearch.protocols.messages import DsfMessage, Record, RegionGrant, RegionRequest
 from uavsearch.transport import keys, wire
 from uavsearch.transport.wire_kinds import Control, PoseBeacon, SelftestProbe, Telemetry
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from tests.helpers import next_item, recv_n, wait_until
-from uavsearch.messages import DsfMessage
+from uavsearch.protocols.messages import DsfMessage
 from uavsearch.transport import keys
 from uavsearch.transport.bus import Bus
 from uavsearch.transport.selftest import run_selftest

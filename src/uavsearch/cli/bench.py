@@ -61,19 +61,19 @@ class BenchOptions:
 
 def belief_functions() -> tuple[Callable[..., None], str, Callable[..., None]]:
     """(numba function, its name, numpy reference). The raw numba function of `kernels_jit` when it
-    exists, so that no backend dispatch is timed; else the kernel `uavsearch.kernels` exports."""
-    from uavsearch import kernels
+    exists, so that no backend dispatch is timed; else the kernel `uavsearch.model.kernels` exports."""
+    from uavsearch.model import kernels
 
     try:
-        jit = importlib.import_module("uavsearch.kernels_jit")
+        jit = importlib.import_module("uavsearch.model.kernels_jit")
         fn = getattr(jit, "belief_update", None)
     except ImportError:
         fn = None
     if fn is not None:
-        return fn, "uavsearch.kernels_jit.belief_update", kernels.belief_update_reference
+        return fn, "uavsearch.model.kernels_jit.belief_update", kernels.belief_update_reference
     return (
         kernels.belief_update_kernel,
-        "uavsearch.kernels.belief_update_kernel",
+        "uavsearch.model.kernels.belief_update_kernel",
         kernels.belief_update_reference,
     )
 
@@ -83,7 +83,7 @@ def time_update(fn: Callable[..., None], params: Any, repeats: int, batches: int
     other load); the same random cells and alternating outcomes for every function."""
     import numpy as np
 
-    from uavsearch.model import conditional_tables, update_window
+    from uavsearch.model.belief import conditional_tables, update_window
 
     m, n = params.grid_size
     l1, l0 = conditional_tables(params)
@@ -104,7 +104,7 @@ def time_update(fn: Callable[..., None], params: Any, repeats: int, batches: int
 
 def bench_belief(repeats: int, batches: int, say: Progress) -> dict[str, Any]:
     """Per-event cost at each grid size: numba, numba with the kappa window, numpy; ratios to numpy."""
-    from uavsearch.params import SearchParams
+    from uavsearch.model.params import SearchParams
 
     numba_fn, name, reference = belief_functions()
     rows = []
@@ -126,7 +126,7 @@ def bench_belief(repeats: int, batches: int, say: Progress) -> dict[str, Any]:
         say(f"belief update {row['grid']}: numpy/numba {row['speedup']:.1f}x")
     return {
         "numba_function": name,
-        "reference_function": "uavsearch.kernels.belief_update_reference",
+        "reference_function": "uavsearch.model.kernels.belief_update_reference",
         "events_per_batch": repeats,
         "batches": batches,
         "window_kernel_tol": 1e-9,
@@ -143,7 +143,7 @@ def bench_methods(trials: int, rounds: int, say: Progress) -> dict[str, Any]:
     by other load); scene by scene, the methods in a rotating order, so slow drifts of the machine
     fall on all of them alike; one untimed warm-up trial each first (numba compilation, caches)."""
     from uavsearch.methods import METHODS
-    from uavsearch.params import SearchParams
+    from uavsearch.model.params import SearchParams
     from uavsearch.sim.lockstep import run_trial
     from uavsearch.sim.scenes import generate_scene
 
@@ -224,7 +224,7 @@ def _sweep_design(k: int) -> Any:
 def check_sweep(sizes: Sequence[int]) -> None:
     """Generate every sweep scene now (as the launcher will), so that a team size whose scene cannot
     be made is refused in one line before any benchmark runs."""
-    from uavsearch.params import SearchParams
+    from uavsearch.model.params import SearchParams
     from uavsearch.sim.scenes import design_scene
 
     for k in sizes:

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 from uavsearch.cli.options import add_set_argument, add_sweep_arguments, positive_int, set_values
 from uavsearch.cli.output import Progress, format_table, one_line, write_json
 from uavsearch.methods import METHODS
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
 
 if TYPE_CHECKING:
     from uavsearch.sim.metrics import TrialMetrics

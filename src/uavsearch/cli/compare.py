@@ -20,7 +20,7 @@ from uavsearch.cli.options import add_set_argument, add_sweep_arguments, positiv
 from uavsearch.cli.output import Progress, check_writable, format_table, write_json
 from uavsearch.cli.report import TRIAL_FIELDS
 from uavsearch.methods import METHODS
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
 from uavsearch.sim import paper
 from uavsearch.sim.metrics import TrialMetrics, paired_test
 from uavsearch.sim.sweep import ClusterError, default_workers

@@ -22,7 +22,7 @@ from typing import Any, NoReturn
 
 from pydantic import ValidationError
 
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
 
 _GRID = re.compile(r"^\s*(\d+)\s*[xX,]\s*(\d+)\s*$")
 

@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from uavsearch.brain import FlyTo, RegionChanged
-from uavsearch.dsf import coalesce_round
-from uavsearch.messages import BrainMessage, DsfMessage, RegionRequest
 from uavsearch.methods import MethodSpec, get_method, make_brain
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
+from uavsearch.protocols.dsf import coalesce_round
+from uavsearch.protocols.messages import BrainMessage, DsfMessage, RegionRequest
 from uavsearch.sim.metrics import Evaluator, TrialMetrics
 from uavsearch.sim.scenes import MatchedSensor, Scene, generate_scene
 

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
-from uavsearch.messages import BrainMessage
+from uavsearch.protocols.messages import BrainMessage
 
 
 class TrialMetrics(BaseModel):

@@ -16,8 +16,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from uavsearch.brain import MissionSpec
-from uavsearch.model import cell_centres, detection_probability, voronoi_owner
-from uavsearch.params import SearchParams
+from uavsearch.model.belief import cell_centres, detection_probability, voronoi_owner
+from uavsearch.model.params import SearchParams
 from uavsearch.sim.designs import (
     SceneDesign,
     cluster_centres,

@@ -37,7 +37,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
 from uavsearch.sim import paper
 from uavsearch.sim.designs import SceneDesign, preset, table8_cases
 from uavsearch.sim.lockstep import run_trial

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from uavsearch.model import cell_centres
+from uavsearch.model.belief import cell_centres
 
 SIGMA_CORR = 2.2
 """The kernel width chosen for the support maps (= Table 3's sigma; the paper does not give one)."""

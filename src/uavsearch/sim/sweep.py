@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any, TypeVar
 
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
 from uavsearch.sim.designs import SceneDesign
 from uavsearch.sim.lockstep import run_trial
 from uavsearch.sim.metrics import TrialMetrics

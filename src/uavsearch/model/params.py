@@ -71,7 +71,8 @@ class SearchParams(BaseModel):
     protocol: Literal["paper", "robust"] = Field(
         "paper",
         description="paper: one-shot DSF (Algorithm 2) and grants (47)-(50), ideal delivery assumed; "
-        "robust: acknowledged DSF (uavsearch.robust_dsf) and acknowledged hand-off (uavsearch.handoff)",
+        "robust: acknowledged DSF (uavsearch.protocols.robust_dsf) and acknowledged hand-off "
+        "(uavsearch.protocols.handoff)",
     )
     rto_s: float = Field(
         0.5, gt=0, description="robust: first retransmission timeout of a DSF delta or an offer (mission s)"

@@ -1,8 +1,8 @@
 """Application-layer messages between brains (DSF records, region negotiation) and their wire form.
 
 The paper protocol (`SearchParams.protocol = "paper"`) uses `DsfMessage`, `RegionRequest` and
-`RegionGrant` in their original wire forms. The robust protocol (`uavsearch.robust_dsf`,
-`uavsearch.handoff`) adds optional fields that appear on the wire only when set (`DsfMessage.mid`,
+`RegionGrant` in their original wire forms. The robust protocol (`uavsearch.protocols.robust_dsf`,
+`uavsearch.protocols.handoff`) adds optional fields that appear on the wire only when set (`DsfMessage.mid`,
 `RegionGrant.tid` and `.epochs`) and two small acknowledgement kinds, `DsfAck` and `RegionAck`.
 
 Bodies are pydantic models; `to_wire()` gives the compact msgpack-ready structure that both runtimes
@@ -81,7 +81,7 @@ def _ids_from_flat(v: Any) -> tuple[RecordId, ...]:
 class DsfMessage(_Body):
     """Algorithm 2: positive records sent to one neighbour; `hop` is the round / hop number (1-based).
 
-    Robust protocol (`uavsearch.robust_dsf`): `mid` is the sender's per-link message id, answered by
+    Robust protocol (`uavsearch.protocols.robust_dsf`): `mid` is the sender's per-link message id, answered by
     a `DsfAck`; `ids` advertises records the sender holds and the receiver may lack (it pulls the
     ones it lacks with `DsfAck.want`). The robust flood has no hop budget, so the wire carries `m` in
     place of `h`, and omits empty `r` and `i`."""
@@ -236,7 +236,7 @@ class RegionAck(_Body):
 
 
 class BeliefShare(_Body):
-    """Hollinger-TRO (`uavsearch.hollinger`): the sender's complete "not yet found" map, row-major,
+    """Hollinger-TRO (`uavsearch.methods.hollinger`): the sender's complete "not yet found" map, row-major,
     and the positions of its planned path, sent to every neighbour each cycle. `step` is the sender's
     cycle counter (a receiver keeps the newest path of each neighbour)."""
 
@@ -275,7 +275,7 @@ class BeliefShare(_Body):
 
 
 class AuctionBids(_Body):
-    """Hou CVT-Auction-RHPC (`uavsearch.hou`): the sender's view of the task auction - for every
+    """Hou CVT-Auction-RHPC (`uavsearch.methods.hou`): the sender's view of the task auction - for every
     claimed subtask (task, winner, winning bid), and the subtasks known to be done. Merged by max
     consensus (higher bid wins, ties to the lower UAV index; done is final)."""
 
@@ -296,7 +296,7 @@ class AuctionBids(_Body):
 
 
 class EstateShare(_Body):
-    """Robust succession (`uavsearch.succession`): the sender's part of one takeover round. The
+    """Robust succession (`uavsearch.protocols.succession`): the sender's part of one takeover round. The
     round's key is the sender's view: `lives` (every UAV's life), `dead` (every (uav, life) ever
     declared dead) and `readmitted` (the deaths whose UAV gave that life's region up). `held` is the
     sender's MINE-or-OFFERED mask at the moment it locked for the round (row-major,

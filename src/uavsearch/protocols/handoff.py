@@ -2,8 +2,8 @@
 
 The `protocol="robust"` replacement of the paper's one-shot grant (47)-(50). The owner still
 resolves requests with the paper's tie-break (45)-(46), yields (47) and returned records (48)
-(`uavsearch.region.resolve_requests`); what changes is how a yielded cell changes hands. Every
-cell move goes through `uavsearch.region.TRANSITIONS`, applied by the UAV's `CellLedger`.
+(`uavsearch.protocols.region.resolve_requests`); what changes is how a yielded cell changes hands. Every
+cell move goes through `uavsearch.protocols.region.TRANSITIONS`, applied by the UAV's `CellLedger`.
 
 Protocol (owner l, requester k, cell c; states MINE / OFFERED / NOT_MINE at each UAV):
 1. k sends `RegionRequest(nonce)` to its neighbours and opens the round: the nonce is open until
@@ -22,7 +22,7 @@ Protocol (owner l, requester k, cell c; states MINE / OFFERED / NOT_MINE at each
    never sent, stale) it rejects.
 4. l: ack accepted -> OFFERED -accepted-> NOT_MINE (release); rejected -> OFFERED -rejected-> MINE
    (reclaim). Duplicate or stale acks change nothing.
-5. l retransmits a pending offer (`uavsearch.retry`: rto, doubling to rto_max, at most `budget`
+5. l retransmits a pending offer (`uavsearch.protocols.retry`: rto, doubling to rto_max, at most `budget`
    times per contact) while k is a neighbour; the budget is refreshed when k re-enters the
    neighbour set or any message from k arrives.
 
@@ -55,9 +55,9 @@ from __future__ import annotations
 from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass
 
-from uavsearch.messages import Cell, RegionAck, RegionGrant, RegionRequest
-from uavsearch.region import Action, CellLedger, Input, Ownership
-from uavsearch.retry import Backoff, Retry
+from uavsearch.protocols.messages import Cell, RegionAck, RegionGrant, RegionRequest
+from uavsearch.protocols.region import Action, CellLedger, Input, Ownership
+from uavsearch.protocols.retry import Backoff, Retry
 
 
 @dataclass
@@ -259,7 +259,7 @@ class Handoff:
         self.dirty = True
         return Decision(False, fresh=True, reason=reason)
 
-    # -- succession (`uavsearch.succession`) -----------------------------------------------------
+    # -- succession (`uavsearch.protocols.succession`) -----------------------------------------------------
     def abandon(self, peer: int) -> list[Settled]:
         """`peer` was declared dead: what was offered to it comes back (it will never acknowledge,
         and its claim ends with its life), and rounds awaiting its grants close."""

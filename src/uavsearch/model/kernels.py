@@ -1,4 +1,4 @@
-"""The hot loops, with two backends that give the same bits: numba (`uavsearch.kernels_jit`, the
+"""The hot loops, with two backends that give the same bits: numba (`uavsearch.model.kernels_jit`, the
 default) and numpy (the twins below).
 
 Kernels take plain arrays only. The pairwise conditionals (2)-(3) depend on the offset between two
@@ -46,7 +46,7 @@ def _kernel(name: str) -> Callable[..., Any]:
     fn = _chosen.get(name)
     if fn is None:
         if _backend == "numba":
-            from uavsearch import kernels_jit  # loads numba (and the kernels from its disk cache)
+            from uavsearch.model import kernels_jit  # loads numba (and the kernels from its disk cache)
 
             fn = getattr(kernels_jit, name)
         else:
@@ -74,7 +74,7 @@ def belief_update_kernel(
     """Algorithm 1 for one event at cell (n, m), in place on p; clipping to [lo, hi] (lo=0, hi=1: none).
 
     Only rows i0..i1-1 and columns j0..j1-1 are updated (i1 = -1 / j1 = -1: to the end), which is how
-    the kappa-tolerance window of `uavsearch.model.update_window` is applied. On the chosen backend.
+    the kappa-tolerance window of `uavsearch.model.belief.update_window` is applied. On the chosen backend.
     """
     _kernel("belief_update")(p, n, m, z, pd, pf, l1, l0, lo, hi, i0, i1, j0, j1)
 

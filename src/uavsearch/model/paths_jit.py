@@ -1,4 +1,4 @@
-"""The numba kernels of `uavsearch.paths.best_path`: the depth-first path search with shared prefixes.
+"""The numba kernels of `uavsearch.model.paths.best_path`: the depth-first path search with shared prefixes.
 
 Apart from `paths` so that importing the path planners (Hollinger-TRO, Hou's RHPC) costs no numba:
 only a process that plans a path loads numba (and these kernels, from numba's on-disk cache).

@@ -12,13 +12,13 @@ from typing import Literal, Protocol
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from uavsearch import kernels
-from uavsearch.params import SearchParams, q_function
+from uavsearch.model import kernels
+from uavsearch.model.params import SearchParams, q_function
 
 Cell = tuple[int, int]
 
 
-class Event(BaseModel):
+class DetectionEvent(BaseModel):
     """A detection event e = (cell, z, P_D, P_F) of (17)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -238,18 +238,33 @@ def belief_update(
         if out.shape != p.shape or out.dtype != np.float64 or not out.flags.c_contiguous:
             raise ValueError("out must be a C-contiguous float64 array of the belief map's shape")
         out[...] = p
-    l1, l0 = conditional_tables(params)
-    lo, hi = (params.clip, 1.0 - params.clip) if clip else (0.0, 1.0)
     m, n = params.grid_size
     for e in events:
-        ci, cj = int(e.cell[0]), int(e.cell[1])
-        if not (0 <= ci < m and 0 <= cj < n):
+        if not (0 <= int(e.cell[0]) < m and 0 <= int(e.cell[1]) < n):
             raise ValueError(f"event cell {e.cell} is outside grid_size {params.grid_size}")
-        i0, i1, j0, j1 = update_window((ci, cj), params)
-        kernels.belief_update_kernel(
-            out, ci, cj, int(e.z), float(e.pd), float(e.pf), l1, l0, lo, hi, i0, i1, j0, j1
-        )
+        fuse_event(out, e, params, clip=clip)
     return out
+
+
+def fuse_event(
+    belief: np.ndarray,
+    e: EventLike,
+    params: SearchParams,
+    *,
+    clip: bool = True,
+    tables: tuple[np.ndarray, np.ndarray] | None = None,
+) -> None:
+    """Algorithm 1 for one event, in place: `belief` (a C-contiguous float64 map of the grid's shape)
+    takes event e at a cell of the grid, over the cells of `update_window`. `tables`: the
+    `conditional_tables(params)` a caller keeps. The checks are the caller's (`belief_update` makes
+    them; a brain's records are validated when they arrive)."""
+    l1, l0 = conditional_tables(params) if tables is None else tables
+    lo, hi = (params.clip, 1.0 - params.clip) if clip else (0.0, 1.0)
+    ci, cj = int(e.cell[0]), int(e.cell[1])
+    i0, i1, j0, j1 = update_window((ci, cj), params)
+    kernels.belief_update_kernel(
+        belief, ci, cj, int(e.z), float(e.pd), float(e.pf), l1, l0, lo, hi, i0, i1, j0, j1
+    )
 
 
 def event_likelihoods(e: EventLike, params: SearchParams) -> tuple[np.ndarray, np.ndarray]:

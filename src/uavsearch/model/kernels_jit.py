@@ -1,4 +1,4 @@
-"""The numba kernels behind `uavsearch.kernels` (its default backend); `kernels` has their numpy twins.
+"""The numba kernels behind `uavsearch.model.kernels` (its default backend); `kernels` has their numpy twins.
 
 The loops do their arithmetic in the same order as the twins, and numba is not allowed to contract
 or reorder floating point (no fastmath), so both give the same bits (tests/core/test_model.py).
@@ -30,7 +30,7 @@ def belief_update(
     """Algorithm 1 for one event at cell (n, m), in place on p; clipping to [lo, hi] (lo=0, hi=1: none).
 
     Only rows i0..i1-1 and columns j0..j1-1 are updated (i1 = -1 / j1 = -1: to the end), which is how
-    the kappa-tolerance window of `uavsearch.model.update_window` is applied.
+    the kappa-tolerance window of `uavsearch.model.belief.update_window` is applied.
     """
     rows, cols = p.shape
     if i1 < 0:

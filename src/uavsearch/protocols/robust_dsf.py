@@ -1,6 +1,6 @@
 """Robust Distributed Selective Flooding: Algorithm 2's positive-record flood made reliable under loss.
 
-`ReliableDsfNode` is the `protocol="robust"` twin of `uavsearch.dsf.DsfNode`, with the same E_k
+`ReliableDsfNode` is the `protocol="robust"` twin of `uavsearch.protocols.dsf.DsfNode`, with the same E_k
 (`records`) and the same session start (`flush`, trigger (28)). Time is the mission time the host
 passes in; nothing here reads a clock.
 
@@ -17,7 +17,7 @@ Protocol, per directed link k -> l (l a current neighbour of k):
   may lack it (a flood with no hop budget), advertised to the neighbours within d_com of j (which
   most likely got it from j already), pushed to the others. A record crosses a directed link in
   full once unless a copy or its acknowledgement is lost.
-- Retransmission (`uavsearch.retry`): the unacknowledged pushes and advertisements towards l,
+- Retransmission (`uavsearch.protocols.retry`): the unacknowledged pushes and advertisements towards l,
   coalesced into one message under a new mid, `rto` after the send, then at doubling intervals
   capped at `rto_max`; only while l is a neighbour; at most `budget` retransmissions per contact,
   then parked until l re-enters the neighbour set or any message from l arrives (a fresh budget).
@@ -46,8 +46,8 @@ from __future__ import annotations
 import math
 from collections.abc import Collection, Iterable, Mapping
 
-from uavsearch.messages import DsfAck, DsfMessage, Record, RecordId
-from uavsearch.retry import Backoff, Retry
+from uavsearch.protocols.messages import DsfAck, DsfMessage, Record, RecordId
+from uavsearch.protocols.retry import Backoff, Retry
 
 Position = tuple[float, float]
 

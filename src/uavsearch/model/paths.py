@@ -1,6 +1,6 @@
 """Receding-horizon path search on the 8-neighbour lattice, for the step-wise planners of
-Hollinger-TRO (`uavsearch.hollinger`: 8 moves, 4 steps, 8^4 = 4096 paths) and Hou's RHPC
-(`uavsearch.hou`: a 45 degree turn limit, 3 moves, 3 steps).
+Hollinger-TRO (`uavsearch.methods.hollinger`: 8 moves, 4 steps, 8^4 = 4096 paths) and Hou's RHPC
+(`uavsearch.methods.hou`: a 45 degree turn limit, 3 moves, 3 steps).
 
 A pose is a cell and one of the 8 lattice headings (heading index h: angle h * 45 degrees, the
 direction of move h is `MOVES[h]`). A path is `depth` moves of `step` cells; the UAV looks along
@@ -22,8 +22,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from uavsearch.params import SearchParams
-from uavsearch.planning import FovTemplates, templates_for
+from uavsearch.model.params import SearchParams
+from uavsearch.model.planning import FovTemplates, templates_for
 
 # move h: (di, dj) of heading h * 45 degrees (the i axis is x, the j axis is y, as in the FoV (6))
 MOVES = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)], dtype=np.int64)
@@ -80,7 +80,7 @@ def best_path(
         raise ValueError(f"depth and step must be >= 1, got depth={depth}, step={step}")
     f = lattice_fov(params)
     cost = np.zeros(value.shape) if end_cost is None else np.ascontiguousarray(end_cost, dtype=float)
-    from uavsearch.paths_jit import search  # numba: loaded by the first path planned
+    from uavsearch.model.paths_jit import search  # numba: loaded by the first path planned
 
     moves, obj = search(
         np.ascontiguousarray(value, dtype=float),

@@ -3,8 +3,8 @@
 The three region methods (proposed, static-voronoi, no-dsf) are one brain (`uavsearch.brain`) with
 protocols switched on or off. The five others have their own planners, subclasses of that brain
 that keep its sensor interface, belief and hosting API and replace what the method replaces:
-`uavsearch.baselines` (global-greedy, lawnmower, random-waypoint), `uavsearch.hollinger`
-(Hollinger-TRO) and `uavsearch.hou` (Hou CVT-Auction-RHPC). `make_brain` builds the right one, so
+`uavsearch.methods.baselines` (global-greedy, lawnmower, random-waypoint), `uavsearch.methods.hollinger`
+(Hollinger-TRO) and `uavsearch.methods.hou` (Hou CVT-Auction-RHPC). `make_brain` builds the right one, so
 the lockstep simulator and the agent runtime host every method unchanged.
 """
 
@@ -120,13 +120,13 @@ def make_brain(uav: int, spec: MissionSpec, method: MethodSpec | str) -> Brain:
 
         return Brain(uav, spec, m)
     if m.family == "hollinger":
-        from uavsearch.hollinger import HollingerBrain
+        from uavsearch.methods.hollinger import HollingerBrain
 
         return HollingerBrain(uav, spec, m)
     if m.family == "hou":
-        from uavsearch.hou import HouBrain
+        from uavsearch.methods.hou import HouBrain
 
         return HouBrain(uav, spec, m)
-    from uavsearch.baselines import BASELINE_BRAINS
+    from uavsearch.methods.baselines import BASELINE_BRAINS
 
     return BASELINE_BRAINS[m.family](uav, spec, m)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-from uavsearch.messages import DsfMessage, Record
+from uavsearch.protocols.messages import DsfMessage, Record
 
 RecordId = tuple[int, int]
 

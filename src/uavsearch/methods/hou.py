@@ -38,7 +38,7 @@ What the paper says is listed above; everything below it leaves open, and is our
   (`merge_auction`): max consensus (higher bid wins, ties to the lower UAV index), done is a union
   and final; claims naming the receiver are ignored (a UAV's own claims are its own to make). A UAV
   whose task went to another or is done re-claims at its next plan.
-- RHPC: `uavsearch.paths.best_path`, 3 moves of one lattice cell per path, each turning -45, 0 or
+- RHPC: `uavsearch.model.paths.best_path`, 3 moves of one lattice cell per path, each turning -45, 0 or
   +45 degrees (27 paths), no discount. Value = remaining importance (cells this UAV inspected set to
   0: it will not sense them again), cells of the UAV's task at full weight, every other cell at
   `OTHER_WEIGHT` = 0: the RHPC plans over its own subtask, the division of labour that the CVT and
@@ -71,9 +71,9 @@ from functools import lru_cache
 import numpy as np
 
 from uavsearch.brain import FlyTo, Loiter, MissionSpec, UnregionedBrain
-from uavsearch.messages import AuctionBids, BrainMessage, Record
 from uavsearch.methods import MethodSpec
-from uavsearch.paths import N_HEADINGS, PathChoice, best_path, heading_angle, nearest_heading
+from uavsearch.model.paths import N_HEADINGS, PathChoice, best_path, heading_angle, nearest_heading
+from uavsearch.protocols.messages import AuctionBids, BrainMessage, Record
 
 N_TASKS = 32  # CVT subtasks (section 7.3)
 HORIZON = 3  # moves per RHPC path

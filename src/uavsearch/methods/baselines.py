@@ -34,7 +34,7 @@ import numpy as np
 
 from uavsearch.brain import Brain, FlyTo, Loiter, MissionSpec, UnregionedBrain
 from uavsearch.methods import MethodSpec
-from uavsearch.model import field_of_view, heading_grid
+from uavsearch.model.belief import field_of_view, heading_grid
 
 LANE = 4  # lawnmower lane spacing (cells): a lane sees +-2 cells sideways within R_max = 6
 SPACING = 2  # lawnmower waypoint spacing along a lane (cells)

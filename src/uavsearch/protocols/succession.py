@@ -72,9 +72,9 @@ from typing import Any
 
 import numpy as np
 
-from uavsearch.messages import EstateShare, Resync, ResyncReply
-from uavsearch.region import CellLedger, Ownership
-from uavsearch.retry import Backoff, Retry
+from uavsearch.protocols.messages import EstateShare, Resync, ResyncReply
+from uavsearch.protocols.region import CellLedger, Ownership
+from uavsearch.protocols.retry import Backoff, Retry
 
 # a round's key: every UAV's life, the (uav, life) pairs ever declared dead and those re-admitted
 Key = tuple[tuple[int, ...], frozenset[tuple[int, int]], frozenset[tuple[int, int]]]

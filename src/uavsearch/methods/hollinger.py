@@ -29,7 +29,7 @@ What the paper says is listed above; everything below it leaves open, and is our
   map (G values, row-major), the cycle counter `step`, and the announced path: the current position
   followed by the not yet executed poses of the current plan (3 after a 4-step plan: 4 positions,
   8 values; with the 3 header values 1611 per message on 40 x 40, the paper's Table 6 ratio).
-- Planning: `uavsearch.paths.best_path` over 8 moves of one cell, 4 steps (4096 paths), no turn
+- Planning: `uavsearch.model.paths.best_path` over 8 moves of one cell, 4 steps (4096 paths), no turn
   limit, no discount; value = u with the cells this UAV inspected set to 0 (it will not sense them
   again) and, for implicit coordination, every cell in the FoV of a pose announced by a
   lower-index neighbour multiplied by (1 - P_D) of that pose (the value left after the
@@ -53,11 +53,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from uavsearch.brain import FlyTo, Loiter, MissionSpec, UnregionedBrain
-from uavsearch.messages import BeliefShare, BrainMessage, Cell, Record
 from uavsearch.methods import MethodSpec
-from uavsearch.model import detection_probability, field_of_view
-from uavsearch.params import SearchParams
-from uavsearch.paths import MOVES, N_HEADINGS, best_path, heading_angle, nearest_heading
+from uavsearch.model.belief import detection_probability, field_of_view
+from uavsearch.model.params import SearchParams
+from uavsearch.model.paths import MOVES, N_HEADINGS, best_path, heading_angle, nearest_heading
+from uavsearch.protocols.messages import BeliefShare, BrainMessage, Cell, Record
 
 HORIZON = 4  # moves per planned path (8^4 = 4096 candidate paths)
 PATH_TTL = 3  # cycles a neighbour's announced path is kept without a newer one

@@ -4,18 +4,19 @@ The request set (35), the triggers (36)-(41), the owner-side tie-break (45)-(46)
 the returned records (48) and the updates (49)-(50). A cell changes state only through the table
 `TRANSITIONS` (applied by `CellLedger`, which owns the cell states and derives R_k from them);
 anything else is a `ProtocolError`. The robust hand-off that adds the OFFERED state and its
-acknowledgements is in `uavsearch.handoff`.
+acknowledgements is in `uavsearch.protocols.handoff`.
 """
 
 from __future__ import annotations
 
 import enum
 from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from uavsearch.messages import Cell, Record, RegionGrant, RegionRequest
-from uavsearch.params import SearchParams
+from uavsearch.model.params import SearchParams
+from uavsearch.protocols.messages import Cell, Record, RegionGrant, RegionRequest
 
 
 class ProtocolError(RuntimeError):
@@ -38,7 +39,7 @@ class Input(enum.Enum):
     ADOPT = "adopt"  # requester: (50) adds a granted cell (paper grant or accepted robust offer)
     ACCEPTED = "accepted"  # robust owner: the requester acknowledged the offer: the cell is its now
     REJECTED = "rejected"  # robust owner: the requester refused the offer: the cell comes back
-    TAKE = "take"  # robust survivor: an estate cell of a UAV gone for good (`uavsearch.succession`)
+    TAKE = "take"  # robust survivor: an estate cell of a UAV gone for good (`uavsearch.protocols.succession`)
     VOID = "void"  # robust: a UAV declared dead gives its region up before it is re-admitted
 
 
@@ -59,8 +60,8 @@ class Action(enum.Enum):
 # protocol replaces the first row by OFFER and settles the offer with the last two. (OFFERED, ADOPT)
 # is a cell offered to a peer that, having adopted it (the epoch proves it), offers it back before
 # its acknowledgement arrived. TAKE and VOID are the succession of a UAV gone for good
-# (`uavsearch.succession`): survivors take the cells nobody held, and the dead UAV, if it comes back,
-# gives up everything it held before it may own again.
+# (`uavsearch.protocols.succession`): survivors take the cells nobody held, and the dead UAV, if it
+# comes back, gives up everything it held before it may own again.
 TRANSITIONS: dict[tuple[Ownership, Input], tuple[Action, Ownership]] = {
     (Ownership.MINE, Input.YIELD): (Action.YIELD, Ownership.NOT_MINE),
     (Ownership.MINE, Input.OFFER): (Action.YIELD, Ownership.OFFERED),
@@ -135,6 +136,75 @@ class CellLedger:
             self._state[c] = nxt
             self._mine[c] = nxt is Ownership.MINE
         return rows[0][0] if rows else None
+
+
+class Regions:
+    """One UAV's view of the responsibility regions: its own cell states (`ledger`, the only writer
+    of R_k) and who it believes owns every other cell (`owner`, -1 unknown; Table 2's owner map)."""
+
+    def __init__(self, uav: int, initial_owner: np.ndarray) -> None:
+        self.uav = uav
+        self.owner = np.array(initial_owner, copy=True)
+        self.ledger = CellLedger(self.owner == uav)
+
+    @property
+    def region(self) -> np.ndarray:
+        """R_k: a read-only view of the cells MINE in the ledger."""
+        return self.ledger.region
+
+    def assign(self, cells: Iterable[Cell], owner: int) -> None:
+        """This UAV now believes `owner` holds `cells`."""
+        for c in cells:
+            self.owner[c] = owner
+
+    def void(self) -> tuple[Cell, ...]:
+        """This UAV was declared dead: every cell it holds (MINE or OFFERED) becomes NOT_MINE, and it
+        knows of no owner of what it believed its own. Returns the cells given up."""
+        held = self.ledger.state_array()
+        ci, cj = ((held == Ownership.MINE) | (held == Ownership.OFFERED)).nonzero()
+        cells = tuple((int(i), int(j)) for i, j in zip(ci, cj, strict=True))
+        self.ledger.apply(cells, Input.VOID)
+        self.owner[self.owner == self.uav] = -1
+        return cells
+
+    def restore(self, mine: np.ndarray, ledger: CellLedger | None = None) -> None:
+        """A restarted UAV's region: `mine` is R_k (the ledger, if given, is its journalled one)."""
+        self.owner[(self.owner == self.uav) & ~mine] = -1
+        self.owner[mine] = self.uav
+        self.ledger = CellLedger(mine) if ledger is None else ledger
+
+    def state(self) -> dict[str, Any]:
+        """The cell states and epochs, for a crash journal (robust)."""
+        states = self.ledger.state_array()
+        ei, ej = np.nonzero(self.ledger.epoch)
+        return {
+            "mine": pack_mask(states == Ownership.MINE).hex(),
+            "offered": pack_mask(states == Ownership.OFFERED).hex(),
+            "epochs": [[int(i), int(j), int(self.ledger.epoch[i, j])] for i, j in zip(ei, ej, strict=True)],
+        }
+
+    def load(self, state: Mapping[str, Any]) -> None:
+        """Carry on from `state()`: the journalled cell states and epochs become the ledger."""
+        shape = self.owner.shape
+        mine = unpack_mask(bytes.fromhex(state["mine"]), shape)
+        offered = unpack_mask(bytes.fromhex(state["offered"]), shape)
+        states = np.where(mine, Ownership.MINE, np.where(offered, Ownership.OFFERED, Ownership.NOT_MINE))
+        epoch = np.zeros(shape, dtype=np.int64)
+        for i, j, e in state["epochs"]:
+            epoch[int(i), int(j)] = int(e)
+        self.restore(mine, CellLedger.from_states(states, epoch))
+
+
+def pack_mask(mask: np.ndarray) -> bytes:
+    """A boolean map as bits, row-major (the wire and journal form of a region)."""
+    return np.packbits(np.asarray(mask, dtype=bool).ravel()).tobytes()
+
+
+def unpack_mask(data: bytes, shape: tuple[int, int]) -> np.ndarray:
+    n = shape[0] * shape[1]
+    if len(data) != (n + 7) // 8:
+        raise ValueError(f"a {shape} mask packs into {(n + 7) // 8} bytes, got {len(data)}")
+    return np.unpackbits(np.frombuffer(data, dtype=np.uint8), count=n).astype(bool).reshape(shape)
 
 
 def chebyshev_dilate(mask: np.ndarray, a: int) -> np.ndarray:

@@ -9,9 +9,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from uavsearch import kernels
-from uavsearch.model import _fov_template, detection_probability, heading_grid
-from uavsearch.params import SearchParams
+from uavsearch.model import kernels
+from uavsearch.model.belief import _fov_template, detection_probability, heading_grid
+from uavsearch.model.params import SearchParams
 
 
 def detection_order(belief_values: np.ndarray, pd_values: np.ndarray) -> np.ndarray:
