@@ -44,8 +44,8 @@ from typing import Any
 
 import structlog
 
-from uavsearch.brain import FlyTo, ProtocolState, RecordsFused, RegionChanged, Resumed, Step
-from uavsearch.methods import get_method, make_brain
+from uavsearch.brain import FlyTo, ProtocolState, RecordsFused, RegionChanged, Resumed, Step, make_brain
+from uavsearch.methods import get_method
 from uavsearch.model import kernels
 from uavsearch.protocols.messages import BrainMessage, RegionGrant, RegionRequest
 from uavsearch.protocols.region import ProtocolError
@@ -224,8 +224,8 @@ class Agent:
             if s is None:
                 break
             spare.observe(s.cell, z)
-        spare.region_requests()
-        spare.dsf_flush()
+        spare.request_regions(0.0)
+        spare.flush(0.0)
         act = spare.plan()
         if isinstance(act, FlyTo):
             spare.arrived(act.target, act.heading)
@@ -370,7 +370,7 @@ class Agent:
 
     def apply(self, step: Step) -> None:
         """Act on what the brain did (its events) and send what it returned."""
-        for ev in step.events:
+        for ev in step.notices:
             if isinstance(ev, RegionChanged) and ev.cause != "release":  # release leaves R_k as it is
                 cause: dict[str, Any] = {"type": ev.cause, "peer": ev.peer, "nonce": ev.nonce, "tid": ev.tid}
                 if ev.dead:
@@ -825,7 +825,7 @@ class Agent:
         final.update(
             rss_mb_max=peak_rss_mb() if self.host is REAL_HOST else None,  # one process runs them all
             region=tm.region_to_hex(self.brain.region),
-            dsf_records=sorted([list(k) for k in self.brain.dsf.records]),
+            dsf_records=sorted([list(k) for k in self.brain.flooded]),
             stop_reason=self.stop_reason,
         )
         self.tele(tm.EV_FINAL, **final)

@@ -23,7 +23,7 @@ from uavsearch.cli.options import (
     usage_error,
 )
 from uavsearch.cli.output import Progress, dumps, one_line, write_json
-from uavsearch.methods import METHODS
+from uavsearch.methods import method_names
 from uavsearch.transport.logs import configure_logging
 from uavsearch.transport.options import add_network_arguments, session_spec_from_args
 from uavsearch.transport.secure import add_secure_arguments
@@ -74,7 +74,7 @@ def _add_network(p: argparse.ArgumentParser) -> None:
 def _add_run(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--method",
-        choices=sorted(METHODS),
+        choices=method_names(),
         default="proposed",
         help="decision method (default proposed)",
     )
@@ -553,7 +553,7 @@ def _register_mission_compare(sub: argparse._SubParsersAction) -> None:  # type:
     )
     p.add_argument("--panel", choices=("A", "B"), default="A")
     p.add_argument("--seeds", default="0-9", help="scene seeds, e.g. 0-9 or 1,4,7 (default 0-9)")
-    p.add_argument("--method", choices=sorted(METHODS), default="proposed")
+    p.add_argument("--method", choices=method_names(), default="proposed")
     p.add_argument("--profile", default="ideal")
     p.add_argument("--speed", type=positive_float, default=50.0)
     p.add_argument("--out", type=Path, help="directory for the missions' outputs (default a temporary one)")
@@ -623,7 +623,7 @@ def _register_figures(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument(
         "--methods",
         nargs="+",
-        choices=sorted(METHODS),
+        choices=method_names(),
         default=["proposed", "static-voronoi", "no-dsf"],
     )
     p.add_argument(
@@ -663,7 +663,7 @@ def _register_support_figures(p: argparse.ArgumentParser) -> None:
     s.add_argument("--seed", type=int, default=3, help="without DIR: the scene seed (default 3)")
     s.add_argument("--scene", type=Path, metavar="FILE", help="without DIR: a scene JSON instead")
     s.add_argument(
-        "--method", choices=sorted(METHODS), default="proposed", help="without DIR (default proposed)"
+        "--method", choices=method_names(), default="proposed", help="without DIR (default proposed)"
     )
     s.add_argument("--out", type=Path, help="output folder (default DIR, or out/figures/support)")
     s.add_argument(

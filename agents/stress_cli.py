@@ -11,7 +11,7 @@ from typing import Any
 
 from uavsearch.cli.options import add_sweep_arguments, positive_float, positive_int
 from uavsearch.cli.output import Progress, write_json
-from uavsearch.methods import METHODS
+from uavsearch.methods import method_names
 
 PROTOCOLS = ("paper", "robust")
 
@@ -52,7 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--seed", type=int, default=9, help="first scene seed (default 9)")
     p.add_argument("--panel", choices=("A", "B"), default="A")
-    p.add_argument("--method", choices=sorted(METHODS), default="proposed")
+    p.add_argument("--method", choices=method_names(), default="proposed")
     add_sweep_arguments(p, zenoh=True)
     p.add_argument(
         "--speed", type=positive_float, default=50.0, help="zenoh runtime: mission speed-up (default 50)"

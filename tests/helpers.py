@@ -177,3 +177,26 @@ async def no_process_left(procs: dict[str, int], timeout: float = 10.0) -> None:
     await async_wait_until(
         lambda: not any(pid_alive(p) for p in procs.values()), timeout, 0.05, "no process left"
     )
+
+
+# ----------------------------------------------------------------------------- brains
+
+
+def deliver(brain: Any, msg: Any, now: float = 0.0) -> list[Any]:
+    """Hand one message to a brain (the Step API); the messages it answers with."""
+    return list(brain.handle(msg, now).messages)
+
+
+def flushed(brain: Any, now: float = 0.0) -> list[Any]:
+    """A brain's DSF session start (and its method's messages of the cycle)."""
+    return list(brain.flush(now).messages)
+
+
+def requested(brain: Any, now: float = 0.0) -> list[Any]:
+    """A brain's region requests of this cycle."""
+    return list(brain.request_regions(now).messages)
+
+
+def answered(brain: Any, requests: list[Any], now: float = 0.0) -> list[Any]:
+    """An owner brain's grants for a batch of requests."""
+    return list(brain.answer_requests(requests, now).messages)

@@ -258,7 +258,7 @@ EXPLANATIONS: dict[str, str] = {
 def _compare_section(doc: dict[str, Any]) -> list[str]:
     """Tables 5 and 6 of all eight methods beside the paper's rows, and where ours differs."""
     from uavsearch.cli.compare import beyond_ci, table5_md, table6_md
-    from uavsearch.methods import METHODS
+    from uavsearch.methods import get_method
 
     n = sum(len(p["methods"]) * p["scenes"] for p in doc["panels"].values())
     out = [
@@ -277,7 +277,7 @@ def _compare_section(doc: dict[str, Any]) -> list[str]:
     for m, notes in beyond_ci(doc).items():
         what = "; ".join(notes) if notes else "nothing"
         why = EXPLANATIONS.get(m, "")
-        out.append(f"- **{METHODS[m].paper_name}**: {what}.{' ' + why if why else ''}")
+        out.append(f"- **{get_method(m).paper_name}**: {what}.{' ' + why if why else ''}")
     return out
 
 

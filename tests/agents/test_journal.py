@@ -8,7 +8,7 @@ import numpy as np
 
 from uavsearch.agents import telemetry as tm
 from uavsearch.agents.journal import Journal
-from uavsearch.methods import make_brain
+from uavsearch.brain import make_brain
 from uavsearch.model.params import SearchParams
 from uavsearch.protocols.messages import Record
 from uavsearch.sim.scenes import generate_scene

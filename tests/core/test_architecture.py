@@ -1,101 +1,196 @@
-"""The rooms and what each may import (docs/architecture.md).
+"""The rooms and what each may import (docs/architecture.md), checked over every import statement of
+every module (imports inside functions included), and by importing in a fresh interpreter.
 
-- the pure core: every top-level module of `src/uavsearch` (the paper's code) — no I/O, no clock,
-  no randomness of its own, no asyncio, nothing of `uavsearch.sim`, `uavsearch.cli`,
-  `uavsearch.transport` or `uavsearch.agents`;
-- `uavsearch.sim` (ground truth: scenes, evaluation, lockstep simulator) imports only the core;
-- `transport/` never imports `agents/`.
-Checked twice: statically over every import statement, and by importing the core in a fresh
-interpreter and looking at what got loaded.
+Rooms are packages: the pure core is `uavsearch.model` <- `uavsearch.protocols` <- `uavsearch.methods`
+<- `uavsearch.brain` (each may import the ones before it); `uavsearch.sim` (ground truth) imports
+the core; `uavsearch.cli` the core and sim, and `transport`/`agents` only inside a command;
+`uavsearch.transport` the core and `uavsearch.cli.output`; `uavsearch.agents` and
+`uavsearch.testing` anything. The import graph has no cycle.
 """
 
 from __future__ import annotations
 
 import ast
 import json
-import pkgutil
 import subprocess
 import sys
+from functools import cache
 from pathlib import Path
 
 import uavsearch
 
 ROOT = Path(uavsearch.__file__).resolve().parent
 REPO = ROOT.parent.parent
-SUBPACKAGES = {"sim", "cli", "transport", "agents"}
-CORE_PACKAGES = ("model", "protocols", "methods")
-PURE = sorted(
-    [m.name for m in pkgutil.iter_modules([str(ROOT)]) if not m.ispkg and m.name != "__main__"]
-    + [f"{pkg}.{m.name}" for pkg in CORE_PACKAGES for m in pkgutil.iter_modules([str(ROOT / pkg)])]
-    + list(CORE_PACKAGES)
-)
-
-
-def _path(name: str) -> Path:
-    base = ROOT.joinpath(*name.split("."))
-    return base / "__init__.py" if base.is_dir() else base.with_suffix(".py")
-
-
+SOURCES = {"uavsearch": ROOT, "uavsearch.transport": REPO / "transport", "uavsearch.agents": REPO / "agents"}
+CORE = ("uavsearch.model", "uavsearch.protocols", "uavsearch.methods", "uavsearch.brain")
+ALLOWED: dict[str, set[str]] = {
+    "uavsearch": {"uavsearch.model"},
+    "uavsearch.model": {"uavsearch.model"},
+    "uavsearch.protocols": {"uavsearch.model", "uavsearch.protocols"},
+    "uavsearch.methods": {"uavsearch.model", "uavsearch.protocols", "uavsearch.methods"},
+    "uavsearch.brain": set(CORE),
+    "uavsearch.sim": {*CORE, "uavsearch.sim"},
+    "uavsearch.cli": {*CORE, "uavsearch.sim", "uavsearch.cli"},  # + transport, agents lazily
+    "uavsearch.transport": {*CORE, "uavsearch.transport", "uavsearch.cli.output"},
+    "uavsearch.agents": {*CORE, "uavsearch.sim", "uavsearch.cli", "uavsearch.transport", "uavsearch.agents"},
+}  # fmt: skip
+LAZY = {"uavsearch.cli": {"uavsearch.transport", "uavsearch.agents"}}
 BANNED_IN_CORE = {"asyncio", "zenoh", "time", "random", "socket", "subprocess", "threading", "structlog"}
 
 
-def _imports(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text(encoding="utf-8"))
-    out: set[str] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom):
-            if node.level:  # relative: resolve against the file's package
-                pkg = path.parent.relative_to(REPO).parts
-                base = pkg[: len(pkg) - node.level + 1]
-                out.add(".".join((*base, node.module or "")))
-            elif node.module:
-                out.add(node.module)
-        elif isinstance(node, ast.Import):
-            out.update(a.name for a in node.names)
+@cache
+def modules() -> dict[str, Path]:
+    """Every module of the three source roots, by dotted name (the static-analysis symlinks skipped)."""
+    out: dict[str, Path] = {}
+    for prefix, base in SOURCES.items():
+        for path in sorted(base.rglob("*.py")):
+            rel = path.relative_to(base)
+            if any((base / p).is_symlink() for p in rel.parents if str(p) != "."):
+                continue
+            if prefix == "uavsearch" and rel.parts[0] in ("transport", "agents"):
+                continue
+            parts = [*prefix.split("."), *rel.with_suffix("").parts]
+            if parts[-1] == "__init__":
+                parts.pop()
+            out[".".join(parts)] = path
     return out
 
 
-def _roots(names: set[str]) -> set[str]:
-    return {n.split(".")[0] for n in names}
+def room_of(module: str) -> str:
+    """The longest room that is a prefix of `module` (a room is a package, or the top level)."""
+    best = "uavsearch"
+    for room in ALLOWED:
+        if (module == room or module.startswith(room + ".")) and len(room) > len(best):
+            best = room
+    return best
 
 
-def test_the_pure_set_is_the_papers_code() -> None:
-    assert {"brain", "model.belief", "protocols.dsf", "protocols.region", "model.planning"} <= set(PURE)
-    assert not {"sim", "scenes", "metrics", "cli", "commands", "wire", "report", "bench"} & set(PURE)
+def _resolve(name: str) -> str | None:
+    """The project module an imported name lands in (a module, or the package that holds it)."""
+    mods = modules()
+    while name and name not in mods:
+        name = name.rpartition(".")[0]
+    return name or None
+
+
+@cache
+def imports(module: str) -> tuple[tuple[str, bool], ...]:
+    """(imported name, at module level) for every import of `module`, relative ones resolved; a
+    `from X import y` names X.y (a submodule, or a name that resolves to X)."""
+    path = modules()[module]
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    top = {id(n) for n in tree.body}
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    out: list[tuple[str, bool]] = []
+    for node in ast.walk(tree):
+        level = id(node) in top
+        if isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                pkg = package.split(".")
+                base = ".".join([*pkg[: len(pkg) - node.level + 1], *([base] if base else [])])
+            out.extend((f"{base}.{a.name}", level) for a in node.names)
+        elif isinstance(node, ast.Import):
+            out.extend((a.name, level) for a in node.names)
+    return tuple(out)
+
+
+def project_edges(module: str) -> set[tuple[str, bool]]:
+    out = set()
+    for name, level in imports(module):
+        if name.startswith("uavsearch"):
+            target = _resolve(name)
+            if target is not None and target != module:
+                out.add((target, level))
+    return out
+
+
+def test_every_module_is_in_a_room_and_the_rooms_are_packages() -> None:
+    mods = modules()
+    assert len(mods) > 60
+    for room in ALLOWED:
+        assert room in mods and mods[room].name == "__init__.py", room
+    top_level = [m for m in mods if m.count(".") == 1 and not mods[m].name == "__init__.py"]
+    assert top_level == [], f"modules outside every room: {top_level}"
+
+
+def test_each_room_imports_only_the_rooms_it_may() -> None:
+    bad = []
+    for module in modules():
+        room = room_of(module)
+        for target, level in project_edges(module):
+            there = room_of(target)
+            if any(target == a or target.startswith(a + ".") for a in ALLOWED[room]):
+                continue
+            if not level and there in LAZY.get(room, set()):
+                continue  # a command registers its room's commands lazily
+            bad.append(f"{module} ({room}) imports {target} ({there})")
+    assert not bad, "\n".join(bad)
+
+
+def test_the_import_graph_has_no_cycle() -> None:
+    """Tarjan's strongly connected components over every module's imports (those inside
+    functions included): a component of two or more modules is a cycle."""
+    graph = {m: sorted({t for t, _ in project_edges(m)}) for m in modules()}
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                cycles.append(sorted(component))
+
+    sys.setrecursionlimit(max(sys.getrecursionlimit(), 10_000))
+    for v in graph:
+        if v not in index:
+            visit(v)
+    assert not cycles, cycles
+
+
+def test_the_checker_finds_a_cycle_and_a_forbidden_import() -> None:
+    """The two checks above can fail: the resolver sees a core module's lazy import of the sim, and
+    the graph of two modules that import each other is one component."""
+    assert _resolve("uavsearch.sim.scenes.Scene") == "uavsearch.sim.scenes"
+    assert room_of("uavsearch.brain.brain") == "uavsearch.brain"
+    assert room_of("uavsearch.sim.scenes") not in ALLOWED["uavsearch.brain"]
+    assert ("uavsearch.protocols.messages", True) in project_edges("uavsearch.protocols.dsf")
 
 
 def test_core_modules_import_nothing_impure() -> None:
-    for name in PURE:
-        imported = _imports(_path(name))
-        assert not BANNED_IN_CORE & _roots(imported), (name, BANNED_IN_CORE & _roots(imported))
-        for sub in SUBPACKAGES:
-            assert not any(i == f"uavsearch.{sub}" or i.startswith(f"uavsearch.{sub}.") for i in imported), (
-                name,
-                sub,
-            )
-
-
-def test_sim_imports_only_the_core() -> None:
-    for path in sorted((ROOT / "sim").glob("*.py")):
-        imported = _imports(path)
-        bad = [
-            i for i in imported if i.startswith(("uavsearch.cli", "uavsearch.transport", "uavsearch.agents"))
-        ]
-        assert not bad and "zenoh" not in _roots(imported), (path.name, bad)
-
-
-def test_transport_never_imports_agents() -> None:
-    for path in sorted((REPO / "transport").rglob("*.py")):
-        imported = _imports(path)
-        assert not any(i.startswith("uavsearch.agents") for i in imported), path.name
+    for module in modules():
+        if room_of(module) in CORE:
+            roots = {name.split(".")[0] for name, _ in imports(module)}
+            assert not BANNED_IN_CORE & roots, (module, BANNED_IN_CORE & roots)
 
 
 def test_importing_the_core_loads_no_runtime() -> None:
+    core = [m for m in modules() if room_of(m) in CORE]
     code = (
         "import sys, json\n"
-        + "".join(f"import uavsearch.{m}\n" for m in PURE)
+        + "".join(f"import {m}\n" for m in core)
         + "from uavsearch.model.belief import DetectionEvent, belief_update, detection_probability\n"
         + "from uavsearch import SearchParams\n"
+        + "from uavsearch.methods import available\n"
+        + "available()\n"
         + "print(json.dumps(sorted(sys.modules)))\n"
     )
     out = subprocess.run(
@@ -122,6 +217,8 @@ def test_an_agent_process_loads_no_numba_plotting_or_statistics() -> None:
         "import json, sys\n"
         "from uavsearch.agents.__main__ import main\n"
         "import uavsearch.agents.agent\n"
+        "from uavsearch.methods import available\n"
+        "available()\n"
         "print(json.dumps(sorted(sys.modules)))\n"
     )
     out = subprocess.run(

@@ -20,9 +20,9 @@ from hypothesis import strategies as st
 from uavsearch.cli import bench
 from uavsearch.cli.app import main
 from uavsearch.cli.bench import GRID_SIDES, sweep_rows
-from uavsearch.cli.bench_peers import PATHS, SEQ0, PoseTemplate
 from uavsearch.cli.bench_plots import plot_team_cost
-from uavsearch.methods import METHODS
+from uavsearch.methods import paper_methods
+from uavsearch.transport.bench_peers import PATHS, SEQ0, PoseTemplate
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -67,7 +67,7 @@ def test_kernel_and_method_ratios_are_of_this_run(quick: tuple[dict[str, Any], P
         assert _close(r["speedup"], r["numpy_us"], r["numba_us"], 3)
         assert _close(r["window_speedup"], r["numpy_us"], r["numba_window_us"], 3)
     methods = {r["method"]: r for r in doc["methods"]["rows"]}
-    assert set(methods) == set(METHODS)
+    assert set(methods) == set(paper_methods())
     base = methods["proposed"]["trial_s"]
     assert base > 0 and methods["proposed"]["ratio_to_proposed"] == 1.0
     for r in methods.values():

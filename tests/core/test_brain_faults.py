@@ -9,6 +9,7 @@ from hypothesis import settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
+from tests.helpers import answered, deliver, flushed, requested
 from uavsearch.brain import Brain, FlyTo
 from uavsearch.methods import get_method
 from uavsearch.model.params import SearchParams
@@ -54,8 +55,8 @@ class FaultyTeam(RuleBasedStateMachine):
         b = self.brains[uav]
         if b.next_sense() is not None:
             return
-        self.inflight += b.dsf_flush()
-        self.inflight += b.region_requests()
+        self.inflight += flushed(b)
+        self.inflight += requested(b)
         act = b.plan()
         if isinstance(act, FlyTo):
             b.arrived(act.target, act.heading)
@@ -72,7 +73,7 @@ class FaultyTeam(RuleBasedStateMachine):
             return
         if fate == "duplicate":
             self.inflight.append(msg)
-        self.inflight += self.brains[msg.dst].on_message(msg)
+        self.inflight += deliver(self.brains[msg.dst], msg)
 
     @invariant()
     def safe(self) -> None:
@@ -111,7 +112,7 @@ def test_cell_under_the_sensor_is_never_yielded() -> None:
     req = RegionRequest(
         src=other, dst=0, position=(float(s.cell[0]), float(s.cell[1])), cells=(s.cell,), nonce=1
     )
-    (g,) = b.on_region_requests([req])
+    (g,) = answered(b, [req])
     assert g.yielded == () and b.region[s.cell]
     b.observe(s.cell, 0)
     assert b.next_sense() != s
@@ -132,14 +133,14 @@ def test_bad_peer_messages_are_dropped_and_counted_not_raised() -> None:
     before = b.belief.copy()
     far = Record(origin=1, seq=0, cell=(100000, 100000), z=1, pd=0.9, pf=0.03)
     neg = Record(origin=1, seq=1, cell=(-1, -1), z=1, pd=0.9, pf=0.03)
-    assert b.on_message(DsfMessage(src=1, dst=0, hop=1, records=(far,))) == []
-    assert b.on_message(DsfMessage(src=1, dst=0, hop=1, records=(neg,))) == []
-    assert b.on_message(RegionRequest(src=1, dst=0, position=(0.0, 0.0), cells=((40, 0),))) == []
-    assert b.on_message(RegionGrant(src=1, dst=0, yielded=((39, 39),), records=())) == []
+    assert deliver(b, DsfMessage(src=1, dst=0, hop=1, records=(far,))) == []
+    assert deliver(b, DsfMessage(src=1, dst=0, hop=1, records=(neg,))) == []
+    assert deliver(b, RegionRequest(src=1, dst=0, position=(0.0, 0.0), cells=((40, 0),))) == []
+    assert deliver(b, RegionGrant(src=1, dst=0, yielded=((39, 39),), records=())) == []
     assert b.stats.rejected == {"cell_outside_grid": 3, "unsolicited_grant": 1}
     z0 = Record(origin=1, seq=2, cell=(5, 5), z=0, pd=0.9, pf=0.03)
-    assert b.on_message(DsfMessage(src=1, dst=0, hop=1, records=(z0,))) == []
-    assert b.dsf.refused_negative == 1 and not b.records and not b.inspected.any()
+    assert deliver(b, DsfMessage(src=1, dst=0, hop=1, records=(z0,))) == []
+    assert b.dsf.node.refused_negative == 1 and not b.records and not b.inspected.any()
     np.testing.assert_array_equal(b.belief, before)
     with pytest.raises(ValidationError, match="pf"):
         Record(origin=1, seq=3, cell=(5, 5), z=1, pd=0.0, pf=0.0)
@@ -158,24 +159,24 @@ def test_records_from_strangers_and_grants_not_asked_for_change_nothing() -> Non
     b = Brain(0, spec, get_method("proposed"))
     before = b.belief.copy()
     stranger = Record(origin=7, seq=0, cell=(5, 5), z=1, pd=0.9, pf=0.03)
-    assert b.on_message(DsfMessage(src=1, dst=0, hop=1, records=(stranger,))) == []
+    assert deliver(b, DsfMessage(src=1, dst=0, hop=1, records=(stranger,))) == []
     mine = Record(origin=1, seq=0, cell=(5, 5), z=1, pd=0.9, pf=0.03)
-    assert b.on_message(DsfMessage(src=9, dst=0, hop=1, records=(mine,))) == []
-    assert b.on_message(DsfMessage(src=0, dst=0, hop=1, records=(mine,))) == []
+    assert deliver(b, DsfMessage(src=9, dst=0, hop=1, records=(mine,))) == []
+    assert deliver(b, DsfMessage(src=0, dst=0, hop=1, records=(mine,))) == []
     np.testing.assert_array_equal(b.belief, before)
     # an open round with UAV 1, then a forged grant for it that yields what was not asked
     b.set_neighbours({1: spec.starts[1]})
-    b._open_requests[(1, 5)] = ((10, 10),)
+    b.negotiation.open_rounds[(1, 5)] = ((10, 10),)
     owned = next(tuple(int(x) for x in c) for c in np.argwhere(b.region))
-    assert b.on_message(RegionGrant(src=1, dst=0, nonce=5, yielded=((11, 11),), records=())) == []
-    assert b.on_message(RegionGrant(src=1, dst=0, nonce=5, yielded=(owned,), records=())) == []
-    b._open_requests[(1, 5)] = ((10, 10), owned)
-    assert b.on_message(RegionGrant(src=1, dst=0, nonce=5, yielded=(owned,), records=())) == []
-    assert (1, 5) in b._open_requests and not b.region[10, 10]
+    assert deliver(b, RegionGrant(src=1, dst=0, nonce=5, yielded=((11, 11),), records=())) == []
+    assert deliver(b, RegionGrant(src=1, dst=0, nonce=5, yielded=(owned,), records=())) == []
+    b.negotiation.open_rounds[(1, 5)] = ((10, 10), owned)
+    assert deliver(b, RegionGrant(src=1, dst=0, nonce=5, yielded=(owned,), records=())) == []
+    assert (1, 5) in b.negotiation.open_rounds and not b.region[10, 10]
     assert b.stats.rejected == {
         "unknown_origin": 1, "unknown_sender": 2, "unrequested_cell": 2, "granted_owned_cell": 1,
     }  # fmt: skip
     owner_of = int(spec.initial_owner[10, 10])
     assert owner_of != 0
-    assert b.on_message(RegionGrant(src=1, dst=0, nonce=5, yielded=((10, 10),), records=())) == []
-    assert b.region[10, 10] and (1, 5) not in b._open_requests  # the real grant still lands
+    assert deliver(b, RegionGrant(src=1, dst=0, nonce=5, yielded=((10, 10),), records=())) == []
+    assert b.region[10, 10] and (1, 5) not in b.negotiation.open_rounds  # the real grant still lands

@@ -12,13 +12,13 @@ import pytest
 
 from uavsearch.cli import main
 from uavsearch.cli.compare import parse_methods, run_comparison
-from uavsearch.methods import METHODS
+from uavsearch.methods import paper_methods
 from uavsearch.model.params import SearchParams
 from uavsearch.sim.metrics import paired_test
 
 
 def test_method_lists() -> None:
-    assert parse_methods(["all"]) == list(METHODS)
+    assert parse_methods(["all"]) == paper_methods()
     assert parse_methods(["hou,proposed", "lawnmower", "hou"]) == ["hou", "proposed", "lawnmower"]
     with pytest.raises(ValueError, match="'hollinger-tro'"):
         parse_methods(["proposed,hollinger-tro"])

@@ -8,8 +8,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from uavsearch.brain import Brain
-from uavsearch.methods import make_brain
+from uavsearch.brain import Brain, make_brain
 from uavsearch.model.params import SearchParams
 from uavsearch.protocols.messages import (
     AuctionBids,
@@ -53,7 +52,7 @@ messages = st.one_of(
 
 
 def _state(b: Brain) -> tuple:
-    return (b.belief.copy(), b.inspected.copy(), b.region.copy(), len(b.records), dict(b.dsf.records))
+    return (b.belief.copy(), b.inspected.copy(), b.region.copy(), len(b.records), dict(b.flooded))
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -9,6 +9,7 @@ import itertools
 import numpy as np
 import pytest
 
+from tests.helpers import answered, requested
 from uavsearch.brain import Brain, GrantTimedOut, RegionChanged, Step
 from uavsearch.methods import get_method
 from uavsearch.model.params import SearchParams
@@ -146,9 +147,9 @@ def test_lost_acks_are_recovered_by_retransmission_within_the_budget() -> None:
     r.open_round([0], 1, [(0, 1)], now=0.0)
     off = offer(o, ((0, 1),), nonce=1)
     assert r.decide(off).accepted  # ... and its ack is lost
-    assert o.next_timer() == 1.0
+    assert o.next_deadline() == 1.0
     sent, now = 0, 0.0
-    while (t := o.next_timer()) is not None:
+    while (t := o.next_deadline()) is not None:
         now = t
         resend, _ = o.on_timer(now, neighbours=[1])
         sent += len(resend)
@@ -156,19 +157,19 @@ def test_lost_acks_are_recovered_by_retransmission_within_the_budget() -> None:
     assert sent == BACKOFF.budget and now == pytest.approx(1 + 2 + 4)  # doubling, capped, then parked
     assert o.ledger.state((0, 1)) is Ownership.OFFERED  # parked: the cell is the requester's meanwhile
     o.heard_from(1, now=20.0)  # a new contact: a fresh budget, at once
-    assert o.next_timer() == 20.0
+    assert o.next_deadline() == 20.0
     (copy,), _ = o.on_timer(20.0, neighbours=[1])
     d = r.decide(copy)
     assert d.accepted and not d.fresh
     o.on_ack(RegionAck(src=1, dst=0, tid=copy.tid, accepted=True))
-    assert o.next_timer() is None and o.ledger.state((0, 1)) is Ownership.NOT_MINE
+    assert o.next_deadline() is None and o.ledger.state((0, 1)) is Ownership.NOT_MINE
 
 
 def test_no_retransmission_while_the_requester_is_away() -> None:
     o, _ = pair()
     offer(o, ((0, 1),), nonce=1)
     resend, _ = o.on_timer(1.0, neighbours=[])
-    assert resend == [] and o.next_timer() is None  # parked until the peer comes back
+    assert resend == [] and o.next_deadline() is None  # parked until the peer comes back
 
 
 def test_duplicate_and_stale_requests_get_no_second_offer() -> None:
@@ -236,16 +237,16 @@ def test_brain_robust_round_trip_reports_events_and_never_double_owns() -> None:
     for b in team:
         assert b.on_timer(0.0).messages == ()  # the contacts' DSF syncs: nothing to tell yet
     reqs = request_round(team, 0, now=0.0)
-    assert team[0].awaiting_grants() and team[0].next_timer() == pytest.approx(4.0)
+    assert team[0].awaiting_grants() and team[0].next_deadline() == pytest.approx(4.0)
     events: list[object] = []
     acks: list[object] = []
     for req in reqs:
         st = team[req.dst].handle(req, 0.1)
-        events += st.events
+        events += st.notices
         for g in st.messages:
             assert isinstance(g, RegionGrant)
             reply = team[0].handle(g, 0.2)
-            events += reply.events
+            events += reply.notices
             acks += reply.messages
     assert not team[0].awaiting_grants()
     causes = [e.cause for e in events if isinstance(e, RegionChanged)]
@@ -254,9 +255,9 @@ def test_brain_robust_round_trip_reports_events_and_never_double_owns() -> None:
     for ack in acks:
         assert isinstance(ack, RegionAck) and ack.accepted
         st = team[ack.dst].handle(ack, 0.3)
-        assert [e.cause for e in st.events if isinstance(e, RegionChanged)] == ["release"]
+        assert [e.cause for e in st.notices if isinstance(e, RegionChanged)] == ["release"]
     assert np.sum([b.region.astype(int) for b in team], axis=0).min() == 1  # every cell owned, once
-    assert all(b.next_timer() is None for b in team)
+    assert all(b.next_deadline() is None for b in team)
 
 
 def test_brain_robust_lost_grant_times_out_and_the_owner_reclaims() -> None:
@@ -266,14 +267,14 @@ def test_brain_robust_lost_grant_times_out_and_the_owner_reclaims() -> None:
     yielded = sum(len(g.yielded) for g in offers if isinstance(g, RegionGrant))
     assert yielded > 0
     st = team[0].on_timer(4.0)  # every grant lost: the round closes
-    assert {e.peer for e in st.events if isinstance(e, GrantTimedOut)} == {r.dst for r in reqs}
+    assert {e.peer for e in st.notices if isinstance(e, GrantTimedOut)} == {r.dst for r in reqs}
     reclaimed = 0
     for owner in sorted({r.dst for r in reqs}):
-        while (t := team[owner].next_timer()) is not None:
+        while (t := team[owner].next_deadline()) is not None:
             for g in team[owner].on_timer(t).messages:  # the retransmitted offers, now refused
                 (ack,) = team[0].handle(g, t).messages
                 assert isinstance(ack, RegionAck) and not ack.accepted
-                ev = team[owner].handle(ack, t).events
+                ev = team[owner].handle(ack, t).notices
                 reclaimed += sum(
                     len(e.cells) for e in ev if isinstance(e, RegionChanged) and e.cause == "reclaim"
                 )
@@ -282,23 +283,26 @@ def test_brain_robust_lost_grant_times_out_and_the_owner_reclaims() -> None:
     assert count.min() == 1 and count.max() == 1
 
 
-def test_paper_step_api_equals_the_original_calls() -> None:
+def test_a_request_handled_as_a_message_equals_it_answered_in_a_batch() -> None:
+    """The lockstep cycle answers each owner's requests as a batch (`answer_requests`), the agent
+    runtime one message at a time (`handle`): for one request they give the same grant and the same
+    regions, and paper grants get no acknowledgement."""
     a, b = brains("paper"), brains("paper")
     new = request_round(b, 0, now=0.0)
     a[0].belief[a[0].region] = np.minimum(a[0].belief[a[0].region], 0.005)
-    old = a[0].region_requests()
+    old = requested(a[0])
     assert old == new
     for ra, rb in zip(old, new, strict=True):
-        ga = a[ra.dst].on_region_requests([ra])
-        st = b[rb.dst].answer_requests([rb], 0.0)
+        ga = answered(a[ra.dst], [ra])
+        st = b[rb.dst].handle(rb, 0.0)
         assert isinstance(st, Step) and list(st.messages) == ga
         for g in ga:
-            a[0].on_region_grant(g)
+            a[0].handle(g, 0.0)
             assert b[0].handle(g, 0.0).messages == ()  # paper grants get no ack
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x.region, y.region)
         assert x.stats == y.stats
-    assert all(y.next_timer() is None for y in b)
+    assert all(y.next_deadline() is None for y in b)
 
 
 def test_new_kinds_round_trip_and_paper_wire_forms_are_unchanged() -> None:

@@ -11,9 +11,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from uavsearch.brain import Brain, FlyTo, Loiter, MissionSpec
-from uavsearch.methods import get_method, make_brain
-from uavsearch.methods.hollinger import HollingerBrain, fuse_min, negative_update
+from tests.helpers import deliver, flushed
+from uavsearch.brain import Brain, FlyTo, Loiter, MissionSpec, make_brain
+from uavsearch.methods import get_method
+from uavsearch.methods.hollinger import HollingerPlanner, fuse_min, negative_update
 from uavsearch.model.params import SearchParams
 from uavsearch.protocols.messages import BeliefShare
 from uavsearch.sim.lockstep import Trace, run_trial
@@ -50,8 +51,8 @@ maps = arrays(np.float64, G, elements=st.floats(0.0, 1.0))
 def test_fused_map_is_never_above_either_input(a: np.ndarray, b: np.ndarray) -> None:
     f = fuse_min(a, b)
     assert np.all(f <= a) and np.all(f <= b)
-    brain = HollingerBrain(0, _spec(prior=a), HOLLINGER)
-    assert brain.on_message(_share(1, 0, b)) == []
+    brain = make_brain(0, _spec(prior=a), HOLLINGER)
+    assert deliver(brain, _share(1, 0, b)) == []
     assert np.array_equal(brain.belief, f)
 
 
@@ -63,7 +64,7 @@ def test_a_negative_never_raises_the_map(u: float, pd: float, pf: float) -> None
 
 
 def test_a_positive_is_a_capture_without_a_repeat_and_sensing_ignores_regions() -> None:
-    b = HollingerBrain(0, _spec(), HOLLINGER)
+    b = make_brain(0, _spec(), HOLLINGER)
     s = b.next_sense()
     assert s is not None
     b.observe(s.cell, 1)
@@ -71,7 +72,7 @@ def test_a_positive_is_a_capture_without_a_repeat_and_sensing_ignores_regions() 
     nxt = b.next_sense()
     assert nxt is None or (nxt.attempt == 0 and nxt.cell != s.cell)  # no confirmation repeat
     _sense_all(b)
-    fi, fj = b._fov_i, b._fov_j
+    fi, fj = b.detection.fov
     assert b.inspected[fi, fj].all()  # every visible cell, the other UAV's Voronoi cells included
     assert (~b.region[fi, fj]).any()
 
@@ -86,31 +87,31 @@ def test_a_positive_is_a_capture_without_a_repeat_and_sensing_ignores_regions() 
     ],
 )
 def test_a_bad_belief_share_is_dropped_and_counted(msg: BeliefShare, reason: str) -> None:
-    b = HollingerBrain(0, _spec(), HOLLINGER)
+    b = make_brain(0, _spec(), HOLLINGER)
     before = b.belief.copy()
-    assert b.on_message(msg) == []
+    assert deliver(b, msg) == []
     assert b.stats.rejected == {reason: 1}
     assert np.array_equal(b.belief, before)
-    assert b.deferred_paths() == []
+    assert b.planner.deferred_paths() == []
 
 
 def test_two_uavs_in_range_exchange_maps_once_per_cycle() -> None:
     spec = _spec()
     brains = [make_brain(k, spec, HOLLINGER) for k in range(2)]
-    assert all(isinstance(b, HollingerBrain) for b in brains)
+    assert all(isinstance(b.planner, HollingerPlanner) for b in brains)
     for cycle in range(3):
         for b in brains:
             _sense_all(b)
             b.set_neighbours({k: o.position for k, o in enumerate(brains) if k != b.uav})
-        sent = [b.dsf_flush() for b in brains]
-        assert [b.dsf_flush() for b in brains] == [[], []]  # at most once per detection phase
+        sent = [flushed(b) for b in brains]
+        assert [flushed(b) for b in brains] == [[], []]  # at most once per detection phase
         for k, out in enumerate(sent):
             assert len(out) == 1
             (m,) = out
             assert isinstance(m, BeliefShare) and (m.src, m.dst, m.step) == (k, 1 - k, cycle)
             assert m.path[0] == brains[k].position
             assert m.payload_values() == G[0] * G[1] + 3 + 2 * len(m.path)
-            assert brains[1 - k].on_message(m) == []
+            assert deliver(brains[1 - k], m) == []
         assert np.array_equal(brains[0].belief, brains[1].belief)  # both hold the min of the two maps
         for b in brains:
             act = b.plan()
@@ -121,51 +122,51 @@ def test_two_uavs_in_range_exchange_maps_once_per_cycle() -> None:
 
 
 def test_no_neighbour_no_message() -> None:
-    b = HollingerBrain(0, _spec(), HOLLINGER)
+    b = make_brain(0, _spec(), HOLLINGER)
     _sense_all(b)
     b.set_neighbours({})
-    assert b.dsf_flush() == []
+    assert flushed(b) == []
 
 
 def test_implicit_coordination_defers_to_a_lower_index_neighbours_path() -> None:
     prior = np.full(G, 0.01)
     prior[13:17, 4:7] = 0.6  # the best area, right ahead of both UAVs
     spec = _spec(prior=prior, starts=((9.0, 5.0), (5.0, 5.0)))
-    alone = HollingerBrain(1, spec, HOLLINGER)
+    alone = make_brain(1, spec, HOLLINGER)
     _sense_all(alone)
     alone.set_neighbours({0: (9.0, 5.0)})
-    free = alone.plan_cells()
+    free = alone.planner.plan_cells()
     covering = ((9.0, 5.0), (10.0, 5.0), (11.0, 5.0), (12.0, 5.0))  # UAV 0 announces it sweeps the area
-    deferring = HollingerBrain(1, spec, HOLLINGER)
+    deferring = make_brain(1, spec, HOLLINGER)
     _sense_all(deferring)
     deferring.set_neighbours({0: (9.0, 5.0)})
-    deferring.on_message(_share(0, 1, prior, path=covering, step=0))
-    assert deferring.deferred_paths() == [covering]
-    assert deferring.plan_cells() != free
-    assert deferring.plan_value()[13:17, 4:7].max() < 0.1 * prior[13:17, 4:7].max()
+    deliver(deferring, _share(0, 1, prior, path=covering, step=0))
+    assert deferring.planner.deferred_paths() == [covering]
+    assert deferring.planner.plan_cells() != free
+    assert deferring.planner.plan_value()[13:17, 4:7].max() < 0.1 * prior[13:17, 4:7].max()
     # UAV 0 does not defer to UAV 1 (sequential allocation by index: no symmetric dodging)
-    first = HollingerBrain(0, spec, HOLLINGER)
+    first = make_brain(0, spec, HOLLINGER)
     first.set_neighbours({1: (5.0, 5.0)})
-    first.on_message(_share(1, 0, prior, path=((5.0, 5.0), (6.0, 5.0), (7.0, 5.0))))
-    assert first.deferred_paths() == []
+    deliver(first, _share(1, 0, prior, path=((5.0, 5.0), (6.0, 5.0), (7.0, 5.0))))
+    assert first.planner.deferred_paths() == []
 
 
 def test_paths_are_kept_newest_first_and_forgotten_out_of_range() -> None:
-    b = HollingerBrain(1, _spec(), HOLLINGER)
+    b = make_brain(1, _spec(), HOLLINGER)
     b.set_neighbours({0: (5.0, 5.0)})
     new, old = ((5.0, 5.0), (6.0, 5.0)), ((5.0, 5.0), (5.0, 6.0))
-    b.on_message(_share(0, 1, b.belief, path=new, step=4))
-    b.on_message(_share(0, 1, b.belief, path=old, step=3))
-    assert b.deferred_paths() == [new]
+    deliver(b, _share(0, 1, b.belief, path=new, step=4))
+    deliver(b, _share(0, 1, b.belief, path=old, step=3))
+    assert b.planner.deferred_paths() == [new]
     b.set_neighbours({})
-    assert b.deferred_paths() == []
+    assert b.planner.deferred_paths() == []
     b.set_neighbours({0: (5.0, 5.0)})
-    assert b.deferred_paths() == []  # forgotten, not kept while out of range
+    assert b.planner.deferred_paths() == []  # forgotten, not kept while out of range
 
 
 def test_an_exhausted_neighbourhood_heads_for_remaining_value_then_loiters() -> None:
     prior = np.full(G, 0.02)
-    b = HollingerBrain(0, _spec(prior=prior), HOLLINGER)
+    b = make_brain(0, _spec(prior=prior), HOLLINGER)
     b.inspected[:, :] = True
     b.inspected[18, 18] = False  # the only cell left, far away
     act = b.plan()

@@ -11,11 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uavsearch.brain import FlyTo, MissionSpec
+from tests.helpers import deliver, flushed
+from uavsearch.brain import FlyTo, MissionSpec, make_brain
 from uavsearch.methods import get_method
 from uavsearch.methods.hou import (
     N_TASKS,
-    HouBrain,
+    HouPlanner,
     choose_task,
     choose_task_reference,
     cvt_subtasks,
@@ -132,19 +133,19 @@ def test_merge_is_max_consensus_with_ties_to_the_lower_uav_and_final_done() -> N
 
 # -- the uncertainty map -----------------------------------------------------------------------------
 def test_a_negative_scales_mu_by_one_minus_pd_and_a_positive_zeroes_without_a_repeat() -> None:
-    b = HouBrain(0, _spec(), HOU)
+    b = make_brain(0, _spec(), HOU)
     s = b.next_sense()
     assert s is not None
     d = math.dist(s.cell, b.position)
-    prior = b.prior[s.cell]
+    prior = b.planner.prior[s.cell]
     b.observe(s.cell, 0)
     pd = float(detection_probability(d, b.params))
-    assert b.uncertainty[s.cell] == pytest.approx(1 - pd)
+    assert b.planner.uncertainty[s.cell] == pytest.approx(1 - pd)
     assert b.belief[s.cell] == pytest.approx(prior * (1 - pd))
     s2 = b.next_sense()
     assert s2 is not None and s2.cell != s.cell  # never re-sensed by the same UAV
     b.observe(s2.cell, 1)
-    assert b.belief[s2.cell] == 0.0 and b.found[s2.cell]
+    assert b.belief[s2.cell] == 0.0 and b.planner.found[s2.cell]
     nxt = b.next_sense()
     assert nxt is None or (nxt.attempt == 0 and nxt.cell != s2.cell)  # no confirmation repeat
 
@@ -164,49 +165,49 @@ def test_a_negative_scales_mu_by_one_minus_pd_and_a_positive_zeroes_without_a_re
     ],
 )
 def test_a_bad_auction_message_is_dropped_and_counted(fields: dict, reason: str) -> None:
-    b = HouBrain(0, _spec(), HOU)
+    b = make_brain(0, _spec(), HOU)
     b.plan()
-    before = (b.best_bid.copy(), b.winner.copy(), b.done.copy(), b.task)
+    before = (b.planner.best_bid.copy(), b.planner.winner.copy(), b.planner.done.copy(), b.planner.task)
     msg = AuctionBids.model_construct(dst=0, **{"done": (), **fields})  # bypass validation: a peer's bytes
-    assert b.on_message(msg) == []
+    assert deliver(b, msg) == []
     assert b.stats.rejected == {reason: 1}
-    assert np.array_equal(b.best_bid, before[0]) and np.array_equal(b.winner, before[1])
-    assert np.array_equal(b.done, before[2]) and b.task == before[3]
+    assert np.array_equal(b.planner.best_bid, before[0]) and np.array_equal(b.planner.winner, before[1])
+    assert np.array_equal(b.planner.done, before[2]) and b.planner.task == before[3]
 
 
 def test_a_task_lost_to_a_higher_bid_or_done_is_dropped_and_reclaimed() -> None:
-    b = HouBrain(0, _spec(), HOU)
+    b = make_brain(0, _spec(), HOU)
     b.plan()
-    t = b.task
-    assert t is not None and b.winner[t] == 0
-    b.on_message(AuctionBids(src=1, dst=0, claims=((t, 1, float(b.best_bid[t]) + 1.0),)))
-    assert b.task is None and b.winner[t] == 1
+    t = b.planner.task
+    assert t is not None and b.planner.winner[t] == 0
+    deliver(b, AuctionBids(src=1, dst=0, claims=((t, 1, float(b.planner.best_bid[t]) + 1.0),)))
+    assert b.planner.task is None and b.planner.winner[t] == 1
     b.plan()
-    assert b.task is not None and b.task != t
-    u = b.task
-    b.on_message(AuctionBids(src=1, dst=0, done=(u,)))
-    assert b.task is None and b.done[u]
+    assert b.planner.task is not None and b.planner.task != t
+    u = b.planner.task
+    deliver(b, AuctionBids(src=1, dst=0, done=(u,)))
+    assert b.planner.task is None and b.planner.done[u]
     b.plan()
-    assert b.task not in (t, u, None)
+    assert b.planner.task not in (t, u, None)
 
 
 def test_bids_go_to_every_neighbour_once_per_detection_phase() -> None:
-    b = HouBrain(0, _spec(), HOU)
+    b = make_brain(0, _spec(), HOU)
     b.set_neighbours({1: (8.0, 5.0)})
     act = b.plan()
-    first = b.dsf_flush()
+    first = flushed(b)
     assert [m.dst for m in first] == [1] and isinstance(first[0], AuctionBids)
-    assert b.dsf_flush() == []  # a draining host flushes again: nothing more this phase
+    assert flushed(b) == []  # a draining host flushes again: nothing more this phase
     assert isinstance(act, FlyTo)
     b.arrived(act.target, act.heading)
-    (msg,) = b.dsf_flush()
-    assert isinstance(msg, AuctionBids) and (b.task, 0) in [(c[0], c[1]) for c in msg.claims]
+    (msg,) = flushed(b)
+    assert isinstance(msg, AuctionBids) and (b.planner.task, 0) in [(c[0], c[1]) for c in msg.claims]
 
 
 def test_uavs_in_range_never_hold_the_same_task_once_the_auction_converges() -> None:
     starts = ((6.0, 6.0), (9.0, 6.0), (6.0, 9.0), (12.0, 12.0))
     spec = _spec(starts=starts, headings=(0.0,) * 4, prior=_bumps(G, [(10, 10)]))
-    team = [HouBrain(k, spec, HOU) for k in range(4)]
+    team = [make_brain(k, spec, HOU) for k in range(4)]
     for b, nb in zip(team, neighbour_sets([b.position for b in team], 8.0), strict=True):
         b.set_neighbours(nb)  # 0 - {1, 2} - 3: two hops from 0 to 3
     first: list[int | None] = []
@@ -214,36 +215,36 @@ def test_uavs_in_range_never_hold_the_same_task_once_the_auction_converges() -> 
         for b in team:
             b.plan()
             b.arrived(b.position, b.heading)  # stay put: a new detection phase
-        first = first or [b.task for b in team]
-        for m in [m for b in team for m in b.dsf_flush()]:
-            team[m.dst].on_message(m)
+        first = first or [b.planner.task for b in team]
+        for m in [m for b in team for m in flushed(b)]:
+            deliver(team[m.dst], m)
     assert len(set(first)) < 4  # the first claims collide: one bump, several UAVs
-    tasks = [b.task for b in team]
+    tasks = [b.planner.task for b in team]
     assert None not in tasks and len(set(tasks)) == 4
     for b in team:  # every table says who holds what, and nothing else
-        assert all(b.winner[t] == k for k, t in enumerate(tasks) if t is not None)
-        assert set(np.flatnonzero(b.winner >= 0).tolist()) == set(tasks)
+        assert all(b.planner.winner[t] == k for k, t in enumerate(tasks) if t is not None)
+        assert set(np.flatnonzero(b.planner.winner >= 0).tolist()) == set(tasks)
 
 
 # -- motion ------------------------------------------------------------------------------------------
 def test_a_uav_facing_out_of_a_corner_turns_in_place_by_45_degrees() -> None:
-    b = HouBrain(0, _spec(starts=((0.0, 0.0), (8.0, 5.0)), headings=(5 * math.pi / 4, 0.0)), HOU)
+    b = make_brain(0, _spec(starts=((0.0, 0.0), (8.0, 5.0)), headings=(5 * math.pi / 4, 0.0)), HOU)
     act = b.plan()
     assert isinstance(act, FlyTo) and act.target == (0.0, 0.0) and act.distance == 0.0
-    assert nearest_heading(act.heading) in (4, 6) and b.turns_in_place == 1
+    assert nearest_heading(act.heading) in (4, 6) and b.planner.turns_in_place == 1
 
 
 def test_every_executed_heading_change_is_within_45_degrees_over_a_whole_trial(monkeypatch) -> None:
     seen: list[tuple[float, float]] = []
-    plan = HouBrain.plan
+    plan = HouPlanner.plan
 
-    def recording(self: HouBrain):  # type: ignore[no-untyped-def]
+    def recording(self: HouPlanner):  # type: ignore[no-untyped-def]
         act = plan(self)
         if isinstance(act, FlyTo):
-            seen.append((self.heading, act.heading))
+            seen.append((self.brain.heading, act.heading))
         return act
 
-    monkeypatch.setattr(HouBrain, "plan", recording)
+    monkeypatch.setattr(HouPlanner, "plan", recording)
     for seed in (4, 5, 6):  # starts whose headings lie off the lattice too
         seen.clear()
         t = run_trial(generate_scene("A", seed, SearchParams()), HOU)

@@ -8,14 +8,17 @@ import math
 import numpy as np
 import pytest
 
-from uavsearch.brain import Brain, FlyTo
-from uavsearch.methods import METHODS, REGION_METHODS, get_method, make_brain
-from uavsearch.methods.baselines import LawnmowerBrain, RandomWaypointBrain, sweep_route
+from uavsearch.brain import Brain, FlyTo, make_brain
+from uavsearch.methods import get_method, paper_methods
+from uavsearch.methods.baselines import LawnmowerPlanner, RandomWaypointPlanner, sweep_route
+from uavsearch.methods.proposed import RegionPlanner
 from uavsearch.model.params import SearchParams
 from uavsearch.sim.lockstep import Trace, run_trial
 from uavsearch.sim.scenes import generate_scene
 
 PARAMS = SearchParams()
+METHODS = paper_methods()
+REGION_METHODS = tuple(m for m in METHODS if get_method(m).regions)
 MESSAGE_FREE = ("global-greedy", "lawnmower", "random-waypoint")
 
 
@@ -29,7 +32,7 @@ def test_registry_has_the_papers_eight_methods() -> None:
     for name in METHODS:
         b = make_brain(0, spec, name)
         assert isinstance(b, Brain) and b.method.name == name
-        assert (type(b) is Brain) == (name in REGION_METHODS)
+        assert isinstance(b.planner, RegionPlanner) == (name in REGION_METHODS)
     with pytest.raises(ValueError, match="'nope'"):
         get_method("nope")
 
@@ -83,7 +86,7 @@ def test_sweep_route_is_a_boustrophedon_from_the_nearest_corner() -> None:
 def test_lawnmower_skips_waypoints_that_show_nothing_new() -> None:
     spec = generate_scene("A", 1, PARAMS).mission_spec(PARAMS)
     b = make_brain(0, spec, "lawnmower")
-    assert isinstance(b, LawnmowerBrain)
+    assert isinstance(b.planner, LawnmowerPlanner)
     b.inspected[:] = True
     b.inspected[spec.initial_owner == 0] = False
     b.inspected[np.nonzero(spec.initial_owner == 0)[0][:1], :] = True
@@ -96,7 +99,7 @@ def test_lawnmower_skips_waypoints_that_show_nothing_new() -> None:
 def test_random_waypoints_are_admissible_seeded_and_kept_until_arrival() -> None:
     spec = generate_scene("B", 9, PARAMS).mission_spec(PARAMS)
     first, again, other = (make_brain(k, spec, "random-waypoint") for k in (0, 0, 1))
-    assert isinstance(first, RandomWaypointBrain)
+    assert isinstance(first.planner, RandomWaypointPlanner)
     drawn = []
     for _ in range(30):
         first.inspected[:20] = True  # half the grid is not admissible

@@ -72,7 +72,7 @@ class FakeNetwork:
 
     def timers(self) -> None:
         for b in self.running():
-            t = b.next_timer()
+            t = b.next_deadline()
             if t is not None and t <= self.now:
                 self.inflight += b.on_timer(self.now).messages
 
@@ -86,7 +86,7 @@ class FakeNetwork:
             if self.inflight:
                 self.deliver(self.inflight.pop(0))
             else:
-                times = [t for b in self.running() if (t := b.next_timer()) is not None]
+                times = [t for b in self.running() if (t := b.next_deadline()) is not None]
                 if not times:
                     return
                 self.now = max(self.now, min(times))
@@ -103,11 +103,9 @@ def owners(brains: list[Brain]) -> np.ndarray:
 def assert_live(brains: list[Brain]) -> None:
     count = owners(brains)
     assert int((count == 0).sum()) == 0, f"{int((count == 0).sum())} cells without an owner"
-    positives = {rid for b in brains for rid in b.dsf.records}
+    positives = {rid for b in brains for rid in b.flooded}
     for b in brains:
-        assert positives <= b.dsf.records.keys(), (
-            f"UAV {b.uav} misses {len(positives - b.dsf.records.keys())}"
-        )
+        assert positives <= b.flooded.keys(), f"UAV {b.uav} misses {len(positives - b.flooded.keys())}"
         assert positives <= b.records.keys()
 
 
@@ -181,7 +179,7 @@ class Team(RuleBasedStateMachine):
             self.net.quiesce()
             self.safe()
             assert_live(self.brains)
-            assert all(b.next_timer() is None and not b.awaiting_grants() for b in self.brains)
+            assert all(b.next_deadline() is None and not b.awaiting_grants() for b in self.brains)
 
 
 class PaperTeam(Team):
@@ -263,7 +261,7 @@ def test_a_fixed_faulty_run_transfers_cells_and_floods_records() -> None:
         if i % 5 == 4:
             continue  # dropped
         st_ = m.brains[msg.dst].handle(msg, m.net.now)
-        events += st_.events
+        events += st_.notices
         m.net.inflight += st_.messages
         m.safe()
     m.heal()

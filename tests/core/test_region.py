@@ -9,6 +9,7 @@ from hypothesis import settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
+from tests.helpers import answered, requested
 from uavsearch.brain import Brain, MissionSpec
 from uavsearch.methods import get_method
 from uavsearch.model.params import SearchParams
@@ -54,17 +55,17 @@ class Negotiation(RuleBasedStateMachine):
         k = len(self.brains)
         for b in self.brains:  # a random communication graph this round
             b.set_neighbours({j: p for j, p in self.neigh[b.uav].items() if (links >> (b.uav * k + j)) & 1})
-        reqs = [r for b in self.brains for r in b.region_requests()]
+        reqs = [r for b in self.brains for r in requested(b)]
         by_owner: dict[int, list[RegionRequest]] = {}
         for r in reqs:
             by_owner.setdefault(r.dst, []).append(r)
-        grants = [g for o, rs in sorted(by_owner.items()) for g in self.brains[o].on_region_requests(rs)]
+        grants = [g for o, rs in sorted(by_owner.items()) for g in answered(self.brains[o], rs)]
         self.assert_disjoint()  # yields leave the owner before any grant arrives
         for g in grants:
             if self.rng.uniform() < drop:
                 self.lost += len(g.yielded)
                 continue
-            self.brains[g.dst].on_region_grant(g)
+            self.brains[g.dst].handle(g, 0.0)
             self.moved += len(g.yielded)
 
     def assert_disjoint(self) -> None:

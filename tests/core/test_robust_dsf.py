@@ -70,12 +70,12 @@ class Net:
         """Flush everyone, then fire timers in time order until nothing is pending."""
         self.deliver([m for k, nd in enumerate(self.nodes) for m in nd.flush(self.nbrs(k), self.now)])
         for _ in range(max_steps):
-            times = [t for nd in self.nodes if (t := nd.next_timer()) is not None]
+            times = [t for nd in self.nodes if (t := nd.next_deadline()) is not None]
             if not times:
                 return
             self.now = max(self.now, min(times))
             for k, nd in enumerate(self.nodes):
-                if (t := nd.next_timer()) is not None and t <= self.now:
+                if (t := nd.next_deadline()) is not None and t <= self.now:
                     self.deliver(list(nd.on_timer(self.nbrs(k), self.now)))
         raise AssertionError("timers never quiesced")
 
@@ -145,7 +145,7 @@ def test_duplicates_are_acknowledged_again_and_merged_once() -> None:
     ack = DsfAck(src=1, dst=0, mids=(m.mid,))
     assert out1 == out2 == [ack]
     assert a.receive_ack(ack, 0.2) == [] and a.receive_ack(ack, 0.3) == []
-    assert a.next_timer() is None and a.flush({1: (0.0, 0.0)}, 0.4) == []  # known held: never again
+    assert a.next_deadline() is None and a.flush({1: (0.0, 0.0)}, 0.4) == []  # known held: never again
 
 
 def test_a_returning_neighbour_pulls_what_it_missed_by_ids() -> None:
@@ -154,7 +154,7 @@ def test_a_returning_neighbour_pulls_what_it_missed_by_ids() -> None:
     r = rec(2, 5)
     a.receive(DsfMessage(src=2, dst=0, mid=0, records=(r,)), {}, 0.0)
     a.contact(1, 1.0)
-    assert a.next_timer() == 1.0
+    assert a.next_deadline() == 1.0
     (adv,) = a.on_timer({1}, 1.0)
     assert adv.records == () and adv.ids == (r.id,)
     _, (ack,) = b.receive(adv, {0: (0.0, 0.0)}, 1.0)
@@ -164,7 +164,7 @@ def test_a_returning_neighbour_pulls_what_it_missed_by_ids() -> None:
     new, (ack2,) = b.receive(push, {0: (0.0, 0.0)}, 1.1)
     assert new == [r] and isinstance(ack2, DsfAck) and ack2.want == ()
     a.receive_ack(ack2, 1.2)
-    assert a.next_timer() is None and not a.links[1].pending()
+    assert a.next_deadline() is None and not a.links[1].pending()
 
 
 def test_retransmissions_back_off_park_while_away_and_resume_on_contact() -> None:
@@ -172,13 +172,13 @@ def test_retransmissions_back_off_park_while_away_and_resume_on_contact() -> Non
     a.add_local(rec(0, 0))
     a.flush({1: (0.0, 0.0)}, 0.0)  # lost
     times = []
-    while (t := a.next_timer()) is not None:
+    while (t := a.next_deadline()) is not None:
         assert len(a.on_timer({1}, t)) == 1
         times.append(t)
     assert times == [1.0, 3.0, 7.0, 15.0, 23.0, 31.0]  # doubling to the 8 s cap, budget 6
     a.heard_from(1, 40.0)  # any message from the peer: a fresh budget, at once
-    assert a.next_timer() == 40.0
-    assert a.on_timer(set(), 40.0) == [] and a.next_timer() is None  # peer gone: parked, silent
+    assert a.next_deadline() == 40.0
+    assert a.on_timer(set(), 40.0) == [] and a.next_deadline() is None  # peer gone: parked, silent
     a.contact(1, 50.0)
     (m,) = a.on_timer({1}, 50.0)
     assert m.records == (rec(0, 0),)
@@ -241,7 +241,7 @@ class SyncMission:
             msgs = [*dsf, *(m for m in nxt if not isinstance(m, DsfMessage))]
 
     def timers(self) -> None:
-        while due := [b for b in self.team if (t := b.next_timer()) is not None and t <= self.now]:
+        while due := [b for b in self.team if (t := b.next_deadline()) is not None and t <= self.now]:
             self.deliver([m for b in due for m in b.on_timer(self.now).messages])
 
     def detect(self) -> None:
@@ -283,10 +283,10 @@ class SyncMission:
 
     def coverage(self) -> float:
         """Share of (UAV, positive record) pairs held, as the lockstep simulator reports it."""
-        held = {rid for b in self.team for rid, r in b.dsf.records.items() if r.origin == b.uav}
+        held = {rid for b in self.team for rid, r in b.flooded.items() if r.origin == b.uav}
         if not held:
             return 1.0
-        return sum(len(held & b.dsf.records.keys()) for b in self.team) / (len(self.team) * len(held))
+        return sum(len(held & b.flooded.keys()) for b in self.team) / (len(self.team) * len(held))
 
 
 def mission(seed: int, protocol: str) -> tuple[collections.Counter[str], float, list[Brain]]:

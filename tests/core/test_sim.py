@@ -124,8 +124,7 @@ def test_brain_cannot_reach_ground_truth() -> None:
     assert "truth" not in MissionSpec.__dataclass_fields__
     assert not any("target" in f for f in MissionSpec.__dataclass_fields__)
     root = Path(uavsearch.__file__).parent
-    core = [root / "brain.py", *root.glob("brain/*.py")]
-    core += [f for pkg in ("model", "protocols", "methods") for f in (root / pkg).glob("*.py")]
+    core = [f for pkg in ("model", "protocols", "methods", "brain") for f in (root / pkg).glob("*.py")]
     assert len(core) > 10
     for path in core:
         mod = path.name

@@ -250,7 +250,7 @@ def test_a_woken_uav_declared_dead_voids_its_region_then_rejoins_empty() -> None
         msg = m.net.inflight.pop(0)
         if msg.dst == 1:
             st_ = woken.handle(msg, m.net.now)
-            events += st_.events
+            events += st_.notices
             m.net.inflight += st_.messages
         else:
             m.net.deliver(msg)
@@ -390,7 +390,7 @@ def test_a_returning_uav_never_stops_asking() -> None:
     b = m.brains[0]
     for _ in range(40):  # every question lost for longer than one retry budget
         drop(m, lambda x: x.src == 0 and isinstance(x, Resync))
-        t = b.next_timer()
+        t = b.next_deadline()
         assert t is not None, "the suspended UAV stopped asking"
         m.net.now = max(m.net.now, t)
         m.net.timers()

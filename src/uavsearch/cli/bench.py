@@ -4,7 +4,7 @@ the same run, on the same machine, because an absolute time alone says nothing a
 - belief update (Algorithm 1) per event at grid sizes 40x40 to 200x200: the numba kernel (and its
   kappa-tolerance window) against the numpy reference;
 - seconds per lockstep trial of every method on the same panel-A scenes, against Proposed;
-- pub/sub receive path (`uavsearch.cli.bench_peers`): our Bus against a bare zenoh-python subscriber
+- pub/sub receive path (`uavsearch.transport.bench_peers`): our Bus against a bare zenoh-python subscriber
   and against asyncio-for-robotics' `zenoh.Sub`, same payloads, under the JSON key `peers`;
 - optionally (`--agents-sweep`), real `uavsearch mission` runs on this host at several team sizes:
   wall time and resident memory against the smallest team.
@@ -142,13 +142,13 @@ def bench_methods(trials: int, rounds: int, say: Progress) -> dict[str, Any]:
     Proposed. Each (method, scene) is timed `rounds` times and its best kept (the least disturbed
     by other load); scene by scene, the methods in a rotating order, so slow drifts of the machine
     fall on all of them alike; one untimed warm-up trial each first (numba compilation, caches)."""
-    from uavsearch.methods import METHODS
+    from uavsearch.methods import paper_methods
     from uavsearch.model.params import SearchParams
     from uavsearch.sim.lockstep import run_trial
     from uavsearch.sim.scenes import generate_scene
 
     params = SearchParams()
-    names = list(METHODS)
+    names = paper_methods()
     scenes = [generate_scene("A", 11 + i, params) for i in range(trials)]
     for m in names:
         run_trial(scenes[0], m, params)
@@ -301,7 +301,8 @@ def _machine() -> dict[str, Any]:
 
 def run_bench(opts: BenchOptions) -> dict[str, Any]:
     """Every benchmark of the module docstring; returns the JSON document (also written/printed)."""
-    from uavsearch.cli import bench_peers, bench_plots
+    from uavsearch.cli import bench_plots
+    from uavsearch.transport import bench_peers
 
     say = Progress("bench", enabled=opts.progress)
     peers_args = (opts.pick("peers_messages", 2000, 200), opts.pick("peers_rate", 300.0, 500.0))

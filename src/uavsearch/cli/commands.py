@@ -11,21 +11,19 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from uavsearch.cli.options import add_set_argument, add_sweep_arguments, positive_int, set_values
+from uavsearch.cli.options import (
+    add_set_argument,
+    add_sweep_arguments,
+    params_from_args,
+    positive_int,
+    set_values,
+)
 from uavsearch.cli.output import Progress, format_table, one_line, write_json
-from uavsearch.methods import METHODS
+from uavsearch.methods import method_names
 from uavsearch.model.params import SearchParams
 
 if TYPE_CHECKING:
     from uavsearch.sim.metrics import TrialMetrics
-
-
-def params_from_args(args: argparse.Namespace) -> SearchParams:
-    """SearchParams from --set NAME=VALUE overrides (and --early-balance)."""
-    values = set_values(args)
-    if getattr(args, "early_balance", False):
-        values["early_balance"] = True
-    return SearchParams(**values)
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
@@ -325,7 +323,12 @@ def _register_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore
         "and the summary an 'invariants' section). Trials run on every core (--workers) or on a Dask "
         "cluster (--cluster); where a trial runs never changes its result.",
     )
-    p.add_argument("--method", choices=sorted(METHODS), default="proposed", help="method (default proposed)")
+    p.add_argument(
+        "--method",
+        choices=method_names(),
+        default="proposed",
+        help="method (default proposed; `uavsearch methods` lists them)",
+    )
     p.add_argument(
         "--runtime",
         choices=("lockstep", "async"),

@@ -16,10 +16,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from uavsearch.cli.options import add_set_argument, add_sweep_arguments, positive_int
+from uavsearch.cli.options import add_set_argument, add_sweep_arguments, params_from_args, positive_int
 from uavsearch.cli.output import Progress, check_writable, format_table, write_json
 from uavsearch.cli.report import TRIAL_FIELDS
-from uavsearch.methods import METHODS
+from uavsearch.methods import get_method, method_names, paper_methods
 from uavsearch.model.params import SearchParams
 from uavsearch.sim import paper
 from uavsearch.sim.metrics import TrialMetrics, paired_test
@@ -43,15 +43,21 @@ def parse_methods(tokens: Sequence[str]) -> list[str]:
     """`all`, or method names separated by commas or spaces (in the order given, no repeats)."""
     names = [n for t in tokens for n in t.split(",") if n]
     if names == ["all"]:
-        return list(METHODS)
+        return paper_methods()
     if not names:
         raise ValueError("--methods: give 'all' or method names")
     if "all" in names:
         raise ValueError("--methods: 'all' stands alone; or list the methods")
-    bad = [n for n in names if n not in METHODS]
+    known = method_names()
+    bad = [n for n in names if n not in known]
     if bad:
-        raise ValueError(f"--methods: unknown method {bad[0]!r}; choose 'all' or from {', '.join(METHODS)}")
+        raise ValueError(f"--methods: unknown method {bad[0]!r}; choose 'all' or from {', '.join(known)}")
     return list(dict.fromkeys(names))
+
+
+def _row_name(method: str) -> str:
+    """A method's row label: the paper's name for its methods, the registered name otherwise."""
+    return get_method(method).paper_name or method
 
 
 def baseline_of(methods: Sequence[str]) -> str:
@@ -142,7 +148,7 @@ def table5_md(doc: dict[str, Any]) -> str:
             s = d["summary"]
             ps = s["P_succ"]
             out.append(
-                f"| {METHODS[m].paper_name} | ours | {_ms(s['C_first'])} | {_ms(s['C_all'])} | "
+                f"| {_row_name(m)} | ours | {_ms(s['C_first'])} | {_ms(s['C_all'])} | "
                 f"{_ps(ps['value'], *ps['ci95'])} | {_ms(s['rho_rev'])} |"
             )
             ref = paper.TABLE5.get(p, {}).get(m)
@@ -175,7 +181,7 @@ def table6_md(doc: dict[str, Any]) -> str:
             s = d["summary"]
             ratio = s["payload_bytes"]["mean"] / ref_bytes if ref_bytes else math.nan
             out.append(
-                f"| {METHODS[m].paper_name} | ours | {_ms(s['L_team'], 1)} | {_ms(s['N_msg'], 1)} | "
+                f"| {_row_name(m)} | ours | {_ms(s['L_team'], 1)} | {_ms(s['N_msg'], 1)} | "
                 f"{_ms(s['payload_values'], 1)} | {_ms(s['payload_bytes'], 1)} | {ratio:.2f} |"
             )
             ref = paper.TABLE6.get(m) if p == paper.TABLE6_PANEL else None
@@ -199,7 +205,7 @@ def paired_md(doc: dict[str, Any]) -> str:
         out.append("|---" * (len(PAIRED_METRICS) + 1) + "|")
         for m, metrics in panel["paired"].items():
             cells = [_paired_cell(metrics[f], f) for f in PAIRED_METRICS]
-            out.append(f"| {METHODS[m].paper_name} | " + " | ".join(cells) + " |")
+            out.append(f"| {_row_name(m)} | " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n"
 
 
@@ -271,8 +277,6 @@ def stdout_summary(doc: dict[str, Any]) -> str:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from uavsearch.cli.commands import params_from_args
-
     try:
         methods = parse_methods(args.methods)
         params = params_from_args(args)
@@ -335,7 +339,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         nargs="+",
         default=["all"],
         metavar="M",
-        help=f"'all' (default) or names, comma- or space-separated: {', '.join(METHODS)}",
+        help="'all' (default: the paper's eight) or method names, comma- or space-separated "
+        "(`uavsearch methods` lists them)",
     )
     add_sweep_arguments(p)
     p.add_argument(

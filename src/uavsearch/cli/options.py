@@ -130,6 +130,14 @@ def add_set_argument(
     )
 
 
+def params_from_args(args: argparse.Namespace) -> SearchParams:
+    """SearchParams from --set NAME=VALUE overrides (and --early-balance)."""
+    values = set_values(args)
+    if getattr(args, "early_balance", False):
+        values["early_balance"] = True
+    return SearchParams(**values)
+
+
 def set_values(
     args: argparse.Namespace,
     *,

@@ -8,8 +8,8 @@ messages. What the paper leaves open, and what we chose (also in the README, "ch
   read as the region methods' rule. These three interrogate every visible cell they have not
   inspected themselves (F_k minus D_k), so where their FoVs overlap a cell is inspected by two UAVs:
   that is what their rho_rev counts.
-- Each keeps the proposed method's one-repeat confirmation of a positive (`Brain.observe`): it
-  belongs to the common sensor, not to a protocol.
+- Each keeps the proposed method's one-repeat confirmation of a positive (the brain's detection
+  phase, `uavsearch.brain.detection`): it belongs to the common sensor, not to a protocol.
 - Global Greedy: the detection-gain waypoint selection (52)-(63), unchanged, over the whole grid:
   U_k = cells not inspected by this UAV, H_k = those with belief >= eps_d.
 - Lawnmower: a boustrophedon over the bounding box of the UAV's initial Voronoi region (5): lanes
@@ -32,8 +32,8 @@ import math
 
 import numpy as np
 
-from uavsearch.brain import Brain, FlyTo, Loiter, MissionSpec, UnregionedBrain
-from uavsearch.methods import MethodSpec
+from uavsearch.methods.proposed import DetectionGainPlanner
+from uavsearch.methods.spec import BrainView, FlyTo, Loiter, MethodSpec, Planner
 from uavsearch.model.belief import field_of_view, heading_grid
 
 LANE = 4  # lawnmower lane spacing (cells): a lane sees +-2 cells sideways within R_max = 6
@@ -41,20 +41,11 @@ SPACING = 2  # lawnmower waypoint spacing along a lane (cells)
 _STREAM = 0x52_57  # tags the random-waypoint stream ("RW") among a scene's seeded streams
 
 
-class _Unregioned(UnregionedBrain):
-    """Flies straight to its waypoints."""
+class GlobalGreedyPlanner(DetectionGainPlanner):
+    """Detection-gain waypoint selection (52)-(63) over the full grid without responsibility
+    regions: U_k = every cell this UAV has not inspected."""
 
-    def _fly(self, target: tuple[float, float], heading: float | None = None) -> FlyTo:
-        """A straight flight to `target`; heading along the flight unless given."""
-        dx, dy = target[0] - self.position[0], target[1] - self.position[1]
-        if heading is None:
-            heading = math.atan2(dy, dx) if (dx or dy) else self.heading
-        return FlyTo(target=target, heading=heading, distance=math.hypot(dx, dy))
-
-
-class GlobalGreedyBrain(_Unregioned):
-    """Detection-gain waypoint selection over the full grid without responsibility regions (the
-    base `plan` over U_k = all cells this UAV has not inspected)."""
+    exhausted = "every cell inspected"
 
 
 def sweep_route(region: np.ndarray, start: tuple[float, float]) -> list[tuple[float, float, float]]:
@@ -88,69 +79,85 @@ def sweep_route(region: np.ndarray, start: tuple[float, float]) -> list[tuple[fl
     return route
 
 
-class LawnmowerBrain(_Unregioned):
+class LawnmowerPlanner(Planner):
     """Deterministic sweeping over the initial responsibility region (see the module docstring)."""
 
-    def __init__(self, uav: int, spec: MissionSpec, method: MethodSpec) -> None:
-        super().__init__(uav, spec, method)
-        self.sweep_region = spec.initial_owner == uav
-        self.route = sweep_route(self.sweep_region, self.position)
+    def __init__(self, brain: BrainView) -> None:
+        super().__init__(brain)
+        self.sweep_region = brain.spec.initial_owner == brain.uav
+        self.route = sweep_route(self.sweep_region, brain.position)
         self._leg = 0
 
     def _useful(self, pose: tuple[float, float, float]) -> bool:
-        fi, fj, _ = field_of_view((pose[0], pose[1]), pose[2], self.params)
-        return bool((self.sweep_region[fi, fj] & ~self.inspected[fi, fj]).any())
+        fi, fj, _ = field_of_view((pose[0], pose[1]), pose[2], self.brain.params)
+        return bool((self.sweep_region[fi, fj] & ~self.brain.inspected[fi, fj]).any())
 
     def plan(self) -> FlyTo | Loiter:
         while self._leg < len(self.route) and not self._useful(self.route[self._leg]):
             self._leg += 1
         if self._leg < len(self.route):
             x, y, heading = self.route[self._leg]
-            return self._fly((x, y), heading)
-        left = self.sweep_region & ~self.inspected
+            return self.fly_to((x, y), heading)
+        left = self.sweep_region & ~self.brain.inspected
         ci, cj = np.nonzero(left)
         if ci.size == 0:
             return Loiter("sweep complete")
-        d = np.hypot(ci - self.position[0], cj - self.position[1])
+        position = self.brain.position
+        d = np.hypot(ci - position[0], cj - position[1])
         k = int(np.lexsort((cj, ci, d))[0])
-        return self._fly((float(ci[k]), float(cj[k])))
+        return self.fly_to((float(ci[k]), float(cj[k])))
 
-    def arrived(self, position: tuple[float, float], heading: float) -> None:
-        if self._leg < len(self.route) and self.route[self._leg][:2] == tuple(position):
+    def arrived(self) -> None:
+        if self._leg < len(self.route) and self.route[self._leg][:2] == self.brain.position:
             self._leg += 1
-        super().arrived(position, heading)
 
 
-class RandomWaypointBrain(_Unregioned):
+class RandomWaypointPlanner(Planner):
     """Random admissible waypoints from a seeded stream (see the module docstring). A drawn
     waypoint is kept until the UAV arrives, so planning twice before arriving draws nothing new."""
 
-    def __init__(self, uav: int, spec: MissionSpec, method: MethodSpec) -> None:
-        super().__init__(uav, spec, method)
-        seq = np.random.SeedSequence([spec.seed & 0xFFFFFFFF, spec.seed >> 32 & 0xFFFFFFFF, uav, _STREAM])
+    def __init__(self, brain: BrainView) -> None:
+        super().__init__(brain)
+        seed = brain.spec.seed
+        seq = np.random.SeedSequence([seed & 0xFFFFFFFF, seed >> 32 & 0xFFFFFFFF, brain.uav, _STREAM])
         self.rng = np.random.Generator(np.random.PCG64(seq))
-        self._headings = heading_grid(self.params)
+        self._headings = heading_grid(brain.params)
         self._planned: FlyTo | None = None
 
     def plan(self) -> FlyTo | Loiter:
         if self._planned is not None:
             return self._planned
-        cells = np.flatnonzero(~self.inspected)
+        cells = np.flatnonzero(~self.brain.inspected)
         if cells.size == 0:
             return Loiter("every cell inspected")
         c = int(cells[int(self.rng.integers(cells.size))])
         heading = float(self._headings[int(self.rng.integers(self._headings.size))])
-        n = self.params.grid_size[1]
-        self._planned = self._fly((float(c // n), float(c % n)), heading)
+        n = self.brain.params.grid_size[1]
+        self._planned = self.fly_to((float(c // n), float(c % n)), heading)
         return self._planned
 
-    def arrived(self, position: tuple[float, float], heading: float) -> None:
+    def arrived(self) -> None:
         self._planned = None
-        super().arrived(position, heading)
 
 
-BASELINE_BRAINS: dict[str, type[Brain]] = {
-    "global-greedy": GlobalGreedyBrain,
-    "lawnmower": LawnmowerBrain,
-    "random-waypoint": RandomWaypointBrain,
-}
+GLOBAL_GREEDY = MethodSpec(
+    "global-greedy",
+    "detection-gain waypoints over the whole grid, no regions, no messages",
+    GlobalGreedyPlanner,
+    paper_name="Global Greedy",
+    paper_rank=4,
+)
+LAWNMOWER = MethodSpec(
+    "lawnmower",
+    "boustrophedon sweep of the initial Voronoi region, no messages",
+    LawnmowerPlanner,
+    paper_name="Lawnmower",
+    paper_rank=5,
+)
+RANDOM_WAYPOINT = MethodSpec(
+    "random-waypoint",
+    "random admissible waypoints from a seeded stream, no messages",
+    RandomWaypointPlanner,
+    paper_name="Random Waypoint",
+    paper_rank=6,
+)

@@ -52,8 +52,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uavsearch.brain import FlyTo, Loiter, MissionSpec, UnregionedBrain
-from uavsearch.methods import MethodSpec
+from uavsearch.methods.spec import BrainView, FlyTo, Loiter, MethodSpec, Planner
 from uavsearch.model.belief import detection_probability, field_of_view
 from uavsearch.model.params import SearchParams
 from uavsearch.model.paths import MOVES, N_HEADINGS, best_path, heading_angle, nearest_heading
@@ -129,67 +128,67 @@ class AnnouncedPath:
     path: tuple[tuple[float, float], ...]
 
 
-class HollingerBrain(UnregionedBrain):
+class HollingerPlanner(Planner):
     """The Hollinger-TRO adaptation (see the module docstring for every choice)."""
 
-    def __init__(self, uav: int, spec: MissionSpec, method: MethodSpec) -> None:
-        super().__init__(uav, spec, method)
+    kinds = (BeliefShare,)
+
+    def __init__(self, brain: BrainView) -> None:
+        super().__init__(brain)
         self._cycle = 0
         self._share_due = True  # the first detection phase is at the start pose
         self._rest: tuple[Cell, ...] = ()  # the planned poses not yet flown
         self._paths: dict[int, AnnouncedPath] = {}
-        self.floor = float(np.min(spec.prior)) * self.params.pd_at_rmax
+        self.floor = float(np.min(brain.spec.prior)) * brain.params.pd_at_rmax
 
     # -- sensing and the map --------------------------------------------------------------------
-    def _fuse(self, rec: Record) -> bool:
+    def update_belief(self, rec: Record) -> None:
         """Independent cells: a negative is `negative_update` of its own cell, a positive a capture."""
-        if rec.id in self.records:
-            return False
-        self.records[rec.id] = rec
-        self.records_by_cell.setdefault(rec.cell, []).append(rec)
+        belief = self.brain.belief
         if rec.z == 1:
-            self.belief[rec.cell] = 0.0  # capture: this target is found
+            belief[rec.cell] = 0.0  # capture: this target is found
         else:
-            self.belief[rec.cell] = negative_update(float(self.belief[rec.cell]), rec.pd, rec.pf)
-        return True
+            belief[rec.cell] = negative_update(float(belief[rec.cell]), rec.pd, rec.pf)
 
     # -- messages ---------------------------------------------------------------------------------
-    def _share(self) -> list[BrainMessage]:
+    def share(self) -> list[BrainMessage]:
         if not self._share_due:
             return []
         self._share_due = False
-        if not self.neighbours:
+        b = self.brain
+        if not b.neighbours:
             return []
-        shape = (int(self.belief.shape[0]), int(self.belief.shape[1]))
-        values = tuple(self.belief.ravel().tolist())
-        path = (self.position, *((float(i), float(j)) for i, j in self._rest))
+        shape = (int(b.belief.shape[0]), int(b.belief.shape[1]))
+        values = tuple(b.belief.ravel().tolist())
+        path = (b.position, *((float(i), float(j)) for i, j in self._rest))
         return [
-            BeliefShare(src=self.uav, dst=peer, step=self._cycle, shape=shape, values=values, path=path)
-            for peer in sorted(self.neighbours)
+            BeliefShare(src=b.uav, dst=peer, step=self._cycle, shape=shape, values=values, path=path)
+            for peer in sorted(b.neighbours)
         ]
 
-    def _method_message(self, msg: BrainMessage) -> list[BrainMessage] | None:
-        if not isinstance(msg, BeliefShare):
-            return None
+    def handle(self, msg: BrainMessage) -> list[BrainMessage]:
+        assert isinstance(msg, BeliefShare)
+        b = self.brain
         reason = self._bad_share(msg)
         if reason is not None:
-            self._reject(reason, msg)
+            b.reject(reason, msg)
             return []
-        received = np.asarray(msg.values, dtype=float).reshape(self.belief.shape)
-        self.belief[...] = fuse_min(self.belief, received)
+        received = np.asarray(msg.values, dtype=float).reshape(b.belief.shape)
+        b.belief[...] = fuse_min(b.belief, received)
         old = self._paths.get(msg.src)
         if old is None or msg.step > old.step:
             self._paths[msg.src] = AnnouncedPath(msg.step, self._cycle, msg.path)
         return []
 
     def _bad_share(self, msg: BeliefShare) -> str | None:
-        """Why a BeliefShare is refused, or None (the sender is checked by `Brain._message_problem`)."""
-        if tuple(msg.shape) != tuple(self.belief.shape):
+        """Why a BeliefShare is refused, or None (the brain checked its sender)."""
+        b = self.brain
+        if tuple(msg.shape) != tuple(b.belief.shape):
             return "belief_shape"
         values = np.asarray(msg.values, dtype=float)
         if not (np.all(np.isfinite(values)) and np.all((values >= 0.0) & (values <= 1.0))):
             return "belief_values"
-        m, n = self.params.grid_size
+        m, n = b.params.grid_size
         for x, y in msg.path:
             if not (math.isfinite(x) and math.isfinite(y) and 0 <= round(x) < m and 0 <= round(y) < n):
                 return "path_off_grid"
@@ -198,35 +197,39 @@ class HollingerBrain(UnregionedBrain):
     # -- planning ---------------------------------------------------------------------------------
     def deferred_paths(self) -> list[tuple[tuple[float, float], ...]]:
         """The fresh announced paths of current lower-index neighbours (older ones are forgotten)."""
+        b = self.brain
         self._paths = {
-            k: a for k, a in self._paths.items() if k in self.neighbours and self._cycle - a.heard <= PATH_TTL
+            k: a for k, a in self._paths.items() if k in b.neighbours and self._cycle - a.heard <= PATH_TTL
         }
-        return [self._paths[k].path for k in sorted(self._paths) if k < self.uav]
+        return [self._paths[k].path for k in sorted(self._paths) if k < b.uav]
 
     def plan_value(self) -> np.ndarray:
         """u, zero where this UAV already looked, after the looks lower-index neighbours announced."""
-        value = np.where(self.inspected, 0.0, self.belief)
+        b = self.brain
+        value = np.where(b.inspected, 0.0, b.belief)
         paths = self.deferred_paths()
-        return defer_to_paths(value, paths, self.params) if paths else value
+        return defer_to_paths(value, paths, b.params) if paths else value
 
     def _cell(self) -> Cell:
-        m, n = self.params.grid_size
-        return (min(max(round(self.position[0]), 0), m - 1), min(max(round(self.position[1]), 0), n - 1))
+        b = self.brain
+        m, n = b.params.grid_size
+        return (min(max(round(b.position[0]), 0), m - 1), min(max(round(b.position[1]), 0), n - 1))
 
     def plan_cells(self) -> tuple[Cell, ...]:
         """The cells of the path to follow from the current cell (empty: nothing left anywhere)."""
+        b = self.brain
         value = self.plan_value()
         cell = self._cell()
-        choice = best_path(value, cell, nearest_heading(self.heading), self.params, depth=HORIZON)
+        choice = best_path(value, cell, nearest_heading(b.heading), b.params, depth=HORIZON)
         if choice is not None and choice.objective >= self.floor:
             return choice.cells
         if not value.any():
             return ()
         ii, jj = np.indices(value.shape)
-        score = value / (1.0 + np.hypot(ii - self.position[0], jj - self.position[1]))
+        score = value / (1.0 + np.hypot(ii - b.position[0], jj - b.position[1]))
         k = int(np.argmax(score))
         target = (k // value.shape[1], k % value.shape[1])
-        return step_toward(cell, target, self.params.grid_size, HORIZON)
+        return step_toward(cell, target, b.params.grid_size, HORIZON)
 
     def plan(self) -> FlyTo | Loiter:
         cells = self.plan_cells()
@@ -238,13 +241,22 @@ class HollingerBrain(UnregionedBrain):
         h = next(k for k in range(N_HEADINGS) if tuple(MOVES[k]) == (first[0] - cell[0], first[1] - cell[1]))
         self._rest = cells
         target = (float(first[0]), float(first[1]))
-        dist = math.hypot(target[0] - self.position[0], target[1] - self.position[1])
+        position = self.brain.position
+        dist = math.hypot(target[0] - position[0], target[1] - position[1])
         return FlyTo(target=target, heading=heading_angle(h), distance=dist)
 
-    def arrived(self, position: tuple[float, float], heading: float) -> None:
-        super().arrived(position, heading)
+    def arrived(self) -> None:
         rest = self._rest
-        at_first = bool(rest) and (float(rest[0][0]), float(rest[0][1])) == self.position
+        at_first = bool(rest) and (float(rest[0][0]), float(rest[0][1])) == self.brain.position
         self._rest = rest[1:] if at_first else ()  # a flight cut short announces no stale plan
         self._cycle += 1
         self._share_due = True
+
+
+HOLLINGER = MethodSpec(
+    "hollinger",
+    "Hollinger-TRO: min-fused maps and paths sent, 4-step horizon, implicit coordination",
+    HollingerPlanner,
+    paper_name="Hollinger-TRO",
+    paper_rank=7,
+)

@@ -17,7 +17,7 @@ What the paper says is listed above; everything below it leaves open, and is our
 - The uncertainty update (the paper gives no equation): an uncertainty mu per cell starts at 1 and
   every negative look multiplies it by (1 - P_D(d)), d the sensing distance; a positive look is a
   found target (or a false alarm) and zeroes the cell. The importance I = prior * mu is kept in
-  `Brain.belief`, so the common detection phase orders candidates by I * P_D, and a positive leaves
+  the brain's belief, so the common detection phase orders candidates by I * P_D, and a positive leaves
   no confirmation repeat. Cells are independent (no correlation kernel); no map is exchanged.
 - Sensing: the rule of every method without regions, every visible cell this UAV has not inspected
   itself (`~inspected`), so the same cell may be inspected by several UAVs (rho_rev).
@@ -70,8 +70,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from uavsearch.brain import FlyTo, Loiter, MissionSpec, UnregionedBrain
-from uavsearch.methods import MethodSpec
+from uavsearch.methods.spec import BrainView, FlyTo, Loiter, MethodSpec, Planner
 from uavsearch.model.paths import N_HEADINGS, PathChoice, best_path, heading_angle, nearest_heading
 from uavsearch.protocols.messages import AuctionBids, BrainMessage, Record
 
@@ -370,13 +369,17 @@ def _turn_toward(heading: float, position: tuple[float, float], goal: tuple[floa
 
 
 # -- the brain ---------------------------------------------------------------------------------------
-class HouBrain(UnregionedBrain):
+class HouPlanner(Planner):
     """Hou CVT-Auction-RHPC on the common sensor (see the module docstring)."""
 
-    def __init__(self, uav: int, spec: MissionSpec, method: MethodSpec) -> None:
-        super().__init__(uav, spec, method)
-        self.n_uavs = len(spec.starts)
-        self.prior = np.array(spec.prior, dtype=float)
+    kinds = (AuctionBids,)
+
+    def __init__(self, brain: BrainView) -> None:
+        super().__init__(brain)
+        self.uav = brain.uav
+        self.params = brain.params
+        self.n_uavs = brain.team_size
+        self.prior = np.array(brain.spec.prior, dtype=float)
         self.uncertainty = np.ones(self.prior.shape)  # mu
         self.found = np.zeros(self.prior.shape, dtype=bool)
         self.tasks = shared_subtasks(self.prior)
@@ -391,21 +394,17 @@ class HouBrain(UnregionedBrain):
         self._gx, self._gy = (a.astype(float) for a in np.indices(self.prior.shape))
 
     # -- sensing and the uncertainty map ------------------------------------------------------------
-    def _fuse(self, rec: Record) -> bool:
+    def update_belief(self, rec: Record) -> None:
         """mu <- mu (1 - P_D) on a negative; a positive is a found target: I <- 0."""
-        if rec.id in self.records:
-            return False
-        self.records[rec.id] = rec
         c = rec.cell
         if rec.z:
             self.found[c] = True
         else:
             self.uncertainty[c] *= 1.0 - rec.pd
-        self.belief[c] = 0.0 if self.found[c] else self.prior[c] * self.uncertainty[c]
-        return True
+        self.brain.belief[c] = 0.0 if self.found[c] else self.prior[c] * self.uncertainty[c]
 
     # -- messages -----------------------------------------------------------------------------------
-    def _share(self) -> list[BrainMessage]:
+    def share(self) -> list[BrainMessage]:
         """Once per detection phase: the auction table and the done set to every neighbour."""
         if not self._share_due:
             return []
@@ -414,15 +413,15 @@ class HouBrain(UnregionedBrain):
         claims = tuple((int(t), int(self.winner[t]), float(self.best_bid[t])) for t in held)
         done = tuple(int(t) for t in np.flatnonzero(self.done))
         return [
-            AuctionBids(src=self.uav, dst=peer, claims=claims, done=done) for peer in sorted(self.neighbours)
+            AuctionBids(src=self.uav, dst=peer, claims=claims, done=done)
+            for peer in sorted(self.brain.neighbours)
         ]
 
-    def _method_message(self, msg: BrainMessage) -> list[BrainMessage] | None:
-        if not isinstance(msg, AuctionBids):
-            return None
+    def handle(self, msg: BrainMessage) -> list[BrainMessage]:
+        assert isinstance(msg, AuctionBids)
         reason = self._bad_bids(msg)
         if reason is not None:
-            self._reject(reason, msg)
+            self.brain.reject(reason, msg)
             return []
         claims = np.array([(t, w, b) for t, w, b in msg.claims], dtype=float).reshape(-1, 3)
         self.best_bid, self.winner, self.done = merge_auction(
@@ -432,7 +431,7 @@ class HouBrain(UnregionedBrain):
         return []
 
     def _bad_bids(self, msg: AuctionBids) -> str | None:
-        n = self.tasks.n  # (the sender is checked by `Brain._message_problem`)
+        n = self.tasks.n  # (the brain checked the sender)
         try:
             claims = [(int(t), int(w), float(b)) for t, w, b in msg.claims]
             done = [int(t) for t in msg.done]
@@ -455,7 +454,7 @@ class HouBrain(UnregionedBrain):
     def remaining(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The value this UAV can still sense (I, 0 where it inspected), the remaining importance of
         every task, and every task's goal (the centroid of that importance; the generator if none)."""
-        value = np.where(self.inspected, 0.0, self.belief)
+        value = np.where(self.brain.inspected, 0.0, self.brain.belief)
         v = value.ravel()
         n = self.tasks.n
         mass = np.bincount(self._labels, weights=v, minlength=n)
@@ -473,7 +472,7 @@ class HouBrain(UnregionedBrain):
             self.best_bid[self.done] = -np.inf
             self.winner[self.done] = -1
             self._drop_lost_task()
-        bids = task_bids(mass, goals, self.position)
+        bids = task_bids(mass, goals, self.brain.position)
         if self.task is not None:
             self.best_bid[self.task] = max(float(self.best_bid[self.task]), float(bids[self.task]))
             return
@@ -493,10 +492,11 @@ class HouBrain(UnregionedBrain):
             in_task = self.tasks.labels == self.task
             plan_value = np.where(in_task, value, OTHER_WEIGHT * value)
             goal = (float(goals[self.task, 0]), float(goals[self.task, 1]))
-            scale = float(mass[self.task]) / max(int(np.count_nonzero(in_task & ~self.inspected)), 1)
+            scale = float(mass[self.task]) / max(int(np.count_nonzero(in_task & ~self.brain.inspected)), 1)
         else:
             plan_value = value
-            d = np.hypot(self._gx - self.position[0], self._gy - self.position[1])
+            position = self.brain.position
+            d = np.hypot(self._gx - position[0], self._gy - position[1])
             k = np.unravel_index(int(np.argmax(value / (1.0 + d))), value.shape)
             goal = (float(k[0]), float(k[1]))
             scale = float(value[k])
@@ -505,9 +505,10 @@ class HouBrain(UnregionedBrain):
 
     def rhpc(self, value: np.ndarray, end_cost: np.ndarray) -> PathChoice | None:
         """The best path of `HORIZON` moves (fewer near the edge) within the 45 degree turn limit."""
-        cell = (int(round(self.position[0])), int(round(self.position[1])))
-        h = nearest_heading(self.heading)
-        first = within_limit(self.heading)  # off the lattice (the start): within 45 degrees of it
+        position, heading = self.brain.position, self.brain.heading
+        cell = (int(round(position[0])), int(round(position[1])))
+        h = nearest_heading(heading)
+        first = within_limit(heading)  # off the lattice (the start): within 45 degrees of it
         for depth in range(HORIZON, 0, -1):
             choice = best_path(
                 value,
@@ -530,14 +531,23 @@ class HouBrain(UnregionedBrain):
             return Loiter("nothing left to sense")
         value, end_cost, goal = obj
         choice = self.rhpc(value, end_cost)
+        position = self.brain.position
         if choice is None:
             self.turns_in_place += 1
-            h = _turn_toward(self.heading, self.position, goal)
-            return FlyTo(target=self.position, heading=heading_angle(h), distance=0.0)
+            h = _turn_toward(self.brain.heading, position, goal)
+            return FlyTo(target=position, heading=heading_angle(h), distance=0.0)
         target = (float(choice.cells[0][0]), float(choice.cells[0][1]))
-        dist = math.hypot(target[0] - self.position[0], target[1] - self.position[1])
+        dist = math.hypot(target[0] - position[0], target[1] - position[1])
         return FlyTo(target=target, heading=heading_angle(choice.moves[0]), distance=dist)
 
-    def arrived(self, position: tuple[float, float], heading: float) -> None:
-        super().arrived(position, heading)
+    def arrived(self) -> None:
         self._share_due = True
+
+
+HOU = MethodSpec(
+    "hou",
+    "Hou: prior-weighted CVT subtasks, auction, 3-step RHPC with a 45 degree turn limit",
+    HouPlanner,
+    paper_name="Hou CVT–Auction–RHPC",
+    paper_rank=8,
+)

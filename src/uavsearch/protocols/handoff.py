@@ -8,7 +8,7 @@ cell move goes through `uavsearch.protocols.region.TRANSITIONS`, applied by the 
 Protocol (owner l, requester k, cell c; states MINE / OFFERED / NOT_MINE at each UAV):
 1. k sends `RegionRequest(nonce)` to its neighbours and opens the round: the nonce is open until
    `grant_timeout` after the send (`open_round`); the host learns from `Brain.awaiting_grants` and
-   `next_timer` how long to wait. Requests are not retransmitted: a lost one only costs a round.
+   `next_deadline` how long to wait. Requests are not retransmitted: a lost one only costs a round.
 2. l answers each request once (a request whose nonce is not above the last answered from k is a
    duplicate or stale and is dropped). Cells it yields go MINE -offer-> OFFERED: no longer searched,
    yielded again or counted as owned. Their epochs become epoch+1, and l sends an offer: the grant
@@ -56,7 +56,7 @@ from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass
 
 from uavsearch.protocols.messages import Cell, RegionAck, RegionGrant, RegionRequest
-from uavsearch.protocols.region import Action, CellLedger, Input, Ownership
+from uavsearch.protocols.region import Action, CellLedger, Input
 from uavsearch.protocols.retry import Backoff, Retry
 
 
@@ -273,18 +273,13 @@ class Handoff:
             del self.open[key]
         return settled
 
-    def void(self) -> tuple[Cell, ...]:
-        """This UAV was declared dead: every cell it holds (MINE or OFFERED) becomes NOT_MINE, its
-        offers and open rounds are forgotten. Returns the cells given up."""
-        held = self.ledger.state_array()
-        ci, cj = ((held == Ownership.MINE) | (held == Ownership.OFFERED)).nonzero()
-        cells = tuple((int(i), int(j)) for i, j in zip(ci, cj, strict=True))
-        self.ledger.apply(cells, Input.VOID)
+    def forget(self) -> None:
+        """This UAV was declared dead and gave its cells up (`Regions.void`): its offers and open
+        rounds are forgotten."""
         self.transfers.clear()
         self._offered_in.clear()
         self.open.clear()
         self.dirty = True
-        return cells
 
     # -- contacts and timers -------------------------------------------------------------------
     def heard_from(self, peer: int, now: float) -> None:
@@ -293,7 +288,7 @@ class Handoff:
             if t.peer == peer:
                 t.retry.refresh(now, pending=True)
 
-    def next_timer(self) -> float | None:
+    def next_deadline(self) -> float | None:
         times = [t.retry.deadline for t in self.transfers.values() if t.retry.deadline is not None]
         times.extend(deadline for _, deadline in self.open.values())
         return min(times, default=None)

@@ -234,7 +234,7 @@ class ReliableDsfNode:
         link = self._link(peer)
         link.retry.refresh(now, pending=link.pending())
 
-    def next_timer(self) -> float | None:
+    def next_deadline(self) -> float | None:
         times = [
             t for link in self.links.values() for t in (link.sync_at, link.retry.deadline) if t is not None
         ]

@@ -4,9 +4,12 @@ The host (the agent) decides *when* a peer is gone for good (its liveliness toke
 neither the token nor a message came back within `takeover_after_s`) and calls `Brain.declare_dead`;
 it calls `Brain.peer_back` when such a peer's token reappears; and it decides when this UAV itself
 may have been declared dead (it was restarted from its journal, or its clock jumped: it was frozen,
-perhaps past its session lease) and calls `Brain.suspend`. This module is the protocol in between,
-sans-IO like the rest of the core. Its state is journalled (`Succession.state`) at every change,
-before the messages of that step leave, so a restarted UAV carries on in the same lives and round.
+perhaps past its session lease) and calls `Brain.suspend`. This module is the protocol's state
+machine, sans-IO like the rest of the core; `uavsearch.protocols.takeover` composes it into a brain.
+Its state is journalled (`Succession.state`) at every change, before the messages of that step
+leave, so a restarted UAV carries on in the same lives and round: every journalled field holds an
+immutable value and is only ever assigned, and assigning one marks the state dirty
+(`Succession.__setattr__`), so no change can escape the journal.
 
 Lives and views. Each UAV has a life, the number of times its life ended before (0 at the start).
 A UAV's view is every UAV's life, every death (uav, life) it has heard of, and the deaths resolved
@@ -45,7 +48,9 @@ anything again, and a UAV that knows it is dead takes no part in rounds and adop
 is re-admitted. A cell whose takeover never completes stays unowned: never doubly owned.
 
 Resync (returning side). A suspended UAV senses nothing, plans nothing, yields nothing and adopts
-nothing; it asks every peer not judged gone (`Resync`), in phases:
+nothing; it asks every peer not judged gone (`Resync`), in the phases of `Phase`, moved only by
+`TRANSITIONS` ((phase, signal) -> (effect, next phase); a pair that is not there is refused on
+purpose, `REFUSED`):
 - ask: all "alive": renew (below). Any "dead"/"done" (it was declared dead in life L): it voids its
   region at once (every cell NOT_MINE) and goes to wait_done;
 - renew: it asks with `renew=L`; each peer that does not hold it dead moves it to life L + 1 (a
@@ -66,14 +71,16 @@ may still search its old region: the window a partition of the liveliness plane 
 
 from __future__ import annotations
 
-from collections.abc import Collection
+import enum
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 
 from uavsearch.protocols.messages import EstateShare, Resync, ResyncReply
-from uavsearch.protocols.region import CellLedger, Ownership
+from uavsearch.protocols.region import CellLedger, Ownership, ProtocolError, pack_mask, unpack_mask
 from uavsearch.protocols.retry import Backoff, Retry
 
 # a round's key: every UAV's life, the (uav, life) pairs ever declared dead and those re-admitted
@@ -92,15 +99,63 @@ def unresolved(key: Key) -> dict[int, int]:
     return out
 
 
-def pack_mask(mask: np.ndarray) -> bytes:
-    return np.packbits(np.asarray(mask, dtype=bool).ravel()).tobytes()
+class Phase(enum.Enum):
+    """Where a UAV stands on the returning side (the journal's "phase"; RUNNING is not suspended)."""
+
+    RUNNING = None  # searching: not suspended
+    ASK = "ask"  # asked every peer whether it was declared dead
+    RENEW = "renew"  # every peer said alive: renewing its life (life + 1)
+    WAIT_DONE = "wait_done"  # declared dead in `known_dead`: region voided, waiting for the takeovers
+    REJOIN = "rejoin"  # every takeover of that life is done: asking to be re-admitted
+
+    @property
+    def voided(self) -> bool:
+        """Whether the UAV gave its region up (it was declared dead in `known_dead`)."""
+        return self in (Phase.WAIT_DONE, Phase.REJOIN)
 
 
-def unpack_mask(data: bytes, shape: tuple[int, int]) -> np.ndarray:
-    n = shape[0] * shape[1]
-    if len(data) != (n + 7) // 8:
-        raise ValueError(f"a {shape} mask packs into {(n + 7) // 8} bytes, got {len(data)}")
-    return np.unpackbits(np.frombuffer(data, dtype=np.uint8), count=n).astype(bool).reshape(shape)
+class Signal(enum.Enum):
+    """What moves the returning side (the columns of `TRANSITIONS`)."""
+
+    SUSPECT = "suspect"  # the host suspects this UAV was declared dead (restart, freeze): ask
+    ANSWERED = "answered"  # every asked peer answered what the phase waits for
+    TOLD_DEAD = "told_dead"  # a peer holds it dead in a life it had not known of (or it cannot prove
+    # otherwise: it judged a peer gone before it was renewed)
+
+
+class Effect(enum.Enum):
+    """What the brain does on a transition."""
+
+    ASK = "ask"  # send the phase's questions to the peers not yet satisfied
+    VOID = "void"  # give the region up (every cell NOT_MINE), leave any round, then ask
+    RESUME = "resume"  # search again in a renewed life, with its region
+    RESUME_EMPTY = "resume_empty"  # search again re-admitted, with an empty region
+
+
+_SUSPENDED = (Phase.ASK, Phase.RENEW, Phase.WAIT_DONE, Phase.REJOIN)
+
+# (phase, signal) -> (effect, next phase), the h11/h2 way; `REFUSED` pairs raise ProtocolError.
+TRANSITIONS: dict[tuple[Phase, Signal], tuple[Effect, Phase]] = {
+    (Phase.RUNNING, Signal.SUSPECT): (Effect.ASK, Phase.ASK),
+    **{(ph, Signal.SUSPECT): (Effect.ASK, ph) for ph in _SUSPENDED},  # asked again, same phase
+    (Phase.ASK, Signal.ANSWERED): (Effect.ASK, Phase.RENEW),
+    (Phase.RENEW, Signal.ANSWERED): (Effect.RESUME, Phase.RUNNING),
+    (Phase.WAIT_DONE, Signal.ANSWERED): (Effect.ASK, Phase.REJOIN),
+    (Phase.REJOIN, Signal.ANSWERED): (Effect.RESUME_EMPTY, Phase.RUNNING),
+    **{(ph, Signal.TOLD_DEAD): (Effect.VOID, Phase.WAIT_DONE) for ph in (Phase.RUNNING, *_SUSPENDED)},
+}
+REFUSED: dict[tuple[Phase, Signal], str] = {
+    (Phase.RUNNING, Signal.ANSWERED): "a UAV that is not suspended waits for no answers",
+}
+
+
+def transition(phase: Phase, signal: Signal) -> tuple[Effect, Phase]:
+    """One row of `TRANSITIONS`, or ProtocolError for a pair refused on purpose."""
+    row = TRANSITIONS.get((phase, signal))
+    if row is None:
+        why = REFUSED.get((phase, signal), "no such transition")
+        raise ProtocolError(f"succession: {signal.value!r} in phase {phase.name.lower()!r}: {why}")
+    return row
 
 
 def assign_estate(estate: np.ndarray, positions: dict[int, tuple[float, float]]) -> np.ndarray:
@@ -146,28 +201,45 @@ class Takeover:
 class Succession:
     """One UAV's succession state, both roles (see the module docstring)."""
 
+    # assigning one of these marks the state dirty; each holds an immutable value
+    JOURNALLED = frozenset(
+        {"lives", "deaths", "readmitted", "round", "past", "completed", "phase", "known_dead"}
+    )
+
     def __init__(self, uav: int, team_size: int, ledger: CellLedger, backoff: Backoff) -> None:
+        self.dirty = False  # changed since the host last journalled `state()`
         self.uav = uav
         self.team_size = team_size
         self.ledger = ledger
         self.backoff = backoff
-        self.lives = [0] * team_size  # every UAV's current life as known here
-        self.deaths: set[tuple[int, int]] = set()  # (uav, life) ever declared dead (never forgotten)
-        self.readmitted: set[tuple[int, int]] = set()  # deaths whose UAV gave that life's region up
-        self.gone: set[int] = set()  # judged gone for good by this UAV's host (not asked; until it speaks)
+        self.lives: tuple[int, ...] = (0,) * team_size  # every UAV's current life as known here
+        self.deaths: frozenset[tuple[int, int]] = frozenset()  # (uav, life) ever declared dead
+        self.readmitted: frozenset[tuple[int, int]] = frozenset()  # deaths whose UAV gave that life up
         self.round: Round | None = None  # in progress: adoption locked
-        self.past: dict[Key, Round] = {}  # completed or abandoned: their shares answer late peers
-        self.completed: set[Key] = set()
-        # returning side
-        self.suspended = False
-        self.phase: str | None = None  # while suspended: "ask", "renew", "wait_done", "rejoin"
+        self.past: Mapping[Key, Round] = MappingProxyType({})  # completed or abandoned rounds
+        self.completed: frozenset[Key] = frozenset()
+        self.phase = Phase.RUNNING
         self.known_dead: int | None = None  # the life this UAV learnt it was declared dead in
-        self.voided = False  # that life's region is given up
+        # not journalled: who the host judged gone (until it speaks), and the resync's answers
+        self.gone: set[int] = set()
         self.asked: set[int] = set()  # peers whose answer is awaited
         self.replies: dict[int, ResyncReply] = {}
         self.resync_retry: Retry | None = None
-        self.retransmissions = 0
-        self.dirty = False  # changed since the host last journalled `state()`
+        self.dirty = False
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name in Succession.JOURNALLED:
+            object.__setattr__(self, "dirty", True)
+        object.__setattr__(self, name, value)
+
+    @property
+    def suspended(self) -> bool:
+        return self.phase is not Phase.RUNNING
+
+    @property
+    def voided(self) -> bool:
+        """Declared dead in `known_dead`: its region is given up until it is re-admitted."""
+        return self.phase.voided
 
     @property
     def locked(self) -> bool:
@@ -180,8 +252,14 @@ class Succession:
 
     def add_death(self, uav: int, life: int) -> None:
         if (uav, life) not in self.deaths:
-            self.deaths.add((uav, life))
-            self.dirty = True
+            self.deaths = self.deaths | {(uav, life)}
+
+    def _set_life(self, uav: int, life: int) -> None:
+        if self.lives[uav] != life:
+            self.lives = (*self.lives[:uav], life, *self.lives[uav + 1 :])
+
+    def _retire(self, rnd: Round) -> None:
+        self.past = MappingProxyType({**self.past, rnd.key: rnd})
 
     # -- what a crash journal keeps ----------------------------------------------------------------
     def state(self) -> dict[str, Any]:
@@ -208,54 +286,58 @@ class Succession:
             "round": None if self.round is None else share(self.round),
             "past": [share(r) for r in self.past.values()],
             "completed": [share(self.past[k]) for k in self.completed if k in self.past],
-            "resync": {"suspended": self.suspended, "phase": self.phase, "known_dead": self.known_dead,
+            "resync": {"suspended": self.suspended, "phase": self.phase.value, "known_dead": self.known_dead,
                        "voided": self.voided},
         }  # fmt: skip
 
-    def load(self, state: dict[str, Any]) -> None:
+    def load(self, state: Mapping[str, Any]) -> None:
         """Carry on from `state()` of an earlier incarnation (the round stays locked with its snapshot)."""
-
-        def round_of(v: list[Any]) -> Round:
-            mine = EstateShare(
-                src=self.uav,
-                dst=self.uav,
-                lives=tuple(int(x) for x in v[0]),
-                dead=tuple(sorted((int(u), int(life)) for u, life in v[1])),
-                readmitted=tuple(sorted((int(u), int(life)) for u, life in v[2])),
-                held=bytes.fromhex(v[3]),
-                position=(float(v[4][0]), float(v[4][1])),
-                epoch_hi=int(v[5]),
-            )
-            key = key_of(mine)
-            survivors = frozenset(range(self.team_size)) - set(unresolved(key))
-            rnd = Round(
-                key, survivors, mine, {self.uav: mine}, started=float(v[6]), retry=Retry(self.backoff)
-            )
-            assert rnd.retry is not None
-            rnd.retry.refresh(float(v[6]), pending=True)
-            return rnd
-
-        self.lives = [int(x) for x in state["lives"]]
-        self.deaths = {(int(u), int(life)) for u, life in state["deaths"]}
-        self.readmitted = {(int(u), int(life)) for u, life in state["readmitted"]}
-        self.round = None if state["round"] is None else round_of(state["round"])
-        self.past = {r.key: r for r in map(round_of, state["past"])}
-        done = [round_of(v) for v in state["completed"]]
-        self.past.update((r.key, r) for r in done)
-        self.completed = {r.key for r in done}
+        self.lives = tuple(int(x) for x in state["lives"])
+        self.deaths = frozenset((int(u), int(life)) for u, life in state["deaths"])
+        self.readmitted = frozenset((int(u), int(life)) for u, life in state["readmitted"])
+        self.round = None if state["round"] is None else self._round_of(state["round"])
+        done = [self._round_of(v) for v in state["completed"]]
+        past = {r.key: r for r in map(self._round_of, state["past"])}
+        past.update((r.key, r) for r in done)
+        self.past = MappingProxyType(past)
+        self.completed = frozenset(r.key for r in done)
         rs = state.get("resync") or {}
         if rs.get("suspended"):  # it was asking when it died: it goes on from that phase
-            self.suspended = True
-            self.phase = rs.get("phase") or "ask"
-            self.known_dead = rs.get("known_dead")
-            self.voided = bool(rs.get("voided"))
+            self.phase = Phase(rs.get("phase") or "ask")
+            self.known_dead = rs.get("known_dead") if self.phase.voided else None
             self.asked = set(range(self.team_size)) - {self.uav}
-        self.dirty = True
+
+    def _round_of(self, v: list[Any]) -> Round:
+        mine = EstateShare(
+            src=self.uav,
+            dst=self.uav,
+            lives=tuple(int(x) for x in v[0]),
+            dead=tuple(sorted((int(u), int(life)) for u, life in v[1])),
+            readmitted=tuple(sorted((int(u), int(life)) for u, life in v[2])),
+            held=bytes.fromhex(v[3]),
+            position=(float(v[4][0]), float(v[4][1])),
+            epoch_hi=int(v[5]),
+        )
+        key = key_of(mine)
+        survivors = frozenset(range(self.team_size)) - set(unresolved(key))
+        rnd = Round(key, survivors, mine, {self.uav: mine}, started=float(v[6]), retry=Retry(self.backoff))
+        assert rnd.retry is not None
+        rnd.retry.refresh(float(v[6]), pending=True)
+        return rnd
 
     # -- survivor side ---------------------------------------------------------------------------
     def view(self) -> Key:
         """This UAV's view: the key of the round it must be in."""
-        return (tuple(self.lives), frozenset(self.deaths), frozenset(self.readmitted))
+        return (self.lives, self.deaths, self.readmitted)
+
+    def judge_gone(self, peer: int) -> bool:
+        """The host judged `peer` gone for good: True if that is news (a death enters the view)."""
+        if peer == self.uav or not 0 <= peer < self.team_size or peer in self.gone:
+            return False
+        self.gone.add(peer)
+        if peer not in self.dead:
+            self.add_death(peer, self.lives[peer])
+        return True
 
     def snapshot(self, position: tuple[float, float], now: float) -> Round | None:
         """Lock and start the round of the current view with what this UAV holds now; None when
@@ -280,18 +362,16 @@ class Succession:
         assert rnd.retry is not None
         rnd.retry.arm(now)
         if self.round is not None:
-            self.past[self.round.key] = self.round  # superseded: abandoned, never completed
+            self._retire(self.round)  # superseded: abandoned, never completed
         self.round = rnd
-        self.dirty = True
         return rnd
 
     def abandon(self) -> None:
         """Leave the round in progress without completing it (this UAV is dead in its peers' views:
         it holds nothing, and gains nothing, until it is re-admitted)."""
         if self.round is not None:
-            self.past[self.round.key] = self.round
+            self._retire(self.round)
             self.round = None
-            self.dirty = True
 
     def share_for(self, rnd: Round, peer: int) -> EstateShare:
         return rnd.mine.model_copy(update={"dst": peer, "have": tuple(sorted(rnd.shares))})
@@ -309,10 +389,9 @@ class Succession:
         readmitted = self.readmitted | set(share.readmitted)
         # its own deaths enter its view only once resolved (an unresolved one is a death notice)
         deaths = self.deaths | {p for p in share.dead if p[0] != self.uav or p in readmitted}
-        changed = lives != self.lives or deaths != self.deaths or readmitted != self.readmitted
+        changed = tuple(lives) != self.lives or deaths != self.deaths or readmitted != self.readmitted
         if changed:
-            self.lives, self.deaths, self.readmitted = lives, deaths, readmitted
-            self.dirty = True
+            self.lives, self.deaths, self.readmitted = tuple(lives), deaths, readmitted
         return changed
 
     def complete(self, rnd: Round, shape: tuple[int, int]) -> Takeover:
@@ -326,9 +405,8 @@ class Succession:
         ci, cj = np.nonzero(owners == self.uav)
         epoch = max(sh.epoch_hi for sh in rnd.shares.values()) + 1
         self.round = None
-        self.past[rnd.key] = rnd
-        self.completed.add(rnd.key)
-        self.dirty = True
+        self._retire(rnd)
+        self.completed = self.completed | {rnd.key}
         cells = tuple((int(i), int(j)) for i, j in zip(ci, cj, strict=True))
         return Takeover(rnd.key, cells, epoch, owners)
 
@@ -343,9 +421,10 @@ class Succession:
         dead_life = self.dead.get(peer)
         if dead_life is not None:
             if msg.voided is not None and msg.voided >= dead_life:
-                self.readmitted |= {(u, life) for u, life in self.deaths if u == peer and life <= msg.voided}
-                self.lives[peer] = max(self.lives[peer], msg.voided + 1)
-                self.dirty = True
+                self.readmitted = self.readmitted | {
+                    (u, life) for u, life in self.deaths if u == peer and life <= msg.voided
+                }
+                self._set_life(peer, max(self.lives[peer], msg.voided + 1))
                 return ResyncReply(
                     src=self.uav, dst=peer, status="alive", life=self.lives[peer]
                 ), "readmitted"
@@ -353,8 +432,7 @@ class Succession:
         life = self.lives[peer]
         bump = max(x for x in (msg.voided, msg.renew, -1) if x is not None)
         if bump >= life:  # it gave its life up, or renews it: that life can no longer be declared dead
-            self.lives[peer] = bump + 1
-            self.dirty = True
+            self._set_life(peer, bump + 1)
             return ResyncReply(src=self.uav, dst=peer, status="alive", life=bump + 1), None
         if msg.known_dead is not None and msg.known_dead == life:
             return ResyncReply(src=self.uav, dst=peer, status="dead", life=life), "join"
@@ -366,30 +444,75 @@ class Succession:
         status = "dead" if self.pending_about(peer, life) else "done"
         return ResyncReply(src=self.uav, dst=peer, status=status, life=life)
 
-    # -- returning side --------------------------------------------------------------------------
+    # -- returning side (the phases of `TRANSITIONS`) --------------------------------------------
     @property
     def life(self) -> int:
         return self.lives[self.uav]
 
-    def begin_resync(self, peers: Collection[int], now: float) -> list[Resync]:
-        """Suspend (if not yet) and ask `peers` (every other UAV not known dead)."""
+    def _fire(self, signal: Signal) -> Effect:
+        effect, self.phase = transition(self.phase, signal)
+        return effect
+
+    def suspect(self, peers: Collection[int], now: float) -> list[Resync]:
+        """SUSPECT: suspend (if not yet: ask `peers`, every UAV not judged gone) and ask again."""
         if not self.suspended:
-            self.suspended = True
-            self.phase = "ask"
-            self.replies = {}
-            self.asked = {p for p in peers if p != self.uav and p not in self.gone}
+            self._begin(peers)
+        self._fire(Signal.SUSPECT)
+        self._arm(now)
+        return self.questions()
+
+    def _begin(self, peers: Collection[int]) -> None:
+        self.replies = {}
+        self.asked = {p for p in peers if p != self.uav and p not in self.gone}
+
+    def _arm(self, now: float) -> None:
         self.resync_retry = Retry(self.backoff)
         self.resync_retry.arm(now)
-        return self.questions()
+
+    def told_dead(self, life: int, now: float) -> Effect | None:
+        """A peer holds this UAV dead in `life` (or it cannot prove otherwise): TOLD_DEAD, unless it
+        knew that already (None); a notice about an earlier life than its own is a ValueError."""
+        if life < self.life:
+            raise ValueError(f"death notice for life {life} < this UAV's life {self.life}")
+        if self.known_dead is not None and life <= self.known_dead:
+            return None
+        if not self.suspended:  # it learns it unasked: it asks everyone from now on
+            self._begin(range(self.team_size))
+            self._arm(now)
+        self.known_dead = life
+        return self._fire(Signal.TOLD_DEAD)
+
+    def on_reply(self, msg: ResyncReply) -> bool:
+        """Keep a peer's answer; False if no answer from it is awaited. An "alive" answer to the
+        first question tells a restarted UAV its life."""
+        if not self.suspended or msg.src not in self.asked:
+            return False
+        if msg.status == "alive" and self.phase is Phase.ASK:
+            self._set_life(self.uav, max(self.life, msg.life))
+        self.replies[msg.src] = msg
+        return True
+
+    def peer_back(self, peer: int, now: float) -> Resync | None:
+        """A peer judged gone is seen again: a suspended UAV asks it too."""
+        if peer not in self.gone:
+            return None
+        self.gone.discard(peer)
+        if not self.suspended:
+            return None
+        self.asked.add(peer)
+        if self.resync_retry is not None:
+            self.resync_retry.refresh(now, pending=False)
+            self.resync_retry.arm(now)
+        return self.question(peer)
 
     def question(self, peer: int) -> Resync:
         ph = self.phase
         return Resync(
             src=self.uav,
             dst=peer,
-            renew=self.life if ph == "renew" else None,
-            known_dead=self.known_dead if ph == "wait_done" else None,
-            voided=self.known_dead if ph == "rejoin" else None,
+            renew=self.life if ph is Phase.RENEW else None,
+            known_dead=self.known_dead if ph is Phase.WAIT_DONE else None,
+            voided=self.known_dead if ph is Phase.REJOIN else None,
         )
 
     def questions(self) -> list[Resync]:
@@ -398,52 +521,34 @@ class Succession:
     def _ok(self, r: ResyncReply) -> bool:
         """Whether an answer is the one the current phase waits for."""
         ph, dead = self.phase, self.known_dead
-        if ph == "ask":
+        if ph is Phase.ASK:
             return r.status == "alive"
-        if ph == "renew":
+        if ph is Phase.RENEW:
             return r.status == "alive" and r.life > self.life
         assert dead is not None
-        if ph == "wait_done":
+        if ph is Phase.WAIT_DONE:
             return (r.status == "done" and r.life == dead) or (r.status == "alive" and r.life > dead)
-        return ph == "rejoin" and r.status == "alive" and r.life > dead
+        return ph is Phase.REJOIN and r.status == "alive" and r.life > dead
 
     def satisfied(self) -> set[int]:
         return {p for p, r in self.replies.items() if p in self.asked and self._ok(r)}
 
-    def declared_dead_in(self, life: int) -> None:
-        """This UAV learnt it was declared dead in `life` (its region is being voided)."""
-        self.known_dead = life
-        self.voided = True
-        self.phase = "wait_done"
-
-    def advance(self) -> str | None:
-        """When every asked peer answered what this phase waits for: "next" (the next phase began)
-        or "resume" (renewed or re-admitted); None while answers are missing."""
-        if self.satisfied() != self.asked:
+    def advance(self) -> Effect | None:
+        """ANSWERED when every asked peer answered what this phase waits for (its effect); None
+        while answers are missing. On a resume, the UAV leaves the suspension in its new life
+        (re-admitted in known_dead + 1, or renewed in life + 1)."""
+        if not self.suspended or self.satisfied() != self.asked:
             return None
-        if self.phase == "ask":
-            self.phase = "renew"
-            return "next"
-        if self.phase == "wait_done":
-            self.phase = "rejoin"
-            return "next"
-        return "resume"
-
-    def resume(self) -> tuple[int, bool]:
-        """Leave the suspension: (the life from now on, whether the region had been voided)."""
-        voided = self.phase == "rejoin"
-        assert not voided or self.known_dead is not None
-        new_life = (self.known_dead or 0) + 1 if voided else self.life + 1
-        self.lives[self.uav] = new_life
-        self.dirty = True
-        self.suspended = False
-        self.phase = None
-        self.known_dead = None
-        self.voided = False
-        self.resync_retry = None
-        self.asked = set()
-        self.replies = {}
-        return new_life, voided
+        voided = self.phase.voided
+        effect = self._fire(Signal.ANSWERED)
+        if effect in (Effect.RESUME, Effect.RESUME_EMPTY):
+            assert not voided or self.known_dead is not None
+            self._set_life(self.uav, (self.known_dead or 0) + 1 if voided else self.life + 1)
+            self.known_dead = None
+            self.resync_retry = None
+            self.asked = set()
+            self.replies = {}
+        return effect
 
     def drop_peer(self, peer: int) -> None:
         """A peer declared dead is no longer asked."""

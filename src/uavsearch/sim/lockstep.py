@@ -2,8 +2,8 @@
 evaluation (section 7), deterministic by scene. Each cycle: all UAVs detect (one sensing action each
 in turn), then DSF sessions (Algorithm 2; waves of messages, one per round), then region negotiation
 (simultaneous requests), then all plan and move; the trial ends at T_end or when nothing progresses.
-The brains are the same `uavsearch.brain.Brain` objects the agent runtime hosts; `_Lockstep` has one
-method per phase of the cycle."""
+The brains are the same `uavsearch.brain.Brain` objects the agent runtime hosts, driven through the
+same Step API at the trial's mission time; `_Lockstep` has one method per phase of the cycle."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from uavsearch.brain import FlyTo, RegionChanged
-from uavsearch.methods import MethodSpec, get_method, make_brain
+from uavsearch.brain import FlyTo, RegionChanged, make_brain
+from uavsearch.methods import MethodSpec, get_method
 from uavsearch.model.params import SearchParams
 from uavsearch.protocols.dsf import coalesce_round
 from uavsearch.protocols.messages import BrainMessage, DsfMessage, RegionRequest
@@ -134,13 +134,14 @@ class _Lockstep:
         nxt: list[BrainMessage] = []
         for msg in wave:
             self.ev.on_message(msg)
-            nxt.extend(self.brains[msg.dst].on_message(msg))
+            nxt.extend(self.brains[msg.dst].handle(msg, self.mission_time).messages)
         return nxt
 
     def dsf_sessions(self) -> None:
         """2. DSF sessions: wave r carries round r's messages (DSF coalesced per destination), with
         the methods' own messages of the cycle (maps, auction bids) in the first wave."""
-        wave: list[BrainMessage] = [m for b in self.brains for m in b.dsf_flush()]
+        now = self.mission_time
+        wave: list[BrainMessage] = [m for b in self.brains for m in b.flush(now).messages]
         while wave:
             replies = self.deliver(wave)
             dsf = coalesce_round(m for m in replies if isinstance(m, DsfMessage))
@@ -149,24 +150,26 @@ class _Lockstep:
     def negotiate(self) -> bool:
         """3. Region negotiation: all requests at once, each owner answers its batch. True when a
         region changed."""
-        requests = [r for b in self.brains for r in b.region_requests()]
+        now = self.mission_time
+        requests = [
+            r for b in self.brains for r in b.request_regions(now).messages if isinstance(r, RegionRequest)
+        ]
         if not requests:
             return False
         by_owner: dict[int, list[RegionRequest]] = {}
         for r in requests:
             self.ev.on_message(r)
             by_owner.setdefault(r.dst, []).append(r)
-        now = self.mission_time
         changed = False
         grants: list[BrainMessage] = []
         for owner, reqs in sorted(by_owner.items()):
             step = self.brains[owner].answer_requests(reqs, now)
-            changed |= any(isinstance(e, RegionChanged) for e in step.events)
+            changed |= any(isinstance(e, RegionChanged) for e in step.notices)
             grants.extend(step.messages)
         for g in grants:  # the brains say what changed: no counters to diff
             self.ev.on_message(g)
             step = self.brains[g.dst].handle(g, now)
-            changed |= any(isinstance(e, RegionChanged) for e in step.events)
+            changed |= any(isinstance(e, RegionChanged) for e in step.notices)
         return changed
 
     def plan_and_move(self) -> bool:
@@ -212,12 +215,10 @@ class _Lockstep:
         if not self.method.dsf:
             return None
         brains = self.brains
-        positives = {rid for b in brains for rid, r in b.dsf.records.items() if r.origin == b.uav}
+        positives = {rid for b in brains for rid, r in b.flooded.items() if r.origin == b.uav}
         if not positives:
             return 1.0
-        return sum(len(positives.intersection(b.dsf.records)) for b in brains) / (
-            len(brains) * len(positives)
-        )
+        return sum(len(positives.intersection(b.flooded)) for b in brains) / (len(brains) * len(positives))
 
 
 def scene_seeds(seed: int, scenes: int) -> list[int]:

@@ -15,8 +15,8 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from uavsearch.brain import MissionSpec
 from uavsearch.model.belief import cell_centres, detection_probability, voronoi_owner
+from uavsearch.model.mission import MissionSpec
 from uavsearch.model.params import SearchParams
 from uavsearch.sim.designs import (
     SceneDesign,
