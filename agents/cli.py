@@ -34,6 +34,8 @@ from .stress_cli import register as register_stress
 if TYPE_CHECKING:
     from uavsearch.transport.session import SessionSpec
 
+    from .launcher import MissionOptions
+
 JSON_SCHEMA_NOTE = (
     "JSON: the simulator's trial fields (scene_seed, C_first, C_all, success, rho_rev, L_team, N_msg, "
     "payload_values, payload_bytes, C_end, sensing_actions, targets_found, messages_by_kind) plus "
@@ -213,19 +215,41 @@ def cmd_monitor(args: argparse.Namespace) -> int:
 
 
 def cmd_mission(args: argparse.Namespace) -> int:
-    from .launcher import MissionOptions, run_mission
+    from .launcher import run_mission
+
+    opts = _mission_options(args)
+    if opts is None:
+        return 2
+    try:
+        doc, rc = run_mission(opts)
+    except ValueError as exc:  # a bad argument or file, found before anything started
+        print(f"uavsearch mission: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        write_json(doc, args.json)
+    if args.json != "-":
+        _print_mission(doc)
+    if doc.get("failure"):
+        print(f"uavsearch mission: FAILED: {doc['failure']}", file=sys.stderr)
+    return rc
+
+
+def _mission_options(args: argparse.Namespace) -> MissionOptions | None:
+    """The launcher's options from `uavsearch mission`'s arguments; None (the reason on stderr) for a
+    request refused before anything starts."""
+    from uavsearch.cli.commands import scene_design_from_args
+
+    from .launcher import MissionOptions
 
     if args.protocol != "paper":
         args.set = [*(args.set or []), f"protocol={args.protocol}"]
     if args.scene is None and args.seed is None:
         args.seed = 3
-    from uavsearch.cli.commands import scene_design_from_args
-
     try:
         design = None if args.scene is not None else scene_design_from_args(args, mission=True)
     except ValueError as exc:
         print(f"uavsearch mission: {one_line(exc)}", file=sys.stderr)
-        return 2
+        return None
     if design is not None and args.case:
         args.agents = design.agents
     opts = MissionOptions(
@@ -256,23 +280,17 @@ def cmd_mission(args: argparse.Namespace) -> int:
             "uavsearch mission: --restart starts a killed agent again: give --kill UAV@SECONDS",
             file=sys.stderr,
         )
-        return 2
-    try:
-        doc, rc = run_mission(opts)
-    except ValueError as exc:  # a bad argument or file, found before anything started
-        print(f"uavsearch mission: {exc}", file=sys.stderr)
-        return 2
-    if args.json:
-        write_json(doc, args.json)
-    if args.json != "-":
-        print(_format_table(doc))
-        figs = doc.get("figures") or []
-        if figs:
-            print("\nfigures: " + ", ".join(figs))
-        print(f"results: {doc.get('out')}/metrics.json, {doc.get('out')}/telemetry.jsonl")
-    if doc.get("failure"):
-        print(f"uavsearch mission: FAILED: {doc['failure']}", file=sys.stderr)
-    return rc
+        return None
+    return opts
+
+
+def _print_mission(doc: dict[str, Any]) -> None:
+    """The metrics table, the figures and where the results are."""
+    print(_format_table(doc))
+    figs = doc.get("figures") or []
+    if figs:
+        print("\nfigures: " + ", ".join(figs))
+    print(f"results: {doc.get('out')}/metrics.json, {doc.get('out')}/telemetry.jsonl")
 
 
 def cmd_router(args: argparse.Namespace) -> int:
@@ -416,6 +434,14 @@ def _register_mission(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     add_design_arguments(p, agents=False)
     _add_run(p)
     p.set_defaults(speed=50.0)
+    _add_mission_network(p)
+    _add_chaos(p)
+    _add_mission_ending(p)
+    p.set_defaults(func=cmd_mission)
+
+
+def _add_mission_network(p: argparse.ArgumentParser) -> None:
+    """Where the mission's router listens, its id and output folder, and its TLS."""
     p.add_argument(
         "--endpoint",
         default=DEFAULT_ENDPOINT,
@@ -435,7 +461,10 @@ def _register_mission(sub: argparse._SubParsersAction) -> None:  # type: ignore[
         metavar="DIR",
         help="with --secure: the certificates (`uavsearch certs`); default: fresh ones in OUT/certs",
     )
-    _add_chaos(p)
+
+
+def _add_mission_ending(p: argparse.ArgumentParser) -> None:
+    """What the mission writes, how long it may run, its protocol and its progress lines."""
     p.add_argument(
         "--json",
         metavar="PATH",
@@ -456,7 +485,6 @@ def _register_mission(sub: argparse._SubParsersAction) -> None:  # type: ignore[
         "one-shot protocols (ideal delivery assumed)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.set_defaults(func=cmd_mission)
 
 
 def _register_agent(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -71,58 +71,75 @@ def make_certs(
     from cryptography import x509
     from cryptography.hazmat.primitives import hashes, serialization
     from cryptography.hazmat.primitives.asymmetric import ec
-    from cryptography.x509.oid import NameOID
 
     if agents < 1:
         raise ValueError(f"--agents {agents}: must be at least 1")
     directory.mkdir(parents=True, exist_ok=True)
     now = datetime.datetime.now(datetime.UTC)
+    ca, ca_key = _make_ca(now, days)
+    (directory / "ca.pem").write_bytes(ca.public_bytes(serialization.Encoding.PEM))
+    sans = [_san(h) for h in router_hosts]
+    for cn in [ROUTER_CN, MONITOR_CN, *(uav_cn(k) for k in range(agents))]:
+        key = ec.generate_private_key(ec.SECP256R1())
+        builder = _valid(x509.CertificateBuilder(), now, days)
+        builder = builder.subject_name(_name(cn)).issuer_name(ca.subject).public_key(key.public_key())
+        if cn == ROUTER_CN:  # the name clients check against the endpoint's host
+            builder = builder.add_extension(x509.SubjectAlternativeName(sans), critical=False)
+        _write_identity(directory, cn, builder.sign(ca_key, hashes.SHA256()), key)
+    return Certs(directory)
 
-    def name(cn: str) -> x509.Name:
-        return x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, cn)])
 
-    def write(stem: str, cert: x509.Certificate, key: ec.EllipticCurvePrivateKey) -> None:
-        (directory / f"{stem}.pem").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
-        kp = directory / f"{stem}-key.pem"
-        kp.write_bytes(
-            key.private_bytes(
-                serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
-            )
-        )
-        kp.chmod(0o600)
+def _name(cn: str) -> Any:
+    from cryptography import x509
+    from cryptography.x509.oid import NameOID
+
+    return x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, cn)])
+
+
+def _valid(builder: Any, now: datetime.datetime, days: int) -> Any:
+    """A certificate builder with a fresh serial number, valid from a few minutes ago for `days`."""
+    from cryptography import x509
+
+    return (
+        builder.serial_number(x509.random_serial_number())
+        .not_valid_before(now - datetime.timedelta(minutes=5))
+        .not_valid_after(now + datetime.timedelta(days=days))
+    )
+
+
+def _make_ca(now: datetime.datetime, days: int) -> tuple[Any, Any]:
+    """The mission's self-signed certificate authority and its key (it may sign end certificates only)."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes
+    from cryptography.hazmat.primitives.asymmetric import ec
 
     ca_key = ec.generate_private_key(ec.SECP256R1())
     ca = (
-        x509.CertificateBuilder()
-        .subject_name(name("uavsearch mission CA"))
-        .issuer_name(name("uavsearch mission CA"))
+        _valid(x509.CertificateBuilder(), now, days)
+        .subject_name(_name("uavsearch mission CA"))
+        .issuer_name(_name("uavsearch mission CA"))
         .public_key(ca_key.public_key())
-        .serial_number(x509.random_serial_number())
-        .not_valid_before(now - datetime.timedelta(minutes=5))
-        .not_valid_after(now + datetime.timedelta(days=days))
         .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
         .add_extension(
             x509.KeyUsage(False, False, False, False, False, True, True, False, False), critical=True
         )
         .sign(ca_key, hashes.SHA256())
     )
-    (directory / "ca.pem").write_bytes(ca.public_bytes(serialization.Encoding.PEM))
-    sans = [_san(h) for h in router_hosts]
-    for cn in [ROUTER_CN, MONITOR_CN, *(uav_cn(k) for k in range(agents))]:
-        key = ec.generate_private_key(ec.SECP256R1())
-        builder = (
-            x509.CertificateBuilder()
-            .subject_name(name(cn))
-            .issuer_name(ca.subject)
-            .public_key(key.public_key())
-            .serial_number(x509.random_serial_number())
-            .not_valid_before(now - datetime.timedelta(minutes=5))
-            .not_valid_after(now + datetime.timedelta(days=days))
+    return ca, ca_key
+
+
+def _write_identity(directory: Path, stem: str, cert: Any, key: Any) -> None:
+    """`stem.pem` and `stem-key.pem` (PKCS#8, unencrypted, readable by its owner only)."""
+    from cryptography.hazmat.primitives import serialization
+
+    (directory / f"{stem}.pem").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+    kp = directory / f"{stem}-key.pem"
+    kp.write_bytes(
+        key.private_bytes(
+            serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
         )
-        if cn == ROUTER_CN:  # the name clients check against the endpoint's host
-            builder = builder.add_extension(x509.SubjectAlternativeName(sans), critical=False)
-        write(cn, builder.sign(ca_key, hashes.SHA256()), key)
-    return Certs(directory)
+    )
+    kp.chmod(0o600)
 
 
 def _san(host: str) -> Any:
