@@ -38,6 +38,16 @@ import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
+from uavsearch.transport.stats import (
+    latency_summary,
+    median_ci,
+    percentile,
+    ratio,
+    reap,
+    sleep_until,
+    throughput,
+)
+
 if TYPE_CHECKING:
     import zenoh
 
@@ -51,9 +61,9 @@ SCHEMA = {
     "loss_runs": {"count": "maximal runs of missing indices", "mean_length": "their mean length"},
     "duplicates": "extra copies that reached the receiver (refused as replays or seen twice)",
     "reordered": "probes that arrived after a higher index",
-    "latency_ms": {"p50": "", "p99": "", "mean": ""},
-    "raw_zenoh_latency_ms": {"p50": "", "p99": "", "mean": ""},
-    "raw_asyncio_latency_ms": {"p50": "", "p99": "", "mean": ""},
+    "latency_ms": {"p50": "", "p99": "", "mean": "", "n": "latencies measured"},
+    "raw_zenoh_latency_ms": {"p50": "", "p99": "", "mean": "", "n": ""},
+    "raw_asyncio_latency_ms": {"p50": "", "p99": "", "mean": "", "n": ""},
     "no_shim_latency_ms": "the same Bus path without the shim (the A/B path)",
     "shim_added_ms": {
         "p50": "median over slots of (shim latency - A/B latency)",
@@ -74,38 +84,6 @@ MISSION = "selftest"
 NO_SHIM_CHANNEL = "noshim-ab"
 SENDER, RECEIVER = 0, 1
 _RAW = struct.Struct("<QQ")
-
-
-def percentile(xs: Sequence[float], q: float) -> float:
-    """Linear-interpolated quantile q in [0, 1] (NaN for no data)."""
-    if not xs:
-        return math.nan
-    s = sorted(xs)
-    pos = q * (len(s) - 1)
-    lo = int(math.floor(pos))
-    hi = min(lo + 1, len(s) - 1)
-    return s[lo] + (s[hi] - s[lo]) * (pos - lo)
-
-
-def latency_summary(ms: Sequence[float]) -> dict[str, float]:
-    return {
-        "p50": round(percentile(ms, 0.50), 4),
-        "p99": round(percentile(ms, 0.99), 4),
-        "mean": round(sum(ms) / len(ms), 4) if ms else math.nan,
-    }
-
-
-def median_ci(xs: Sequence[float], z: float = 1.96) -> tuple[float, float]:
-    """Distribution-free ~95% confidence interval of the median: the order statistics at ranks
-    n/2 -+ z*sqrt(n)/2 (the binomial(n, 1/2) count of values below the median). NaN for < 2 values."""
-    n = len(xs)
-    if n < 2:
-        return (math.nan, math.nan)
-    s = sorted(xs)
-    half = z * math.sqrt(n) / 2
-    lo = max(0, int(math.floor(n / 2 - half)))
-    hi = min(n - 1, int(math.ceil(n / 2 + half)) - 1)
-    return (s[lo], s[hi])
 
 
 def summarize(indices: Sequence[int], sent: int) -> dict[str, Any]:
@@ -152,14 +130,6 @@ def summarize(indices: Sequence[int], sent: int) -> dict[str, Any]:
 # `_sender`.
 
 
-def _sleep_until(t: float) -> None:
-    # time.sleep has ~0.1 ms resolution, asyncio's timers only 1 ms: the sender blocks its loop
-    # while pacing, which is harmless (it only has control messages to read, afterwards).
-    d = t - time.monotonic()
-    if d > 0:
-        time.sleep(d)
-
-
 async def _wait_for(pred: Any, timeout: float, what: str, step: float = 0.005) -> None:
     deadline = time.monotonic() + timeout
     while not pred():
@@ -176,13 +146,6 @@ async def _next_control(sub: Any, command: str, timeout: float) -> Any:
                 return msg.body
 
     return await asyncio.wait_for(get(), timeout)
-
-
-def _throughput(ts: list[int]) -> float:
-    """Messages per second from the first to the last receipt time (ns)."""
-    if len(ts) < 2 or ts[-1] == ts[0]:
-        return math.nan
-    return round((len(ts) - 1) / ((ts[-1] - ts[0]) / 1e9), 1)
 
 
 class _ProbeLog:
@@ -363,13 +326,13 @@ def _receiver_report(
         "raw_asyncio_latency_ms": latency_summary(raw.loop_ms),
         "no_shim_latency_ms": latency_summary(ab_log.latency),
         "shim_added_ms": added,
-        "shim_overhead_p50": round(added["p50"] / raw_cb["p50"], 4) if raw_cb["p50"] else math.nan,
-        "end_to_end_ratio_p50": round(shim["p50"] / raw_cb["p50"], 3) if raw_cb["p50"] else math.nan,
-        "throughput_msgs_per_s": _throughput(shim_log.t_recv),
+        "shim_overhead_p50": ratio(added["p50"], raw_cb["p50"]),
+        "end_to_end_ratio_p50": ratio(shim["p50"], raw_cb["p50"], 3),
+        "throughput_msgs_per_s": throughput(shim_log.t_recv),
         "raw_messages": len(raw.callback_ms),
         "no_shim_messages": len(ab_log.indices),
-        "raw_throughput_msgs_per_s": _throughput(raw.t_recv),
-        "no_shim_throughput_msgs_per_s": _throughput(ab_log.t_recv),
+        "raw_throughput_msgs_per_s": throughput(raw.t_recv),
+        "no_shim_throughput_msgs_per_s": throughput(ab_log.t_recv),
         "interleaved": bool(cfg["rate"]),
         "counters": counters,
     }
@@ -431,7 +394,7 @@ async def _send_paced(prober: _Prober, channel: str, n: int, n_raw: int, rate: f
         for k, path in enumerate(order):
             if i >= (n if path == channel else n_raw):
                 continue
-            _sleep_until(slot + k * gap)
+            sleep_until(slot + k * gap)
             if path == "raw":
                 prober.raw(i)
             else:
@@ -533,16 +496,6 @@ def _collect(procs: dict[str, Any], results: Any, deadline: float, timeout: floa
     return {role: out for role, (_, out) in got.items()}
 
 
-def _reap(procs: dict[str, Any], results: Any) -> None:
-    for p in procs.values():
-        p.join(timeout=5)
-    for p in procs.values():
-        if p.is_alive():
-            p.kill()  # only our own child, by its handle
-            p.join(timeout=5)
-    results.close()
-
-
 def run_selftest(
     profile: str = "ideal",
     messages: int = 2000,
@@ -587,7 +540,8 @@ def run_selftest(
             p.start()
         outputs = _collect(procs, results, t0 + timeout, timeout)
     finally:
-        _reap(procs, results)
+        reap(procs.values(), join_s=5)
+        results.close()
     report = {"profile": str(profile), **outputs["receiver"]}
     report["elapsed_s"] = round(time.monotonic() - t0, 2)
     return report
@@ -605,9 +559,6 @@ def run_bench(messages: int = 5000, *, rate: float = 2000.0, timeout: float = 60
         "raw_zenoh_asyncio": paced["raw_asyncio_latency_ms"],
     }
 
-    def ratio(a: float, b: float) -> float:
-        return round(a / b, 3) if b and not math.isnan(b) else math.nan
-
     thr = {
         "shim_ideal": flood["throughput_msgs_per_s"],
         "no_shim": flood["no_shim_throughput_msgs_per_s"],
@@ -619,12 +570,14 @@ def run_bench(messages: int = 5000, *, rate: float = 2000.0, timeout: float = 60
         "latency_ms": lat,
         "shim_added_ms": paced["shim_added_ms"],
         "shim_overhead_p50": paced["shim_overhead_p50"],
-        "latency_ratio_p50_shim_vs_no_shim": ratio(lat["shim_ideal"]["p50"], lat["no_shim"]["p50"]),
-        "latency_ratio_p50_vs_raw_asyncio": ratio(lat["shim_ideal"]["p50"], lat["raw_zenoh_asyncio"]["p50"]),
+        "latency_ratio_p50_shim_vs_no_shim": ratio(lat["shim_ideal"]["p50"], lat["no_shim"]["p50"], 3),
+        "latency_ratio_p50_vs_raw_asyncio": ratio(
+            lat["shim_ideal"]["p50"], lat["raw_zenoh_asyncio"]["p50"], 3
+        ),
         "end_to_end_ratio_p50": paced["end_to_end_ratio_p50"],
         "throughput_msgs_per_s": thr,
-        "throughput_ratio_shim_vs_no_shim": ratio(thr["shim_ideal"], thr["no_shim"]),
-        "throughput_ratio_shim_vs_raw": ratio(thr["shim_ideal"], thr["raw_zenoh"]),
+        "throughput_ratio_shim_vs_no_shim": ratio(thr["shim_ideal"], thr["no_shim"], 3),
+        "throughput_ratio_shim_vs_raw": ratio(thr["shim_ideal"], thr["raw_zenoh"], 3),
         "delivered_fraction": {
             "paced": paced["delivered_fraction"],
             "unpaced": flood["delivered_fraction"],

@@ -178,6 +178,8 @@ def bench_methods(trials: int, rounds: int, say: Progress) -> dict[str, Any]:
 
 def sweep_rows(missions: Sequence[tuple[int, dict[str, Any]]]) -> list[dict[str, Any]]:
     """One row per team size from each mission's metrics document, with ratios to the smallest team."""
+    from uavsearch.transport.stats import ratio
+
     rows = []
     for k, doc in sorted(missions, key=lambda x: x[0]):
         agents = doc.get("agents") or []
@@ -199,20 +201,14 @@ def sweep_rows(missions: Sequence[tuple[int, dict[str, Any]]]) -> list[dict[str,
             }
         )
     for r in rows:  # mission seconds flown per wall second (the launcher asks for `speed`)
-        r["mission_s_per_wall_s"] = _ratio(r["mission_time_s"], r["wall_s"])
+        r["mission_s_per_wall_s"] = ratio(r["mission_time_s"], r["wall_s"], 3)
     if rows:
         base = rows[0]
         for r in rows:
-            r["wall_ratio"] = _ratio(r["wall_s"], base["wall_s"])
-            r["rss_total_ratio"] = _ratio(r["rss_mb_total"], base["rss_mb_total"])
-            r["rss_mean_ratio"] = _ratio(r["rss_mb_mean"], base["rss_mb_mean"])
+            r["wall_ratio"] = ratio(r["wall_s"], base["wall_s"], 3)
+            r["rss_total_ratio"] = ratio(r["rss_mb_total"], base["rss_mb_total"], 3)
+            r["rss_mean_ratio"] = ratio(r["rss_mb_mean"], base["rss_mb_mean"], 3)
     return rows
-
-
-def _ratio(a: Any, b: Any) -> float:
-    if a is None or b is None or not b or math.isnan(a) or math.isnan(b):
-        return math.nan
-    return round(float(a) / float(b), 3)
 
 
 def _sweep_design(k: int) -> Any:

@@ -44,7 +44,15 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from uavsearch.transport.selftest import percentile  # the transport self-test's quantile
+from uavsearch.transport.stats import (
+    latency_summary,
+    median_ci,
+    percentile,
+    ratio,
+    reap,
+    sleep_until,
+    throughput,
+)
 
 PATHS = ("bare", "afr", "bus")
 MISSION = "peers"
@@ -117,50 +125,7 @@ class PoseTemplate:
         return _U32.unpack_from(data, self.seq_at)[0], _F64.unpack_from(data, self.t_at)[0]
 
 
-# ----------------------------------------------------------------------------------- statistics
-
-
-def median_ci(xs: Sequence[float], z: float = 1.96) -> tuple[float, float]:
-    """Distribution-free ~95% interval of the median: order statistics at ranks n/2 -+ z*sqrt(n)/2."""
-    n = len(xs)
-    if n < 2:
-        return (math.nan, math.nan)
-    s = sorted(xs)
-    half = z * math.sqrt(n) / 2
-    return (s[max(0, int(math.floor(n / 2 - half)))], s[min(n - 1, int(math.ceil(n / 2 + half)) - 1)])
-
-
-def latency_summary(ms: Sequence[float]) -> dict[str, Any]:
-    return {
-        "p50": round(percentile(ms, 0.5), 4),
-        "p99": round(percentile(ms, 0.99), 4),
-        "mean": round(sum(ms) / len(ms), 4) if ms else math.nan,
-        "n": len(ms),
-    }
-
-
-def ratio(a: float, b: float) -> float:
-    """a / b of two figures of this run, 4 decimals; NaN when either is missing."""
-    if not b or math.isnan(a) or math.isnan(b):
-        return math.nan
-    return round(a / b, 4)
-
-
-def throughput(t_recv_ns: Sequence[int]) -> float:
-    """Messages per second from the first to the last receipt."""
-    if len(t_recv_ns) < 2 or t_recv_ns[-1] == t_recv_ns[0]:
-        return math.nan
-    return round((len(t_recv_ns) - 1) / ((t_recv_ns[-1] - t_recv_ns[0]) / 1e9), 1)
-
-
 # ----------------------------------------------------------------------------------- publisher
-
-
-def _sleep_until(t: float) -> None:
-    # time.sleep has ~0.1 ms resolution (asyncio's timers 1 ms); the publisher has nothing else to do
-    d = t - time.monotonic()
-    if d > 0:
-        time.sleep(d)
 
 
 class _Publisher:
@@ -195,7 +160,7 @@ class _Publisher:
         t0 = time.monotonic() + period
         for i in range(n):
             for k in range(len(PATHS)):
-                _sleep_until(t0 + i * period + k * period / len(PATHS))
+                sleep_until(t0 + i * period + k * period / len(PATHS))
                 self.send(PATHS[(i + k) % len(PATHS)])  # the order rotates slot by slot
         return self._ranges(first)
 
@@ -547,7 +512,7 @@ def run_peers(
         recv_end.close()
         status, out = _wait_result(procs, results, t0 + 2 * timeout + messages / rate)
     finally:
-        _reap(procs)
+        reap(procs)
         results.close()
     if status != "ok":
         raise RuntimeError(f"peers benchmark failed: {out}")
@@ -568,13 +533,3 @@ def _wait_result(procs: Sequence[Any], results: Any, deadline: float) -> tuple[s
             dead = [p for p in procs if p.exitcode not in (None, 0)]
             if dead:
                 return "error", f"{dead[0].name} died with exit code {dead[0].exitcode}"
-
-
-def _reap(procs: Sequence[Any]) -> None:
-    started = [p for p in procs if p.pid is not None]
-    for p in started:
-        p.join(timeout=10)
-    for p in started:
-        if p.is_alive():
-            p.kill()  # only our own child, by its handle
-            p.join(timeout=5)
