@@ -383,7 +383,7 @@ class Agent:
                 if self.journal is not None:
                     self.journal.succession(ev.state)
             elif isinstance(ev, Resumed):
-                self.tele(tm.EV_STATE, resync=False, life=ev.life, voided=ev.voided)
+                self.tele(tm.EV_RESUMED, life=ev.life, voided=ev.voided)
                 log.warning("resumed", uav=self.cfg.uav, life=ev.life, voided=ev.voided)
                 self.wake.set()
             elif isinstance(ev, RecordsFused):
@@ -422,7 +422,7 @@ class Agent:
         self.last_tick = now
         if gap > self.cfg.freeze_gap_s:
             log.warning("woke_after_gap", uav=self.cfg.uav, gap_s=round(gap, 3))
-            self.tele(tm.EV_STATE, resync=True, reason=f"clock jumped {gap:.1f}s (frozen)")
+            self.tele(tm.EV_RESYNC, reason=f"clock jumped {gap:.1f}s (frozen)")
             if self.bus is not None:
                 self.bus.redeclare_alive()
             for k in range(len(self.scene.starts)):  # we were away, not they: they get the full timeout
@@ -440,7 +440,7 @@ class Agent:
         """Robust: the watchdog (freezes) and the judge of peers gone for good."""
         self.last_tick = self.clock()
         if self.restored:  # carried on from a journal: the team may have declared it dead meanwhile
-            self.tele(tm.EV_STATE, resync=True, reason="restarted from its journal")
+            self.tele(tm.EV_RESYNC, reason="restarted from its journal")
             self.suspend()
         for k in range(len(self.scene.starts)):
             if k != self.cfg.uav and k not in self.alive_peers:
@@ -452,7 +452,7 @@ class Agent:
             for peer, since in sorted(self.gone_since.items()):
                 if now - since >= self.cfg.takeover_after_s and peer not in self.brain.gone:
                     log.warning("declared_dead", uav=self.cfg.uav, peer=peer, after_s=round(now - since, 3))
-                    self.tele(tm.EV_STATE, declared_dead=peer)
+                    self.tele(tm.EV_DECLARED_DEAD, peer=peer)
                     self.refresh_neighbours()
                     self.apply(self.brain.declare_dead(peer, self.mission_time()))
 
@@ -621,7 +621,7 @@ class Agent:
             if isinstance(act, FlyTo):
                 if loitering:
                     loitering = False
-                    self.tele(tm.EV_STATE, loiter=False, reason="")
+                    self.tele(tm.EV_LOITER, loiter=False, reason="")
                 frm = brain.position
                 self.tele(
                     tm.EV_MOVE,
@@ -635,7 +635,7 @@ class Agent:
             if not loitering:
                 loitering = True
                 self.counters.loiters += 1
-                self.tele(tm.EV_STATE, loiter=True, reason=act.reason)
+                self.tele(tm.EV_LOITER, loiter=True, reason=act.reason)
             try:
                 await asyncio.wait_for(self.wake.wait(), self.wall(self.cfg.loiter_retry_s))
                 # debounce: a burst of wake-ups (records, beacons) retries once, so a loitering UAV

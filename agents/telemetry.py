@@ -1,55 +1,282 @@
-"""The agent-monitor telemetry protocol: telemetry events, control commands and the
-compact region encoding.
+"""The agent-monitor telemetry protocol: one pydantic model per telemetry event, the registry of
+their kinds, the decoder of a received body, control commands and the compact region encoding.
 
-Telemetry events (channel `telemetry`, unfaulted; body `uavsearch.transport.wire_kinds.Telemetry`):
+Telemetry events (channel `telemetry`, unfaulted; body `uavsearch.transport.wire_kinds.Telemetry`,
+whose `event` is the kind and `data` the model's fields; every event carries `t`, mission s):
 
-| event       | when                                  | data                                               |
-|-------------|---------------------------------------|----------------------------------------------------|
-| `ready`     | subscriptions declared, waiting       | pid, host, position, heading                       |
-| `started`   | the `start` command arrived           | t (mission s)                                      |
-| `sense`     | one completed sensing action          | t, cell, z, attempt, seq (record seq), pos         |
-| `move`      | a flight starts (FlyTo)               | t, frm, to, heading, distance                      |
-| `arrive`    | a flight ends (early: aborted, short)  | t, pos [, aborted, short (distance not flown)]     |
-| `state`     | loiter entered / left                 | t, loiter (bool), reason                           |
-| `region`    | the responsibility region changed     | t, region (hex bitmap), cause {type,peer,nonce,tid} |
-| `msg_sent`  | a brain message was put on the wire   | t, kind, channel, dst, body (its `to_wire()`)      |
-| `msg_recv`  | (no longer sent: `brain_recv` counts) | t, kind, channel, src (read in older logs)         |
-| `error`     | a ProtocolError or a crash            | t, what, detail                                    |
-| `stats`     | every 0.5 s (K/16 s for K > 8 UAVs)   | t, counters (Bus.counters()), brain stats, brain_recv|
-| `final`     | after the `report` command            | everything of `stats`, region, dsf_records, pos    |
+| kind (model)                 | when                                   | data                              |
+|------------------------------|----------------------------------------|-----------------------------------|
+| `ready` (`Ready`)            | subscriptions declared, waiting        | pid, host, position, heading, ... |
+| `started` (`Started`)        | the `start` command arrived            | t                                 |
+| `sense` (`Sense`)            | one completed sensing action           | cell, z, attempt, seq, pos        |
+| `move` (`Move`)              | a flight starts (FlyTo)                | frm, to, heading, distance        |
+| `arrive` (`Arrive`)          | a flight ends (early: aborted, short)  | pos [, aborted, short]            |
+| `loiter` (`Loiter`)          | loiter entered / left                  | loiter (bool), reason             |
+| `resync` (`Resync`)          | robust: suspended (woke from a freeze, | reason                            |
+|                              | restarted from its journal)            |                                   |
+| `resumed` (`Resumed`)        | robust: searching again after a resync | life, voided                      |
+| `declared_dead`              | robust: this UAV judged a peer dead    | peer (`DeclaredDead`)             |
+| `region` (`Region`)          | the responsibility region changed      | region (hex bitmap), cause        |
+| `msg_sent` (`MsgSent`)       | a brain message was put on the wire    | kind, channel, dst, body          |
+| `msg_recv` (`MsgRecv`)       | not sent (`brain_recv` counts them)    | kind, channel, src                |
+| `error` (`Error`)            | a ProtocolError or a crash             | what, detail                      |
+| `stats` (`Stats`)            | every 0.5 s (K/16 s for K > 8 UAVs)    | counters, brain, agent, brain_recv |
+| `final` (`Final`)            | after the `report` command             | `stats`' and region, dsf_records  |
 
-A region cause's type is initial, yield, adopt or reclaim (robust: an offered cell came back).
+A sense's seq is its record's; an aborted arrival's short is the distance not flown; a message's
+body is its `to_wire()`; stats' counters are `Bus.counters()`; a final report also names
+rss_mb_max and stop_reason. A region's cause is {type, peer, nonce, tid, dead}; its type is initial,
+yield, adopt, reclaim (robust: an offered cell came back), takeover or void (robust succession).
+`decode` also reads `state`, a kind that combines loiter, resync, resumed and declared_dead in one
+event: as the kind its fields name.
 
 Control commands (channel `control`, from the monitor): `start`, `stop` {reason}, `report`, `exit`.
 """
 
 from __future__ import annotations
 
+from collections import Counter
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
 import numpy as np
+import structlog
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from uavsearch.transport import keys
+
+log = structlog.get_logger("uavsearch.monitor")
 
 #: The monitor's node index on the telemetry plane (keys need an integer src; no UAV has it).
 MONITOR_ID = keys.MONITOR_ID
 
+Point = tuple[float, float]
 
-EV_READY = "ready"
-EV_STARTED = "started"
-EV_SENSE = "sense"
-EV_MOVE = "move"
-EV_ARRIVE = "arrive"
+
+class TelemetryEvent(BaseModel):
+    """What every telemetry event carries: its mission time. An event of a kind the registry does not
+    know is decoded as this base model: it only advances the mission clock."""
+
+    model_config = ConfigDict(frozen=True, extra="ignore")
+
+    event: ClassVar[str] = ""  # its kind: the `event` of the `Telemetry` body that carries it
+    t: float = Field(default=0.0, allow_inf_nan=False)
+
+
+class Ready(TelemetryEvent):
+    event: ClassVar[str] = "ready"
+    pid: int | None = None
+    host: str | None = None
+    position: Point | None = None
+    heading: float | None = None
+    method: str | None = None
+    profile: str | None = None
+    netns: int | None = None
+    restored: bool = False
+    startup_s: float | None = None  # wall seconds from the start of the process (None when simulated)
+    region: str | None = None
+
+
+class Started(TelemetryEvent):
+    event: ClassVar[str] = "started"
+
+
+class Sense(TelemetryEvent):
+    event: ClassVar[str] = "sense"
+    cell: tuple[int, int]
+    z: int
+    seq: int
+    attempt: int = 0
+    pos: Point | None = None
+
+
+class Move(TelemetryEvent):
+    event: ClassVar[str] = "move"
+    frm: Point | None = None
+    to: Point
+    heading: float | None = None
+    distance: float
+
+
+class Arrive(TelemetryEvent):
+    event: ClassVar[str] = "arrive"
+    pos: Point
+    aborted: bool = False
+    short: float = 0.0  # an aborted flight: the distance not flown
+
+
+class Loiter(TelemetryEvent):
+    event: ClassVar[str] = "loiter"
+    loiter: bool
+    reason: str = ""
+
+
+class Resync(TelemetryEvent):
+    event: ClassVar[str] = "resync"
+    reason: str = ""
+
+
+class Resumed(TelemetryEvent):
+    event: ClassVar[str] = "resumed"
+    life: int
+    voided: bool
+
+
+class DeclaredDead(TelemetryEvent):
+    event: ClassVar[str] = "declared_dead"
+    peer: int
+
+
+def _hex(v: str) -> str:
+    bytes.fromhex(v)  # ValueError: not a region bitmap
+    return v
+
+
+class RegionCause(BaseModel):
+    """Why a region changed; an adoption names the hand-off it completes (owner `peer`, `nonce`)."""
+
+    model_config = ConfigDict(frozen=True, extra="ignore")
+
+    type: str | None = None
+    peer: int | None = None
+    nonce: int | None = None
+    tid: int | None = None
+    dead: tuple[tuple[int, int], ...] = ()  # takeover: the round's (uav, life) pairs; void: ours
+
+
+class Region(TelemetryEvent):
+    event: ClassVar[str] = "region"
+    region: str
+    cause: RegionCause = RegionCause()
+
+    _region_hex = field_validator("region")(_hex)
+
+    @field_validator("cause", mode="before")
+    @classmethod
+    def _no_cause(cls, v: Any) -> Any:
+        return v or {}
+
+
+class MsgSent(TelemetryEvent):
+    event: ClassVar[str] = "msg_sent"
+    kind: str  # the brain message's (`uavsearch.protocols.messages.BRAIN_MESSAGE_KINDS`)
+    channel: str
+    dst: int
+    body: dict[str, Any]
+
+
+class MsgRecv(TelemetryEvent):
+    event: ClassVar[str] = "msg_recv"
+    kind: str = ""
+    channel: str
+    src: int | None = None
+
+
+class Error(TelemetryEvent):
+    event: ClassVar[str] = "error"
+    what: str = ""  # "protocol" (a ProtocolError, counted), or the crash of its process
+    detail: str = ""
+
+
+class Stats(TelemetryEvent):
+    event: ClassVar[str] = "stats"
+    counters: dict[str, dict[str, Any]] = {}
+    brain: dict[str, Any] = {}
+    agent: dict[str, Any] = {}
+    brain_recv: dict[str, int] = {}
+    pos: Point | None = None
+
+
+class Final(Stats):
+    event: ClassVar[str] = "final"
+    region: str
+    dsf_records: tuple[tuple[int, int], ...] = ()
+    rss_mb_max: float | None = None
+    stop_reason: str | None = None
+
+    _region_hex = field_validator("region")(_hex)
+
+
+#: Every telemetry kind (the `event` of a `Telemetry` body) and its model.
+TELEMETRY_KINDS: dict[str, type[TelemetryEvent]] = {
+    m.event: m
+    for m in (
+        Ready,
+        Started,
+        Sense,
+        Move,
+        Arrive,
+        Loiter,
+        Resync,
+        Resumed,
+        DeclaredDead,
+        Region,
+        MsgSent,
+        MsgRecv,
+        Error,
+        Stats,
+        Final,
+    )
+}
+
+EV_READY = Ready.event
+EV_STARTED = Started.event
+EV_SENSE = Sense.event
+EV_MOVE = Move.event
+EV_ARRIVE = Arrive.event
+EV_LOITER = Loiter.event
+EV_RESYNC = Resync.event
+EV_RESUMED = Resumed.event
+EV_DECLARED_DEAD = DeclaredDead.event
+EV_REGION = Region.event
+EV_MSG_SENT = MsgSent.event
+EV_MSG_RECV = MsgRecv.event
+EV_ERROR = Error.event
+EV_STATS = Stats.event
+EV_FINAL = Final.event
+
+#: The combined kind of loiter, resync, resumed and declared_dead that logs may hold (`decode`).
 EV_STATE = "state"
-EV_REGION = "region"
-EV_MSG_SENT = "msg_sent"
-EV_MSG_RECV = "msg_recv"
-EV_ERROR = "error"
-EV_STATS = "stats"
-EV_FINAL = "final"
 
 CMD_START = "start"
 CMD_STOP = "stop"
 CMD_REPORT = "report"
 CMD_EXIT = "exit"
+
+
+def _state_kind(data: Mapping[str, Any]) -> str | None:
+    """The kind a `state` event's fields name (None: they name none, the event only carries `t`)."""
+    if "loiter" in data:
+        return EV_LOITER
+    if "declared_dead" in data:
+        return EV_DECLARED_DEAD
+    if data.get("resync") is True:
+        return EV_RESYNC
+    if "life" in data:
+        return EV_RESUMED
+    return None
+
+
+def decode(
+    event: str, data: Mapping[str, Any], rejected: Counter[str], src: int | None = None
+) -> TelemetryEvent | None:
+    """The model of one received telemetry body (`Telemetry.event`, `Telemetry.data`); an unknown
+    kind as the base `TelemetryEvent` (its mission time only). A body that does not validate is
+    dropped: counted in `rejected` under its event name and logged, never raised."""
+    model: type[TelemetryEvent] = TELEMETRY_KINDS.get(event, TelemetryEvent)
+    if event == EV_STATE:
+        kind = _state_kind(data)
+        model = TelemetryEvent if kind is None else TELEMETRY_KINDS[kind]
+        if kind == EV_DECLARED_DEAD:
+            data = {**data, "peer": data["declared_dead"]}
+    try:
+        return model.model_validate(data)
+    except (ValidationError, ValueError, TypeError) as exc:
+        rejected[event] += 1
+        log.warning(
+            "bad_telemetry", src=src, telemetry_event=event, error=f"{type(exc).__name__}: {exc}"[:200]
+        )
+        return None
 
 
 def region_to_hex(region: np.ndarray) -> str:

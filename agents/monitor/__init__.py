@@ -27,9 +27,12 @@ not see:
 
 It writes `metrics.json`, `telemetry.jsonl` and the figures (see `uavsearch.agents.tools.figures`).
 
-The parts: `base` (start-up arguments), `ledger` (the measurements, one handler per telemetry
-event), `intake` (telemetry queueing and the causal pump, liveliness), `results` (the metrics
-document and its table) and `control` (the `Monitor` they make up, and the mission it runs).
+The parts, composed rather than inherited: `base` (start-up arguments, the mission's scene and
+parameters), `ledger` (the measurements: a sans-IO `Ledger`, one handler per telemetry model),
+`intake` (the `Intake` that owns the ledger and feeds it: telemetry decoding, queueing and the
+causal pump, liveliness), `results` (functions of the ledger: the metrics document and its table),
+`control` (the `Monitor`: the start, stop, report and exit of the mission it runs) and `replay`
+(the metrics rebuilt from a telemetry log).
 """
 
 from .base import MonitorConfig

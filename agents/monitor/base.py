@@ -5,11 +5,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import structlog
 
 from uavsearch.methods import get_method
+from uavsearch.model.params import SearchParams
+from uavsearch.sim.scenes import Scene
 
-from ..config import REAL_HOST, Host, ProcessConfig, mission_params
+from ..config import Host, ProcessConfig, mission_params
 
 log = structlog.get_logger("uavsearch.monitor")
 
@@ -31,18 +34,33 @@ class MonitorConfig(ProcessConfig):
     rejoin_s: float = 20.0  # wall: how long an agent whose token vanished has to come back before it is lost
 
 
-class MonitorBase:
+@dataclass(frozen=True)
+class MissionSetup:
     """The scene, the mission parameters and the team size, checked against each other."""
 
-    def __init__(self, cfg: MonitorConfig, host: Host = REAL_HOST) -> None:
-        self.cfg = cfg
-        self.host = host
-        self.clock = host.clock.monotonic  # the monitor reads time only through its host's clock
-        self.scene = host.load_scene(cfg)
-        self.params = mission_params(self.scene, cfg.params_json)
-        if cfg.agents != len(self.scene.starts):
-            raise ValueError(f"--agents {cfg.agents}: the scene has {len(self.scene.starts)} UAVs")
-        self.spec = self.scene.mission_spec(self.params)  # what the agents start from
-        self.k = cfg.agents
-        self.cfg_dsf = get_method(cfg.method).dsf
-        self.grid = self.scene.grid_size
+    scene: Scene
+    params: SearchParams
+    k: int  # the team size
+    dsf: bool  # whether the method floods records (DSF), so the agents report the records they hold
+    initial_owner: np.ndarray  # the partition the agents start from
+    starts: tuple[tuple[float, float], ...]
+
+    @classmethod
+    def load(cls, cfg: MonitorConfig, host: Host) -> MissionSetup:
+        scene = host.load_scene(cfg)
+        params = mission_params(scene, cfg.params_json)
+        if cfg.agents != len(scene.starts):
+            raise ValueError(f"--agents {cfg.agents}: the scene has {len(scene.starts)} UAVs")
+        spec = scene.mission_spec(params)  # what the agents start from
+        return cls(
+            scene=scene,
+            params=params,
+            k=cfg.agents,
+            dsf=get_method(cfg.method).dsf,
+            initial_owner=spec.initial_owner.copy(),
+            starts=tuple(spec.starts),
+        )
+
+    @property
+    def grid(self) -> tuple[int, int]:
+        return self.scene.grid_size

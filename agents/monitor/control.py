@@ -1,4 +1,5 @@
-"""The monitor's control: the `Monitor` assembled from intake and results, and the mission it runs.
+"""The monitor's control: the `Monitor`, which owns the intake (and through it the ledger), and the
+mission it runs.
 
 The run loop waits for every agent to be ready, starts the mission (a start barrier: `start` is
 resent until every agent confirms), supervises it until T_end, an agent's failure, a team that only
@@ -10,7 +11,6 @@ from __future__ import annotations
 
 import asyncio
 import signal
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -26,21 +26,30 @@ from uavsearch.transport.wire_kinds import Control
 from .. import telemetry as tm
 from ..agent import session_spec
 from ..config import REAL_HOST, Host
-from .base import MonitorConfig
+from .base import MissionSetup, MonitorConfig
 from .intake import Intake
-from .results import Results
+from .ledger import Ledger
+from .results import Ending, finish
 
 log = structlog.get_logger("uavsearch.monitor")
 
 
-class Monitor(Intake, Results):
-    """The mission's measuring instrument: `Intake` feeds the `Ledger`, `Results` sums it up and
-    the methods here drive the mission."""
+class Monitor:
+    """The mission's measuring instrument: its `Intake` feeds its `Ledger` from the Bus, the results
+    (`uavsearch.agents.monitor.results`) sum the ledger up, and the methods here drive the mission."""
 
     def __init__(self, cfg: MonitorConfig, host: Host = REAL_HOST) -> None:
-        super().__init__(cfg, host)
+        self.cfg = cfg
+        self.host = host
+        self.clock = host.clock.monotonic  # the monitor reads time only through its host's clock
+        self.setup = MissionSetup.load(cfg, host)
+        self.ledger = Ledger(self.setup, self.clock(), rejoin_s=cfg.rejoin_s)
+        self.intake = Intake(cfg, host, self.ledger)
+        self.k = self.setup.k
         self.bus: Bus | None = None
         self.progress = Progress("monitor", enabled=cfg.progress, clock=self.clock)
+        self.end_reason: str | None = None
+        self.wall_start: float | None = None  # the host's monotonic clock at the mission start
 
     # -- helpers ---------------------------------------------------------------------------------------
     def control(self, command: str, dst: int | None = None, **args: Any) -> None:
@@ -59,12 +68,27 @@ class Monitor(Intake, Results):
             if self.clock() > deadline:
                 return False
             await asyncio.sleep(step)
-            self.pump()
+            self.intake.pump()
         return True
 
-    def _expected(self) -> set[int]:
-        """The agents whose final report can still come: neither lost nor crashed."""
-        return set(range(self.k)) - set(self.lost) - set(self.crashed)
+    def finish(self, *, started: bool) -> dict[str, Any]:
+        """The metrics document of the mission so far (`results.finish`)."""
+        now = self.clock()
+        ending = Ending(
+            started=started,
+            end_reason=self.end_reason,
+            wall_s=round(now - (self.wall_start or now), 3),
+            telemetry_lost=self._telemetry_lost(),
+        )
+        return finish(self.ledger, self.cfg, ending)
+
+    def _telemetry_lost(self) -> int | None:
+        """Telemetry events the monitor's own intake dropped (its backlog limit, or a full queue): a
+        mission measured with losses says so. None without a Bus (a log replayed)."""
+        if self.bus is None:
+            return None
+        c = self.bus.counters().get(keys.TELEMETRY, {})
+        return sum(int(n) for n in dict(c.get("overflow", {})).values())
 
     # -- the mission -------------------------------------------------------------------------------------
     async def run(self) -> dict[str, Any]:
@@ -72,7 +96,7 @@ class Monitor(Intake, Results):
         if cfg.out is not None:
             cfg.out.mkdir(parents=True, exist_ok=True)
             # line-buffered: a monitor killed mid-mission leaves every event it took in so far
-            self.telemetry_file = open(cfg.out / "telemetry.jsonl", "w", encoding="utf-8", buffering=1)
+            self.intake.telemetry_file = open(cfg.out / "telemetry.jsonl", "w", encoding="utf-8", buffering=1)
         if self.host.open_session is not None:
             session = self.host.open_session()
         else:
@@ -98,16 +122,16 @@ class Monitor(Intake, Results):
                 t.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
             close_session(session)
-            if self.telemetry_file is not None:
-                self.telemetry_file.close()
+            if self.intake.telemetry_file is not None:
+                self.intake.telemetry_file.close()
 
     def _start_intake(self, bus: Bus) -> list[asyncio.Task[Any]]:
         sub = bus.subscribe([keys.TELEMETRY], everything=True, maxsize=100_000)
         alive_q = bus.watch_alive()
         bus.declare_alive()  # agents stop by themselves if the monitor disappears
         return [
-            asyncio.create_task(self._telemetry(sub)),
-            asyncio.create_task(self._liveliness(alive_q)),
+            asyncio.create_task(self.intake.telemetry(sub)),
+            asyncio.create_task(self.intake.liveliness(alive_q)),
         ]
 
     async def _mission(self) -> dict[str, Any]:
@@ -119,14 +143,11 @@ class Monitor(Intake, Results):
         await self._start_barrier()
         self.progress(f"mission started: {self.k} agents, profile {cfg.profile}, speed x{cfg.speed:g}")
         if cfg.out is not None:  # the launcher's fault injection counts mission time from here
-            write_json({"wall_time": time.time(), "speed": cfg.speed}, cfg.out / "started.json", indent=None)
+            started = {"wall_time": self.host.clock.wall(), "speed": cfg.speed}
+            write_json(started, cfg.out / "started.json", indent=None)
         self._mark_start()
         self.end_reason = await self._supervise()
-        self.mission_t_stop = self.mission_t
-        for uav in sorted(self.down):  # still gone at the end: no report will come
-            del self.down[uav]
-            if uav not in self.lost:
-                self.lost.append(uav)
+        self.ledger.stop()
         self.progress(f"stopping: {self.end_reason}")
         self.control(tm.CMD_STOP, reason=self.end_reason)
         await self._drain()
@@ -137,34 +158,35 @@ class Monitor(Intake, Results):
 
     async def _await_ready(self) -> bool:
         """Every agent ready and alive; else False with the reason in `end_reason`."""
-        cfg = self.cfg
+        cfg, led = self.cfg, self.ledger
         ok = await self._until(
-            lambda: len(self.ready) == self.k and len(self.alive) == self.k or self._failure() is not None,
+            lambda: len(led.ready) == self.k and len(led.alive) == self.k or led.failure() is not None,
             cfg.startup_timeout_s,
         )
-        if ok and not self._failure():
+        if ok and not led.failure():
             return True
-        missing = sorted(set(range(self.k)) - set(self.ready))
-        self.end_reason = self._failure() or f"agents {missing} not ready within {cfg.startup_timeout_s:.0f}s"
+        missing = sorted(set(range(self.k)) - set(led.ready))
+        self.end_reason = led.failure() or f"agents {missing} not ready within {cfg.startup_timeout_s:.0f}s"
         return False
 
     async def _start_barrier(self) -> None:
         """Resend `start` until every agent confirms (10 s at most, or until one fails)."""
+        led = self.ledger
         t_start = self.clock()
         wall = self.host.clock.wall()  # every resend names the same start: the agents' clocks agree
-        while len(self.started) < self.k and self.clock() - t_start < 10.0 and not self._failure():
+        while len(led.started) < self.k and self.clock() - t_start < 10.0 and not led.failure():
             self.control(tm.CMD_START, wall=wall)
-            await self._until(lambda: len(self.started) == self.k, 0.5)
+            await self._until(lambda: len(led.started) == self.k, 0.5)
 
     async def _supervise(self) -> str:
         """Watch the mission until it ends; the end reason."""
         last_print = 0.0
         while True:
             await asyncio.sleep(0.05)
-            self.pump()
-            self.check_down()
-            for uav in self.rejoining:  # a restarted agent joins the running mission at its time
-                self.control(tm.CMD_START, dst=uav, mission_t=self.mission_t)
+            self.intake.pump()
+            self.intake.check_down()
+            for uav in self.ledger.rejoining:  # a restarted agent joins the running mission at its time
+                self.control(tm.CMD_START, dst=uav, mission_t=self.ledger.mission_t)
             now = self.clock()
             if now - last_print >= 1.0:
                 last_print = now
@@ -174,24 +196,25 @@ class Monitor(Intake, Results):
                 return reason
 
     def _status(self) -> str:
-        ev = self.ev
+        led = self.ledger
+        ev = led.ev
         return (
-            f"t={self.mission_t:7.1f}s coverage={ev.coverage:.3f} "
+            f"t={led.mission_t:7.1f}s coverage={ev.coverage:.3f} "
             f"targets={len(ev.discovered)}/{len(ev.targets)} msgs={ev.n_msg} "
-            f"loitering={sum(self.loiter.values())}/{self.k} double_owned_max={self.double_owned_max}"
+            f"loitering={sum(led.loiter.values())}/{self.k} double_owned_max={led.double_owned_max}"
         )
 
     def _end_reason(self, now: float) -> str | None:
         """Why the mission ends now, or None while it goes on."""
-        cfg = self.cfg
-        if self.ev.ended:
-            return f"T_end: coverage {self.ev.coverage:.3f} > {self.params.coverage_stop}"
-        failure = self._failure()
+        cfg, led = self.cfg, self.ledger
+        if led.ev.ended:
+            return f"T_end: coverage {led.ev.coverage:.3f} > {self.setup.params.coverage_stop}"
+        failure = led.failure()
         if failure:
             return failure
         idle_wall = max(cfg.min_wall_s, cfg.idle_s / cfg.speed)
-        idle = all(v for k, v in self.loiter.items() if k not in self.lost and k not in self.down)
-        if idle and now - self.last_activity > idle_wall and not self.takeover_pending():
+        idle = all(v for k, v in led.loiter.items() if k not in led.lost and k not in led.down)
+        if idle and now - led.last_activity > idle_wall and not led.takeover_pending():
             return "every UAV loiters with nothing left"
         if now - (self.wall_start or now) > cfg.mission_timeout_s:
             return f"mission timeout ({cfg.mission_timeout_s:.0f}s wall)"
@@ -204,14 +227,15 @@ class Monitor(Intake, Results):
         are judged after it (`double_owned_max` covers the whole run)."""
         cfg = self.cfg
         await asyncio.sleep(max(cfg.min_wall_s, cfg.quiescence_s / cfg.speed))
-        self.pump()
+        self.intake.pump()
 
     async def _collect_reports(self) -> None:
         """Ask for the final reports (resending `report`) until every expected agent sent one."""
+        led = self.ledger
         t_rep = self.clock()
-        while self.clock() - t_rep < self.cfg.report_timeout_s and not self._expected() <= set(self.finals):
+        while self.clock() - t_rep < self.cfg.report_timeout_s and not led.expected() <= set(led.finals):
             self.control(tm.CMD_REPORT)
-            await self._until(lambda: self._expected() <= set(self.finals), 1.0)
+            await self._until(lambda: led.expected() <= set(led.finals), 1.0)
 
 
 def run_monitor(cfg: MonitorConfig) -> tuple[dict[str, Any], int]:
@@ -234,7 +258,7 @@ def run_monitor(cfg: MonitorConfig) -> tuple[dict[str, Any], int]:
     except asyncio.CancelledError:  # SIGINT/SIGTERM before the end: the results flown so far
         mon.end_reason = mon.end_reason or "interrupted (signal to the monitor)"
         try:
-            return mon.finish(started=bool(mon.started)), 130
+            return mon.finish(started=bool(mon.ledger.started)), 130
         except Exception:  # a half-built ledger must not hide the interruption
             log.exception("finish_after_interrupt_failed")
             return {"end_reason": mon.end_reason}, 130

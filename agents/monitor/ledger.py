@@ -1,5 +1,11 @@
 """The monitor's ledger: what it measures, updated by one small handler per telemetry event.
 
+Sans-IO: the ledger takes decoded telemetry events (`uavsearch.agents.telemetry`) and liveliness
+changes, each with the monitor's clock reading `now` when it is applied, and holds the measuring
+state; it reads no clock, opens no session and knows nothing of asyncio. The intake
+(`uavsearch.agents.monitor.intake`) feeds it in causal order; the results
+(`uavsearch.agents.monitor.results`) are functions of it.
+
 The agents' sensing actions, flights and messages are replayed into the simulator's own
 `Evaluator` (`uavsearch.sim.metrics`); beside it the ledger keeps the responsibility regions in
 causal order (and the most cells ever owned twice), the DSF records offered to and held by each UAV,
@@ -20,6 +26,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import InitVar, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -28,184 +35,183 @@ from uavsearch.protocols.messages import BRAIN_MESSAGE_KINDS
 from uavsearch.sim.metrics import Evaluator
 
 from .. import telemetry as tm
-from ..config import REAL_HOST, Host
-from .base import MonitorBase, MonitorConfig
+from .base import MissionSetup
 
-#: One telemetry event's handler: (source UAV, event data, the event's mission time).
-Handler = Callable[[int, dict[str, Any], float], None]
+#: One telemetry event's handler: (ledger, source UAV, the event, the monitor's clock reading).
+Handler = Callable[["Ledger", int, Any, float], None]
 
 
-class Ledger(MonitorBase):
-    def __init__(self, cfg: MonitorConfig, host: Host = REAL_HOST) -> None:
-        super().__init__(cfg, host)
-        spec = self.spec
-        # the evaluation layer: the only place besides the sensors that reads the truth
-        self.ev = Evaluator(self.scene.truth.targets, self.grid, self.params.coverage_stop)
-        self.initial_owner = spec.initial_owner.copy()
-        self.regions: dict[int, np.ndarray] = {k: self.initial_owner == k for k in range(self.k)}
-        self.paths: dict[int, list[tuple[float, float]]] = {
-            k: [(float(spec.starts[k][0]), float(spec.starts[k][1]))] for k in range(self.k)
-        }
-        self.yields_seen: set[tuple[int, int, int]] = set()  # (owner, requester, nonce)
-        # robust succession: whose region (of which life) the team took over, who gave one up
-        self.taken: dict[int, int] = {}
-        self.voided: dict[int, int] = {}
-        self.takeovers = 0  # takeover rounds completed, summed over the agents
-        self.stale_regions = 0  # region events of a life the team had taken over (ignored)
-        self.double_owned_max = 0
-        self.region_changes = 0
-        # the evaluator's inputs as (mission time, arrival index, what, args), for `causal_evaluator`
-        self.timeline: list[tuple[float, int, str, tuple[Any, ...]]] = []
-        self.applied_t: dict[int, float] = {}  # the latest mission time applied from each UAV
-        # who takes part
-        self.ready: dict[int, dict[str, Any]] = {}
-        self.started: set[int] = set()
-        self.alive: set[int] = set()
-        self.ever_alive: set[int] = set()
-        self.lost: list[int] = []
-        self.down: dict[int, float] = {}  # started agents whose token vanished -> when (wall)
-        self.rejoining: dict[int, int] = {}  # restarted agents waiting for `start` -> their pid
-        self.restarts = 0
-        self.crashed: dict[int, str] = {}
-        self.protocol_errors: Counter[int] = Counter()
-        self.loiter: dict[int, bool] = {k: False for k in range(self.k)}
-        self.last_activity = self.clock()
-        # DSF records: the positives sensed, (UAV, record id) pairs offered or sensed, final holdings
-        self.positives: set[tuple[int, int]] = set()
-        self.offered: set[tuple[int, tuple[int, int]]] = set()
-        self.finals: dict[int, dict[str, Any]] = {}
-        self.last_stats: dict[int, dict[str, Any]] = {}
-        # counters
-        self.sent_by_channel: Counter[str] = Counter()
-        self.recv_by_channel: Counter[str] = Counter()
-        self.after_t_end = Counter[str]()
-        self.causal_waits = 0  # adoptions held back for their yield
-        self.causal_timeouts = 0  # adoptions applied without their yield
-        self.bad_telemetry: Counter[str] = Counter()  # malformed events per event name
-        self.t_end_mission: float | None = None
-        self.t_end_wall: float | None = None
-        self.mission_t = 0.0
-        self.mission_t_stop: float | None = None  # the mission time when `stop` was commanded
-        self.handlers: dict[str, Handler] = {
-            tm.EV_READY: self._on_ready,
-            tm.EV_STARTED: self._on_started,
-            tm.EV_SENSE: self._on_sense,
-            tm.EV_MOVE: self._on_move,
-            tm.EV_ARRIVE: self._on_arrive,
-            tm.EV_STATE: self._on_state,
-            tm.EV_REGION: self._on_region,
-            tm.EV_MSG_SENT: self._on_msg_sent,
-            tm.EV_MSG_RECV: self._on_msg_recv,
-            tm.EV_ERROR: self._on_error,
-            tm.EV_STATS: self._on_stats,
-            tm.EV_FINAL: self._on_final,
-        }
+@dataclass(eq=False)
+class Ledger:
+    """The measuring state of one mission (see the module docstring). `now` is the monitor's clock
+    reading when the ledger is made; `rejoin_s` how long (in that clock's seconds) a started agent
+    whose liveliness token vanished has to come back before it is lost."""
 
-    def apply(self, src: int, event: str, data: dict[str, Any]) -> None:
-        """Account one telemetry event (in causal order: see `Intake.pump`); unknown events only
-        advance the mission clock."""
-        t = float(data.get("t", 0.0))
-        if not math.isfinite(t):
-            raise ValueError(f"mission time {t!r}")  # counted as bad telemetry by `apply_safely`
+    setup: MissionSetup
+    now: InitVar[float]
+    rejoin_s: float = 20.0
+    # the evaluation layer: the only place besides the sensors that reads the truth
+    ev: Evaluator = field(init=False)
+    # regions in causal order, the paths flown
+    regions: dict[int, np.ndarray] = field(init=False)
+    paths: dict[int, list[tuple[float, float]]] = field(init=False)
+    yields_seen: set[tuple[int, int, int]] = field(default_factory=set)  # (owner, requester, nonce)
+    double_owned_max: int = 0
+    region_changes: int = 0
+    # robust succession: whose region (of which life) the team took over, who gave one up
+    taken: dict[int, int] = field(default_factory=dict)
+    voided: dict[int, int] = field(default_factory=dict)
+    takeovers: int = 0  # takeover rounds completed, summed over the agents
+    stale_regions: int = 0  # region events of a life the team had taken over (ignored)
+    # the evaluator's inputs as (mission time, arrival index, what, args), for `causal_evaluator`
+    timeline: list[tuple[float, int, str, tuple[Any, ...]]] = field(default_factory=list)
+    applied_t: dict[int, float] = field(default_factory=dict)  # the latest mission time applied per UAV
+    mission_t: float = 0.0
+    mission_t_stop: float | None = None  # the mission time when `stop` was commanded
+    t_end_mission: float | None = None  # in arrival order (the live evaluator's)
+    t_end_wall: float | None = None
+    # who takes part
+    ready: dict[int, tm.Ready] = field(default_factory=dict)
+    started: set[int] = field(default_factory=set)
+    alive: set[int] = field(default_factory=set)
+    ever_alive: set[int] = field(default_factory=set)
+    lost: list[int] = field(default_factory=list)
+    down: dict[int, float] = field(default_factory=dict)  # started agents whose token vanished -> when
+    rejoining: dict[int, int] = field(default_factory=dict)  # restarted agents waiting for `start` -> pid
+    restarts: int = 0
+    crashed: dict[int, str] = field(default_factory=dict)
+    protocol_errors: Counter[int] = field(default_factory=Counter)
+    loiter: dict[int, bool] = field(init=False)
+    last_activity: float = field(init=False)
+    # DSF records: the positives sensed, (UAV, record id) pairs offered or sensed, final holdings
+    positives: set[tuple[int, int]] = field(default_factory=set)
+    offered: set[tuple[int, tuple[int, int]]] = field(default_factory=set)
+    finals: dict[int, tm.Final] = field(default_factory=dict)
+    last_stats: dict[int, tm.Stats] = field(default_factory=dict)
+    # counters, the instrument's own among them
+    sent_by_channel: Counter[str] = field(default_factory=Counter)
+    recv_by_channel: Counter[str] = field(default_factory=Counter)
+    after_t_end: Counter[str] = field(default_factory=Counter)
+    causal_waits: int = 0  # adoptions held back for their yield
+    causal_timeouts: int = 0  # adoptions applied without their yield
+    bad_telemetry: Counter[str] = field(default_factory=Counter)  # malformed events per event name
+
+    def __post_init__(self, now: float) -> None:
+        s = self.setup
+        self.ev = Evaluator(s.scene.truth.targets, s.grid, s.params.coverage_stop)
+        self.regions = {k: s.initial_owner == k for k in range(s.k)}
+        self.paths = {k: [(float(s.starts[k][0]), float(s.starts[k][1]))] for k in range(s.k)}
+        self.loiter = {k: False for k in range(s.k)}
+        self.last_activity = now
+
+    @property
+    def k(self) -> int:
+        return self.setup.k
+
+    @property
+    def grid(self) -> tuple[int, int]:
+        return self.setup.grid
+
+    def apply(self, src: int, event: tm.TelemetryEvent, now: float) -> None:
+        """Account one telemetry event of UAV `src` (in causal order: see `Intake.pump`) at clock
+        reading `now`; a kind without a handler only advances the mission clock."""
+        t = event.t
         self.mission_t = max(self.mission_t, t)
         self.applied_t[src] = max(self.applied_t.get(src, -math.inf), t)
-        handler = self.handlers.get(event)
+        handler = _HANDLERS.get(type(event))
         if handler is not None:
-            handler(src, data, t)
+            handler(self, src, event, now)
 
     # -- the handlers ------------------------------------------------------------------------------------
-    def _on_ready(self, src: int, data: dict[str, Any], t: float) -> None:
+    def on_ready(self, src: int, ev: tm.Ready, now: float) -> None:
         before = self.ready.get(src)
-        if src in self.started and before is not None and data.get("pid") != before.get("pid"):
+        if src in self.started and before is not None and ev.pid != before.pid:
             # a new incarnation of an agent already in the mission: it carries on from its journal
             self.restarts += 1
-            self.rejoining[src] = int(data.get("pid") or 0)
+            self.rejoining[src] = int(ev.pid or 0)
             self.down.pop(src, None)
-        self.ready[src] = data
+        self.ready[src] = ev
 
-    def _on_started(self, src: int, data: dict[str, Any], t: float) -> None:
+    def on_started(self, src: int, ev: tm.Started, now: float) -> None:
         self.started.add(src)
         self.rejoining.pop(src, None)
 
-    def _on_sense(self, src: int, data: dict[str, Any], t: float) -> None:
-        cell = (int(data["cell"][0]), int(data["cell"][1]))
-        z = int(data["z"])
-        if z:
-            rid = (src, int(data["seq"]))
+    def on_sense(self, src: int, ev: tm.Sense, now: float) -> None:
+        if ev.z:
+            rid = (src, ev.seq)
             self.positives.add(rid)
             self.offered.add((src, rid))
-        self.last_activity = self.clock()
-        self._record(t, "sense", (src, cell, z))
+        self.last_activity = now
+        self._record(ev.t, "sense", (src, ev.cell, ev.z))
         if self.ev.ended:
             self.after_t_end["sense"] += 1
             return
-        self.ev.on_sense(src, cell, z)
+        self.ev.on_sense(src, ev.cell, ev.z)
         if self.ev.ended:
-            self.t_end_mission = t
-            self.t_end_wall = self.clock()
+            self.t_end_mission = ev.t
+            self.t_end_wall = now
 
-    def _on_move(self, src: int, data: dict[str, Any], t: float) -> None:
-        self.paths[src].append((float(data["to"][0]), float(data["to"][1])))
-        self.last_activity = self.clock()
-        self._record(t, "move", (float(data["distance"]),))
+    def on_move(self, src: int, ev: tm.Move, now: float) -> None:
+        self.paths[src].append(ev.to)
+        self.last_activity = now
+        self._record(ev.t, "move", (ev.distance,))
         if self.ev.ended:
             self.after_t_end["move"] += 1
         else:
-            self.ev.on_move(float(data["distance"]))
+            self.ev.on_move(ev.distance)
 
-    def _on_arrive(self, src: int, data: dict[str, Any], t: float) -> None:
+    def on_arrive(self, src: int, ev: tm.Arrive, now: float) -> None:
         """A flight ended early (a new record arrived): it ends where the UAV stopped, and the part
         not flown is taken off L_team (the move counted the whole planned distance)."""
-        if not data.get("aborted"):
+        if not ev.aborted:
             return
-        self.paths[src][-1] = (float(data["pos"][0]), float(data["pos"][1]))
-        self._record(t, "short", (float(data.get("short", 0.0)),))
+        self.paths[src][-1] = ev.pos
+        self._record(ev.t, "short", (ev.short,))
         if not self.ev.ended:
-            self.ev.travel -= float(data.get("short", 0.0))
+            self.ev.travel -= ev.short
 
-    def _on_state(self, src: int, data: dict[str, Any], t: float) -> None:
-        if "loiter" in data:
-            self.loiter[src] = bool(data["loiter"])
-        self.last_activity = self.clock()
+    def on_loiter(self, src: int, ev: tm.Loiter, now: float) -> None:
+        self.loiter[src] = ev.loiter
+        self.last_activity = now
 
-    def _on_region(self, src: int, data: dict[str, Any], t: float) -> None:
-        cause = data.get("cause") or {}
-        kind = cause.get("type")
-        dead = [(int(u), int(life)) for u, life in cause.get("dead") or ()]
-        if kind == "void":
-            for u, life in dead:
+    def on_succession(self, src: int, ev: tm.TelemetryEvent, now: float) -> None:
+        """Robust succession's events (resync, resumed, declared_dead): the team is still at work."""
+        self.last_activity = now
+
+    def on_region(self, src: int, ev: tm.Region, now: float) -> None:
+        cause = ev.cause
+        if cause.type == "void":
+            for u, life in cause.dead:
                 if u == src:
                     self.voided[src] = max(self.voided.get(src, -1), life)
         elif src in self.taken and self.voided.get(src, -1) < self.taken[src]:
             self.stale_regions += 1  # sent in a life whose region is the team's now
             return
-        if kind == "takeover":
+        if cause.type == "takeover":
             self.takeovers += 1
-            for u, life in dead:  # the dead UAV's claim ends with that life: first, so no false double
+            for u, life in cause.dead:  # the dead UAV's claim ends with that life: first, so no false double
                 if self.voided.get(u, -1) < life:
                     self.taken[u] = max(self.taken.get(u, -1), life)
                     self.regions[u] = np.zeros(self.grid, dtype=bool)
-            self.last_activity = self.clock()
-        self.set_region(src, tm.region_from_hex(data["region"], self.grid))
-        if cause.get("type") == "yield":
-            self.yields_seen.add((src, int(cause["peer"]), int(cause["nonce"])))
-        if cause.get("type") in ("yield", "adopt", "reclaim"):
+            self.last_activity = now
+        self.set_region(src, tm.region_from_hex(ev.region, self.grid))
+        if cause.type == "yield" and cause.peer is not None and cause.nonce is not None:
+            self.yields_seen.add((src, cause.peer, cause.nonce))
+        if cause.type in ("yield", "adopt", "reclaim"):
             self.region_changes += 1
-            self.last_activity = self.clock()
+            self.last_activity = now
 
-    def _on_msg_sent(self, src: int, data: dict[str, Any], t: float) -> None:
-        ch = str(data["channel"])
-        self.sent_by_channel[ch] += 1
-        kind = str(data["kind"])
-        if kind == "dsf":
-            self._note_offer(int(data["dst"]), data["body"])
-        model = BRAIN_MESSAGE_KINDS.get(kind)
+    def on_msg_sent(self, src: int, ev: tm.MsgSent, now: float) -> None:
+        self.sent_by_channel[ev.channel] += 1
+        if ev.kind == "dsf":
+            self._note_offer(ev.dst, ev.body)
+        model = BRAIN_MESSAGE_KINDS.get(ev.kind)
         if model is None:
             return
-        msg = model.from_wire(src, int(data["dst"]), data["body"])  # type: ignore[attr-defined]
-        self._record(t, "message", (msg,))
+        msg = model.from_wire(src, ev.dst, ev.body)  # type: ignore[attr-defined]
+        self._record(ev.t, "message", (msg,))
         if self.ev.ended:
-            self.after_t_end[f"msg_{kind}"] += 1
+            self.after_t_end[f"msg_{ev.kind}"] += 1
             return
         self.ev.on_message(msg)
 
@@ -220,21 +226,58 @@ class Ledger(MonitorBase):
         for k in range(0, len(ids) - 1, 2):
             self.offered.add((dst, (int(ids[k]), int(ids[k + 1]))))
 
-    def _on_msg_recv(self, src: int, data: dict[str, Any], t: float) -> None:
-        self.recv_by_channel[str(data["channel"])] += 1
+    def on_msg_recv(self, src: int, ev: tm.MsgRecv, now: float) -> None:
+        self.recv_by_channel[ev.channel] += 1
 
-    def _on_error(self, src: int, data: dict[str, Any], t: float) -> None:
-        if data.get("what") == "protocol":
+    def on_error(self, src: int, ev: tm.Error, now: float) -> None:
+        if ev.what == "protocol":
             self.protocol_errors[src] += 1
         else:
-            self.crashed[src] = str(data.get("detail", ""))
+            self.crashed[src] = ev.detail
 
-    def _on_stats(self, src: int, data: dict[str, Any], t: float) -> None:
-        self.last_stats[src] = data
+    def on_stats(self, src: int, ev: tm.Stats, now: float) -> None:
+        self.last_stats[src] = ev
 
-    def _on_final(self, src: int, data: dict[str, Any], t: float) -> None:
-        self.finals[src] = data
-        self.set_region(src, tm.region_from_hex(data["region"], self.grid))
+    def on_final(self, src: int, ev: tm.Final, now: float) -> None:
+        self.finals[src] = ev
+        self.set_region(src, tm.region_from_hex(ev.region, self.grid))
+
+    # -- liveliness -------------------------------------------------------------------------------------
+    def on_alive(self, uav: int, alive: bool, now: float) -> None:
+        """UAV `uav`'s liveliness token appeared (`alive`) or vanished at clock reading `now`."""
+        if not 0 <= uav < self.k:
+            return
+        if alive:
+            self.alive.add(uav)
+            self.ever_alive.add(uav)
+            self.down.pop(uav, None)  # back (woken from a freeze, or a new incarnation)
+            return
+        self.alive.discard(uav)
+        if uav in self.ready and uav not in self.finals and uav not in self.lost:
+            if uav in self.started and self.rejoin_s > 0:
+                self.down.setdefault(uav, now)  # lost unless it comes back in time
+            else:
+                self.lost.append(uav)
+
+    def check_down(self, now: float) -> None:
+        """Agents gone longer than `rejoin_s` without a new incarnation are lost. (A process that
+        comes back with the same pid, e.g. woken from SIGSTOP after its session lease expired, does
+        not yet find out what changed while it slept: it is lost too.)"""
+        for uav, since in list(self.down.items()):
+            if uav in self.rejoining:
+                continue
+            if now - since > self.rejoin_s and uav not in self.lost:
+                del self.down[uav]
+                self.lost.append(uav)
+
+    def stop(self) -> None:
+        """`stop` was commanded: the mission's length is its time now, and agents still down are lost
+        (no report will come from them)."""
+        self.mission_t_stop = self.mission_t
+        for uav in sorted(self.down):
+            del self.down[uav]
+            if uav not in self.lost:
+                self.lost.append(uav)
 
     # -- the causal evaluation ---------------------------------------------------------------------
     def _record(self, t: float, what: str, args: tuple[Any, ...]) -> None:
@@ -244,7 +287,8 @@ class Ledger(MonitorBase):
         """The evaluator fed every recorded sense, move and message in mission-time order (ties in
         arrival order, which keeps each agent's own order), up to T_end; and T_end's mission time
         (None when the coverage threshold was never passed)."""
-        ev = Evaluator(self.scene.truth.targets, self.grid, self.params.coverage_stop)
+        s = self.setup
+        ev = Evaluator(s.scene.truth.targets, s.grid, s.params.coverage_stop)
         for t, _, what, args in sorted(self.timeline, key=lambda e: (e[0], e[1])):
             if what == "sense":
                 ev.on_sense(*args)
@@ -266,7 +310,7 @@ class Ledger(MonitorBase):
 
     def survivable(self) -> bool:
         """Robust: the team goes on without a lost agent (its neighbours take its cells over)."""
-        return self.params.protocol == "robust"
+        return self.setup.params.protocol == "robust"
 
     def takeover_pending(self) -> bool:
         """Robust: an agent that is down or lost still owns cells in the monitor's view: the team has
@@ -277,10 +321,34 @@ class Ledger(MonitorBase):
         """How many UAVs own each cell, in the monitor's causal view of the regions."""
         return np.sum(np.stack([r.astype(np.int16) for r in self.regions.values()]), axis=0)
 
-    def _failure(self) -> str | None:
+    def failure(self) -> str | None:
+        """Why the mission failed (an agent lost beyond what the protocol survives, or crashed), or None."""
         if self.lost and not self.survivable():
             return "agent " + ", ".join(map(str, self.lost)) + " lost (liveliness token gone)"
         if self.crashed:
             k, d = next(iter(self.crashed.items()))
             return f"agent {k} crashed: {d}"
         return None
+
+    def expected(self) -> set[int]:
+        """The agents whose final report can still come: neither lost nor crashed."""
+        return set(range(self.k)) - set(self.lost) - set(self.crashed)
+
+
+_HANDLERS: dict[type[tm.TelemetryEvent], Handler] = {
+    tm.Ready: Ledger.on_ready,
+    tm.Started: Ledger.on_started,
+    tm.Sense: Ledger.on_sense,
+    tm.Move: Ledger.on_move,
+    tm.Arrive: Ledger.on_arrive,
+    tm.Loiter: Ledger.on_loiter,
+    tm.Resync: Ledger.on_succession,
+    tm.Resumed: Ledger.on_succession,
+    tm.DeclaredDead: Ledger.on_succession,
+    tm.Region: Ledger.on_region,
+    tm.MsgSent: Ledger.on_msg_sent,
+    tm.MsgRecv: Ledger.on_msg_recv,
+    tm.Error: Ledger.on_error,
+    tm.Stats: Ledger.on_stats,
+    tm.Final: Ledger.on_final,
+}

@@ -1,7 +1,7 @@
 """The monitor's measurements rebuilt from its telemetry log, when the monitor itself died.
 
 The monitor appends every telemetry event to `OUT/telemetry.jsonl` as it arrives, before the causal
-pump applies it (`Intake.push`). Feeding those lines, in their order, through the `push` of a fresh
+pump applies it (`Intake.push`). Feeding those lines, in their order, through the intake of a fresh
 `Monitor` rebuilds the ledger the dead monitor had, and `finish` sums it up exactly as the live one
 would have: the same `Evaluator`, the same causal order of region changes. The replay's clock is the
 wall time written on each line, so an adoption waits for its yield just as long as it did live; the
@@ -82,14 +82,14 @@ def rebuild_from_telemetry(
             continue
         if isinstance(line.get("wall"), (int, float)):
             clock.advance_to(float(line["wall"]))
-        mon.push(line["src"], line["event"], line["data"])
+        mon.intake.push(line["src"], line["event"], line["data"])
         replayed += 1
     last_wall = clock.now
     clock.advance_to(clock.now + cfg.causal_timeout_s + 1.0)  # adoptions whose yield was never logged
-    mon.pump()
+    mon.intake.pump()
     mon.wall_start = started_wall
     mon.end_reason = end_reason
-    doc = mon.finish(started=bool(mon.started))
+    doc = mon.finish(started=bool(mon.ledger.started))
     doc["wall_s"] = round(last_wall - started_wall, 3) if started_wall else None  # to the last line
     doc["rebuilt_from_telemetry"] = True
     doc["telemetry_lines_replayed"] = replayed

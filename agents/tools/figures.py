@@ -16,6 +16,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
 
     from uavsearch.sim.lockstep import Trace
+    from uavsearch.sim.metrics import Evaluator
     from uavsearch.sim.scenes import Scene
 
     from ..monitor.ledger import Ledger
@@ -78,17 +79,18 @@ class FigureData:
     label: str
 
     @classmethod
-    def from_monitor(cls, mon: Ledger) -> FigureData:
-        """From the monitor of a Zenoh mission (its ledger: the final regions, the paths flown)."""
-        sc = mon.scene
+    def from_ledger(cls, ledger: Ledger, ev: Evaluator, method: str, profile: str) -> FigureData:
+        """From the monitor's ledger of a Zenoh mission (the final regions, the paths flown) and the
+        evaluator of its measurements (who inspected which cell)."""
+        sc = ledger.setup.scene
         return cls(
-            grid=mon.grid,
+            grid=ledger.grid,
             targets=list(sc.truth.targets),
-            initial_owner=mon.initial_owner,
-            regions=mon.regions,
-            paths=mon.paths,
-            inspectors=mon.ev.inspectors,
-            label=f"panel {sc.panel} seed {sc.seed}, {mon.cfg.method}, profile {mon.cfg.profile}",
+            initial_owner=ledger.setup.initial_owner,
+            regions=ledger.regions,
+            paths=ledger.paths,
+            inspectors=ev.inspectors,
+            label=f"panel {sc.panel} seed {sc.seed}, {method}, profile {profile}",
         )
 
     @classmethod

@@ -1,5 +1,6 @@
 """The monitor's bookkeeping without a network: causal ordering of region telemetry, double
-ownership, orphans, DSF consistency and the Evaluator replay."""
+ownership, orphans, DSF consistency and the Evaluator replay, through the monitor's intake and its
+ledger; the telemetry models and their decoder."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import pytest
 
 from uavsearch.agents import telemetry as C
 from uavsearch.agents.monitor import Monitor, MonitorConfig, format_table
+from uavsearch.agents.monitor.results import dsf_consistency
 from uavsearch.model.params import SearchParams
 from uavsearch.sim.scenes import generate_scene
 from uavsearch.transport.clock import Clock
@@ -33,12 +35,12 @@ def test_region_hex_roundtrip() -> None:
 
 def test_adoption_waits_for_its_yield(monitor: Monitor) -> None:
     """Telemetry of the adopter can overtake the owner's: the adoption is held until the yield."""
-    cell = next(zip(*np.nonzero(monitor.regions[0]), strict=True))
-    r0 = monitor.regions[0].copy()
-    r1 = monitor.regions[1].copy()
+    cell = next(zip(*np.nonzero(monitor.ledger.regions[0]), strict=True))
+    r0 = monitor.ledger.regions[0].copy()
+    r1 = monitor.ledger.regions[1].copy()
     r0[cell] = False
     r1[cell] = True
-    monitor.push(
+    monitor.intake.push(
         1,
         C.EV_REGION,
         {
@@ -47,9 +49,9 @@ def test_adoption_waits_for_its_yield(monitor: Monitor) -> None:
             "cause": {"type": "adopt", "peer": 0, "nonce": 7},
         },
     )
-    assert monitor.double_owned_max == 0 and monitor.causal_waits == 1
-    assert not monitor.regions[1][cell]  # not applied yet
-    monitor.push(
+    assert monitor.ledger.double_owned_max == 0 and monitor.ledger.causal_waits == 1
+    assert not monitor.ledger.regions[1][cell]  # not applied yet
+    monitor.intake.push(
         0,
         C.EV_REGION,
         {
@@ -58,9 +60,9 @@ def test_adoption_waits_for_its_yield(monitor: Monitor) -> None:
             "cause": {"type": "yield", "peer": 1, "nonce": 7},
         },
     )
-    assert monitor.regions[1][cell] and not monitor.regions[0][cell]
-    assert monitor.double_owned_max == 0
-    assert monitor.region_changes == 2
+    assert monitor.ledger.regions[1][cell] and not monitor.ledger.regions[0][cell]
+    assert monitor.ledger.double_owned_max == 0
+    assert monitor.ledger.region_changes == 2
 
 
 class _Clock:
@@ -85,8 +87,8 @@ def _clocked_monitor(tmp_path: Path, params: SearchParams | None = None) -> tupl
 
 def _handoff(monitor: Monitor) -> tuple[tuple[int, int], dict, dict]:
     """A cell of UAV 0 handed to UAV 1: the adopter's and the owner's region events."""
-    cell = next(zip(*np.nonzero(monitor.regions[0]), strict=True))
-    r0, r1 = monitor.regions[0].copy(), monitor.regions[1].copy()
+    cell = next(zip(*np.nonzero(monitor.ledger.regions[0]), strict=True))
+    r0, r1 = monitor.ledger.regions[0].copy(), monitor.ledger.regions[1].copy()
     r0[cell], r1[cell] = False, True
     adopt = {"t": 5.0, "region": C.region_to_hex(r1), "cause": {"type": "adopt", "peer": 0, "nonce": 3}}
     yield_ = {"t": 4.9, "region": C.region_to_hex(r0), "cause": {"type": "yield", "peer": 1, "nonce": 3}}
@@ -98,14 +100,14 @@ def test_an_adoption_waits_for_a_late_yield_as_long_as_it_can_come(tmp_path: Pat
     the yield it depends on (no wall-clock guess), so no double ownership is reported."""
     monitor, clock = _clocked_monitor(tmp_path)
     cell, adopt, yield_ = _handoff(monitor)
-    monitor.push(1, C.EV_REGION, adopt)
+    monitor.intake.push(1, C.EV_REGION, adopt)
     clock.now += 8.0  # the old 2 s timeout would have applied the adoption here
-    monitor.push(2, C.EV_STATE, {"t": 6.0, "loiter": False})
-    monitor.pump()
-    assert not monitor.regions[1][cell] and monitor.causal_timeouts == 0
-    monitor.push(0, C.EV_REGION, yield_)
-    assert monitor.regions[1][cell] and not monitor.regions[0][cell]
-    assert monitor.double_owned_max == 0 and monitor.causal_timeouts == 0
+    monitor.intake.push(2, C.EV_LOITER, {"t": 6.0, "loiter": False})
+    monitor.intake.pump()
+    assert not monitor.ledger.regions[1][cell] and monitor.ledger.causal_timeouts == 0
+    monitor.intake.push(0, C.EV_REGION, yield_)
+    assert monitor.ledger.regions[1][cell] and not monitor.ledger.regions[0][cell]
+    assert monitor.ledger.double_owned_max == 0 and monitor.ledger.causal_timeouts == 0
 
 
 def test_an_adoption_stops_waiting_when_its_yield_can_no_longer_come(tmp_path: Path) -> None:
@@ -113,12 +115,12 @@ def test_an_adoption_stops_waiting_when_its_yield_can_no_longer_come(tmp_path: P
     at once, and the double ownership it makes is real and counted."""
     monitor, clock = _clocked_monitor(tmp_path)
     cell, adopt, _ = _handoff(monitor)
-    monitor.push(1, C.EV_REGION, adopt)
-    assert not monitor.regions[1][cell]
-    monitor.lost.append(0)
-    monitor.pump()
-    assert monitor.regions[1][cell] and monitor.regions[0][cell]
-    assert monitor.double_owned_max == 1 and monitor.causal_timeouts == 0
+    monitor.intake.push(1, C.EV_REGION, adopt)
+    assert not monitor.ledger.regions[1][cell]
+    monitor.ledger.lost.append(0)
+    monitor.intake.pump()
+    assert monitor.ledger.regions[1][cell] and monitor.ledger.regions[0][cell]
+    assert monitor.ledger.double_owned_max == 1 and monitor.ledger.causal_timeouts == 0
 
 
 def test_an_adoption_stops_waiting_once_the_owners_telemetry_passed_it(tmp_path: Path) -> None:
@@ -126,27 +128,31 @@ def test_an_adoption_stops_waiting_once_the_owners_telemetry_passed_it(tmp_path:
     once its stream is `causal_margin_s` past the adoption without that yield, there was none."""
     monitor, _ = _clocked_monitor(tmp_path)
     cell, adopt, _ = _handoff(monitor)
-    monitor.push(1, C.EV_REGION, adopt)
-    monitor.push(0, C.EV_STATE, {"t": adopt["t"] + monitor.cfg.causal_margin_s, "loiter": False})
-    assert not monitor.regions[1][cell]  # not past it yet
-    monitor.push(0, C.EV_STATE, {"t": adopt["t"] + monitor.cfg.causal_margin_s + 0.1, "loiter": False})
-    assert monitor.regions[1][cell] and monitor.regions[0][cell]
-    assert monitor.double_owned_max == 1 and monitor.causal_timeouts == 0
+    monitor.intake.push(1, C.EV_REGION, adopt)
+    monitor.intake.push(0, C.EV_LOITER, {"t": adopt["t"] + monitor.cfg.causal_margin_s, "loiter": False})
+    assert not monitor.ledger.regions[1][cell]  # not past it yet
+    monitor.intake.push(
+        0, C.EV_LOITER, {"t": adopt["t"] + monitor.cfg.causal_margin_s + 0.1, "loiter": False}
+    )
+    assert monitor.ledger.regions[1][cell] and monitor.ledger.regions[0][cell]
+    assert monitor.ledger.double_owned_max == 1 and monitor.ledger.causal_timeouts == 0
 
 
 def test_measurements_follow_mission_time_not_arrival_order(tmp_path: Path) -> None:
     """UAV 1 found a target at t=1 but its telemetry arrives after UAV 0's sensing up to t=3: C_first
     and T_end are judged in mission-time order, as the lockstep evaluator would judge them."""
     monitor, _ = _clocked_monitor(tmp_path, SearchParams(coverage_stop=0.02))
-    target = monitor.scene.truth.targets[0]
-    free = [(i, j) for i in range(40) for j in range(40) if (i, j) not in monitor.scene.truth.targets]
+    target = monitor.setup.scene.truth.targets[0]
+    free = [(i, j) for i in range(40) for j in range(40) if (i, j) not in monitor.setup.scene.truth.targets]
     for n, cell in enumerate(free[:40]):  # UAV 0: 40 cells at t = 2.0 .. 3.95
-        monitor.push(0, C.EV_SENSE, {"t": 2.0 + n * 0.05, "cell": list(cell), "z": 0, "seq": n})
+        monitor.intake.push(0, C.EV_SENSE, {"t": 2.0 + n * 0.05, "cell": list(cell), "z": 0, "seq": n})
     late = [{"t": 1.0, "cell": list(target), "z": 1, "seq": 0}]
     late += [{"t": 1.0 + n * 0.01, "cell": list(c), "z": 0, "seq": n} for n, c in enumerate(free[40:80], 1)]
     for data in late:  # UAV 1: its target and 40 cells at t = 1.0 .. 1.4, arriving last
-        monitor.push(1, C.EV_SENSE, data)
-    assert monitor.t_end_mission is not None and monitor.t_end_mission > 3.0  # arrival order's end
+        monitor.intake.push(1, C.EV_SENSE, data)
+    assert (
+        monitor.ledger.t_end_mission is not None and monitor.ledger.t_end_mission > 3.0
+    )  # arrival order's end
     doc = monitor.finish(started=True)
     assert doc["C_first"] == pytest.approx(1 / 1600)  # the first cell sensed in mission time
     threshold = int(0.02 * 1600) + 1  # coverage must exceed 0.02: the 33rd cell, sensed by UAV 1
@@ -156,19 +162,21 @@ def test_measurements_follow_mission_time_not_arrival_order(tmp_path: Path) -> N
 
 
 def test_real_double_ownership_is_counted(monitor: Monitor) -> None:
-    r1 = monitor.regions[1] | monitor.regions[0]
-    monitor.push(1, C.EV_REGION, {"t": 1.0, "region": C.region_to_hex(r1), "cause": {"type": "initial"}})
-    assert monitor.double_owned_max == int(monitor.regions[0].sum())
+    r1 = monitor.ledger.regions[1] | monitor.ledger.regions[0]
+    monitor.intake.push(
+        1, C.EV_REGION, {"t": 1.0, "region": C.region_to_hex(r1), "cause": {"type": "initial"}}
+    )
+    assert monitor.ledger.double_owned_max == int(monitor.ledger.regions[0].sum())
 
 
 def test_evaluator_replay_and_consistency(monitor: Monitor) -> None:
-    target = monitor.scene.truth.targets[0]
-    monitor.push(
+    target = monitor.setup.scene.truth.targets[0]
+    monitor.intake.push(
         0,
         C.EV_SENSE,
         {"t": 0.1, "cell": list(target), "z": 1, "attempt": 0, "seq": 0, "pos": [0, 0]},
     )
-    monitor.push(
+    monitor.intake.push(
         0,
         C.EV_MSG_SENT,
         {
@@ -179,24 +187,24 @@ def test_evaluator_replay_and_consistency(monitor: Monitor) -> None:
             "body": {"h": 1, "r": [[0, 0, target[0], target[1], 1, 0.9, 0.03]]},
         },
     )
-    assert monitor.ev.c_first is not None and monitor.ev.n_msg == 1
+    assert monitor.ledger.ev.c_first is not None and monitor.ledger.ev.n_msg == 1
     for k in range(4):
         held = [[0, 0]] if k in (0, 1) else []
-        monitor.push(
+        monitor.intake.push(
             k,
             C.EV_FINAL,
             {
                 "t": 1.0,
-                "region": C.region_to_hex(monitor.regions[k]),
+                "region": C.region_to_hex(monitor.ledger.regions[k]),
                 "dsf_records": held,
                 "counters": {},
             },
         )
-    cons, detail = monitor.dsf_consistency()
+    cons, detail = dsf_consistency(monitor.ledger)
     assert cons == 1.0  # both UAVs that were offered the record hold it
     assert detail["dsf_coverage"] == 0.5  # two of four UAVs hold the one positive record
-    monitor.finals[1]["dsf_records"] = []
-    cons, _ = monitor.dsf_consistency()
+    monitor.ledger.finals[1] = monitor.ledger.finals[1].model_copy(update={"dsf_records": ()})
+    cons, _ = dsf_consistency(monitor.ledger)
     assert cons == 0.5
     doc = monitor.finish(started=True)
     assert doc["runtime"] == "zenoh" and doc["orphan_cells_end"] == 0
@@ -205,17 +213,19 @@ def test_evaluator_replay_and_consistency(monitor: Monitor) -> None:
 
 def test_malformed_telemetry_is_counted_not_raised(monitor: Monitor) -> None:
     """One bad telemetry event must not stop the instrument: it is counted and the next one applies."""
-    target = monitor.scene.truth.targets[0]
-    monitor.push(0, C.EV_SENSE, {"t": 0.1, "cell": [1], "z": 1, "attempt": 0, "seq": 0, "pos": [0, 0]})
-    monitor.push(0, C.EV_SENSE, {"t": "x", "cell": [1, 2], "z": 1, "attempt": 0, "seq": 1, "pos": [0, 0]})
-    monitor.push(0, C.EV_REGION, {"t": 1.0, "region": "zz", "cause": {"type": "initial"}})
-    assert sum(monitor.bad_telemetry.values()) == 3
-    monitor.push(
+    target = monitor.setup.scene.truth.targets[0]
+    monitor.intake.push(0, C.EV_SENSE, {"t": 0.1, "cell": [1], "z": 1, "attempt": 0, "seq": 0, "pos": [0, 0]})
+    monitor.intake.push(
+        0, C.EV_SENSE, {"t": "x", "cell": [1, 2], "z": 1, "attempt": 0, "seq": 1, "pos": [0, 0]}
+    )
+    monitor.intake.push(0, C.EV_REGION, {"t": 1.0, "region": "zz", "cause": {"type": "initial"}})
+    assert sum(monitor.ledger.bad_telemetry.values()) == 3
+    monitor.intake.push(
         0,
         C.EV_SENSE,
         {"t": 0.2, "cell": list(target), "z": 1, "attempt": 0, "seq": 2, "pos": [0, 0]},
     )
-    assert monitor.ev.c_first is not None
+    assert monitor.ledger.ev.c_first is not None
 
 
 def test_every_brain_message_kind_has_an_agent_channel() -> None:
@@ -226,3 +236,165 @@ def test_every_brain_message_kind_has_an_agent_channel() -> None:
     assert set(CHANNEL_OF_KIND) == set(BRAIN_MESSAGE_KINDS)
     assert set(CHANNEL_OF_KIND.values()) <= set(keys.AGENT_CHANNELS)
     assert {t.kind for t in BRAIN_MESSAGE_TYPES} == set(BRAIN_MESSAGE_KINDS)
+
+
+# -- the telemetry models ---------------------------------------------------------------------------
+
+
+def test_every_kind_has_its_model_and_a_good_body_decodes() -> None:
+    from collections import Counter
+
+    bodies = {
+        C.EV_READY: {"pid": 7, "host": "h", "position": [1, 2], "heading": 0.5, "startup_s": None},
+        C.EV_STARTED: {},
+        C.EV_SENSE: {"cell": [3, 4], "z": 1, "attempt": 0, "seq": 2, "pos": [3.0, 4.0]},
+        C.EV_MOVE: {"frm": [0, 0], "to": [3, 4], "heading": 0.9, "distance": 5.0},
+        C.EV_ARRIVE: {"pos": [1.5, 2.0], "aborted": True, "short": 0.25},
+        C.EV_LOITER: {"loiter": True, "reason": "nothing left"},
+        C.EV_RESYNC: {"reason": "restarted from its journal"},
+        C.EV_RESUMED: {"life": 1, "voided": False},
+        C.EV_DECLARED_DEAD: {"peer": 2},
+        C.EV_REGION: {"region": "ff00", "cause": {"type": "adopt", "peer": 0, "nonce": 3, "tid": None}},
+        C.EV_MSG_SENT: {"kind": "dsf", "channel": "dsf", "dst": 1, "body": {"h": 1, "r": []}},
+        C.EV_MSG_RECV: {"kind": "dsf", "channel": "dsf", "src": 0},
+        C.EV_ERROR: {"what": "protocol", "detail": "x"},
+        C.EV_STATS: {"counters": {"dsf": {"sent": 1}}, "brain": {}, "agent": {}, "brain_recv": {"dsf": 2}},
+        C.EV_FINAL: {"region": "00", "dsf_records": [[0, 1]], "counters": {}, "rss_mb_max": 80.5},
+    }
+    assert set(bodies) == set(C.TELEMETRY_KINDS)
+    bad: Counter[str] = Counter()
+    for kind, data in bodies.items():
+        ev = C.decode(kind, {"t": 1.5, **data}, bad)
+        assert type(ev) is C.TELEMETRY_KINDS[kind] and ev.t == 1.5, kind
+    assert not bad
+    msg = C.decode(C.EV_MSG_SENT, bodies[C.EV_MSG_SENT], bad)
+    assert isinstance(msg, C.MsgSent) and msg.kind == "dsf" and msg.event == "msg_sent"
+
+
+@pytest.mark.parametrize(
+    ("kind", "data"),
+    [
+        (C.EV_SENSE, {"t": 1.0, "cell": [1], "z": 1, "seq": 0}),
+        (C.EV_SENSE, {"t": float("nan"), "cell": [1, 2], "z": 1, "seq": 0}),
+        (C.EV_MOVE, {"t": 1.0, "to": [1, 2], "distance": "far"}),
+        (C.EV_REGION, {"t": 1.0, "region": "not hex"}),
+        (C.EV_LOITER, {"t": 1.0}),
+        (C.EV_MSG_SENT, {"t": 1.0, "kind": "dsf", "channel": "dsf", "dst": None, "body": {}}),
+    ],
+)
+def test_a_bad_body_is_dropped_counted_and_logged_never_raised(kind: str, data: dict) -> None:
+    from collections import Counter
+
+    from structlog.testing import capture_logs
+
+    bad: Counter[str] = Counter()
+    with capture_logs() as logs:
+        assert C.decode(kind, data, bad, src=3) is None
+    assert bad == {kind: 1}
+    assert [(e["event"], e["src"], e["telemetry_event"]) for e in logs] == [("bad_telemetry", 3, kind)]
+
+
+def test_an_unknown_kind_only_carries_its_mission_time() -> None:
+    from collections import Counter
+
+    ev = C.decode("something_new", {"t": 4.0, "x": 1}, Counter())
+    assert type(ev) is C.TelemetryEvent and ev.t == 4.0
+
+
+@pytest.mark.parametrize(
+    ("data", "model"),
+    [
+        ({"loiter": True, "reason": "r"}, C.Loiter),
+        ({"resync": True, "reason": "restarted from its journal"}, C.Resync),
+        ({"resync": False, "life": 2, "voided": True}, C.Resumed),
+        ({"declared_dead": 1}, C.DeclaredDead),
+    ],
+)
+def test_a_combined_state_event_reads_as_the_kind_its_fields_name(data: dict, model: type) -> None:
+    from collections import Counter
+
+    ev = C.decode(C.EV_STATE, {"t": 2.0, **data}, Counter())
+    assert type(ev) is model
+    if model is C.DeclaredDead:
+        assert ev.peer == 1
+
+
+def test_the_ledger_is_driven_by_models_and_clock_readings(tmp_path: Path) -> None:
+    """Sans-IO: events and the clock reading of their application in, measurements out."""
+    from uavsearch.agents.config import Host
+    from uavsearch.agents.monitor.base import MissionSetup
+    from uavsearch.agents.monitor.ledger import Ledger
+
+    scene = generate_scene("A", 3, SearchParams())
+    cfg = MonitorConfig(scene=tmp_path / "unused.json", agents=4, progress=False)
+    ledger = Ledger(MissionSetup.load(cfg, Host(scene=scene)), 100.0, rejoin_s=5.0)
+    assert ledger.last_activity == 100.0
+    ledger.apply(2, C.Loiter(t=3.0, loiter=True), 130.0)
+    assert ledger.loiter[2] and ledger.last_activity == 130.0 and ledger.mission_t == 3.0
+    ledger.apply(1, C.Ready(t=0.0, pid=11), 131.0)
+    ledger.apply(1, C.Started(t=0.5), 131.0)
+    ledger.on_alive(1, False, 140.0)
+    assert ledger.down == {1: 140.0} and not ledger.lost
+    ledger.check_down(144.0)
+    assert not ledger.lost
+    ledger.check_down(145.5)
+    assert ledger.lost == [1] and not ledger.down
+
+
+def test_the_journal_is_stamped_with_the_hosts_wall_clock(tmp_path: Path) -> None:
+    import io
+    import json
+
+    from uavsearch.agents.config import Host
+
+    scene = generate_scene("A", 3, SearchParams())
+    cfg = MonitorConfig(scene=tmp_path / "unused.json", agents=4, progress=False)
+    monitor = Monitor(cfg, Host(scene=scene, clock=Clock(monotonic=lambda: 5.0, wall=lambda: 1234.5)))
+    journal = io.StringIO()
+    monitor.intake.telemetry_file = journal
+    monitor.intake.push(0, C.EV_LOITER, {"t": 1.0, "loiter": True, "reason": ""})
+    line = json.loads(journal.getvalue())
+    assert line == {
+        "wall": 1234.5,
+        "src": 0,
+        "event": "loiter",
+        "data": {"t": 1.0, "loiter": True, "reason": ""},
+    }
+
+
+def test_the_replay_reads_the_split_kinds_and_the_combined_one(tmp_path: Path) -> None:
+    """A log of the split kinds (loiter, resync, resumed, declared_dead) and one of the combined
+    `state` kind rebuild the same measurements."""
+    import json
+
+    from uavsearch.agents.monitor.replay import rebuild_from_telemetry
+
+    scene = generate_scene("A", 3, SearchParams())
+    path = tmp_path / "scene.json"
+    scene.save(path)
+    target = scene.truth.targets[0]
+    split = [
+        ("started", {"t": 0.0}),
+        ("sense", {"t": 0.5, "cell": list(target), "z": 1, "attempt": 0, "seq": 0, "pos": [0, 0]}),
+        ("loiter", {"t": 1.0, "loiter": True, "reason": "done"}),
+        ("resync", {"t": 1.1, "reason": "restarted from its journal"}),
+        ("resumed", {"t": 1.2, "life": 1, "voided": False}),
+        ("declared_dead", {"t": 1.3, "peer": 2}),
+    ]
+    combined = split[:2] + [
+        ("state", {"t": 1.0, "loiter": True, "reason": "done"}),
+        ("state", {"t": 1.1, "resync": True, "reason": "restarted from its journal"}),
+        ("state", {"t": 1.2, "resync": False, "life": 1, "voided": False}),
+        ("state", {"t": 1.3, "declared_dead": 2}),
+    ]
+    docs = []
+    for name, events in (("split", split), ("combined", combined)):
+        log = tmp_path / f"{name}.jsonl"
+        lines = [{"wall": 10.0 + i, "src": 0, "event": e, "data": d} for i, (e, d) in enumerate(events)]
+        log.write_text("".join(json.dumps(x) + "\n" for x in lines))
+        cfg = MonitorConfig(scene=path, agents=4, progress=False, figures=False)
+        docs.append(rebuild_from_telemetry(cfg, log, "replayed", started_wall=10.0))
+    for doc in docs:
+        assert doc["bad_telemetry"] == {} and doc["telemetry_lines_replayed"] == 6
+        assert doc["C_first"] is not None and doc["mission_time_s"] == 1.3
+    assert docs[0] == docs[1]

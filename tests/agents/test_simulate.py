@@ -28,6 +28,7 @@ def test_one_seed_gives_one_mission(scene) -> None:
     a, b = simulate_mission(run), simulate_mission(run)
     assert _strip(a) == _strip(b)
     assert a["runtime"] == "async" and a["agent_exit_codes"] == [0, 0, 0, 0]
+    assert a["bad_telemetry"] == {}  # every event the agents send is one the monitor's models take
 
 
 def test_the_run_seed_moves_the_fault_draws(scene) -> None:
@@ -56,7 +57,7 @@ def test_faults_reach_the_simulated_agents(scene) -> None:
 @pytest.mark.parametrize("method", ["global-greedy", "lawnmower", "random-waypoint", "hollinger", "hou"])
 def test_the_other_methods_fly_the_async_runtime_under_loss(scene, method: str) -> None:
     doc = simulate_mission(SimulatedMission(scene=scene, method=method, profile="lossy-30", run_seed=3))
-    assert doc["agent_exit_codes"] == [0, 0, 0, 0]
+    assert doc["agent_exit_codes"] == [0, 0, 0, 0] and doc["bad_telemetry"] == {}
     assert doc["end_reason"].startswith("T_end"), doc["end_reason"]
     channel = {"hollinger": "fusion", "hou": "auction"}.get(method)
     if channel is None:
