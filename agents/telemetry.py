@@ -64,6 +64,8 @@ class TelemetryEvent(BaseModel):
 
 
 class Ready(TelemetryEvent):
+    """An agent's subscriptions are declared; it waits for `start` (announced until it comes)."""
+
     event: ClassVar[str] = "ready"
     pid: int | None = None
     host: str | None = None
@@ -78,10 +80,14 @@ class Ready(TelemetryEvent):
 
 
 class Started(TelemetryEvent):
+    """The `start` command arrived."""
+
     event: ClassVar[str] = "started"
 
 
 class Sense(TelemetryEvent):
+    """One completed sensing action: the cell, its outcome z and the record's seq."""
+
     event: ClassVar[str] = "sense"
     cell: tuple[int, int]
     z: int
@@ -91,6 +97,8 @@ class Sense(TelemetryEvent):
 
 
 class Move(TelemetryEvent):
+    """A flight to a waypoint starts (the brain's FlyTo)."""
+
     event: ClassVar[str] = "move"
     frm: Point | None = None
     to: Point
@@ -99,6 +107,8 @@ class Move(TelemetryEvent):
 
 
 class Arrive(TelemetryEvent):
+    """A flight ended; `aborted` when a new record ended it early, `short` the distance left unflown."""
+
     event: ClassVar[str] = "arrive"
     pos: Point
     aborted: bool = False
@@ -106,23 +116,31 @@ class Arrive(TelemetryEvent):
 
 
 class Loiter(TelemetryEvent):
+    """Loitering entered (`loiter`) or left."""
+
     event: ClassVar[str] = "loiter"
     loiter: bool
     reason: str = ""
 
 
 class Resync(TelemetryEvent):
+    """Robust: the agent suspended itself (woke from a freeze, restarted from its journal)."""
+
     event: ClassVar[str] = "resync"
     reason: str = ""
 
 
 class Resumed(TelemetryEvent):
+    """Robust: a suspended agent searches again, in life `life` (`voided`: it gave its region up)."""
+
     event: ClassVar[str] = "resumed"
     life: int
     voided: bool
 
 
 class DeclaredDead(TelemetryEvent):
+    """Robust: this agent judged `peer` dead (gone longer than the takeover timeout)."""
+
     event: ClassVar[str] = "declared_dead"
     peer: int
 
@@ -145,6 +163,8 @@ class RegionCause(BaseModel):
 
 
 class Region(TelemetryEvent):
+    """The responsibility region changed, and why."""
+
     event: ClassVar[str] = "region"
     region: str
     cause: RegionCause = RegionCause()
@@ -158,6 +178,8 @@ class Region(TelemetryEvent):
 
 
 class MsgSent(TelemetryEvent):
+    """A brain message was put on the wire to `dst`."""
+
     event: ClassVar[str] = "msg_sent"
     kind: str  # the brain message's (`uavsearch.protocols.messages.BRAIN_MESSAGE_KINDS`)
     channel: str
@@ -166,6 +188,8 @@ class MsgSent(TelemetryEvent):
 
 
 class MsgRecv(TelemetryEvent):
+    """A brain message reached the brain; the agents count those in `Stats.brain_recv` and do not send it."""
+
     event: ClassVar[str] = "msg_recv"
     kind: str = ""
     channel: str
@@ -173,12 +197,16 @@ class MsgRecv(TelemetryEvent):
 
 
 class Error(TelemetryEvent):
+    """A ProtocolError or the crash of the agent."""
+
     event: ClassVar[str] = "error"
     what: str = ""  # "protocol" (a ProtocolError, counted), or the crash of its process
     detail: str = ""
 
 
 class Stats(TelemetryEvent):
+    """The agent's periodic counters: transport, brain, agent, brain messages received per channel."""
+
     event: ClassVar[str] = "stats"
     counters: dict[str, dict[str, Any]] = {}
     brain: dict[str, Any] = {}
@@ -188,6 +216,8 @@ class Stats(TelemetryEvent):
 
 
 class Final(Stats):
+    """The report after `report`: the last stats, the final region and the DSF records held."""
+
     event: ClassVar[str] = "final"
     region: str
     dsf_records: tuple[tuple[int, int], ...] = ()
