@@ -271,8 +271,8 @@ class Agent:
             except ConnectionError:
                 return
             body = m.to_wire()
-            if isinstance(body.get("h"), bytes):  # an estate share's mask: telemetry carries plain data
-                body["h"] = body["h"].hex()
+            if isinstance(body.get("g"), bytes):  # an estate share's mask: telemetry carries plain data
+                body["g"] = body["g"].hex()
             self.tele(tm.EV_MSG_SENT, kind=m.kind, channel=ch, dst=m.dst, body=body)
 
     # -- neighbourhood ------------------------------------------------------------------------------

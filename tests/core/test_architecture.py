@@ -5,7 +5,8 @@ Rooms are packages: the pure core is `uavsearch.model` <- `uavsearch.protocols` 
 <- `uavsearch.brain` (each may import the ones before it); `uavsearch.sim` (ground truth) imports
 the core; `uavsearch.cli` the core and sim, and `transport`/`agents` only inside a command;
 `uavsearch.transport` the core and `uavsearch.cli.output`; `uavsearch.agents` and
-`uavsearch.testing` anything. The import graph has no cycle.
+`uavsearch.testing` anything. The import graph has no cycle (imports under `if TYPE_CHECKING:` are
+for the type checker only and never run, so they are not edges).
 """
 
 from __future__ import annotations
@@ -80,9 +81,12 @@ def imports(module: str) -> tuple[tuple[str, bool], ...]:
     path = modules()[module]
     tree = ast.parse(path.read_text(encoding="utf-8"))
     top = {id(n) for n in tree.body}
+    typing_only = {id(n) for g in ast.walk(tree) if _is_type_checking(g) for n in ast.walk(g)}
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     out: list[tuple[str, bool]] = []
     for node in ast.walk(tree):
+        if id(node) in typing_only:
+            continue  # `if TYPE_CHECKING:` imports never run
         level = id(node) in top
         if isinstance(node, ast.ImportFrom):
             base = node.module or ""
@@ -93,6 +97,15 @@ def imports(module: str) -> tuple[tuple[str, bool], ...]:
         elif isinstance(node, ast.Import):
             out.extend((a.name, level) for a in node.names)
     return tuple(out)
+
+
+def _is_type_checking(node: ast.AST) -> bool:
+    if not isinstance(node, ast.If):
+        return False
+    test = node.test
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
 
 
 def project_edges(module: str) -> set[tuple[str, bool]]:

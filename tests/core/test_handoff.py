@@ -15,7 +15,7 @@ from uavsearch.methods import get_method
 from uavsearch.model.params import SearchParams
 from uavsearch.protocols.handoff import Handoff
 from uavsearch.protocols.messages import BRAIN_MESSAGE_KINDS, RegionAck, RegionGrant, RegionRequest
-from uavsearch.protocols.region import TRANSITIONS, Action, CellLedger, Input, Ownership, ProtocolError, step
+from uavsearch.protocols.region import TRANSITIONS, Action, CellLedger, Input, Ownership, ProtocolError, rule
 from uavsearch.protocols.retry import Backoff
 from uavsearch.sim.scenes import generate_scene
 
@@ -52,7 +52,7 @@ def test_every_illegal_pair_raises_and_changes_nothing(state: Ownership, event: 
     led = ledger_in(state)
     led2 = CellLedger(np.array([[True, True]]))
     with pytest.raises(ProtocolError):
-        step(state, event)
+        rule(state, event)
     with pytest.raises(ProtocolError):
         led.apply([(0, 0)], event)
     assert led.state((0, 0)) is state
@@ -64,10 +64,10 @@ def test_every_illegal_pair_raises_and_changes_nothing(state: Ownership, event: 
 
 
 def test_paper_rows_are_the_original_two_and_region_is_read_only() -> None:
-    assert step(Ownership.MINE, "yield") == (Action.YIELD, Ownership.NOT_MINE)
-    assert step(Ownership.NOT_MINE, "adopt") == (Action.ADOPT, Ownership.MINE)
+    assert rule(Ownership.MINE, "yield") == (Action.YIELD, Ownership.NOT_MINE)
+    assert rule(Ownership.NOT_MINE, "adopt") == (Action.ADOPT, Ownership.MINE)
     with pytest.raises(ProtocolError, match="no transition"):
-        step(Ownership.MINE, "no-such-input")
+        rule(Ownership.MINE, "no-such-input")
     led = CellLedger(np.ones((2, 2), dtype=bool))
     with pytest.raises(ValueError):
         led.region[0, 0] = False  # only the table writes R_k

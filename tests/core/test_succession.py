@@ -10,13 +10,19 @@ quiesces: no cell without a live owner.
 
 from __future__ import annotations
 
+import ast
+import inspect
+import os
+
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
-from hypothesis.stateful import initialize, invariant, precondition, rule
+from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 from uavsearch.brain import Brain, RegionChanged, Resumed
 from uavsearch.methods import get_method
+from uavsearch.protocols import succession as succession_module
 from uavsearch.protocols.messages import (
     BrainMessage,
     EstateShare,
@@ -25,7 +31,9 @@ from uavsearch.protocols.messages import (
     Resync,
     ResyncReply,
 )
-from uavsearch.protocols.region import Ownership
+from uavsearch.protocols.region import CellLedger, Ownership, ProtocolError
+from uavsearch.protocols.retry import Backoff
+from uavsearch.protocols.succession import REFUSED, TRANSITIONS, Effect, Phase, Signal, Succession, transition
 
 from .test_protocol_stateful import QUIESCE_STEPS, FakeNetwork, Team, make_team
 
@@ -164,8 +172,12 @@ class SuccessionTeam(Team):
 
 
 TestSuccessionTeam = SuccessionTeam.TestCase
+# 60 examples in `make test`; UAVSEARCH_SUCCESSION_EXAMPLES=3000 for the long run after a change
 TestSuccessionTeam.settings = settings(
-    max_examples=60, stateful_step_count=50, deadline=None, suppress_health_check=[HealthCheck.too_slow]
+    max_examples=int(os.environ.get("UAVSEARCH_SUCCESSION_EXAMPLES", "60")),
+    stateful_step_count=50,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
 )
 
 
@@ -396,3 +408,120 @@ def test_a_returning_uav_never_stops_asking() -> None:
         m.net.timers()
     quiet(m)
     assert not b.succession.suspended
+
+
+# -- the returning side as one closed table ------------------------------------------------------------
+def test_every_phase_and_signal_is_in_the_table_or_refused_on_purpose() -> None:
+    for phase in Phase:
+        for signal in Signal:
+            pair = (phase, signal)
+            assert (pair in TRANSITIONS) != (pair in REFUSED), pair
+    for pair in REFUSED:
+        with pytest.raises(ProtocolError, match=pair[1].value):
+            transition(*pair)
+    assert {effect for effect, _ in TRANSITIONS.values()} == set(Effect)  # every effect can happen
+    assert {nxt for _, nxt in TRANSITIONS.values()} == set(Phase)  # and every phase can be reached
+
+
+def test_the_phase_changes_only_through_the_table() -> None:
+    """`phase` is assigned only where the table is applied (`_fire`), at construction and when a
+    journal is loaded: no other code path moves the returning side."""
+    tree = ast.parse(inspect.getsource(succession_module))
+    assigners = set()
+    for fn in ast.walk(tree):
+        if isinstance(fn, ast.FunctionDef):
+            for node in ast.walk(fn):
+                targets = node.targets if isinstance(node, ast.Assign) else []
+                targets += [node.target] if isinstance(node, (ast.AugAssign, ast.AnnAssign)) else []
+                for t in targets:
+                    for leaf in ast.walk(t):
+                        if isinstance(leaf, ast.Attribute) and leaf.attr == "phase":
+                            assigners.add(fn.name)
+    assert assigners == {"__init__", "_fire", "load"}
+
+
+def _machine(k: int = 0, team: int = 4) -> Succession:
+    ledger = CellLedger(np.eye(6, dtype=bool))
+    return Succession(k, team, ledger, Backoff(0.5, 4.0, 3))
+
+
+class JournalledSuccession(RuleBasedStateMachine):
+    """Any sequence of inputs to one succession machine: whenever its journalled state changes, it is
+    marked dirty (the host journals it before the step's messages leave), so a restart never
+    carries on from a state older than what its peers heard."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.m = _machine()
+        self.last = self.m.state()
+        self.now = 0.0
+
+    @rule(peers=st.sets(st.integers(0, 3)))
+    def suspect(self, peers: set[int]) -> None:
+        self.m.suspect(peers, self.now)
+
+    @rule(life=st.integers(0, 3))
+    def told_dead(self, life: int) -> None:
+        if life >= self.m.life:
+            self.m.told_dead(life, self.now)
+
+    @rule(src=st.integers(1, 3), status=st.sampled_from(["alive", "dead", "done"]), life=st.integers(0, 4))
+    def reply(self, src: int, status: str, life: int) -> None:
+        self.m.on_reply(ResyncReply(src=src, dst=0, status=status, life=life))  # type: ignore[arg-type]
+        self.m.advance()
+
+    @rule(peer=st.integers(0, 4))
+    def judge_gone(self, peer: int) -> None:
+        self.m.judge_gone(peer)
+
+    @rule(peer=st.integers(1, 3))
+    def peer_back(self, peer: int) -> None:
+        self.m.peer_back(peer, self.now)
+
+    @rule(complete=st.booleans())
+    def round(self, complete: bool) -> None:
+        rnd = self.m.snapshot((1.0, 2.0), self.now)
+        if rnd is not None and complete:
+            self.m.complete(rnd, (6, 6))
+        elif rnd is not None:
+            self.m.abandon()
+
+    @rule(src=st.integers(1, 3), renew=st.none() | st.integers(0, 3), voided=st.none() | st.integers(0, 3),
+          known=st.none() | st.integers(0, 3))  # fmt: skip
+    def asked(self, src: int, renew: int | None, voided: int | None, known: int | None) -> None:
+        self.m.answer_resync(Resync(src=src, dst=0, renew=renew, voided=voided, known_dead=known))
+
+    @rule(lives=st.lists(st.integers(0, 3), min_size=4, max_size=4), dead=st.sets(st.tuples(st.integers(0, 3),
+          st.integers(0, 3)), max_size=3))  # fmt: skip
+    def join(self, lives: list[int], dead: set[tuple[int, int]]) -> None:
+        share = EstateShare(
+            src=1, dst=0, lives=tuple(lives), dead=tuple(sorted(dead)), held=b"\x00" * 5, position=(0.0, 0.0)
+        )
+        self.m.join(share)
+
+    @rule()
+    def tick(self) -> None:
+        self.now += 1.0
+
+    @invariant()
+    def every_change_is_marked(self) -> None:
+        now = self.m.state()
+        if now != self.last:
+            assert self.m.dirty, (self.last, now)
+        self.m.dirty = False
+        self.last = now
+
+
+TestJournalledSuccession = JournalledSuccession.TestCase
+TestJournalledSuccession.settings = settings(max_examples=150, stateful_step_count=40, deadline=None)
+
+
+def test_the_dirty_check_can_fail() -> None:
+    """A journalled field changed behind the machine's back (in place, which its immutable values
+    forbid, or with the flag cleared) is a change the invariant reports."""
+    m = JournalledSuccession()
+    object.__setattr__(m.m, "lives", (0, 1, 0, 0))  # bypasses the marking
+    with pytest.raises(AssertionError):
+        m.every_change_is_marked()
+    with pytest.raises((TypeError, AttributeError)):
+        m.m.lives[1] = 2  # type: ignore[index]

@@ -24,6 +24,7 @@ import numpy as np
 
 from uavsearch.brain.detection import Detection
 from uavsearch.brain.protocols import Protocols, compose
+from uavsearch.brain.restart import carry_on
 from uavsearch.methods.spec import FlyTo, Loiter, MethodSpec, Sense
 from uavsearch.model.belief import detection_probability
 from uavsearch.model.mission import MissionSpec
@@ -311,33 +312,12 @@ class Brain:
         heading: float,
         protocol: dict[str, Any] | None = None,
     ) -> None:
-        """A restarted UAV carries on from its journal: every record it had fused is fused again (its
-        own mark their cells inspected and advance its sequence; positives are held for DSF again,
-        so neighbours that lack one get it), `region` (the cells it owned, None: the initial) becomes
-        R_k, and the detection phase starts at `position`. Cells it no longer owns have an unknown
-        owner until a neighbour says otherwise. `protocol` (robust): the `protocol_state()` it last
-        journalled; its cell states replace `region`, and it carries on with the same transfer ids,
-        decisions, lives and takeover round."""
-        for rec in records:
-            self.fuse(rec)
-            if rec.origin == self.uav or rec.z == 1:
-                self.inspected[rec.cell] = True
-            if rec.origin == self.uav:
-                self._seq = max(self._seq, rec.seq + 1)
-                self.stats.sensed += 1
-            if rec.z == 1 and self.dsf is not None:
-                self.dsf.add_local(rec)
-        if region is not None:
-            mask = np.asarray(region, dtype=bool)
-            if mask.shape != self.inspected.shape:
-                raise ValueError(f"restored region shape {mask.shape} != grid {self.inspected.shape}")
-            self.regions.restore(mask)
-            self.protocols.rebind()
-        if protocol is not None and self.robust:
-            self.regions.load(protocol)
-            self.protocols.load(protocol, self._now)
-        if position is not None:
-            self.arrived(position, heading)
+        """A restarted UAV carries on from its journal (`uavsearch.brain.restart.carry_on`)."""
+        carry_on(self, records, region, position, heading, protocol)
+
+    def record_own(self, rec: Record) -> None:
+        """A record of this UAV's own detector that it held before a restart: its sequence goes on."""
+        self._seq = max(self._seq, rec.seq + 1)
 
     def protocol_state(self) -> dict[str, Any]:
         """Robust: everything of the regions and protocols a restarted UAV must carry on with."""

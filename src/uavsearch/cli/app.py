@@ -30,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name in _PLUGINS:
         try:
             module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:  # a runtime package not built yet
+        except ModuleNotFoundError as exc:  # a runtime package that is not installed
             if exc.name != name:
                 raise
             continue

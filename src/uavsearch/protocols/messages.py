@@ -1,13 +1,20 @@
 """Application-layer messages between brains (DSF records, region negotiation) and their wire form.
 
 The paper protocol (`SearchParams.protocol = "paper"`) uses `DsfMessage`, `RegionRequest` and
-`RegionGrant` in their original wire forms. The robust protocol (`uavsearch.protocols.robust_dsf`,
+`RegionGrant` in their plain wire forms. The robust protocol (`uavsearch.protocols.robust_dsf`,
 `uavsearch.protocols.handoff`) adds optional fields that appear on the wire only when set (`DsfMessage.mid`,
 `RegionGrant.tid` and `.epochs`) and two small acknowledgement kinds, `DsfAck` and `RegionAck`.
 
 Bodies are pydantic models; `to_wire()` gives the compact msgpack-ready structure that both runtimes
 send (the Zenoh runtime wraps it in an envelope, see `uavsearch.transport.wire`), and the lockstep simulator
 counts `payload_bytes` (msgpack-encoded size) and `payload_values` (scalar count) from the same form.
+
+Wire keys: one key, one meaning, across every kind: `r` records, `n` a request nonce, `q` a
+position, `t` a transfer id, `e` epochs, `l` lives, `h` a DSF hop, `m` a DSF message id, `i` record
+ids, `a` acknowledged message ids, `w` wanted ids, `c` requested cells, `y` yielded cells, `k`
+accepted, `j` a cycle counter, `s` a map's shape, `u` a map's values, `p` a path, `b` auction
+claims, `f` finished tasks, `d` deaths, `o` re-admissions, `g` a held-cells mask, `v` the shares
+held, `z` the life known dead, `x` the life voided, `rn` the life renewed, `st` a resync status.
 """
 
 from __future__ import annotations
@@ -259,7 +266,7 @@ class BeliefShare(_Body):
 
     def to_wire(self) -> dict[str, Any]:
         return {
-            "n": self.step,
+            "j": self.step,
             "s": list(self.shape),
             "u": list(self.values),
             "p": [x for q in self.path for x in q],
@@ -271,7 +278,7 @@ class BeliefShare(_Body):
         if not isinstance(flat, (list, tuple)) or len(flat) % 2:
             raise ValueError("path must be a flat list of (x, y) pairs")
         path = tuple((flat[k], flat[k + 1]) for k in range(0, len(flat), 2))
-        return cls(src=src, dst=dst, step=v["n"], shape=tuple(v["s"]), values=tuple(v["u"]), path=path)
+        return cls(src=src, dst=dst, step=v["j"], shape=tuple(v["s"]), values=tuple(v["u"]), path=path)
 
 
 class AuctionBids(_Body):
@@ -284,15 +291,15 @@ class AuctionBids(_Body):
     done: tuple[NonNegativeInt, ...] = ()
 
     def to_wire(self) -> dict[str, Any]:
-        return {"c": [x for c in self.claims for x in c], "d": list(self.done)}
+        return {"b": [x for c in self.claims for x in c], "f": list(self.done)}
 
     @classmethod
     def from_wire(cls, src: int, dst: int, v: dict[str, Any]) -> AuctionBids:
-        flat = v.get("c", ())
+        flat = v.get("b", ())
         if not isinstance(flat, (list, tuple)) or len(flat) % 3:
             raise ValueError("claims must be a flat list of (task, winner, bid) triples")
         claims = tuple((flat[k], flat[k + 1], flat[k + 2]) for k in range(0, len(flat), 3))
-        return cls(src=src, dst=dst, claims=claims, done=tuple(v.get("d", ())))
+        return cls(src=src, dst=dst, claims=claims, done=tuple(v.get("f", ())))
 
 
 class EstateShare(_Body):
@@ -326,8 +333,8 @@ class EstateShare(_Body):
         return {
             "l": list(self.lives),
             "d": [x for pair in self.dead for x in pair],
-            "a": [x for pair in self.readmitted for x in pair],
-            "h": self.held,
+            "o": [x for pair in self.readmitted for x in pair],
+            "g": self.held,
             "q": [self.position[0], self.position[1]],
             "e": self.epoch_hi,
             "v": list(self.have),
@@ -339,11 +346,11 @@ class EstateShare(_Body):
         if not isinstance(flat, (list, tuple)) or len(flat) % 2:
             raise ValueError("dead must be a flat list of (uav, life) pairs")
         dead = tuple((flat[k], flat[k + 1]) for k in range(0, len(flat), 2))
-        back = v.get("a", ())
+        back = v.get("o", ())
         if not isinstance(back, (list, tuple)) or len(back) % 2:
             raise ValueError("readmitted must be a flat list of (uav, life) pairs")
         readmitted = tuple((back[k], back[k + 1]) for k in range(0, len(back), 2))
-        held = v["h"]
+        held = v["g"]
         if isinstance(held, str):  # a JSON log of the wire form writes bytes as hex
             held = bytes.fromhex(held)
         return cls(
@@ -372,11 +379,11 @@ class Resync(_Body):
     renew: NonNegativeInt | None = None
 
     def to_wire(self) -> dict[str, Any]:
-        return {"k": self.known_dead, "x": self.voided, "r": self.renew}
+        return {"z": self.known_dead, "x": self.voided, "rn": self.renew}
 
     @classmethod
     def from_wire(cls, src: int, dst: int, v: dict[str, Any]) -> Resync:
-        return cls(src=src, dst=dst, known_dead=v.get("k"), voided=v.get("x"), renew=v.get("r"))
+        return cls(src=src, dst=dst, known_dead=v.get("z"), voided=v.get("x"), renew=v.get("rn"))
 
 
 class ResyncReply(_Body):
@@ -388,11 +395,11 @@ class ResyncReply(_Body):
     life: NonNegativeInt
 
     def to_wire(self) -> dict[str, Any]:
-        return {"s": self.status, "l": self.life}
+        return {"st": self.status, "l": self.life}
 
     @classmethod
     def from_wire(cls, src: int, dst: int, v: dict[str, Any]) -> ResyncReply:
-        return cls(src=src, dst=dst, status=v["s"], life=v["l"])
+        return cls(src=src, dst=dst, status=v["st"], life=v["l"])
 
 
 BrainMessage = (

@@ -75,7 +75,7 @@ TRANSITIONS: dict[tuple[Ownership, Input], tuple[Action, Ownership]] = {
 }
 
 
-def step(state: Ownership, event: Input | str) -> tuple[Action, Ownership]:
+def rule(state: Ownership, event: Input | str) -> tuple[Action, Ownership]:
     """One row of `TRANSITIONS`: (action, next state), or ProtocolError."""
     try:
         inp = event if isinstance(event, Input) else Input(event)
@@ -86,8 +86,8 @@ def step(state: Ownership, event: Input | str) -> tuple[Action, Ownership]:
 
 
 def transition(state: Ownership, event: Input | str) -> Ownership:
-    """The next state of one cell (`step` without its action)."""
-    return step(state, event)[1]
+    """The next state of one cell (`rule` without its action)."""
+    return rule(state, event)[1]
 
 
 class CellLedger:
@@ -131,7 +131,7 @@ class CellLedger:
         """Move every cell of `cells` on `event`; returns the action (None for no cells)."""
         if len(set(cells)) != len(cells):
             raise ProtocolError(f"a cell appears twice in one {Input(event).value!r} batch")
-        rows = [step(self.state(c), event) for c in cells]  # raises before anything changes
+        rows = [rule(self.state(c), event) for c in cells]  # raises before anything changes
         for c, (_, nxt) in zip(cells, rows, strict=True):
             self._state[c] = nxt
             self._mine[c] = nxt is Ownership.MINE

@@ -31,7 +31,7 @@ _SPIRAL = (
 NOT_RUN: dict[str, str] = {
     "make demo": "runs the mission command below through make; the mission's reason applies",
     "make test": "the whole suite, of which this test is a part",
-    ".venv/bin/uavsearch bench": "benchmarks are not tests; tests/core/test_bench.py runs a quick bench",
+    ".venv/bin/uavsearch bench": "benchmarks are not tests; tests/cli/test_bench.py runs a quick bench",
     ".venv/bin/uavsearch mission --agents 4 --panel A --seed 3": (
         "real router, monitor and agent processes on the fixed port 7447, which a run beside this one may "
         "hold; tests/agents/test_agents_mission.py flies such missions on free ports"
