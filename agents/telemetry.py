@@ -74,7 +74,7 @@ class Ready(TelemetryEvent):
     method: str | None = None
     profile: str | None = None
     netns: int | None = None
-    restored: bool = False
+    restored: int = 0  # journal entries this incarnation carried on from (0: a fresh start)
     startup_s: float | None = None  # wall seconds from the start of the process (None when simulated)
     region: str | None = None
 
