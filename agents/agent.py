@@ -35,7 +35,6 @@ import os
 import resource
 import signal
 import socket
-import time
 import typing
 from collections import Counter
 from dataclasses import asdict, dataclass, field
@@ -52,6 +51,7 @@ from uavsearch.protocols.region import ProtocolError
 from uavsearch.sim.scenes import MatchedSensor
 from uavsearch.transport import keys
 from uavsearch.transport.bus import Bus, Received
+from uavsearch.transport.clock import Stopwatch
 from uavsearch.transport.process import die_with_parent
 from uavsearch.transport.session import SessionSpec, close_session, open_session
 from uavsearch.transport.wire_kinds import Control, PoseBeacon, Telemetry
@@ -155,13 +155,14 @@ class Agent:
     def __init__(self, cfg: AgentConfig, host: Host = REAL_HOST) -> None:
         self.cfg = cfg
         self.host = host
-        self.clock = host.clock.monotonic
         self.scene = host.load_scene(cfg)
         self.params = mission_params(self.scene, cfg.params_json)
         if not 0 <= cfg.uav < len(self.scene.starts):
             raise ValueError(f"--uav {cfg.uav}: the scene has UAVs 0..{len(self.scene.starts) - 1}")
         if cfg.speed <= 0:
             raise ValueError("--speed must be positive")
+        # this agent's mission clock, on the host's sources: started by the monitor's `start`
+        self.clock = host.clock.at_speed(cfg.speed)
         self.profile = host.load_profile(cfg).for_mission(self.params.d_com)
         self.spec = self.scene.mission_spec(self.params)
         self.brain = make_brain(cfg.uav, self.spec, get_method(cfg.method))
@@ -172,7 +173,6 @@ class Agent:
         self.heard_at: dict[int, float] = {}  # uav -> wall time of that beacon
         self.alive_peers: set[int] = set()
         self.flight: _Flight | None = None
-        self.t_start: float | None = None  # wall (monotonic) of the start command
         self.started = asyncio.Event()
         self.stopping = asyncio.Event()
         self.report = asyncio.Event()
@@ -232,27 +232,22 @@ class Agent:
             spare.next_sense()
 
     # -- clocks and kinematics -----------------------------------------------------------------
-    def wall(self, mission_s: float) -> float:
-        """Wall seconds for a mission-time span, floored so that timers stay meaningful."""
-        return max(self.cfg.min_wall_s, mission_s / self.cfg.speed)
-
-    def mission_time(self) -> float:
-        if self.t_start is None:
-            return 0.0
-        return (self.clock() - self.t_start) * self.cfg.speed
+    def floored_span(self, mission_s: float) -> float:
+        """Monotonic seconds for a mission-time span, floored so that timers stay meaningful."""
+        return max(self.cfg.min_wall_s, self.clock.span(mission_s))
 
     def position(self) -> tuple[float, float]:
         f = self.flight
         if f is None:
             return self.brain.position
-        a = min(1.0, (self.clock() - f.t0) / f.duration) if f.duration > 0 else 1.0
+        a = min(1.0, (self.clock.monotonic() - f.t0) / f.duration) if f.duration > 0 else 1.0
         return (f.frm[0] + a * (f.to[0] - f.frm[0]), f.frm[1] + a * (f.to[1] - f.frm[1]))
 
     # -- telemetry -------------------------------------------------------------------------------
     def tele(self, event: str, **data: Any) -> None:
         if self.bus is None or self.bus.closed:
             return
-        data.setdefault("t", round(self.mission_time(), 4))
+        data.setdefault("t", round(self.clock.mission(), 4))
         try:
             self.bus.send_telemetry(Telemetry(src=self.cfg.uav, event=event, data=data))
         except Exception as exc:  # telemetry must never kill the UAV
@@ -282,7 +277,7 @@ class Agent:
         A neighbour's position is dead-reckoned from its latest beacon (heading and speed), capped at
         one beacon period ahead: beacons from beyond radio range never arrive, and a UAV flying away
         must not stay a neighbour at the last position it was heard from."""
-        now = self.clock()
+        now = self.clock.monotonic()
         horizon = self.neighbour_horizon()
         me = self.position()
         nb: dict[int, tuple[float, float]] = {}
@@ -302,18 +297,18 @@ class Agent:
         if set(nb) != set(self.brain.neighbours):
             self.counters.neighbour_changes += 1
             self.wake.set()
-        self.brain.set_neighbours(nb, self.mission_time(), reachable=heard)
+        self.brain.set_neighbours(nb, self.clock.mission(), reachable=heard)
 
     def beacon_wall(self) -> float:
         """Wall seconds between this agent's pose beacons: the mission's period, stretched for big
         teams so that no agent receives more than `beacon_budget_per_s` beacons per wall second."""
         k = len(self.scene.starts)
-        return max(self.wall(self.cfg.beacon_period_s), (k - 1) / self.cfg.beacon_budget_per_s)
+        return max(self.floored_span(self.cfg.beacon_period_s), (k - 1) / self.cfg.beacon_budget_per_s)
 
     def neighbour_horizon(self) -> float:
         """Wall seconds an unheard neighbour stays one: the timeout, and never under 3 beacon periods."""
         cfg = self.cfg
-        timeout = max(cfg.neighbour_timeout_min_wall_s, self.wall(cfg.neighbour_timeout_s))
+        timeout = max(cfg.neighbour_timeout_min_wall_s, self.floored_span(cfg.neighbour_timeout_s))
         return max(timeout, 3 * self.beacon_wall())
 
     def on_beacon(self, src: int, beacon: PoseBeacon) -> None:
@@ -323,7 +318,7 @@ class Agent:
         take up the sender's newer position. With K UAVs that is O(K) work per beacon period, not
         per beacon received."""
         self.heard[src] = beacon
-        self.heard_at[src] = self.clock()
+        self.heard_at[src] = self.clock.monotonic()
         brain = self.brain
         near = math.dist(self.position(), beacon.position) <= self.params.d_com
         settled = src in self.alive_peers and src in brain.reachable and (src in brain.neighbours) == near
@@ -346,17 +341,17 @@ class Agent:
             if msg.src in self.alive_peers:
                 del self.gone_since[msg.src]
             else:
-                self.gone_since[msg.src] = self.clock()
+                self.gone_since[msg.src] = self.clock.monotonic()
         if isinstance(body, PoseBeacon):
             self.on_beacon(msg.src, body)
-            self.brain.heard(msg.src, self.mission_time())
+            self.brain.heard(msg.src, self.clock.mission())
             return
         if not isinstance(body, BRAIN_MESSAGE_TYPES):
             return
         self.brain_recv[msg.channel] += 1  # counted, not reported one by one (the stats carry it)
         self.refresh_neighbours()  # forwards go to the neighbours of now
         try:
-            step = self.brain.handle(body, self.mission_time())
+            step = self.brain.handle(body, self.clock.mission())
         except ProtocolError as exc:
             self.counters.protocol_errors += 1
             self.tele(tm.EV_ERROR, what="protocol", detail=str(exc)[:300])
@@ -401,14 +396,14 @@ class Agent:
         brain = self.brain
         while True:
             self.check_gap()  # woken from a freeze: suspend before retransmitting anything
-            now = self.mission_time()
+            now = self.clock.mission()
             nxt = brain.next_deadline()
             wait = self.cfg.timer_poll_s if nxt is None else min(self.cfg.timer_poll_s, max(0.0, nxt - now))
-            await asyncio.sleep(self.wall(wait))
+            await asyncio.sleep(self.floored_span(wait))
             nxt = brain.next_deadline()
-            if nxt is not None and nxt <= self.mission_time():
+            if nxt is not None and nxt <= self.clock.mission():
                 self.refresh_neighbours()
-                self.apply(brain.on_timer(self.mission_time()))
+                self.apply(brain.on_timer(self.clock.mission()))
 
     # -- succession (robust) ------------------------------------------------------------------------
     def check_gap(self) -> None:
@@ -417,7 +412,7 @@ class Agent:
         declared it dead meanwhile. It suspends before it acts on anything it received."""
         if self.last_tick is None or not self.brain.robust:
             return
-        now = self.clock()
+        now = self.clock.monotonic()
         gap = now - self.last_tick
         self.last_tick = now
         if gap > self.cfg.freeze_gap_s:
@@ -434,31 +429,31 @@ class Agent:
 
     def suspend(self) -> None:
         peers = [k for k in range(len(self.scene.starts)) if k != self.cfg.uav]
-        self.apply(self.brain.suspend(self.mission_time(), peers))
+        self.apply(self.brain.suspend(self.clock.mission(), peers))
 
     async def succession(self) -> None:
         """Robust: the watchdog (freezes) and the judge of peers gone for good."""
-        self.last_tick = self.clock()
+        self.last_tick = self.clock.monotonic()
         if self.restored:  # carried on from a journal: the team may have declared it dead meanwhile
             self.tele(tm.EV_STATE, resync=True, reason="restarted from its journal")
             self.suspend()
         for k in range(len(self.scene.starts)):
             if k != self.cfg.uav and k not in self.alive_peers:
-                self.gone_since.setdefault(k, self.clock())  # never seen since this start
+                self.gone_since.setdefault(k, self.clock.monotonic())  # never seen since this start
         while True:
             await asyncio.sleep(0.1)
             self.check_gap()
-            now = self.clock()
+            now = self.clock.monotonic()
             for peer, since in sorted(self.gone_since.items()):
                 if now - since >= self.cfg.takeover_after_s and peer not in self.brain.gone:
                     log.warning("declared_dead", uav=self.cfg.uav, peer=peer, after_s=round(now - since, 3))
                     self.tele(tm.EV_STATE, declared_dead=peer)
                     self.refresh_neighbours()
-                    self.apply(self.brain.declare_dead(peer, self.mission_time()))
+                    self.apply(self.brain.declare_dead(peer, self.clock.mission()))
 
     def check_monitor(self) -> None:
         since = self.monitor_gone_since
-        if since is None or self.exit.is_set() or self.clock() - since < self.cfg.monitor_grace_s:
+        if since is None or self.exit.is_set() or self.clock.monotonic() - since < self.cfg.monitor_grace_s:
             return
         log.warning("monitor_lost", uav=self.cfg.uav)
         self.stop_reason = "monitor lost"
@@ -494,7 +489,7 @@ class Agent:
                 # the monitor may be gone (crashed host, Ctrl-C on it): unless its token comes back
                 # within `monitor_grace_s` (this process was frozen, a link blinked), nobody will
                 # stop or read us
-                self.monitor_gone_since = self.clock()
+                self.monitor_gone_since = self.clock.monotonic()
                 continue
             if uav == tm.MONITOR_ID and alive:
                 self.monitor_gone_since = None
@@ -505,10 +500,10 @@ class Agent:
                 self.alive_peers.add(uav)
                 self.gone_since.pop(uav, None)
                 if self.started.is_set():
-                    self.apply(self.brain.peer_back(uav, self.mission_time()))
+                    self.apply(self.brain.peer_back(uav, self.clock.mission()))
             else:
                 self.alive_peers.discard(uav)
-                self.gone_since.setdefault(uav, self.clock())
+                self.gone_since.setdefault(uav, self.clock.monotonic())
                 self.heard.pop(uav, None)
                 self.heard_at.pop(uav, None)
                 self.refresh_neighbours()
@@ -523,7 +518,7 @@ class Agent:
             if body.command == tm.CMD_START and not self.started.is_set():
                 # a restarted agent joins a running mission: its clock starts at the mission's time
                 elapsed = float(body.args.get("mission_t", 0.0)) if self.restored else 0.0
-                self.t_start = self.clock() - elapsed / self.cfg.speed - self.start_lag(body.args)
+                self.clock.start(elapsed, self.start_lag(body.args))
                 self.started.set()
                 self.tele(tm.EV_STARTED)
             elif body.command == tm.CMD_START:
@@ -546,7 +541,7 @@ class Agent:
         sent = args.get("wall")
         if not isinstance(sent, (int, float)):
             return 0.0
-        lag = self.host.clock.wall() - float(sent)
+        lag = self.clock.wall() - float(sent)
         return lag if 0.0 <= lag <= self.cfg.max_start_lag_s else 0.0
 
     async def stats(self) -> None:
@@ -589,7 +584,7 @@ class Agent:
     async def negotiate(self) -> None:
         """Region requests of this cycle, then wait (bounded) for their grants, as the lockstep
         cycle adopts before planning."""
-        step = self.brain.request_regions(self.mission_time())
+        step = self.brain.request_regions(self.clock.mission())
         reqs = [m for m in step.messages if isinstance(m, RegionRequest)]
         if not reqs:
             self.apply(step)
@@ -602,7 +597,7 @@ class Agent:
         wait_s = self.params.grant_timeout_s if self.brain.robust else self.cfg.grant_timeout_s
         try:
             await asyncio.wait_for(
-                self.grants_answered.wait(), max(self.cfg.grant_timeout_min_wall_s, self.wall(wait_s))
+                self.grants_answered.wait(), max(self.cfg.grant_timeout_min_wall_s, self.floored_span(wait_s))
             )
         except TimeoutError:
             self.counters.grant_timeouts += 1
@@ -614,7 +609,7 @@ class Agent:
         while True:
             await self.sense_phase()
             self.refresh_neighbours()
-            self.apply(brain.flush(self.mission_time()))
+            self.apply(brain.flush(self.clock.mission()))
             self.wake.clear()
             await self.negotiate()
             act = brain.plan()
@@ -637,7 +632,7 @@ class Agent:
                 self.counters.loiters += 1
                 self.tele(tm.EV_STATE, loiter=True, reason=act.reason)
             try:
-                await asyncio.wait_for(self.wake.wait(), self.wall(self.cfg.loiter_retry_s))
+                await asyncio.wait_for(self.wake.wait(), self.floored_span(self.cfg.loiter_retry_s))
                 # debounce: a burst of wake-ups (records, beacons) retries once, so a loitering UAV
                 # sends at most one request round per min_wall_s
                 await asyncio.sleep(self.cfg.min_wall_s)
@@ -652,11 +647,11 @@ class Agent:
         starts there (a plan that still leads to the same waypoint flies on)."""
         frm = self.brain.position
         duration = self.cfg.flight_time_scale * act.distance / (self.params.v_max * self.cfg.speed)
-        t0 = self.clock()
+        t0 = self.clock.monotonic()
         self.flight = _Flight(frm, act.target, t0, duration)
         while True:
             self.learnt.clear()
-            left = duration - (self.clock() - t0)
+            left = duration - (self.clock.monotonic() - t0)
             try:
                 await asyncio.wait_for(self.learnt.wait(), max(0.0, left))
             except TimeoutError:
@@ -685,9 +680,9 @@ class Agent:
         current pose) until the monitor asks for the report."""
         while not self.report.is_set():
             self.refresh_neighbours()
-            self.apply(self.brain.flush(self.mission_time()))
+            self.apply(self.brain.flush(self.clock.mission()))
             try:
-                await asyncio.wait_for(self.report.wait(), self.wall(self.cfg.beacon_period_s))
+                await asyncio.wait_for(self.report.wait(), self.floored_span(self.cfg.beacon_period_s))
             except TimeoutError:
                 pass
 
@@ -708,7 +703,7 @@ class Agent:
                 me=cfg.uav,
                 profile=self.profile,
                 position=self.position,
-                clock=self.mission_time,
+                clock=self.clock,
                 epoch=self.host.epoch,
                 key=cfg.key,
             )
@@ -742,10 +737,10 @@ class Agent:
     async def _settle_resync(self, timeout_s: float = 10.0) -> None:
         """A suspended UAV reports its region only once it knows whether it is still its own (or
         after `timeout_s` wall seconds, saying so)."""
-        deadline = self.clock() + timeout_s
-        while self.brain.suspended and self.clock() < deadline:
+        deadline = self.clock.monotonic() + timeout_s
+        while self.brain.suspended and self.clock.monotonic() < deadline:
             self.refresh_neighbours()
-            self.apply(self.brain.on_timer(self.mission_time()))
+            self.apply(self.brain.on_timer(self.clock.mission()))
             await asyncio.sleep(0.05)
         if self.brain.suspended:
             log.warning("report_while_suspended", uav=self.cfg.uav)
@@ -782,12 +777,12 @@ class Agent:
             "netns": _netns_id(),
             "restored": self.restored,
             # wall seconds from the start of the process (None on a simulated clock)
-            "startup_s": round(time.monotonic() - _PROCESS_T0, 3) if self.host is REAL_HOST else None,
+            "startup_s": round(_STARTUP.wall_s(), 3) if self.host is REAL_HOST else None,
             "region": tm.region_to_hex(self.brain.region),
         }
-        deadline = self.clock() + cfg.start_timeout_s
+        deadline = self.clock.monotonic() + cfg.start_timeout_s
         while not self.started.is_set():
-            if self.clock() > deadline:
+            if self.clock.monotonic() > deadline:
                 log.error("no_start", uav=cfg.uav, timeout_s=cfg.start_timeout_s)
                 return False
             self.tele(tm.EV_READY, **ready)
@@ -836,7 +831,7 @@ class Agent:
         return rc
 
 
-_PROCESS_T0 = time.monotonic()  # import of this module: the agent's start-up begins about here
+_STARTUP = Stopwatch()  # made at the import of this module: the agent's start-up begins about here
 
 
 def peak_rss_mb() -> float:

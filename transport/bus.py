@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import asyncio
 import threading
-import time
 from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -37,6 +36,7 @@ import structlog
 import zenoh
 
 from uavsearch.transport import keys, wire
+from uavsearch.transport.clock import Clock
 from uavsearch.transport.faults import IDEAL, FaultShim, Profile, corrupt_payload
 
 log = structlog.get_logger("uavsearch.transport")
@@ -188,10 +188,11 @@ class Bus:
     """One agent's view of the mission network (see module docstring).
 
     `me` is this node's UAV index; `position()` its current planar position (stamped on every
-    envelope and used for radio-range gating; None when unknown); `clock()` the mission time in
-    seconds (partitions and rate limits use it; every agent should share the same origin — default:
-    seconds since the Bus was created); `epoch` this incarnation's id (default: wall time in ns, so
-    a restarted agent is not taken for a replay).
+    envelope and used for radio-range gating; None when unknown); `clock` the process's `Clock`: its
+    mission time stamps envelopes and arrivals and drives partitions and rate limits (every agent
+    should share the same origin; default: the real clock, mission time 0 when the Bus was
+    created), its time of day checks epochs (the replay guard); `epoch` this incarnation's id
+    (default: the clock's time of day in ns, so a restarted agent is not taken for a replay).
 
     `apply_shim=False` exists for one purpose: the self-test's A/B measurement of what the shim
     itself costs, by running this same receive path without it. Agents never pass it (the agent
@@ -206,7 +207,7 @@ class Bus:
         me: int,
         profile: Profile = IDEAL,
         position: Callable[[], Position | None] | None = None,
-        clock: Callable[[], float] | None = None,
+        clock: Clock | None = None,
         epoch: int | None = None,
         max_bytes: int = wire.DEFAULT_MAX_BYTES,
         intake_limit: int = 10_000,
@@ -223,9 +224,8 @@ class Bus:
         self.shim = FaultShim(profile)
         self.apply_shim = apply_shim
         self.position = position or (lambda: None)
-        t0 = time.monotonic()
-        self.clock = clock or (lambda: time.monotonic() - t0)
-        self.epoch = time.time_ns() if epoch is None else epoch
+        self.clock = Clock().from_now() if clock is None else clock
+        self.epoch = self.clock.wall_ns() if epoch is None else epoch
         self.max_bytes = max_bytes
         self.express = express
         self.congestion_control = congestion_control
@@ -321,7 +321,7 @@ class Bus:
             dst=dst,
             seq=seq,
             epoch=self.epoch,
-            t=self.clock(),
+            t=self.clock.mission(),
             pos=self.position(),
             body=body,
         )
@@ -422,7 +422,7 @@ class Bus:
         if not (self.apply_shim and keys.is_faulted(ch)):
             self._accept(sub, ch, c, parts, data, 0.0, False, False)
             return
-        verdict = self.shim.decide(ch, parts.src, self.me, self.clock())
+        verdict = self.shim.decide(ch, parts.src, self.me, self.clock.mission())
         if verdict.drop is not None:
             c.dropped[verdict.drop] += 1
             return
@@ -481,7 +481,8 @@ class Bus:
         if sub.closed:
             return
         env = res.envelope
-        reason = self.replay.check(env.src, ch, env.epoch, env.seq, time.time_ns(), self.clock())
+        now = self.clock.mission()
+        reason = self.replay.check(env.src, ch, env.epoch, env.seq, self.clock.wall_ns(), now)
         if reason is not None:
             c.rejected[reason] += 1
             if reason != "replayed" or not duplicate:  # shim duplicates are expected, not news
@@ -490,14 +491,10 @@ class Bus:
         # counted only on messages that passed every check, so garbage sent under a real UAV's key
         # cannot use up that UAV's budget
         # (the telemetry plane is the measuring instrument: like the shim, the limiter leaves it alone)
-        if (
-            self.limiter is not None
-            and keys.is_faulted(ch)
-            and not self.limiter.allow((env.src, ch), self.clock())
-        ):
+        if self.limiter is not None and keys.is_faulted(ch) and not self.limiter.allow((env.src, ch), now):
             c.dropped["rate_limited"] += 1
             return
-        msg = Received(ch, env.src, env.dst, env.seq, env.t, env.pos, res.body, self.clock(), duplicate)
+        msg = Received(ch, env.src, env.dst, env.seq, env.t, env.pos, res.body, now, duplicate)
         if sub._offer(msg):
             c.delivered += 1
         else:

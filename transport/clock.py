@@ -79,6 +79,12 @@ class Clock:
         """A clock on the same sources at another speed (not started)."""
         return Clock(self._monotonic, self._wall_ns, speed, self._sleep, self._wall)
 
+    def from_now(self) -> Clock:
+        """A clock on the same sources and speed whose mission time 0 is now."""
+        clock = self.at_speed(self.speed)
+        clock.start()
+        return clock
+
 
 def virtual_clock(loop: asyncio.AbstractEventLoop, speed: float = 1.0) -> Clock:
     """The clock of a simulated process: the loop's (virtual) time is both its monotonic clock and

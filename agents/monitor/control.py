@@ -84,7 +84,7 @@ class Monitor(Intake, Results):
                 session,
                 mission=cfg.mission,
                 me=tm.MONITOR_ID,
-                clock=self.clock,
+                clock=self.host.clock.from_now(),
                 epoch=self.host.epoch,
                 key=cfg.key,
                 intake_limit=200_000,  # a big team's telemetry backlog on a loaded host: held, not lost

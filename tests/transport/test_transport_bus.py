@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import time
+from collections.abc import Callable
 
 import pytest
 from structlog.testing import capture_logs
@@ -13,6 +14,7 @@ from tests.helpers import async_wait_until, prof, recv_n
 from uavsearch.protocols.messages import DsfMessage, Record
 from uavsearch.transport import keys, wire
 from uavsearch.transport.bus import Bus
+from uavsearch.transport.clock import Clock
 from uavsearch.transport.wire_kinds import Control, PoseBeacon, Telemetry
 
 M = "m1"
@@ -22,6 +24,13 @@ REC = Record(origin=0, seq=1, cell=(2, 3), z=1, pd=0.8, pf=0.03)
 
 def dsf(src: int, dst: int) -> DsfMessage:
     return DsfMessage(src=src, dst=dst, hop=1, records=(REC,))
+
+
+def manual_clock(read: Callable[[], float]) -> Clock:
+    """A clock whose mission time is what `read` returns (a test sets it by hand)."""
+    clock = Clock(monotonic=read)
+    clock.start(read())
+    return clock
 
 
 async def test_ideal_unicast_and_broadcast(fake_net):
@@ -212,7 +221,7 @@ async def test_partition_uses_the_injected_mission_clock(fake_net):
     part = prof("[[partition]]\nstart_s=5\nend_s=10\ngroups=[[0],[1]]", SEED)
     async with (
         Bus(fake_net.session(), mission=M, me=0) as a,
-        Bus(fake_net.session(), mission=M, me=1, profile=part, clock=lambda: now["t"]) as b,
+        Bus(fake_net.session(), mission=M, me=1, profile=part, clock=manual_clock(lambda: now["t"])) as b,
     ):
         sub = b.subscribe([keys.DSF])
         for i, t in enumerate((1.0, 6.0, 9.9, 10.0)):
@@ -265,7 +274,7 @@ async def test_restarted_sender_is_not_a_replay(fake_net):
     """A newer epoch is a restart once the old incarnation fell silent (or its token vanished); while
     the old one still talks it is an `epoch_conflict`, so one forged packet cannot stale a sender."""
     now = [0.0]
-    async with Bus(fake_net.session(), mission=M, me=1, clock=lambda: now[0]) as b:
+    async with Bus(fake_net.session(), mission=M, me=1, clock=manual_clock(lambda: now[0])) as b:
         sub = b.subscribe([keys.DSF])
         Bus(fake_net.session(), mission=M, me=0, epoch=1).send(keys.DSF, dsf(0, 1), dst=1)
         assert [m.seq for m in await recv_n(sub, 1)] == [0]
@@ -289,7 +298,9 @@ async def test_a_channel_is_subscribed_once(fake_net):
 async def test_a_flooding_sender_is_rate_limited_after_the_checks(fake_net):
     """Per (sender, channel) a token bucket passes at most `burst` messages at once; it counts only
     messages that passed every check, so garbage under UAV 0's key costs UAV 0 nothing."""
-    async with Bus(fake_net.session(), mission=M, me=1, clock=lambda: 0.0, rate_limit=(10.0, 50.0)) as b:
+    async with Bus(
+        fake_net.session(), mission=M, me=1, clock=manual_clock(lambda: 0.0), rate_limit=(10.0, 50.0)
+    ) as b:
         sub = b.subscribe([keys.DSF, keys.TELEMETRY], maxsize=1000)
         raw = fake_net.session()
         for _ in range(100):  # garbage under UAV 0's key: rejected before the limiter
