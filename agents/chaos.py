@@ -17,10 +17,11 @@ import re
 import signal
 import subprocess
 import threading
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
+
+from uavsearch.transport.clock import Clock
 
 _KILL = re.compile(r"^(?P<who>\d+|router|monitor)@(?P<t>\d+(\.\d*)?)$")
 _FREEZE = re.compile(r"^(?P<who>\d+)@(?P<t>\d+(\.\d*)?):(?P<w>\d+(\.\d*)?)$")
@@ -71,12 +72,15 @@ class Chaos(threading.Thread):
         speed: float,
         say: Callable[[str], None],
         respawn: Callable[[str], subprocess.Popen[bytes]] | None = None,
+        clock: Clock | None = None,
     ) -> None:
-        """`respawn(who)`, given, starts a killed agent again (`--restart`)."""
+        """`respawn(who)`, given, starts a killed agent again (`--restart`); `clock` gives the time of
+        day the start in `started.json` is compared with (default: the real clock)."""
         super().__init__(name="chaos", daemon=True)
         self.respawn = respawn
         self.faults = sorted(faults, key=lambda f: f.at_s)
         self.procs, self.out, self.speed, self.say = procs, out, speed, say
+        self.clock = Clock() if clock is None else clock
         self.stop = threading.Event()
         self.done: list[dict[str, object]] = []
 
@@ -85,7 +89,7 @@ class Chaos(threading.Thread):
         if start is None:
             return
         for f in self.faults:
-            if self.stop.wait(max(0.0, start + f.at_s / self.speed - time.time())):
+            if self.stop.wait(max(0.0, start + f.at_s / self.speed - self.clock.wall())):
                 return
             self._apply(f)
         (self.out / "chaos.json").write_text(json.dumps(self.done, indent=1) + "\n")
@@ -117,7 +121,7 @@ class Chaos(threading.Thread):
             if not self.stop.wait(f.wall_s) and p.poll() is None:
                 os.kill(p.pid, signal.SIGCONT)
                 self.say(f"chaos: SIGCONT to {f.who} (pid {p.pid})")
-        self.done.append({**asdict(f), "pid": p.pid, "wall_time": time.time()})
+        self.done.append({**asdict(f), "pid": p.pid, "wall_time": self.clock.wall()})
 
     def finish(self) -> list[dict[str, object]]:
         """Stop, resume anything still frozen (so that it can be terminated), the faults applied."""

@@ -26,7 +26,6 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,6 +33,7 @@ from typing import Any
 from uavsearch.cli.output import Progress, one_line, write_json
 from uavsearch.model.params import SearchParams
 from uavsearch.sim.scenes import Scene, generate_scene
+from uavsearch.transport.clock import Clock
 from uavsearch.transport.process import PARENT_ENV
 
 from .chaos import Chaos, Fault, check_faults
@@ -174,10 +174,11 @@ def _port_open(host: str, port: int) -> bool:
 
 
 class Mission:
-    def __init__(self, opts: MissionOptions) -> None:
+    def __init__(self, opts: MissionOptions, clock: Clock | None = None) -> None:
         self.opts = opts
+        self.clock = Clock() if clock is None else clock
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
-        self.say = Progress("mission", enabled=opts.progress)
+        self.say = Progress("mission", enabled=opts.progress, clock=self.clock.monotonic)
         self.secure_args: list[str] = []
         self.mission = ""
         self.chaos: Chaos | None = None
@@ -219,11 +220,11 @@ class Mission:
                 live[n].send_signal(signal.SIGTERM)
             except ProcessLookupError:
                 pass
-        deadline = time.monotonic() + grace_s
+        deadline = self.clock.monotonic() + grace_s
         for n in order:
             p = live[n]
             try:
-                p.wait(max(0.0, deadline - time.monotonic()))
+                p.wait(max(0.0, deadline - self.clock.monotonic()))
             except subprocess.TimeoutExpired:
                 self.say(f"{n} (pid {p.pid}) ignored SIGTERM: killing it")
                 p.kill()
@@ -339,7 +340,9 @@ class Mission:
         agents = self._start_agents(common)
         write_json({n: p.pid for n, p in self.procs.items()}, out / "processes.json", indent=None)
         if self.opts.faults:
-            self.chaos = Chaos(self.opts.faults, self.procs, out, self.opts.speed, self.say, self.respawn)
+            self.chaos = Chaos(
+                self.opts.faults, self.procs, out, self.opts.speed, self.say, self.respawn, self.clock
+            )
             self.chaos.start()
         self._supervise(router, monitor, agents)
         self._await_agents(agents)
@@ -354,15 +357,15 @@ class Mission:
             else []
         )
         router = self.spawn("router", ["router", "--listen", endpoint, *secure, *quiet])
-        deadline = time.monotonic() + 15.0
+        deadline = self.clock.monotonic() + 15.0
         while not _port_open(host, port):
             if router.poll() is not None:
                 raise MissionAborted(
                     f"the router exited with code {router.returncode} before listening on {endpoint}"
                 )
-            if time.monotonic() > deadline:
+            if self.clock.monotonic() > deadline:
                 raise MissionAborted(f"the router did not listen on {endpoint} within 15 s")
-            time.sleep(0.05)
+            self.clock.sleep(0.05)
         self.say(f"router listening on {endpoint}")
         return router
 
@@ -422,14 +425,14 @@ class Mission:
                     self.monitor_death_t = self._death_t("monitor")
                 return
             if self._note_failed_agents(agents) and not self._robust():
-                grace_until = time.monotonic() + 30.0
+                grace_until = self.clock.monotonic() + 30.0
             if not router_gone and router.poll() is not None:
                 self._router_died(router.returncode)
                 router_gone = True
-            if grace_until is not None and time.monotonic() > grace_until:
+            if grace_until is not None and self.clock.monotonic() > grace_until:
                 self.say("the monitor did not end the mission after an agent failed: stopping everything")
                 return
-            time.sleep(0.1)
+            self.clock.sleep(0.1)
 
     def _router_died(self, rc: int) -> None:
         """Fatal where every process is the router's client (--secure); in peer mode the agents and
@@ -453,11 +456,11 @@ class Mission:
             return None
         done = list(self.chaos.done) if self.chaos is not None else []
         kills = [f["wall_time"] for f in done if f["who"] == who and f["kind"] == "kill"]
-        wall = float(kills[-1]) if kills else time.time()  # type: ignore[arg-type]
+        wall = float(kills[-1]) if kills else self.clock.wall()  # type: ignore[arg-type]
         return (wall - started) * self.opts.speed
 
     def _started_wall(self) -> float | None:
-        """The wall time (`time.time()`) the monitor started the mission at, or None before."""
+        """The time of day the monitor started the mission at, or None before."""
         try:
             return float(json.loads((self.out / "started.json").read_text())["wall_time"])
         except (OSError, ValueError, KeyError, TypeError):
@@ -488,11 +491,11 @@ class Mission:
 
     def _await_agents(self, agents: dict[int, subprocess.Popen[bytes]]) -> None:
         """The agents exit by themselves after the monitor's `exit` (10 s at most)."""
-        deadline = time.monotonic() + 10.0
+        deadline = self.clock.monotonic() + 10.0
         for k in agents:
             p = self.procs[f"agent {k}"]
             try:
-                rc = p.wait(max(0.0, deadline - time.monotonic()))
+                rc = p.wait(max(0.0, deadline - self.clock.monotonic()))
                 if rc != 0 and k not in self.failed:
                     self.failed[k] = _describe_exit(rc)
             except subprocess.TimeoutExpired:
@@ -524,7 +527,7 @@ class Mission:
             doc["failure"] = doc["end_reason"] = abnormal
         elif doc.get("failure") and not doc.get("end_reason"):
             doc["end_reason"] = "failed"
-        doc["wall_s"] = round(time.monotonic() - self.t0, 3)
+        doc["wall_s"] = round(self.clock.monotonic() - self.t0, 3)
         write_json(doc, metrics_path)
         leftover = [n for n, p in self.procs.items() if p.poll() is None]
         if leftover:  # cannot happen after cleanup(); say so loudly if it ever does

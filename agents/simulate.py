@@ -5,7 +5,7 @@ The real code on a simulated network and clock, as FoundationDB tests itself: K 
 unchanged `Monitor` run in one process, on one `VirtualClockLoop`, talking through sessions of a
 loop-scheduled `MemoryNetwork` and through the same receiving `Bus` with the same fault shim and
 profiles as over Zenoh. Only the `Host` differs (`uavsearch.agents.config.Host`): the virtual clock
-instead of `time.monotonic`, in-memory sessions instead of Zenoh, the scene object instead of a file.
+instead of the real one, in-memory sessions instead of Zenoh, the scene object instead of a file.
 
 Every sleep, timeout, beacon period, sensing and flight duration and shim delay advances simulated
 time, never wall time; there is no thread; so one (scene, method, profile, run seed) gives one
@@ -21,13 +21,12 @@ from __future__ import annotations
 
 import asyncio
 import json
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from uavsearch.sim.scenes import Scene
-from uavsearch.transport.clock import virtual_clock
+from uavsearch.transport.clock import Clock, Stopwatch, virtual_clock
 from uavsearch.transport.faults import Profile, load_profile
 from uavsearch.transport.memory import MemoryNetwork
 from uavsearch.transport.vloop import run_virtual
@@ -61,12 +60,12 @@ class SimulatedMission:
 
 def simulate_mission(run: SimulatedMission) -> dict[str, Any]:
     """Simulate one mission; the monitor's metrics document plus `cpu_s` and `sim_wall_s`."""
-    t_wall, t_cpu = time.perf_counter(), time.process_time()
+    watch = Stopwatch()
     doc = run_virtual(_mission(run))
     doc["runtime"] = "async"
     doc["run_seed"] = run.run_seed
-    doc["sim_wall_s"] = round(time.perf_counter() - t_wall, 4)
-    doc["cpu_s"] = round(time.process_time() - t_cpu, 4)
+    doc["sim_wall_s"] = round(watch.wall_s(), 4)
+    doc["cpu_s"] = round(watch.cpu_s(), 4)
     return doc
 
 
@@ -102,7 +101,7 @@ async def _mission(run: SimulatedMission) -> dict[str, Any]:
     ]
     tasks = [asyncio.create_task(a.run(), name=f"agent {u}") for u, a in enumerate(agents)]
     sent: dict[str, int] = {}
-    forger = asyncio.create_task(_forge(net, run, sent)) if run.attack else None
+    forger = asyncio.create_task(_forge(net, run, sent, host.clock)) if run.attack else None
     try:
         doc = await monitor.run()
         codes = await asyncio.gather(*tasks)
@@ -115,10 +114,11 @@ async def _mission(run: SimulatedMission) -> dict[str, Any]:
     return doc
 
 
-async def _forge(net: MemoryNetwork, run: SimulatedMission, sent: dict[str, int]) -> None:
+async def _forge(net: MemoryNetwork, run: SimulatedMission, sent: dict[str, int], clock: Clock) -> None:
     """The outsider: a session of its own that answers every `run.attack_every`-th pose beacon it
-    overhears with one round of `run.attack` forgeries. Driven by the traffic, it adds no timer to
-    the simulated schedule, so an attack that changes nothing leaves the mission bit-identical."""
+    overhears with one round of `run.attack` forgeries, stamped with the simulation's time of day.
+    Driven by the traffic, it adds no timer to the simulated schedule, so an attack that changes
+    nothing leaves the mission bit-identical."""
     from uavsearch.transport import keys
 
     from .tools.attack import forged_messages
@@ -137,7 +137,10 @@ async def _forge(net: MemoryNetwork, run: SimulatedMission, sent: dict[str, int]
         if heard[0] % run.attack_every:
             return
         i = heard[0] // run.attack_every
-        for expr, data in forged_messages("sim", len(run.scene.starts), 1, (m - 1, n - 1), i, run.attack):
+        rounds = forged_messages(
+            "sim", len(run.scene.starts), 1, (m - 1, n - 1), i, run.attack, clock.wall_ns()
+        )
+        for expr, data in rounds:
             session.put(expr, data)
             channel = expr.split("/")[2]
             if channel == keys.POSE:

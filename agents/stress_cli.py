@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -70,6 +69,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def cmd_stress(args: argparse.Namespace) -> int:
+    from uavsearch.transport.clock import Stopwatch
     from uavsearch.transport.logs import configure_logging
 
     configure_logging("error")
@@ -93,7 +93,7 @@ def cmd_stress(args: argparse.Namespace) -> int:
         return 2
     say = Progress("stress", enabled=not args.quiet)
     say(f"{len(specs)} missions, runtime {args.runtime}")
-    t0 = time.monotonic()
+    watch = Stopwatch()
 
     def progress(i: int, n: int, row: dict[str, Any]) -> None:
         say(
@@ -110,7 +110,7 @@ def cmd_stress(args: argparse.Namespace) -> int:
         print(f"uavsearch stress: {exc}", file=sys.stderr)
         return 2
     summary = stress.summarize_rows(rows)
-    doc = {"runtime": args.runtime, "seed": args.seed, "wall_s": round(time.monotonic() - t0, 1)}
+    doc = {"runtime": args.runtime, "seed": args.seed, "wall_s": round(watch.wall_s(), 1)}
     doc |= {"rows": rows, "summary": summary}
     _write(doc, args, stress.summary_table(summary))
     failed = [r for r in rows if r.get("error")]

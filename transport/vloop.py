@@ -9,7 +9,7 @@ and a run is a pure function of its inputs: the same callbacks in the same order
 There are no threads in a simulated run: `call_soon_threadsafe` is `call_soon` (no self-pipe write),
 and a loop whose tasks all wait for something that nothing schedules stops with `SimulationStalled`
 instead of hanging. `run_virtual(coro)` is `asyncio.run` on such a loop; `loop.time()` is the virtual
-clock the hosts hand to their code (`clock=loop.time`), never `time.monotonic()`.
+clock the hosts hand to their code (`uavsearch.transport.clock.virtual_clock(loop)`).
 """
 
 from __future__ import annotations

@@ -17,12 +17,12 @@ every put whose `src` is not k.
 from __future__ import annotations
 
 import threading
-import time
 from collections import Counter
 from typing import Any
 
 from uavsearch.protocols.messages import DsfMessage, Record, RegionGrant
 from uavsearch.transport import keys, wire
+from uavsearch.transport.clock import Clock
 from uavsearch.transport.session import SessionSpec, open_session
 from uavsearch.transport.wire_kinds import PoseBeacon
 
@@ -39,10 +39,13 @@ def forged_messages(
     cell: tuple[int, int],
     i: int,
     kinds: tuple[str, ...],
+    now: int,
     key: bytes | None = None,
 ) -> list[tuple[str, bytes]]:
-    """The i-th round of forged (key expression, wire bytes) pairs."""
-    now = time.time_ns()
+    """The i-th round of forged (key expression, wire bytes) pairs at time of day `now` (ns): the
+    records' epoch a second before it (an incarnation newer than the real one), the beacons' far
+    ahead of it."""
+    plausible = max(0, now - 10**9)
     out: list[tuple[str, bytes]] = []
     for dst in range(uavs):
         if dst == as_uav:
@@ -50,10 +53,10 @@ def forged_messages(
         if "dsf" in kinds:
             rec = Record(origin=as_uav, seq=FORGED_SEQ0 + i, cell=cell, z=1, pd=0.99, pf=0.03)
             body = DsfMessage(src=as_uav, dst=dst, hop=1, records=(rec,))
-            out.append(_put(mission, keys.DSF, as_uav, dst, 10**9 + i, now - 10**9, body, key))
+            out.append(_put(mission, keys.DSF, as_uav, dst, 10**9 + i, plausible, body, key))
         if "grant" in kinds:
             grant = RegionGrant(src=as_uav, dst=dst, nonce=i, yielded=(cell,), records=())
-            out.append(_put(mission, keys.REGION_GRANT, as_uav, dst, 10**9 + i, now - 10**9, grant, key))
+            out.append(_put(mission, keys.REGION_GRANT, as_uav, dst, 10**9 + i, plausible, grant, key))
     if "epoch" in kinds:
         for src in range(uavs):
             pose = PoseBeacon(src=src, position=(float(cell[0]), float(cell[1])), heading=0.0)
@@ -89,17 +92,18 @@ def attack(
     bad = [k for k in kinds if k not in KINDS]
     if bad:
         raise ValueError(f"unknown attack {bad[0]!r}; choose from {', '.join(KINDS)}")
-    deadline = time.monotonic() + seconds
-    session = _open_when_reachable(connect, deadline) if spec is None else open_session(spec)
+    clock = Clock()
+    deadline = clock.monotonic() + seconds
+    session = _open_when_reachable(connect, deadline, clock) if spec is None else open_session(spec)
     sent: Counter[str] = Counter()
     try:
         i = 0
-        while time.monotonic() < deadline and not (stop is not None and stop.is_set()):
-            for expr, data in forged_messages(mission, uavs, as_uav, cell, i, kinds, key):
+        while clock.monotonic() < deadline and not (stop is not None and stop.is_set()):
+            for expr, data in forged_messages(mission, uavs, as_uav, cell, i, kinds, clock.wall_ns(), key):
                 session.put(expr, data)
                 sent[expr.split("/")[2]] += 1
             i += 1
-            time.sleep(1.0 / rate)  # the attack's pace, not a synchronisation
+            clock.sleep(1.0 / rate)  # the attack's pace, not a synchronisation
     finally:
         session.close()
     return {"sent": dict(sent), "rounds": i, "forged_record_seq0": FORGED_SEQ0, "as_uav": as_uav}

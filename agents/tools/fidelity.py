@@ -15,12 +15,12 @@ lockstep run, with normal-approximation 95% CIs (`uavsearch.sim.metrics.paired_d
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
 from uavsearch.cli.output import format_table
 from uavsearch.sim.metrics import mean_sd, paired_difference, wilson_interval
+from uavsearch.transport.clock import Stopwatch
 
 from ..stress import parallel_map
 
@@ -77,7 +77,7 @@ def compare_three(
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Per-scene results of every runtime and their paired summaries (see the module docstring)."""
-    t0 = time.monotonic()
+    watch = Stopwatch()
     seeds = [seed + i for i in range(scenes)]
     jobs = [("lockstep", panel, s, 0.0) for s in seeds]
     jobs += [("async", panel, s, 1.0) for s in seeds]
@@ -91,7 +91,7 @@ def compare_three(
         if progress is not None:
             progress(f"zenoh mission {i + 1}/{zenoh_scenes} (scene {s}) done")
     doc = {"panel": panel, "seed": seed, "scenes": seeds, "per_scene": per, "summary": _summary(per)}
-    doc["wall_s"] = round(time.monotonic() - t0, 1)
+    doc["wall_s"] = round(watch.wall_s(), 1)
     return doc
 
 

@@ -5,12 +5,12 @@ a user checks from another terminal (or host) that agents really talk over Zenoh
 from __future__ import annotations
 
 import threading
-import time
 from collections import Counter
 from typing import Any
 
 import zenoh
 
+from uavsearch.transport.clock import Clock
 from uavsearch.transport.keys import parse_data_key
 from uavsearch.transport.session import SessionSpec, close_session, open_session
 
@@ -19,20 +19,22 @@ class WatchError(RuntimeError):
     """No mission endpoint could be reached within the watch time."""
 
 
-def _open_when_reachable(connect: list[str], deadline: float) -> zenoh.Session:
-    """A client session to `connect`, retried until `deadline` (the mission may not be up yet)."""
+def _open_when_reachable(connect: list[str], deadline: float, clock: Clock | None = None) -> zenoh.Session:
+    """A client session to `connect`, retried until `deadline` of `clock`'s monotonic time (default:
+    the real clock; the mission may not be up yet)."""
+    clock = Clock() if clock is None else clock
     spec = SessionSpec(mode="client", listen=(), connect=tuple(connect))
     delay = 0.05
     while True:
         try:
             return open_session(spec)
         except zenoh.ZError as exc:
-            if time.monotonic() + delay > deadline:
+            if clock.monotonic() + delay > deadline:
                 raise WatchError(
                     f"no Zenoh router or peer answered at {', '.join(connect)} "
                     f"(is a mission running there?): {str(exc).split(' at ')[0]}"
                 ) from None
-            time.sleep(delay)  # a back-off between connection attempts, not a synchronisation
+            clock.sleep(delay)  # a back-off between connection attempts, not a synchronisation
             delay = min(0.5, delay * 2)
 
 
@@ -62,11 +64,12 @@ def watch(
             ):
                 done.set()
 
-    t0 = time.monotonic()
-    session = _open_when_reachable(list(connect), t0 + seconds)
+    clock = Clock()
+    t0 = clock.monotonic()
+    session = _open_when_reachable(list(connect), t0 + seconds, clock)
     try:
         sub = session.declare_subscriber(key, on_sample)
-        done.wait(max(0.0, seconds - (time.monotonic() - t0)))
+        done.wait(max(0.0, seconds - (clock.monotonic() - t0)))
         sub.undeclare()
     finally:
         close_session(session)
@@ -74,7 +77,7 @@ def watch(
         return {
             "connect": list(connect),
             "key": key,
-            "seconds": round(time.monotonic() - t0, 3),
+            "seconds": round(clock.monotonic() - t0, 3),
             "samples": samples,
             "by_channel": dict(by_channel),
             "sources": {ch: sorted(s) for ch, s in sorted(sources.items())},

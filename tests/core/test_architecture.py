@@ -4,7 +4,9 @@
   no randomness of its own, no asyncio, nothing of `uavsearch.sim`, `uavsearch.cli`,
   `uavsearch.transport` or `uavsearch.agents`;
 - `uavsearch.sim` (ground truth: scenes, evaluation, lockstep simulator) imports only the core;
-- `transport/` never imports `agents/`.
+- `transport/` never imports `agents/`;
+- one clock: no module of `agents/` (the monitor included) nor `transport/bus.py` reads the `time`
+  module; they read time through `uavsearch.transport.clock`, the one module that does.
 Checked twice: statically over every import statement, and by importing the core in a fresh
 interpreter and looking at what got loaded.
 """
@@ -17,6 +19,8 @@ import pkgutil
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 import uavsearch
 
@@ -88,6 +92,43 @@ def test_transport_never_imports_agents() -> None:
     for path in sorted((REPO / "transport").rglob("*.py")):
         imported = _imports(path)
         assert not any(i.startswith("uavsearch.agents") for i in imported), path.name
+
+
+ONE_CLOCK = sorted([*(REPO / "agents").rglob("*.py"), REPO / "transport" / "bus.py"])
+
+
+def _time_uses(path: Path) -> list[str]:
+    """Where a module imports `time` or uses an attribute of a name bound to it."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    names = {"time"}
+    found: list[str] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name == "time":
+                    names.add(a.asname or a.name)
+                    found.append(f"line {node.lineno}: import time")
+        elif isinstance(node, ast.ImportFrom) and node.module == "time" and not node.level:
+            found.append(f"line {node.lineno}: from time import")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in names:
+            found.append(f"line {node.lineno}: {node.value.id}.{node.attr}")
+    return found
+
+
+@pytest.mark.parametrize("path", ONE_CLOCK, ids=lambda p: str(p.relative_to(REPO)))
+def test_time_is_read_only_through_the_clock(path: Path) -> None:
+    """The agent, the monitor, the launcher and the Bus read time through a `Clock`
+    (`uavsearch.transport.clock`), so a simulation that hands them a virtual one runs them whole."""
+    assert not _time_uses(path), _time_uses(path)
+
+
+def test_the_one_clock_rule_sees_a_time_call(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.py"
+    bad.write_text("import time as t\nfrom time import sleep\n\n\ndef f():\n    return t.monotonic()\n")
+    assert _time_uses(bad) == ["line 1: import time", "line 2: from time import", "line 6: t.monotonic"]
+    assert ONE_CLOCK and (REPO / "transport" / "clock.py") not in ONE_CLOCK
+    assert _time_uses(REPO / "transport" / "clock.py")  # the clock module itself does read it
 
 
 def test_importing_the_core_loads_no_runtime() -> None:
