@@ -1,4 +1,5 @@
-"""Start-up arguments of the mission processes (agent, monitor) and the mission parameters they derive."""
+"""Start-up arguments of the mission processes (agent, monitor), the mission parameters they derive and
+the host they run on."""
 
 from __future__ import annotations
 
@@ -51,6 +52,53 @@ def mission_params(scene: Scene, overrides: str | None = None) -> SearchParams:
     for name, value in scene.params_defaults().items():
         values.setdefault(name, value)
     return SearchParams(**values)
+
+
+@dataclass(frozen=True, kw_only=True)
+class AgentConfig(ProcessConfig):
+    """Start-up arguments of one agent process: the only thing agents share. Its times are mission
+    seconds where a field says so and wall seconds (of the process's monotonic clock) elsewhere."""
+
+    uav: int
+    beacon_period_s: float = 0.5  # mission seconds between pose beacons
+    # at most this many beacons reach an agent per wall second, whatever the team size: a team of K
+    # beacons at least (K - 1) / budget wall seconds apart (beacons are all-to-all, K^2 deliveries)
+    beacon_budget_per_s: float = 200.0
+    neighbour_timeout_s: float = 2.0  # mission seconds after which an unheard neighbour is dropped
+    grant_timeout_s: float = 1.0  # mission seconds to wait for the grants of one request round
+    loiter_retry_s: float = 2.0  # mission seconds between request retries while loitering
+    min_wall_s: float = 0.02  # floor of the beacon and loiter periods in wall seconds
+    neighbour_timeout_min_wall_s: float = 0.5  # a loaded host delays beacons: never expire faster
+    grant_timeout_min_wall_s: float = 0.25  # a grant round trip through the router on a loaded host
+    drain_timeout_s: float = 120.0  # wall seconds the agent waits for `report` after `stop`
+    start_timeout_s: float = 120.0  # wall seconds the agent waits for `start`
+    ready_period_s: float = 0.25  # wall seconds between `ready` announcements until `start` arrives
+    exit_timeout_s: float = 10.0  # wall seconds the agent waits for `exit` after its final report
+    # robust: wall seconds a suspended UAV waits for its peers' word before its final report (then it
+    # reports, saying it is still suspended), and between its looks at the brain's timers meanwhile
+    resync_settle_s: float = 10.0
+    resync_poll_s: float = 0.05
+    timer_poll_s: float = 0.25  # robust: mission seconds between checks of the brain's timers
+    warm_up: bool = True  # compile the brain's kernels before reporting ready (once per process)
+    flight_time_scale: float = 1.0  # ablation only: 0 makes flights instant, as the lockstep cycle's
+    state_dir: Path | None = None  # the crash journal's folder (`uavsearch.agents.journal`); None: none
+    takeover_after_s: float = 3.0  # robust: wall seconds a vanished peer has to come back or speak
+    # robust: wall seconds between the succession watchdog's looks (frozen clock, peers gone for good);
+    # well under takeover_after_s, so a takeover is at most this late
+    watch_period_s: float = 0.1
+    # robust: a wall-clock jump this long means this process was frozen; below the session lease
+    # (10 s) plus takeover_after_s, so every freeze that can get it declared dead is noticed
+    freeze_gap_s: float = 5.0
+    monitor_grace_s: float = 2.0  # wall seconds the monitor's token may vanish before the agent stops
+    # the kernels' backend in this process (`uavsearch.model.kernels`, same bits either way), set by
+    # `run_agent`: numpy keeps numba (about 60 MiB) out of an agent process
+    kernels: str = "numpy"
+    nice: int = 0  # added to the process's niceness by `run_agent`
+    max_start_lag_s: float = 60.0  # a longer lag behind the monitor's `start` means unsynchronised clocks
+    # wall seconds between periodic stats: stats_min_period_s, and longer for big teams, so that the
+    # monitor gets at most `stats_budget_per_s` of them per wall second from the whole team
+    stats_min_period_s: float = 0.5
+    stats_budget_per_s: float = 16.0
 
 
 @dataclass(frozen=True)

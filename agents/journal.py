@@ -12,11 +12,21 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+import structlog
 
 from uavsearch.protocols.messages import Record
+
+from . import telemetry as tm
+
+if TYPE_CHECKING:
+    from uavsearch.brain import Brain
+
+log = structlog.get_logger("uavsearch.agent")
 
 
 @dataclass
@@ -77,3 +87,25 @@ class Journal:
             except (ValueError, KeyError, TypeError, IndexError):
                 out.torn += 1
         return out
+
+
+def carry_on(brain: Brain, path: Path, grid: tuple[int, int], peers: Iterable[int]) -> tuple[Journal, int]:
+    """Carry `brain` on from the journal an earlier incarnation left at `path` (if any; its region
+    a bitmap of `grid`), then keep journalling there. Returns the journal and how many entries it
+    carried on from (0: a fresh start, whose region and pose are journalled at once).
+
+    A restored brain is suspended at once: it may have been declared dead while it was down, and
+    until its `peers` say (robust), it neither searches nor yields nor adopts; the questions go out
+    once the bus is up."""
+    old = Journal.load(path)
+    if old.entries:
+        region = None if old.region_hex is None else tm.region_from_hex(old.region_hex, grid)
+        pos, heading = old.pose if old.pose is not None else (None, brain.heading)
+        brain.restore(old.records, region, pos, heading, old.succession)
+        brain.suspend(0.0, list(peers))
+        log.warning("restored", uav=brain.uav, entries=old.entries, torn=old.torn, records=len(old.records))
+    journal = Journal(path)
+    if not old.entries:
+        journal.region(tm.region_to_hex(brain.region))
+        journal.pose(brain.position, brain.heading)
+    return journal, old.entries

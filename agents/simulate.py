@@ -31,8 +31,8 @@ from uavsearch.transport.faults import Profile, load_profile
 from uavsearch.transport.memory import MemoryNetwork
 from uavsearch.transport.vloop import run_virtual
 
-from .agent import Agent, AgentConfig
-from .config import Host
+from .agent import Agent
+from .config import AgentConfig, Host
 from .monitor import Monitor, MonitorConfig
 
 SIM_SCENE = Path("<simulated>")  # agents and monitor get the scene object, not a file

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from uavsearch.agents import telemetry as tm
-from uavsearch.agents.journal import Journal
+from uavsearch.agents.journal import Journal, carry_on
 from uavsearch.methods import make_brain
 from uavsearch.model.params import SearchParams
 from uavsearch.protocols.messages import Record
@@ -54,3 +54,22 @@ def test_a_restored_brain_carries_on() -> None:
     assert (again.region == region).all() and again.position == (7.0, 8.0)
     assert set(again.dsf.records) == {journal[3].id, remote.id}  # positives held for DSF again
     assert again.observe((0, 0), 0).seq == 12  # its sequence goes on: no record id reused
+
+
+def test_carry_on_starts_a_journal_or_carries_a_brain_on_from_one(tmp_path: Path) -> None:
+    params = SearchParams()
+    spec = generate_scene("A", 2, params).mission_spec(params)
+    path = tmp_path / "state" / "uav-1.jsonl"
+    first = make_brain(1, spec, "proposed")
+    journal, restored = carry_on(first, path, params.grid_size, [0, 2, 3])
+    assert restored == 0  # a fresh start: its region and pose are the journal's first entries
+    s = first.next_sense()
+    assert s is not None
+    journal.record(first.observe(s.cell, 1))
+    journal.pose((6.0, 7.0), 0.25)
+    journal.close()
+    again = make_brain(1, spec, "proposed")
+    journal, restored = carry_on(again, path, params.grid_size, [0, 2, 3])
+    journal.close()
+    assert restored == 4 and again.position == (6.0, 7.0) and again.heading == 0.25
+    assert (again.region == first.region).all() and again.inspected[s.cell]

@@ -1,0 +1,54 @@
+"""The watch over peers' liveliness and silence and over this process's clock, at times handed in."""
+
+from __future__ import annotations
+
+from uavsearch.agents.peer_watch import Due, PeerWatch
+
+
+def watch() -> PeerWatch:
+    return PeerWatch([0, 2, 3], takeover_after_s=3.0, freeze_gap_s=5.0, monitor_grace_s=2.0)
+
+
+def test_a_peer_never_seen_or_vanished_and_silent_is_due_after_the_takeover_time() -> None:
+    w = watch()
+    w.token(0, True, now=0.0)
+    w.token(2, True, now=0.0)
+    w.watch(now=1.0)  # 3 was never seen: gone from the start
+    assert w.due(3.9) == [] and w.due(4.0) == [Due(3, 3.0)]
+    w.token(2, False, now=2.0)
+    assert [d.peer for d in w.due(5.0)] == [2, 3]
+    w.spoke(2, now=4.0)  # a late message without its token restarts its time
+    assert [d.peer for d in w.due(6.5)] == [3] and [d.peer for d in w.due(7.0)] == [2, 3]
+    w.token(2, True, now=7.0)  # its token came back: not gone
+    w.spoke(0, now=7.0)  # a live peer speaking changes nothing
+    assert [d.peer for d in w.due(100.0)] == [3]
+
+
+def test_a_message_from_a_peer_whose_token_is_present_ends_its_absence() -> None:
+    w = watch()
+    w.watch(now=0.0)
+    w.token(2, True, now=1.0)
+    w.gone_since[2] = 1.0  # its token is back but a vanish was recorded meanwhile
+    w.spoke(2, now=2.0)
+    assert 2 not in w.gone_since
+
+
+def test_a_clock_jump_is_a_freeze_and_everyone_gets_the_full_timeout_again() -> None:
+    w = watch()
+    assert w.look(0.0) is None  # not watching yet
+    w.watch(now=0.0)
+    assert w.look(5.0) is None  # a gap of exactly freeze_gap_s is not a freeze
+    w.monitor_token(False, now=5.0)
+    assert w.look(20.0) == 15.0
+    assert w.gone_since == {0: 20.0, 2: 20.0, 3: 20.0} and w.monitor_gone_since == 20.0
+    assert w.due(22.9) == [] and not w.monitor_lost(21.9) and w.monitor_lost(22.0)
+    assert w.look(21.0) is None
+
+
+def test_the_monitor_is_lost_only_after_its_grace() -> None:
+    w = watch()
+    assert not w.monitor_lost(100.0)
+    w.monitor_token(False, now=10.0)
+    assert not w.monitor_lost(11.9) and w.monitor_lost(12.0)
+    w.monitor_token(True, now=12.5)
+    assert not w.monitor_lost(50.0)
