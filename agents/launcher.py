@@ -38,6 +38,7 @@ from uavsearch.transport.process import PARENT_ENV
 
 from .chaos import Chaos, Fault, check_faults
 from .config import DEFAULT_ENDPOINT, KEY_ENV
+from .mission_record import MissionRecord, describe_exit, started_wall
 
 # exit codes of `uavsearch mission` (README, "Exit codes")
 EXIT_OK = 0  # the mission ended (T_end, or every UAV done) and nothing failed
@@ -182,18 +183,13 @@ class Mission:
         self.secure_args: list[str] = []
         self.mission = ""
         self.chaos: Chaos | None = None
-        self.faults_done: list[dict[str, object]] = []
         self.agent_args: dict[int, list[str]] = {}
         self.restarted: list[int] = []
         self.out = Path(".")
-        self.t0 = self.say.t0
-        self.failed: dict[int, str] = {}  # agent -> how it exited, when it failed
         # a fresh mission key per mission (never written to disk): outsiders cannot put messages
         self.key = os.environ.get(KEY_ENV) or secrets.token_hex(32)
         self.rc_monitor: int | None = None
-        self.router_exit: str | None = None  # how the router ended, when it died during a peer mission
-        self.notes: list[str] = []  # what the launcher saw that the monitor's metrics do not say
-        self.monitor_death_t: float | None = None  # mission seconds when the monitor was seen dead
+        self.record = MissionRecord(opts, self.procs, self.clock, self.say)
 
     def spawn(self, name: str, args: list[str]) -> subprocess.Popen[bytes]:
         env = dict(os.environ)
@@ -257,11 +253,11 @@ class Mission:
             aborted = str(exc)
         finally:
             if self.chaos is not None:
-                self.faults_done = self.chaos.finish()
+                self.record.faults_done = self.chaos.finish()
             self.cleanup()
             if in_main:
                 signal.signal(signal.SIGTERM, old_term)
-        doc = self._collect(mission, out, interrupted or aborted)
+        doc = self.record.collect(mission, out, interrupted or aborted)
         if aborted:
             return doc, EXIT_FAILED
         if interrupted:
@@ -422,7 +418,7 @@ class Mission:
             self.rc_monitor = monitor.poll()
             if self.rc_monitor is not None:
                 if self.rc_monitor < 0:
-                    self.monitor_death_t = self._death_t("monitor")
+                    self.record.monitor_death_t = self._death_t("monitor")
                 return
             if self._note_failed_agents(agents) and not self._robust():
                 grace_until = self.clock.monotonic() + 30.0
@@ -437,12 +433,12 @@ class Mission:
     def _router_died(self, rc: int) -> None:
         """Fatal where every process is the router's client (--secure); in peer mode the agents and
         the monitor have connected to each other directly (gossip), so they go on without it."""
-        self.router_exit = how = _describe_exit(rc)
+        self.record.router_exit = how = describe_exit(rc)
         if self.opts.secure:
             raise MissionAborted(f"the router {how} during the mission")
         t = self._death_t("router")
         at = "" if t is None else f" at mission t={t:.1f}s"
-        self.notes.append(
+        self.record.notes.append(
             f"the router {how}{at}; the agents and the monitor, Zenoh peers connected to each other, "
             "went on without it (no process could join the mission after that)"
         )
@@ -451,20 +447,13 @@ class Mission:
     def _death_t(self, who: str) -> float | None:
         """Mission seconds when `who` died: when the chaos killed it, else now (it was just seen dead);
         None before the monitor's start (`started.json`)."""
-        started = self._started_wall()
+        started = started_wall(self.out)
         if started is None:
             return None
         done = list(self.chaos.done) if self.chaos is not None else []
         kills = [f["wall_time"] for f in done if f["who"] == who and f["kind"] == "kill"]
         wall = float(kills[-1]) if kills else self.clock.wall()  # type: ignore[arg-type]
         return (wall - started) * self.opts.speed
-
-    def _started_wall(self) -> float | None:
-        """The time of day the monitor started the mission at, or None before."""
-        try:
-            return float(json.loads((self.out / "started.json").read_text())["wall_time"])
-        except (OSError, ValueError, KeyError, TypeError):
-            return None
 
     def _robust(self) -> bool:
         """The mission runs the robust protocol (`--protocol robust` reaches us as params_json)."""
@@ -482,10 +471,10 @@ class Mission:
             )  # the chaos thread restarts it right after the kill: the launcher may look in between
             if rc is not None and planned and p is agents[k]:
                 continue  # the incarnation that was killed on purpose, about to be replaced
-            if rc is not None and rc != 0 and k not in self.failed:
-                self.failed[k] = _describe_exit(rc)
+            if rc is not None and rc != 0 and k not in self.record.failed:
+                self.record.failed[k] = describe_exit(rc)
                 then = "the robust team may go on without it" if self._robust() else "waiting for the monitor"
-                self.say(f"agent {k} (pid {p.pid}) {self.failed[k]}; {then}")
+                self.say(f"agent {k} (pid {p.pid}) {self.record.failed[k]}; {then}")
                 new = True
         return new
 
@@ -496,128 +485,14 @@ class Mission:
             p = self.procs[f"agent {k}"]
             try:
                 rc = p.wait(max(0.0, deadline - self.clock.monotonic()))
-                if rc != 0 and k not in self.failed:
-                    self.failed[k] = _describe_exit(rc)
+                if rc != 0 and k not in self.record.failed:
+                    self.record.failed[k] = describe_exit(rc)
             except subprocess.TimeoutExpired:
                 pass
-
-    # -- results -------------------------------------------------------------------------------------------
-    def _collect(self, mission: str, out: Path, abnormal: str) -> dict[str, Any]:
-        """The monitor's metrics completed with the processes' exits and failures; `out/metrics.json`."""
-        metrics_path = out / "metrics.json"
-        mon = self.procs.get("monitor")
-        doc, monitor_death = self._monitor_doc(mission, out)
-        abnormal = abnormal or monitor_death
-        doc.setdefault("runtime", "zenoh")
-        doc["mission"] = mission
-        doc["endpoint"] = self.opts.endpoint
-        doc["out"] = str(out)
-        doc["agents"] = self._agents_section(doc)
-        doc["monitor_exit"] = (
-            None if mon is None or mon.returncode is None else _describe_exit(mon.returncode)
-        )
-        if self.router_exit is not None:
-            doc["router_exit"] = self.router_exit
-        if self.notes:
-            doc["notes"] = [*(doc.get("notes") or []), *self.notes]
-        if self.opts.faults:
-            doc["chaos"] = self.faults_done
-        self._failed_agents(doc)
-        if abnormal:  # the launcher's reason overrides: the monitor did not end this mission
-            doc["failure"] = doc["end_reason"] = abnormal
-        elif doc.get("failure") and not doc.get("end_reason"):
-            doc["end_reason"] = "failed"
-        doc["wall_s"] = round(self.clock.monotonic() - self.t0, 3)
-        write_json(doc, metrics_path)
-        leftover = [n for n, p in self.procs.items() if p.poll() is None]
-        if leftover:  # cannot happen after cleanup(); say so loudly if it ever does
-            doc["leftover_processes"] = leftover
-        return doc
-
-    def _failed_agents(self, doc: dict[str, Any]) -> None:
-        """`failed_agents`: every agent that failed or was lost; those the team survived (the monitor's
-        `losses_survived`, robust protocol) are no `failure`."""
-        named = sorted(set(self.failed) | set(doc.get("failed_agents") or []))
-        doc["failed_agents"] = named
-        survived = set(doc.get("losses_survived") or [])
-        fatal = [k for k in named if k not in survived]
-        if fatal and not doc.get("failure"):
-            doc["failure"] = "; ".join(f"agent {k} {self.failed.get(k, 'lost')}" for k in fatal)
-
-    def _monitor_doc(self, mission: str, out: Path) -> tuple[dict[str, Any], str]:
-        """(the monitor's metrics, "" or how it died). Whatever it wrote when it ended by itself (also
-        when stopped early: it writes what was flown so far); when it died without writing them (a
-        signal, a crash), its measurements rebuilt from its telemetry log."""
-        mon = self.procs.get("monitor")
-        if mon is None or mon.poll() is None:
-            return {}, ""
-        metrics_path = out / "metrics.json"
-        if mon.returncode >= 0 and metrics_path.exists():
-            try:
-                return json.loads(metrics_path.read_text()), ""
-            except ValueError:
-                pass  # torn: rebuilt below
-        at = "" if self.monitor_death_t is None else f" at mission t={self.monitor_death_t:.1f}s"
-        death = f"the monitor {_describe_exit(mon.returncode)}{at}"
-        telemetry = out / "telemetry.jsonl"
-        if not telemetry.exists():
-            return {}, f"{death}: its measurements are lost"
-        reason = f"{death}; measurements rebuilt from telemetry.jsonl up to its death"
-        try:
-            doc = self._rebuild(mission, out, telemetry, reason)
-        except Exception as exc:  # a failed rebuild must not lose the launcher's own record
-            return {}, f"{death}: its measurements are lost (rebuilding them failed: {one_line(exc)})"
-        self.say(f"{death}: its measurements were rebuilt from {telemetry}")
-        return doc, reason
-
-    def _rebuild(self, mission: str, out: Path, telemetry: Path, reason: str) -> dict[str, Any]:
-        from .monitor import MonitorConfig
-        from .monitor.replay import rebuild_from_telemetry
-
-        o = self.opts
-        cfg = MonitorConfig(
-            scene=out / "scene.json",
-            agents=o.agents,
-            out=out,
-            figures=o.figures,
-            progress=False,
-            mission=mission,
-            method=o.method,
-            profile=o.profile,
-            speed=o.speed,
-            params_json=o.params_json,
-        )
-        started = self._started_wall()
-        return rebuild_from_telemetry(cfg, telemetry, reason, started_wall=started)
-
-    def _agents_section(self, doc: dict[str, Any]) -> list[dict[str, Any]]:
-        """The monitor's view of each agent (pid, host, netns) with its process's exit."""
-        agents_doc = {a["uav"]: a for a in doc.get("agents", [])}
-        for k in range(self.opts.agents):
-            child = self.procs.get(f"agent {k}")
-            a = agents_doc.setdefault(
-                k, {"uav": k, "pid": child.pid if child else None, "host": socket.gethostname()}
-            )
-            a["pid"] = a.get("pid") or (child.pid if child else None)
-            a["exit"] = (
-                _describe_exit(child.returncode)
-                if child is not None and child.returncode is not None
-                else None
-            )
-        return [agents_doc[k] for k in sorted(agents_doc)]
 
 
 def _on_term(signum: int, frame: Any) -> None:
     raise Terminated()
-
-
-def _describe_exit(rc: int) -> str:
-    if rc < 0:
-        try:
-            return f"killed by {signal.Signals(-rc).name}"
-        except ValueError:
-            return f"killed by signal {-rc}"
-    return f"exited with code {rc}"
 
 
 def run_mission(opts: MissionOptions) -> tuple[dict[str, Any], int]:
