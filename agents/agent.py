@@ -404,8 +404,6 @@ class Agent:
             warm_up(cfg.uav, self.spec, self.brain.method)
         opener = self.host.open_session or (lambda: open_session(session_spec(cfg)))
         session = opener()
-        tasks: list[asyncio.Task[Any]] = []
-        rc = 0
         try:
             bus = Bus(
                 session,
@@ -417,45 +415,54 @@ class Agent:
                 epoch=self.host.epoch,
                 key=cfg.key,
             )
-            async with bus:
+            async with bus, asyncio.TaskGroup() as tasks:
                 self.bus = bus
-                tasks += self._start_tasks(bus)
-                if not await self._await_start():
-                    return 3
-                self.tele_region({"type": "initial"})
-                tasks.append(asyncio.create_task(self.stats(), name="stats"))
-                if self.brain.robust:
-                    restored = self.restored > 0
-                    tasks.append(asyncio.create_task(self.robust.timers(), name="timers"))
-                    tasks.append(asyncio.create_task(self.robust.succession(restored), name="succession"))
-                await self._search_until_stopped()
-                rc = await self._drain_and_report()
+                rc = await self._live(bus, tasks)
         except asyncio.CancelledError:
             rc = 130
         except Exception as exc:
             log.exception("agent_failed", uav=cfg.uav)
-            self.tele(tm.EV_ERROR, what="crash", detail=f"{type(exc).__name__}: {exc}"[:300])
+            err = _first_error(exc)
+            self.tele(tm.EV_ERROR, what="crash", detail=f"{type(err).__name__}: {err}"[:300])
             rc = 1
         finally:
-            for t in tasks:
-                t.cancel()
-            await asyncio.gather(*tasks, return_exceptions=True)
             if self.bus is not None:
                 self.bus.close()
             close_session(session)
         return rc
 
-    def _start_tasks(self, bus: Bus) -> list[asyncio.Task[Any]]:
+    async def _live(self, bus: Bus, tasks: asyncio.TaskGroup) -> int:
+        """Ready, start, search until `stop`, drain, final report, exit. Every task of the agent
+        belongs to `tasks`: one that fails ends the agent (the group cancels the others and raises
+        its error), and they all end with it."""
+        daemons = self._start_tasks(bus, tasks)
+        try:
+            if not await self._await_start():
+                return 3
+            self.tele_region({"type": "initial"})
+            daemons.append(tasks.create_task(self.stats(), name="stats"))
+            if self.brain.robust:
+                daemons.append(tasks.create_task(self.robust.timers(), name="timers"))
+                daemons.append(
+                    tasks.create_task(self.robust.succession(self.restored > 0), name="succession")
+                )
+            await self._search_until_stopped(tasks)
+            return await self._drain_and_report()
+        finally:
+            for t in daemons:
+                t.cancel()
+
+    def _start_tasks(self, bus: Bus, tasks: asyncio.TaskGroup) -> list[asyncio.Task[None]]:
         """Subscriptions, liveliness and the tasks that run from before the start to the exit."""
         sub = bus.subscribe(list(keys.AGENT_CHANNELS), maxsize=4096)
         ctl = bus.subscribe([keys.CONTROL], maxsize=64)
         alive_q = bus.watch_alive()
         bus.declare_alive()
         return [
-            asyncio.create_task(self.intake(sub), name="intake"),
-            asyncio.create_task(self.control(ctl), name="control"),
-            asyncio.create_task(self.liveliness(alive_q), name="liveliness"),
-            asyncio.create_task(self.beacon(), name="beacon"),
+            tasks.create_task(self.intake(sub), name="intake"),
+            tasks.create_task(self.control(ctl), name="control"),
+            tasks.create_task(self.liveliness(alive_q), name="liveliness"),
+            tasks.create_task(self.beacon(), name="beacon"),
         ]
 
     async def _await_start(self) -> bool:
@@ -474,13 +481,10 @@ class Agent:
                 pass
         return True
 
-    async def _search_until_stopped(self) -> None:
-        """Search until the `stop` command (a search error is raised)."""
-        search = asyncio.create_task(self.search.run(), name="search")
-        stop = asyncio.create_task(self.stopping.wait())
-        await asyncio.wait({search, stop}, return_when=asyncio.FIRST_COMPLETED)
-        if search.done() and not stop.done():
-            search.result()  # the search loop never returns: re-raise its error
+    async def _search_until_stopped(self, tasks: asyncio.TaskGroup) -> None:
+        """Search until the `stop` command (a search error ends the group, and so the agent)."""
+        search = tasks.create_task(self.search.run(), name="search")
+        await self.stopping.wait()
         search.cancel()
         self.search.land()
 
@@ -510,6 +514,13 @@ class Agent:
 
 
 _STARTUP = Stopwatch()  # made at the import of this module: the agent's start-up begins about here
+
+
+def _first_error(exc: BaseException) -> BaseException:
+    """The error a task group raised for (its first), or `exc` itself."""
+    while isinstance(exc, BaseExceptionGroup) and exc.exceptions:
+        exc = exc.exceptions[0]
+    return exc
 
 
 def peak_rss_mb() -> float:
