@@ -230,6 +230,7 @@ class Agent:
             self.counters.neighbour_changes += 1
             self.search.wake.set()
         self.brain.set_neighbours(n.near, self.clock.mission(), reachable=n.reachable)
+        self.robust.arm()  # a peer that entered the set gets a contact sync
 
     def on_beacon(self, src: int, beacon: PoseBeacon) -> None:
         """A pose beacon: O(1) unless it changes who the neighbours are (`Neighbourhood.moves`)."""
@@ -254,6 +255,7 @@ class Agent:
         if isinstance(body, PoseBeacon):
             self.on_beacon(msg.src, body)
             self.brain.heard(msg.src, self.clock.mission())
+            self.robust.arm()  # its retry budgets may have been renewed
             return
         if not isinstance(body, BRAIN_MESSAGE_TYPES):
             return
@@ -288,6 +290,7 @@ class Agent:
                 self.tele(tm.EV_STATE, resync=False, life=ev.life, voided=ev.voided)
                 log.warning("resumed", uav=self.cfg.uav, life=ev.life, voided=ev.voided)
                 self.search.wake.set()
+                self.robust.resumed.set()
             elif isinstance(ev, RecordsFused):
                 if self.journal is not None:
                     for rec in ev.records:
@@ -295,6 +298,7 @@ class Agent:
                 self.search.wake.set()
                 self.search.learnt.set()
         self.send_brain(list(step.messages))
+        self.robust.arm()
 
     # -- the robust side (`uavsearch.agents.robust`) --------------------------------------------------
     def check_gap(self) -> None:

@@ -75,10 +75,11 @@ class AgentConfig(ProcessConfig):
     ready_period_s: float = 0.25  # wall seconds between `ready` announcements until `start` arrives
     exit_timeout_s: float = 10.0  # wall seconds the agent waits for `exit` after its final report
     # robust: wall seconds a suspended UAV waits for its peers' word before its final report (then it
-    # reports, saying it is still suspended), and between its looks at the brain's timers meanwhile
+    # reports, saying it is still suspended)
     resync_settle_s: float = 10.0
-    resync_poll_s: float = 0.05
-    timer_poll_s: float = 0.25  # robust: mission seconds between checks of the brain's timers
+    # robust: wall seconds at least between two runs of the brain's timers, so that a deadline still
+    # due after a run (a rounding of the clock) waits a little instead of spinning the loop
+    timer_floor_s: float = 0.001
     warm_up: bool = True  # compile the brain's kernels before reporting ready (once per process)
     flight_time_scale: float = 1.0  # ablation only: 0 makes flights instant, as the lockstep cycle's
     state_dir: Path | None = None  # the crash journal's folder (`uavsearch.agents.journal`); None: none

@@ -2,7 +2,9 @@
 clock and the judge of peers gone for good (`uavsearch.protocols.succession`).
 
 - timers: the brain's retransmission, contact-sync and grant-wait deadlines run at the mission times
-  it asks for;
+  it asks for: after every step the agent applies, `arm` wakes the timers when the step brought an
+  earlier deadline than the one they sleep until (as aioquic arms its timer after every send), so
+  nothing polls;
 - the watchdog: a clock jump longer than `freeze_gap_s` between two looks means this process was
   frozen, perhaps past its session lease, and the team may have declared it dead meanwhile: it
   suspends itself and asks its peers what changed (as it does when restarted from its journal);
@@ -54,25 +56,44 @@ class RobustDriver:
         self.cfg = cfg
         self.clock = clock
         self.watch = watch
+        self._running = False  # the timers run (from the mission's start on)
+        self._armed_at: float | None = None  # the mission time the timers sleep until
+        self._earlier = asyncio.Event()  # a step brought a deadline before `_armed_at`
+        self.resumed = asyncio.Event()  # a suspended brain resumed (its peers said what changed)
 
     def tele(self, event: str, **data: Any) -> None:
         self.host.tele(event, **data)
 
     async def timers(self) -> None:
-        """Run the brain's timers (retransmissions, contact syncs, grant waits) at the mission times
-        it asks for, re-checked at least every `timer_poll_s` mission seconds because a message
-        handled meanwhile may have brought an earlier deadline."""
+        """Run the brain's timers (retransmissions, contact syncs, grant waits) at the mission time
+        of its next deadline, or earlier when `arm` says a step brought an earlier one; at least
+        `timer_floor_s` apart, so that a deadline still due after `on_timer` cannot spin the loop."""
         brain = self.brain
+        self._running = True
         while True:
+            self._armed_at = at = brain.next_deadline()
+            self._earlier.clear()
+            delay = None if at is None else self.clock.span(at - self.clock.mission())
+            try:
+                async with asyncio.timeout(None if delay is None else max(self.cfg.timer_floor_s, delay)):
+                    await self._earlier.wait()
+                continue  # an earlier deadline: sleep until that one
+            except TimeoutError:
+                pass
             self.check_gap()  # woken from a freeze: suspend before retransmitting anything
-            now = self.clock.mission()
-            nxt = brain.next_deadline()
-            wait = self.cfg.timer_poll_s if nxt is None else min(self.cfg.timer_poll_s, max(0.0, nxt - now))
-            await asyncio.sleep(self.host.floored_span(wait))
             nxt = brain.next_deadline()
             if nxt is not None and nxt <= self.clock.mission():
                 self.host.refresh_neighbours()
                 self.host.apply(brain.on_timer(self.clock.mission()))
+
+    def arm(self) -> None:
+        """After a step of the brain: wake the timers if its next deadline is now earlier than the
+        one they sleep until."""
+        if not self._running:
+            return
+        nxt = self.brain.next_deadline()
+        if nxt is not None and (self._armed_at is None or nxt < self._armed_at):
+            self._earlier.set()
 
     def check_gap(self) -> None:
         """The watchdog's look: after a freeze (a clock jump over `freeze_gap_s`) this UAV suspends
@@ -111,9 +132,11 @@ class RobustDriver:
         """A suspended UAV reports its region only once it knows whether it is still its own (or
         after `resync_settle_s` wall seconds, saying so)."""
         deadline = self.clock.monotonic() + self.cfg.resync_settle_s
-        while self.brain.suspended and self.clock.monotonic() < deadline:
-            self.host.refresh_neighbours()
-            self.host.apply(self.brain.on_timer(self.clock.mission()))
-            await asyncio.sleep(self.cfg.resync_poll_s)
+        while self.brain.suspended and (left := deadline - self.clock.monotonic()) > 0:
+            self.resumed.clear()
+            try:  # the questions and their retransmissions run on the timers meanwhile
+                await asyncio.wait_for(self.resumed.wait(), left)
+            except TimeoutError:
+                break
         if self.brain.suspended:
             log.warning("report_while_suspended", uav=self.cfg.uav)
