@@ -69,6 +69,7 @@ from .neighbourhood import Neighbourhood
 from .peer_watch import PeerWatch
 from .robust import RobustDriver
 from .search import SearchLoop
+from .waits import wait_for
 
 log = structlog.get_logger("uavsearch.agent")
 
@@ -480,7 +481,7 @@ class Agent:
                 return False
             self.tele(tm.EV_READY, **ready)
             try:
-                await asyncio.wait_for(self.started.wait(), cfg.ready_period_s)
+                await wait_for(self.started.wait(), cfg.ready_period_s)
             except TimeoutError:
                 pass
         return True
@@ -497,7 +498,7 @@ class Agent:
         cfg = self.cfg
         rc = 0
         try:
-            await asyncio.wait_for(self.search.drain(self.report), cfg.drain_timeout_s)
+            await wait_for(self.search.drain(self.report), cfg.drain_timeout_s)
         except TimeoutError:
             log.warning("no_report", uav=cfg.uav)
             rc = 4
@@ -511,7 +512,7 @@ class Agent:
         )
         self.tele(tm.EV_FINAL, **final)
         try:
-            await asyncio.wait_for(self.exit.wait(), cfg.exit_timeout_s)
+            await wait_for(self.exit.wait(), cfg.exit_timeout_s)
         except TimeoutError:
             log.warning("no_exit", uav=cfg.uav)
         return rc

@@ -26,6 +26,7 @@ from uavsearch.transport.clock import Clock
 from . import telemetry as tm
 from .config import AgentConfig
 from .peer_watch import PeerWatch
+from .waits import wait_for
 
 log = structlog.get_logger("uavsearch.agent")
 
@@ -135,7 +136,7 @@ class RobustDriver:
         while self.brain.suspended and (left := deadline - self.clock.monotonic()) > 0:
             self.resumed.clear()
             try:  # the questions and their retransmissions run on the timers meanwhile
-                await asyncio.wait_for(self.resumed.wait(), left)
+                await wait_for(self.resumed.wait(), left)
             except TimeoutError:
                 break
         if self.brain.suspended:

@@ -25,6 +25,7 @@ from . import telemetry as tm
 from .config import AgentConfig
 from .flight import Flight, Position
 from .journal import Journal
+from .waits import wait_for
 
 
 class SearchHost(Protocol):
@@ -126,7 +127,7 @@ class SearchLoop:
         wait_s = self.params.grant_timeout_s if self.brain.robust else self.cfg.grant_timeout_s
         timeout = max(self.cfg.grant_timeout_min_wall_s, self.host.floored_span(wait_s))
         try:
-            await asyncio.wait_for(self.grants_answered.wait(), timeout)
+            await wait_for(self.grants_answered.wait(), timeout)
         except TimeoutError:
             self.counters.grant_timeouts += 1
         self.pending_requests.clear()
@@ -164,7 +165,7 @@ class SearchLoop:
     async def loiter(self) -> None:
         """Until something changed (or `loiter_retry_s`): the next cycle retries the requests."""
         try:
-            await asyncio.wait_for(self.wake.wait(), self.host.floored_span(self.cfg.loiter_retry_s))
+            await wait_for(self.wake.wait(), self.host.floored_span(self.cfg.loiter_retry_s))
             # debounce: a burst of wake-ups (records, beacons) retries once, so a loitering UAV
             # sends at most one request round per min_wall_s
             await asyncio.sleep(self.cfg.min_wall_s)
@@ -183,7 +184,7 @@ class SearchLoop:
         while True:
             self.learnt.clear()
             try:
-                await asyncio.wait_for(self.learnt.wait(), max(0.0, flight.left(self.clock.monotonic())))
+                await wait_for(self.learnt.wait(), max(0.0, flight.left(self.clock.monotonic())))
             except TimeoutError:
                 self.flight = None
                 self._arrived(act.target, act.heading)
@@ -211,7 +212,7 @@ class SearchLoop:
             self.host.refresh_neighbours()
             self.host.apply(self.brain.flush(self.clock.mission()))
             try:
-                await asyncio.wait_for(report.wait(), self.host.floored_span(self.cfg.beacon_period_s))
+                await wait_for(report.wait(), self.host.floored_span(self.cfg.beacon_period_s))
             except TimeoutError:
                 pass
 

@@ -4,6 +4,7 @@ On the virtual clock and the in-memory network: no Zenoh, no wall time."""
 from __future__ import annotations
 
 import asyncio
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -11,6 +12,7 @@ import pytest
 
 from uavsearch.agents.agent import Agent
 from uavsearch.agents.config import AgentConfig, Host
+from uavsearch.agents.waits import wait_for
 from uavsearch.sim.scenes import generate_scene
 from uavsearch.transport.clock import virtual_clock
 from uavsearch.transport.memory import MemoryNetwork
@@ -42,3 +44,33 @@ def test_a_failing_task_ends_the_agent_and_every_other_task(monkeypatch: pytest.
     monkeypatch.setattr(Agent, "beacon", broken_beacon)
     rc, left = run_virtual(_run_alone(start_timeout_s=60.0))
     assert rc == 1 and not left
+
+
+async def _cancelled_as_it_wakes(wait: Any) -> bool:
+    """A task waiting for an event is cancelled just as the event's waiter finished: whether it
+    ended (Python 3.11's `asyncio.wait_for` returns then, and the task would go on)."""
+    ev = asyncio.Event()
+
+    async def worker() -> None:
+        while True:
+            await wait(ev.wait(), 10.0)
+            ev.clear()
+            await asyncio.sleep(0.01)
+
+    task = asyncio.create_task(worker())
+    await asyncio.sleep(0.1)
+    ev.set()
+    await asyncio.sleep(0)
+    await asyncio.sleep(0)  # the inner wait is done, the worker not resumed yet
+    task.cancel()
+    await asyncio.sleep(0.1)
+    ended = task.done()
+    task.cancel()
+    await asyncio.gather(task, return_exceptions=True)
+    return ended
+
+
+def test_a_wait_keeps_a_cancellation_that_arrives_as_it_wakes() -> None:
+    assert run_virtual(_cancelled_as_it_wakes(wait_for))
+    if sys.version_info < (3, 12):  # the schedule that loses it with the standard library's wait
+        assert not run_virtual(_cancelled_as_it_wakes(asyncio.wait_for))
