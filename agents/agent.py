@@ -147,6 +147,8 @@ def session_spec(cfg: ProcessConfig) -> SessionSpec:
 
 
 class Agent:
+    """One UAV's host (see the module docstring): its brain, its Bus and its tasks; `run` is its life."""
+
     def __init__(self, cfg: AgentConfig, host: Host = REAL_HOST) -> None:
         self.cfg = cfg
         self.host = host
