@@ -6,7 +6,9 @@ Rooms are packages: the pure core is `uavsearch.model` <- `uavsearch.protocols` 
 the core; `uavsearch.cli` the core and sim, and `transport`/`agents` only inside a command;
 `uavsearch.transport` the core and `uavsearch.cli.output`; `uavsearch.agents` and
 `uavsearch.testing` anything. The import graph has no cycle (imports under `if TYPE_CHECKING:` are
-for the type checker only and never run, so they are not edges).
+for the type checker only and never run, so they are not edges). One clock: no module of `agents/`
+(the monitor included) nor `transport/bus.py` reads the `time` module; they read time through
+`uavsearch.transport.clock`, the one module that does.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ import subprocess
 import sys
 from functools import cache
 from pathlib import Path
+
+import pytest
 
 import uavsearch
 
@@ -193,6 +197,43 @@ def test_core_modules_import_nothing_impure() -> None:
         if room_of(module) in CORE:
             roots = {name.split(".")[0] for name, _ in imports(module)}
             assert not BANNED_IN_CORE & roots, (module, BANNED_IN_CORE & roots)
+
+
+ONE_CLOCK = sorted([*(REPO / "agents").rglob("*.py"), REPO / "transport" / "bus.py"])
+
+
+def _time_uses(path: Path) -> list[str]:
+    """Where a module imports `time` or uses an attribute of a name bound to it."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    names = {"time"}
+    found: list[str] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name == "time":
+                    names.add(a.asname or a.name)
+                    found.append(f"line {node.lineno}: import time")
+        elif isinstance(node, ast.ImportFrom) and node.module == "time" and not node.level:
+            found.append(f"line {node.lineno}: from time import")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in names:
+            found.append(f"line {node.lineno}: {node.value.id}.{node.attr}")
+    return found
+
+
+@pytest.mark.parametrize("path", ONE_CLOCK, ids=lambda p: str(p.relative_to(REPO)))
+def test_time_is_read_only_through_the_clock(path: Path) -> None:
+    """The agent, the monitor, the launcher and the Bus read time through a `Clock`
+    (`uavsearch.transport.clock`), so a simulation that hands them a virtual one runs them whole."""
+    assert not _time_uses(path), _time_uses(path)
+
+
+def test_the_one_clock_rule_sees_a_time_call(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.py"
+    bad.write_text("import time as t\nfrom time import sleep\n\n\ndef f():\n    return t.monotonic()\n")
+    assert _time_uses(bad) == ["line 1: import time", "line 2: from time import", "line 6: t.monotonic"]
+    assert ONE_CLOCK and (REPO / "transport" / "clock.py") not in ONE_CLOCK
+    assert _time_uses(REPO / "transport" / "clock.py")  # the clock module itself does read it
 
 
 def test_importing_the_core_loads_no_runtime() -> None:
