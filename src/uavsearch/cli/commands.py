@@ -1,5 +1,5 @@
-"""Core subcommands of `uavsearch`: simulate, compare, scene, bench. Each is a thin shell over a
-function of the library."""
+"""Core subcommands of `uavsearch`: simulate, compare, scene, params, methods, bench. Each is a thin
+shell over a function of the library."""
 
 from __future__ import annotations
 
@@ -301,14 +301,79 @@ def cmd_params(args: argparse.Namespace) -> int:
     return 0
 
 
+EXIT_NO_METHOD = 1  # `uavsearch methods`: no registered method loads
+
+
+def method_rows() -> list[dict[str, Any]]:
+    """Every method that loads, one dict each: name, whether it is one of the paper's (its row
+    label and rank), the protocols it composes (dsf, adapt, regions), its summary."""
+    from uavsearch.methods import available
+
+    return [
+        {
+            "name": m.name,
+            "paper": m.paper_rank is not None,
+            "paper_name": m.paper_name or None,
+            "paper_rank": m.paper_rank,
+            "protocols": [p for p in ("dsf", "adapt", "regions") if getattr(m, p)],
+            "summary": m.summary,
+        }
+        for m in available().values()
+    ]
+
+
+def cmd_methods(args: argparse.Namespace) -> int:
+    """`uavsearch methods`: one line per registered method; the entry points that do not load on
+    stderr with the reason. Exit code 0 when some method loads, EXIT_NO_METHOD when none does."""
+    from uavsearch.methods import broken
+
+    for name, why in broken().items():
+        print(f"uavsearch methods: entry point {name!r} left out: {why}", file=sys.stderr)
+    try:
+        rows = method_rows()
+    except RuntimeError as exc:  # no method loads at all
+        print(f"uavsearch methods: {exc}", file=sys.stderr)
+        rows = []
+    doc = {"methods": rows, "broken": [{"name": n, "reason": w} for n, w in broken().items()]}
+    if args.json:
+        write_json(doc, args.json)
+    if args.json != "-" and rows:
+        header = ("method", "paper's row", "protocols", "summary")
+        table = [
+            (r["name"], r["paper_name"] or "-", " ".join(r["protocols"]) or "-", r["summary"]) for r in rows
+        ]
+        lines = format_table(header, table, align="<<<<").splitlines()
+        print("\n".join(line.rstrip() for line in lines))  # the summary column unpadded
+    return 0 if rows else EXIT_NO_METHOD
+
+
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """The core subcommands: simulate, compare (`uavsearch.cli.compare`), scene, params, bench."""
+    """The core subcommands: simulate, compare (`uavsearch.cli.compare`), scene, params, methods,
+    bench."""
     from uavsearch.cli import compare, study
 
     _register_simulate(sub)
     compare.register(sub)
     study.register(sub)
     _register_others(sub)
+    _register_methods(sub)
+
+
+def _register_methods(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "methods",
+        help="list the search methods: the paper's eight and every installed one",
+        description="One line per method registered under the entry-point group uavsearch.methods "
+        "(this package's eight and any installed package's): its name, its row in the paper's "
+        "Tables 5 and 6 ('-' for a method outside the paper), the protocols it composes (dsf: "
+        "flooding of positive records; adapt: region negotiation; regions: sensing inside the "
+        "responsibility region) and its summary. Entry points that do not load are named on stderr "
+        f"with the reason. Exit code 0, or {EXIT_NO_METHOD} when no method loads.",
+    )
+    p.add_argument(
+        "--json", metavar="PATH", help="write the list as JSON to PATH ('-' for stdout, then no table)"
+    )
+    p.set_defaults(func=cmd_methods)
 
 
 def _register_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
