@@ -33,6 +33,10 @@ ALLOWED: dict[str, set[str]] = {
     "uavsearch.cli": {*CORE, "uavsearch.sim", "uavsearch.cli"},  # + transport, agents lazily
     "uavsearch.transport": {*CORE, "uavsearch.transport", "uavsearch.cli.output"},
     "uavsearch.agents": {*CORE, "uavsearch.sim", "uavsearch.cli", "uavsearch.transport", "uavsearch.agents"},
+    "uavsearch.testing": {  # the pytest plugin: any room
+        *CORE, "uavsearch.sim", "uavsearch.cli", "uavsearch.transport", "uavsearch.agents",
+        "uavsearch.testing",
+    },
 }  # fmt: skip
 LAZY = {"uavsearch.cli": {"uavsearch.transport", "uavsearch.agents"}}
 BANNED_IN_CORE = {"asyncio", "zenoh", "time", "random", "socket", "subprocess", "threading", "structlog"}
