@@ -6,10 +6,13 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test bench lint results clean
 
-$(STAMP): pyproject.toml
+# the package with its test tools, then the example method of its own package (examples/spiral-method),
+# whose tests `make test` runs beside ours
+$(STAMP): pyproject.toml examples/spiral-method/pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -e examples/spiral-method
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -34,11 +37,13 @@ bench: $(STAMP)
 	$(BIN)/uavsearch bench
 
 # ruff (lint and format) and a plain mypy, which checks uavsearch with its subpackages sim, cli,
-# transport and agents (see [tool.mypy] in pyproject.toml); `make test` runs it first
+# transport, agents and testing (see [tool.mypy] in pyproject.toml), then the example method and its
+# tests; `make test` runs it first
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
+	$(BIN)/mypy examples/spiral-method
 
 clean:
 	rm -rf $(VENV) out .pytest_cache
