@@ -22,10 +22,6 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 README = ROOT / "README.md"
 
-_SPIRAL = (
-    "needs the example package examples/spiral-method and the `methods` command; the test runs it "
-    "once both are in the tree"
-)
 
 # Commands of the README not run here, by prefix, each with the reason.
 NOT_RUN: dict[str, str] = {
@@ -36,11 +32,13 @@ NOT_RUN: dict[str, str] = {
         "real router, monitor and agent processes on the fixed port 7447, which a run beside this one may "
         "hold; tests/agents/test_agents_mission.py flies such missions on free ports"
     ),
-    "pip install -e examples/spiral-method": _SPIRAL,
-    ".venv/bin/uavsearch methods": _SPIRAL,
-    ".venv/bin/uavsearch simulate --method spiral": _SPIRAL,
-    ".venv/bin/uavsearch simulate --runtime async --method spiral": _SPIRAL,
-    ".venv/bin/uavsearch mission --method spiral": _SPIRAL,
+    ".venv/bin/python -m pip install -e examples/spiral-method": (
+        "the Makefile's install step runs it, so the spiral commands here find the method"
+    ),
+    ".venv/bin/uavsearch mission --method spiral": (
+        "real processes on the fixed port 7447, as above; the example's own tests fly `spiral` as a Zenoh "
+        "mission on a free port (examples/spiral-method/tests)"
+    ),
 }
 
 # Commands of the docs pages that run here (each well under a minute), by page.
@@ -55,6 +53,7 @@ DOCS_RUN: dict[str, tuple[str, ...]] = {
         ".venv/bin/uavsearch figures --panel A --seed 3 --methods proposed static-voronoi no-dsf "
         "--out out/fig",
     ),
+    "docs/methods.md": (".venv/bin/uavsearch methods",),
     "docs/choices.md": (
         ".venv/bin/uavsearch simulate --method proposed --panel A --scenes 50 --seed 1 --early-balance",
     ),

@@ -342,7 +342,7 @@ def cmd_methods(args: argparse.Namespace) -> int:
         table = [
             (r["name"], r["paper_name"] or "-", " ".join(r["protocols"]) or "-", r["summary"]) for r in rows
         ]
-        lines = format_table(header, table, align="<<<<").splitlines()
+        lines = format_table(header, table, align="<<<<", sep="  ").splitlines()
         print("\n".join(line.rstrip() for line in lines))  # the summary column unpadded
     return 0 if rows else EXIT_NO_METHOD
 
