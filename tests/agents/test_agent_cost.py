@@ -5,7 +5,11 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 from uavsearch.agents.agent import peak_rss_mb
+
+pytestmark = pytest.mark.processes  # every test here launches OS processes
 
 
 def test_peak_rss_is_the_agents_own_not_its_big_parents() -> None:

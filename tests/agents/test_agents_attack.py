@@ -14,7 +14,7 @@ import pytest
 from tests.helpers import async_wait_until, launch_mission
 from uavsearch.agents.tools.attack import FORGED_SEQ0, attack
 
-pytestmark = pytest.mark.timeout(150)
+pytestmark = [pytest.mark.timeout(150), pytest.mark.processes]
 SEED = 56  # every first look at a target detects it (tests/agents/test_agents_mission.py)
 
 

@@ -13,7 +13,7 @@ from tests.helpers import launch_mission, no_process_left
 from uavsearch.agents.monitor import MonitorConfig
 from uavsearch.agents.monitor.replay import rebuild_from_telemetry
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.timeout(120), pytest.mark.processes]
 
 
 async def test_a_killed_router_ends_a_secure_mission_with_what_was_flown(

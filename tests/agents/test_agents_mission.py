@@ -36,6 +36,7 @@ def test_lockstep_reference_finds_all_targets_of_the_known_scene() -> None:
     assert m.success and m.targets_found == 3
 
 
+@pytest.mark.processes
 async def test_four_agents_ideal_find_all_targets_and_an_outside_session_sees_them(
     tmp_path: Path, cleanup_launched
 ) -> None:  # type: ignore[no-untyped-def]
@@ -81,6 +82,7 @@ async def test_four_agents_ideal_find_all_targets_and_an_outside_session_sees_th
     await no_process_left(procs)
 
 
+@pytest.mark.processes
 async def test_agents_get_their_messages_through_the_fault_shim(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
     # lossy-30 drops 30% of every agent channel at the receivers; the telemetry plane is exempt
     lm = await launch_mission(
@@ -110,6 +112,7 @@ async def test_agents_get_their_messages_through_the_fault_shim(tmp_path: Path, 
         assert msgs[ch]["dropped"] == 0, msgs[ch]
 
 
+@pytest.mark.processes
 async def test_hollinger_maps_cross_zenoh_through_the_fault_shim(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
     lm = await launch_mission(
         tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--method", "hollinger",
@@ -127,6 +130,7 @@ async def test_hollinger_maps_cross_zenoh_through_the_fault_shim(tmp_path: Path,
     assert "payload bytes" in "\n".join(lm.stdout)
 
 
+@pytest.mark.processes
 async def test_a_killed_router_leaves_the_peers_to_end_the_mission(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
     # peer mode: the agents and the monitor have connected to each other through the router's gossip
     lm = await launch_mission(
@@ -138,7 +142,8 @@ async def test_a_killed_router_leaves_the_peers_to_end_the_mission(tmp_path: Pat
     assert rc == 0, "\n".join(lm.stderr[-30:])
     doc = lm.metrics()
     assert doc["end_reason"].startswith("T_end") and not doc.get("failure"), doc["end_reason"]
-    assert doc["success"] and doc["targets_found"] == 3 and doc["t_end_mission_s"] > 20
+    found = {k: doc.get(k) for k in ("success", "targets_found", "t_end_mission_s", "C_first", "C_all")}
+    assert doc["success"] and doc["targets_found"] == 3 and doc["t_end_mission_s"] > 20, found
     assert doc["router_exit"] == "killed by SIGKILL" and "router" in doc["notes"][0]
     assert [f["who"] for f in doc["chaos"]] == ["router"] and doc["chaos"][0]["kind"] == "kill"
     assert lm.saw(r"the router killed by SIGKILL.*go on without it")
@@ -157,6 +162,7 @@ async def test_a_killed_router_leaves_the_peers_to_end_the_mission(tmp_path: Pat
     assert rebuilt["double_owned_max"] == doc["double_owned_max"] == 0
 
 
+@pytest.mark.processes
 async def test_a_killed_agent_started_again_carries_on_from_its_journal(
     tmp_path: Path, cleanup_launched
 ) -> None:  # type: ignore[no-untyped-def]
@@ -176,6 +182,7 @@ async def test_a_killed_agent_started_again_carries_on_from_its_journal(
     await no_process_left(lm.processes())
 
 
+@pytest.mark.processes
 async def test_a_robust_team_divides_a_dead_agents_cells_and_completes(
     tmp_path: Path, cleanup_launched
 ) -> None:  # type: ignore[no-untyped-def]
@@ -194,6 +201,7 @@ async def test_a_robust_team_divides_a_dead_agents_cells_and_completes(
     await no_process_left(lm.processes())
 
 
+@pytest.mark.processes
 async def test_a_frozen_agent_wakes_gives_up_its_taken_region_and_rejoins(
     tmp_path: Path, cleanup_launched
 ) -> None:  # type: ignore[no-untyped-def]
@@ -214,6 +222,7 @@ async def test_a_frozen_agent_wakes_gives_up_its_taken_region_and_rejoins(
     await no_process_left(lm.processes())
 
 
+@pytest.mark.processes
 async def test_killing_one_agent_of_the_paper_protocol_ends_the_mission_naming_it(
     tmp_path: Path, cleanup_launched
 ) -> None:  # type: ignore[no-untyped-def]
@@ -238,6 +247,7 @@ async def test_killing_one_agent_of_the_paper_protocol_ends_the_mission_naming_i
     await no_process_left(procs)
 
 
+@pytest.mark.processes
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 async def test_a_signal_to_the_launcher_leaves_no_process(
     tmp_path: Path, cleanup_launched, sig, code
@@ -256,6 +266,7 @@ async def test_a_signal_to_the_launcher_leaves_no_process(
     await no_process_left(procs)
 
 
+@pytest.mark.processes
 async def test_agents_stop_by_themselves_when_the_monitor_dies(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
     lm = await launch_mission(
         tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "5", "--no-figures"
@@ -286,6 +297,7 @@ async def test_agents_stop_by_themselves_when_the_monitor_dies(tmp_path: Path, c
     assert doc["started"] is True and doc["failed_agents"] == []
 
 
+@pytest.mark.processes
 async def test_a_monitor_killed_by_chaos_leaves_its_measurements(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
     lm = await launch_mission(
         tmp_path, "--agents", "4", "--panel", "A", "--seed", "2", "--profile", "ideal", "--speed", "50",

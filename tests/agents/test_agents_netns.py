@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.processes  # every test here launches OS processes
+
 TESTBED = Path(__file__).resolve().parents[2] / "deploy" / "netns" / "testbed.sh"
 
 

@@ -22,7 +22,7 @@ from uavsearch.transport import wire
 from uavsearch.transport.secure import Certs, make_certs, secure_spec, uav_cn
 from uavsearch.transport.session import SessionSpec, close_session, open_session
 
-pytestmark = pytest.mark.timeout(150)
+pytestmark = [pytest.mark.timeout(150), pytest.mark.processes]
 MISSION = "sec"
 SEED = 56  # every first look at a target detects it (tests/agents/test_agents_mission.py)
 

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from uavsearch.agents.stress import comparable, plan_rows, replay, run_rows, run_seed
 
 
@@ -18,6 +20,7 @@ def test_row_seeds_do_not_depend_on_position_or_company() -> None:
     assert big[0].run_seed == run_seed(9, "lossy-30", 9) != run_seed(9, "bursty", 9)
 
 
+@pytest.mark.processes
 def test_a_subset_run_and_a_replay_reproduce_the_rows() -> None:
     specs = plan_rows(runtime="async", profiles=["lossy-30", "bursty"], protocols=["paper"], scenes=2, seed=4)
     rows = run_rows(specs, workers=2)
@@ -29,6 +32,7 @@ def test_a_subset_run_and_a_replay_reproduce_the_rows() -> None:
     assert all(r["double_owned_max"] is not None and r["orphan_cells_end"] is not None for r in rows)
 
 
+@pytest.mark.processes
 def test_cli_writes_rows_and_replays_one(tmp_path: Path) -> None:
     out = tmp_path / "s"
     cmd = [sys.executable, "-m", "uavsearch.cli", "stress", "--profiles", "lossy-10", "--protocols", "paper"]
@@ -51,6 +55,7 @@ def test_cli_writes_rows_and_replays_one(tmp_path: Path) -> None:
     assert r.returncode == 0 and "replay identical" in r.stdout, r.stdout + r.stderr
 
 
+@pytest.mark.processes
 def test_cli_refuses_a_bad_profile_by_name() -> None:
     r = subprocess.run(
         [sys.executable, "-m", "uavsearch.cli", "stress", "--profiles", "nope", "--scenes", "1"],

@@ -154,6 +154,7 @@ def test_bad_arguments_are_one_line_and_exit_2(
     assert rc == 2 and needle in err and len(err.splitlines()) == 1, err
 
 
+@pytest.mark.processes
 def test_children_print_to_stderr_during_the_sweep(capfd: pytest.CaptureFixture[str]) -> None:
     with bench._stdout_to_stderr():
         subprocess.run([sys.executable, "-c", "print('from a child')"], check=True, timeout=60)

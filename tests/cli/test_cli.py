@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from uavsearch.cli import main
 from uavsearch.sim.scenes import Scene
 
@@ -66,6 +68,7 @@ def test_scene_command_refuses_an_unwritable_output_in_one_line(tmp_path: Path, 
     assert "cannot write it" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.processes
 def test_bad_parameter_names_the_field() -> None:
     r = subprocess.run(
         [sys.executable, "-m", "uavsearch.cli", "simulate", "--scenes", "1", "--set", "eta=-2"],

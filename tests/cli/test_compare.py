@@ -39,6 +39,7 @@ def test_bad_methods_exit_2_naming_the_value(capsys) -> None:
     assert "'proposd'" in capsys.readouterr().err
 
 
+@pytest.mark.processes
 def test_parallel_results_equal_serial() -> None:
     p = SearchParams()
     serial = run_comparison(["A", "B"], 2, 7, ["proposed", "lawnmower"], p, workers=1)
@@ -46,6 +47,7 @@ def test_parallel_results_equal_serial() -> None:
     assert serial == parallel
 
 
+@pytest.mark.processes
 def test_compare_writes_the_tables_csv_and_json(tmp_path: Path, capsys) -> None:
     out = tmp_path / "cmp"
     rc = main(["compare", "--panel", "B", "--scenes", "2", "--seed", "3",

@@ -143,6 +143,7 @@ def _written_paths(args: list[str]) -> list[str]:
     return [args[i + 1] for i, a in enumerate(args[:-1]) if a in ("-o", "--out")]
 
 
+@pytest.mark.processes
 @pytest.mark.parametrize("example", _to_run(), ids=lambda e: f"{e.page}:{' '.join(e.args[1:4])}")
 def test_command_runs(example: Example, tmp_path: Path) -> None:
     r = subprocess.run(

@@ -240,6 +240,7 @@ def test_the_one_clock_rule_sees_a_time_call(tmp_path: Path) -> None:
     assert _time_uses(REPO / "transport" / "clock.py")  # the clock module itself does read it
 
 
+@pytest.mark.processes
 def test_importing_the_core_loads_no_runtime() -> None:
     core = [m for m in modules() if room_of(m) in CORE]
     code = (
@@ -267,6 +268,7 @@ def test_importing_the_core_loads_no_runtime() -> None:
     assert not forbidden & loaded, forbidden & loaded
 
 
+@pytest.mark.processes
 def test_an_agent_process_loads_no_numba_plotting_or_statistics() -> None:
     """What an agent process imports (its entry point and the agent module) is what it needs: no
     numba (the kernels' numpy twins run there), no matplotlib, no scipy, no test tools. Each of

@@ -82,6 +82,7 @@ def test_a_design_whose_starts_cannot_talk_is_refused() -> None:
         design_scene(SceneDesign(agents=6, starts="corners"), 0)
 
 
+@pytest.mark.processes
 @pytest.mark.parametrize(
     ("argv", "named"),
     [(["--case", "table8:K=5"], "table8:CASE"), (["--grid", "8x8"], "--grid"),

@@ -149,6 +149,7 @@ def test_what_brains_are_built_from_does_not_depend_on_hidden_targets() -> None:
     assert spec.starts == spec2.starts and spec.headings == spec2.headings
 
 
+@pytest.mark.processes
 def test_trial_is_identical_with_numba_jit_disabled() -> None:
     """PySDM's habit: the kernels run as plain Python too (NUMBA_DISABLE_JIT=1) and give the same trial."""
     import json

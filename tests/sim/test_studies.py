@@ -104,6 +104,7 @@ def test_the_aggregation_and_the_rows_beyond_ci() -> None:
     assert "sd of 0.000" in sentences[0]  # the paper's fixed-geometry hint is named, not a cause
 
 
+@pytest.mark.processes
 def test_serial_equals_parallel() -> None:
     from uavsearch.cli.study import run_plan
 
@@ -111,6 +112,7 @@ def test_serial_equals_parallel() -> None:
     assert run_plan(plan, workers=1) == run_plan(plan, workers=2)
 
 
+@pytest.mark.processes
 def test_a_tiny_study_writes_its_files(tmp_path: Path, capsys) -> None:
     out = tmp_path / "t7"
     rc = main(["study", "sensitivity", "--reps", "2", "--seed", "3", "--rows", "eta=0.5,eta=0.8", "r=3",

@@ -18,6 +18,8 @@ from uavsearch.sim import sweep
 from uavsearch.sim.lockstep import run_experiment
 from uavsearch.sim.sweep import ClusterError, TrialJob, map_ordered, run_job, run_jobs
 
+pytestmark = pytest.mark.processes  # every test here launches OS processes
+
 METHODS = ("proposed", "static-voronoi")
 
 

@@ -44,6 +44,7 @@ GOOD = {
 }
 
 
+@pytest.mark.processes
 def test_the_plugin_is_a_pytest11_entry_point_that_loads_no_runtime() -> None:
     found = {ep.name: ep.value for ep in entry_points(group="pytest11")}
     assert found.get("uavsearch") == "uavsearch.testing.plugin"
@@ -148,6 +149,7 @@ def test_faults_become_the_mission_commands_flags() -> None:
         fault_arguments(["kill one@20"])
 
 
+@pytest.mark.processes
 def test_the_zenoh_team_stops_every_process_it_started(uavsearch_zenoh_team: TeamLauncher) -> None:
     team = uavsearch_zenoh_team.start("proposed", speed=2.0)  # slow: still flying when stopped
     wanted = {"router", "monitor", *(f"agent {k}" for k in range(4))}
@@ -163,6 +165,7 @@ def test_the_zenoh_team_stops_every_process_it_started(uavsearch_zenoh_team: Tea
     assert team.proc is not None and team.proc.poll() is not None
 
 
+@pytest.mark.processes
 def test_the_marker_and_the_option_select_zenoh_tests(tmp_path: Path) -> None:
     (tmp_path / "test_user.py").write_text(
         textwrap.dedent(

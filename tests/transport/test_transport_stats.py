@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -43,6 +44,7 @@ def test_throughput_from_first_to_last_receipt() -> None:
     assert math.isnan(stats.throughput([7])) and math.isnan(stats.throughput([5, 5]))
 
 
+@pytest.mark.processes
 def test_reap_joins_started_children_and_skips_the_others() -> None:
     ctx = mp.get_context("spawn")
     done = ctx.Process(target=math.sqrt, args=(4.0,))

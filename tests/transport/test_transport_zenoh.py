@@ -140,6 +140,7 @@ def _env():
     return env
 
 
+@pytest.mark.processes
 def test_interpreter_exit_does_not_hang_with_open_session():
     code = textwrap.dedent("""
         from uavsearch.transport.session import SessionSpec, open_session
@@ -154,6 +155,7 @@ def test_interpreter_exit_does_not_hang_with_open_session():
     assert time.monotonic() - t0 < 20
 
 
+@pytest.mark.processes
 def test_router_command_routes_clients_and_stops_on_sigterm():
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
@@ -234,6 +236,7 @@ def test_selftest_constant_delay_done_when(tmp_path):
     assert r["elapsed_s"] < 60
 
 
+@pytest.mark.processes
 def test_selftest_cli_json_schema(tmp_path):
     out = subprocess.run(
         [
@@ -281,6 +284,7 @@ def test_selftest_cli_json_schema(tmp_path):
     assert bad.returncode == 2 and "no profile named" in bad.stderr
 
 
+@pytest.mark.processes
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_cancels_and_closes_the_session(sig):
     code = textwrap.dedent("""
