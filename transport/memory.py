@@ -6,11 +6,21 @@ Samples are delivered to callbacks on one network thread, as Zenoh delivers them
 so the Bus's thread hand-off is exercised exactly as over Zenoh. Key expressions support `*` (one
 chunk) and `**` (any number of chunks). Use it to run protocol tests on both backends (as anyio
 runs one suite on several backends) and for quick in-process experiments.
+
+Processes (the deterministic simulation, `processes=True`): a session belongs to the simulated
+process that opened it (`uavsearch.transport.vloop.PROCESS`), and every delivery to one of its
+callbacks runs in that process, so a stopped process receives nothing until it continues (its
+network stack is stopped with it) and a killed one nothing ever. `cut` is what the peers do when a
+stopped process outlives its session lease: its tokens vanish for them, everything sent to it is
+lost, and it hears of every other token vanishing; `rejoin` reconnects it (its tokens come back for
+the peers, and it hears of every token alive, as a Zenoh session that reconnects does). `sever`
+closes every session of a killed process (its tokens vanish at once, as when its links drop).
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextvars
 import itertools
 import queue
 import re
@@ -21,6 +31,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import zenoh
+
+from .vloop import PROCESS
 
 _ids = itertools.count(1)
 
@@ -61,13 +73,18 @@ class MemoryNetwork:
     them). With `loop` — the deterministic simulation — there is no thread: every delivery is a
     `loop.call_soon` callback, so the order of deliveries is part of the loop's one schedule."""
 
-    def __init__(self, loop: asyncio.AbstractEventLoop | None = None) -> None:
+    def __init__(self, loop: asyncio.AbstractEventLoop | None = None, processes: bool = False) -> None:
         self._lock = threading.Lock()
         self._subs: dict[int, tuple[re.Pattern[str], Callable[[Any], Any], int]] = {}
         self._alive_subs: dict[int, tuple[re.Pattern[str], Callable[[Any], Any], int]] = {}
         self._tokens: dict[int, tuple[str, int]] = {}
         self._routes: dict[tuple[str, bool], list[Callable[[Any], Any]]] = {}
         self._loop = loop
+        self._processes = processes and loop is not None
+        self._proc_of: dict[int, Any] = {}  # session id -> its simulated process (processes=True)
+        self._sessions: dict[int, MemorySession] = {}
+        self._contexts: dict[Any, contextvars.Context] = {}
+        self._cut: set[Any] = set()  # processes whose sessions' lease expired
         self._q: queue.Queue[Any] = queue.Queue()
         self._thread: threading.Thread | None = None
         if loop is None:
@@ -75,7 +92,11 @@ class MemoryNetwork:
             self._thread.start()
 
     def session(self) -> MemorySession:
-        return MemorySession(self)
+        s = MemorySession(self)
+        if self._processes:
+            self._proc_of[s.id] = PROCESS.get()
+            self._sessions[s.id] = s
+        return s
 
     def put(self, key: str, data: bytes) -> None:
         """A put from outside any session (tests inject crafted samples with it)."""
@@ -133,6 +154,9 @@ class MemoryNetwork:
         self._routes.clear()
 
     def _put(self, key: str, data: bytes, *, alive: bool = False, kind: Any = zenoh.SampleKind.PUT) -> None:
+        if self._processes:
+            self._put_to_processes(key, data, alive, kind)
+            return
         with self._lock:
             targets = self._routes.get((key, alive))
             if targets is None:
@@ -140,6 +164,64 @@ class MemoryNetwork:
                 targets = [cb for rx, cb, _ in table.values() if rx.match(key)]
                 self._routes[(key, alive)] = targets
         self._enqueue((targets, MemorySample(key, _Payload(bytes(data)), kind)))
+
+    # -- simulated processes (processes=True; see the module docstring) ------------------------
+    def _put_to_processes(self, key: str, data: bytes, alive: bool, kind: Any, only: Any = None) -> None:
+        """One delivery per target, in the target's process; none to a process that is cut off."""
+        table = self._alive_subs if alive else self._subs
+        sample = MemorySample(key, _Payload(bytes(data)), kind)
+        assert self._loop is not None
+        for rx, cb, sid in list(table.values()):
+            proc = self._proc_of.get(sid)
+            if proc in self._cut or (only is not None and proc != only) or not rx.match(key):
+                continue
+            self._loop.call_soon(self._dispatch, ([cb], sample), context=self._context(proc))
+
+    def _context(self, proc: Any) -> contextvars.Context:
+        ctx = self._contexts.get(proc)
+        if ctx is None:
+            ctx = contextvars.copy_context()
+            ctx.run(PROCESS.set, proc)
+            self._contexts[proc] = ctx
+        return ctx
+
+    def _tokens_of(self, proc: Any, mine: bool) -> list[str]:
+        return [k for k, sid in self._tokens.values() if (self._proc_of.get(sid) == proc) == mine]
+
+    def cut(self, proc: Any) -> None:
+        """`proc`'s session lease expired at its peers (see the module docstring)."""
+        if proc in self._cut:
+            return
+        self._cut.add(proc)
+        for k in self._tokens_of(proc, mine=True):  # its tokens vanish for everyone else
+            self._put_to_processes(k, b"", True, zenoh.SampleKind.DELETE)
+        for k in self._tokens_of(proc, mine=False):  # and it sees every other token vanish
+            self._deliver_alive(proc, k, zenoh.SampleKind.DELETE)
+
+    def rejoin(self, proc: Any) -> None:
+        """`proc`'s sessions reconnect: its tokens are back for the others, it hears theirs."""
+        if proc not in self._cut:
+            return
+        self._cut.discard(proc)
+        for k in self._tokens_of(proc, mine=True):
+            self._put_to_processes(k, b"", True, zenoh.SampleKind.PUT)
+        for k in self._tokens_of(proc, mine=False):
+            self._deliver_alive(proc, k, zenoh.SampleKind.PUT)
+
+    def _deliver_alive(self, proc: Any, key: str, kind: Any) -> None:
+        assert self._loop is not None
+        sample = MemorySample(key, _Payload(b""), kind)
+        for rx, cb, sid in list(self._alive_subs.values()):
+            if self._proc_of.get(sid) == proc and rx.match(key):
+                self._loop.call_soon(self._dispatch, ([cb], sample), context=self._context(proc))
+
+    def sever(self, proc: Any) -> None:
+        """`proc` was killed: every session it opened closes (its tokens vanish at once)."""
+        self._cut.discard(proc)
+        for sid, s in list(self._sessions.items()):
+            if self._proc_of.get(sid) == proc:
+                s.close()
+                del self._sessions[sid]
 
 
 class _Handle:
@@ -234,6 +316,8 @@ class MemorySession:
 
     def put(self, key: str, data: bytes, **_kw: Any) -> None:
         self._check()
+        if self.net._processes and self.net._proc_of.get(self.id) in self.net._cut:
+            return  # its lease expired: nothing it sends reaches anyone until it reconnects
         self.net._put(key, data)
 
     def liveliness(self) -> MemoryLiveliness:

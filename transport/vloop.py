@@ -15,11 +15,23 @@ clock the hosts hand to their code (`uavsearch.transport.clock.virtual_clock(loo
 from __future__ import annotations
 
 import asyncio
+import contextvars
 import selectors
-from collections.abc import Callable, Coroutine, Mapping
-from typing import Any, TypeVar
+from collections.abc import Callable, Coroutine, Hashable, Mapping
+from typing import Any, TypeVar, TypeVarTuple, Unpack
 
 T = TypeVar("T")
+Ts = TypeVarTuple("Ts")
+
+# the simulated process the running code belongs to (None: the loop's own, the network's)
+PROCESS: contextvars.ContextVar[Hashable | None] = contextvars.ContextVar("uavsearch_process", default=None)
+
+
+def in_process(name: Hashable, main: Coroutine[Any, Any, T]) -> asyncio.Task[T]:
+    """Start `main` as the root task of the simulated process `name` (its tasks inherit the name)."""
+    ctx = contextvars.copy_context()
+    ctx.run(PROCESS.set, name)
+    return asyncio.get_running_loop().create_task(main, name=str(name), context=ctx)
 
 
 class SimulationStalled(RuntimeError):
@@ -64,9 +76,14 @@ def _fd(fileobj: Any) -> int:
 class VirtualClockLoop(asyncio.SelectorEventLoop):
     """An event loop on a virtual clock starting at `start` seconds (see the module docstring)."""
 
-    def __init__(self, start: float = 0.0) -> None:
+    def __init__(self, start: float = 0.0, processes: bool = False) -> None:
         selector = _ClockSelector()
         self._now = float(start)
+        self._gating = processes  # only then are callbacks of processes wrapped (see the docstring)
+        self._held: dict[
+            Hashable, list[tuple[Callable[..., object], tuple[Any, ...], contextvars.Context]]
+        ] = {}
+        self._killed: set[Hashable] = set()
         super().__init__(selector)
         selector.loop = self
 
@@ -85,8 +102,74 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
         # a simulated run has one thread: no wake-up byte through the self-pipe is needed
         return self.call_soon(callback, *args, context=context)
 
+    # -- simulated processes -----------------------------------------------------------------------
+    def call_soon(
+        self,
+        callback: Callable[[Unpack[Ts]], object],
+        *args: *Ts,
+        context: contextvars.Context | None = None,
+    ) -> asyncio.Handle:
+        proc = self._owner(context)
+        if proc is None:
+            return super().call_soon(callback, *args, context=context)
+        return super().call_soon(self._gated, proc, callback, args, context=context)
 
-def run_virtual(main: Coroutine[Any, Any, T], *, start: float = 0.0) -> T:
+    def call_at(
+        self,
+        when: float,
+        callback: Callable[[Unpack[Ts]], object],
+        *args: *Ts,
+        context: contextvars.Context | None = None,
+    ) -> asyncio.TimerHandle:
+        proc = self._owner(context)
+        if proc is None:
+            return super().call_at(when, callback, *args, context=context)
+        return super().call_at(when, self._gated, proc, callback, args, context=context)
+
+    def _owner(self, context: contextvars.Context | None) -> Hashable | None:
+        if not self._gating:
+            return None
+        return PROCESS.get() if context is None else context.get(PROCESS)
+
+    def _gated(self, proc: Hashable, callback: Callable[..., object], args: tuple[Any, ...]) -> None:
+        if proc in self._killed:
+            return
+        held = self._held.get(proc)
+        if held is not None:
+            held.append((callback, args, contextvars.copy_context()))
+            return
+        callback(*args)
+
+    def stop_process(self, proc: Hashable) -> None:
+        """SIGSTOP: hold every callback of `proc` from now on (see the module docstring)."""
+        if not self._gating:
+            raise RuntimeError("this loop was made without processes=True")
+        self._held.setdefault(proc, [])
+
+    def continue_process(self, proc: Hashable) -> None:
+        """SIGCONT: the held callbacks run, in the order they were due, before anything later."""
+        for callback, args, ctx in self._held.pop(proc, []):
+            super().call_soon(self._gated, proc, callback, args, context=ctx)
+
+    def process_stopped(self, proc: Hashable) -> bool:
+        return proc in self._held
+
+    def kill_process(self, proc: Hashable) -> None:
+        """SIGKILL: no callback of `proc` runs again (its held ones are dropped)."""
+        if not self._gating:
+            raise RuntimeError("this loop was made without processes=True")
+        self._killed.add(proc)
+        self._held.pop(proc, None)
+
+    def reap_process(self, proc: Hashable, tasks: list[asyncio.Task[Any]]) -> None:
+        """After the run: let a killed process's tasks be cancelled (their cleanup runs then, on a
+        network that no longer carries them), so that the loop can close."""
+        self._killed.discard(proc)
+        for t in tasks:
+            t.cancel()
+
+
+def run_virtual(main: Coroutine[Any, Any, T], *, start: float = 0.0, processes: bool = False) -> T:
     """Run `main` to completion on a fresh `VirtualClockLoop`, then close it."""
-    with asyncio.Runner(loop_factory=lambda: VirtualClockLoop(start)) as runner:
+    with asyncio.Runner(loop_factory=lambda: VirtualClockLoop(start, processes)) as runner:
         return runner.run(main)
