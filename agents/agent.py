@@ -35,7 +35,7 @@ import signal
 import socket
 import typing
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import structlog
@@ -397,8 +397,8 @@ class Agent:
         assert self.bus is not None
         return {
             "counters": self.bus.counters(),
-            "brain": asdict(self.brain.stats),
-            "agent": asdict(self.counters),
+            "brain": flat_asdict(self.brain.stats),
+            "agent": flat_asdict(self.counters),
             "brain_recv": dict(self.brain_recv),
             "pos": list(self.position()),
         }
@@ -529,6 +529,28 @@ def _first_error(exc: BaseException) -> BaseException:
     while isinstance(exc, BaseExceptionGroup) and exc.exceptions:
         exc = exc.exceptions[0]
     return exc
+
+
+_SCALARS = frozenset({int, float, str, bool, type(None)})
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+
+
+def flat_asdict(obj: Any) -> dict[str, Any]:
+    """`dataclasses.asdict(obj)` for a dataclass of scalars and maps of scalars (the counters the stats
+    report carries every half second), without the deep copy `asdict` makes of every value; any
+    other dataclass goes through `asdict` itself."""
+    names = _FIELD_NAMES.get(type(obj))
+    if names is None:
+        names = _FIELD_NAMES[type(obj)] = tuple(f.name for f in fields(obj))
+    out = {name: getattr(obj, name) for name in names}
+    for name, v in out.items():
+        t = type(v)
+        if t in _SCALARS:
+            continue
+        if t is not dict or not all(type(k) in _SCALARS and type(x) in _SCALARS for k, x in v.items()):
+            return asdict(obj)
+        out[name] = dict(v)
+    return out
 
 
 def peak_rss_mb() -> float:

@@ -30,7 +30,7 @@ import threading
 from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import structlog
 import zenoh
@@ -94,6 +94,14 @@ class _RejectLog:
         n = self.seen[(channel, reason)] = self.seen[(channel, reason)] + 1
         if n <= 5 or n % 1000 == 0:
             log.warning("message_rejected", channel=channel, reason=reason, detail=detail, src=src, count=n)
+
+
+class _Route(NamedTuple):
+    """What the Bus knows of a received key once it has parsed it (see `Bus._route`)."""
+
+    parts: keys.KeyParts
+    counters: ChannelCounters
+    faulted: bool  # the fault shim applies to its channel
 
 
 _CLOSED = object()
@@ -235,7 +243,7 @@ class Bus:
         self.channel_counters: dict[str, ChannelCounters] = {}
         self._seq: Counter[str] = Counter()
         self._publishers: dict[tuple[str, int | None], Any] = {}
-        self._key_cache: dict[str, keys.KeyParts | None] = {}
+        self._routes: dict[str, _Route | None] = {}
         self._subs: list[Subscription] = []
         self._timers: set[asyncio.TimerHandle] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -398,30 +406,41 @@ class Bus:
 
         return on_sample
 
+    def _route(self, key: str) -> _Route | None:
+        """What a key says (its parts, its channel's counters, whether the shim applies), parsed once
+        per key; None when the key does not follow the schema."""
+        try:
+            return self._routes[key]
+        except KeyError:
+            pass
+        parts = keys.parse_data_key(key)
+        route = None
+        if parts is not None:
+            faulted = self.apply_shim and keys.is_faulted(parts.channel)
+            route = _Route(parts, self.counters_for(parts.channel), faulted)
+        if len(self._routes) < 4096:  # keys are few (channels x peers); bound it anyway
+            self._routes[key] = route
+        return route
+
     def _on_sample(self, sub: Subscription, key: str, data: bytes) -> None:
         with self._intake_lock:
             self._intake_pending -= 1
         if sub.closed or self.closed:
             return
-        try:
-            parts = self._key_cache[key]
-        except KeyError:
-            parts = keys.parse_data_key(key)
-            if len(self._key_cache) < 4096:  # keys are few (channels x peers); bound it anyway
-                self._key_cache[key] = parts
-        if parts is None:
+        route = self._route(key)
+        if route is None:
             c = self.counters_for("?")
             c.rejected["bad_key"] += 1
             self._reject_log("?", "bad_key", key[:100], None)
             return
-        ch = parts.channel
-        c = self.counters_for(ch)
+        parts, c, faulted = route
         c.arrived += 1
         if parts.src == self.me:
             return  # our own broadcast echoed back: not a message to us
-        if not (self.apply_shim and keys.is_faulted(ch)):
-            self._accept(sub, ch, c, parts, data, 0.0, False, False)
+        if not faulted:
+            self._accept(sub, parts, c, data, 0.0, False, False)
             return
+        ch = parts.channel
         verdict = self.shim.decide(ch, parts.src, self.me, self.clock.mission())
         if verdict.drop is not None:
             c.dropped[verdict.drop] += 1
@@ -433,19 +452,19 @@ class Bus:
                 payload = corrupt_payload(data, copy.corrupt, n)
             if copy.duplicate:
                 c.duplicated += 1
-            self._accept(sub, ch, c, parts, payload, copy.delay_s, copy.duplicate, True)
+            self._accept(sub, parts, c, payload, copy.delay_s, copy.duplicate, True)
 
     def _accept(
         self,
         sub: Subscription,
-        ch: str,
-        c: ChannelCounters,
         parts: keys.KeyParts,
+        c: ChannelCounters,
         payload: bytes,
         delay_s: float,
         duplicate: bool,
         faulted: bool,
     ) -> None:
+        ch = parts.channel
         res = wire.decode(
             payload,
             max_bytes=self.max_bytes,
@@ -455,10 +474,11 @@ class Bus:
             dst=parts.dst,
             key=self.key,
         )
-        if isinstance(res, wire.Rejection):
+        if type(res) is wire.Rejection:
             c.rejected[res.reason] += 1
             self._reject_log(ch, res.reason, res.detail, parts.src)
             return
+        assert type(res) is wire.Decoded
         if faulted and not self.shim.in_range(ch, res.envelope.pos, self.position()):
             c.dropped["out_of_range"] += 1
             return
@@ -481,8 +501,9 @@ class Bus:
         if sub.closed:
             return
         env = res.envelope
-        now = self.clock.mission()
-        reason = self.replay.check(env.src, ch, env.epoch, env.seq, self.clock.wall_ns(), now)
+        clock = self.clock
+        now = clock.mission()
+        reason = self.replay.check(env.src, ch, env.epoch, env.seq, clock.wall_ns(), now)
         if reason is not None:
             c.rejected[reason] += 1
             if reason != "replayed" or not duplicate:  # shim duplicates are expected, not news
@@ -491,7 +512,8 @@ class Bus:
         # counted only on messages that passed every check, so garbage sent under a real UAV's key
         # cannot use up that UAV's budget
         # (the telemetry plane is the measuring instrument: like the shim, the limiter leaves it alone)
-        if self.limiter is not None and keys.is_faulted(ch) and not self.limiter.allow((env.src, ch), now):
+        limiter = self.limiter
+        if limiter is not None and keys.is_faulted(ch) and not limiter.allow((env.src, ch), now):
             c.dropped["rate_limited"] += 1
             return
         msg = Received(ch, env.src, env.dst, env.seq, env.t, env.pos, res.body, now, duplicate)

@@ -67,9 +67,10 @@ class Clock:
 
     def mission(self) -> float:
         """Mission seconds since the origin; 0 before `start`."""
-        if self._origin is None:
+        origin = self._origin
+        if origin is None:
             return 0.0
-        return (self.monotonic() - self._origin) * self.speed
+        return (self._monotonic() - origin) * self.speed
 
     def span(self, mission_s: float) -> float:
         """Monotonic seconds that `mission_s` mission seconds take."""

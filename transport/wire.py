@@ -251,9 +251,35 @@ def header_error(f: Sequence[Any]) -> str | None:
 _CRC = struct.Struct(">I")
 
 
+_HMAC_BLOCK = 64  # SHA-256's block size
+_MAC_PADS: dict[bytes, tuple[Any, Any]] = {}  # key -> SHA-256 states after its inner and outer pad
+
+
+def _pads(key: bytes) -> tuple[Any, Any]:
+    key = bytes(key)
+    pads = _MAC_PADS.get(key)
+    if pads is None:
+        k = hashlib.sha256(key).digest() if len(key) > _HMAC_BLOCK else key
+        k = k.ljust(_HMAC_BLOCK, b"\0")
+        inner = hashlib.sha256(bytes(b ^ 0x36 for b in k))
+        outer = hashlib.sha256(bytes(b ^ 0x5C for b in k))
+        if len(_MAC_PADS) >= 16:  # a process holds one mission key; bound the cache anyway
+            _MAC_PADS.clear()
+        pads = _MAC_PADS[key] = (inner, outer)
+    return pads
+
+
 def mac(key: bytes, packed: bytes) -> bytes:
-    """The 16-byte HMAC-SHA256 tag of msgpack bytes under the mission key."""
-    return hmac.new(key, packed, hashlib.sha256).digest()[:MAC_BYTES]
+    """The 16-byte HMAC-SHA256 tag of msgpack bytes under the mission key.
+
+    RFC 2104 from the two SHA-256 states after the key's pads, kept per key: `hmac.new` would hash
+    the pads again for every message (a test checks the tags against `hmac.new`)."""
+    inner, outer = _pads(key)
+    h = inner.copy()
+    h.update(packed)
+    o = outer.copy()
+    o.update(h.digest())
+    return o.digest()[:MAC_BYTES]
 
 
 def seal(packed: bytes, key: bytes | None = None) -> bytes:
@@ -326,13 +352,16 @@ def _unseal(data: bytes, max_bytes: int, key: bytes | None = None) -> bytes | Re
     """The msgpack bytes under the trailer, once type, size, checksum (and tag, with a key) are right."""
     if not isinstance(data, (bytes, bytearray, memoryview)):
         return Rejection("malformed", f"payload is {type(data).__name__}, not bytes")
-    if len(data) > max_bytes:
-        return Rejection("oversized", f"{len(data)} bytes > {max_bytes}")
-    data = bytes(data)
-    if len(data) < 5:
-        return Rejection("malformed", f"{len(data)} bytes is too short")
+    n = len(data)
+    if n > max_bytes:
+        return Rejection("oversized", f"{n} bytes > {max_bytes}")
+    if type(data) is not bytes:
+        data = bytes(data)
+        n = len(data)
+    if n < 5:
+        return Rejection("malformed", f"{n} bytes is too short")
     packed = data[:-4]
-    if zlib.crc32(packed) != _CRC.unpack_from(data, len(data) - 4)[0]:
+    if zlib.crc32(packed) != _CRC.unpack_from(data, n - 4)[0]:
         return Rejection("checksum", "CRC-32 mismatch")
     if key:
         packed, tag = packed[:-MAC_BYTES], packed[-MAC_BYTES:]

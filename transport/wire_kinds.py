@@ -14,21 +14,36 @@ from typing import Any, ClassVar
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 _SCALARS = (str, int, float, bool, type(None))
+_LEAVES = frozenset({str, int, bool, type(None)})  # exact built-in scalar types, plain as they are
+_CONTAINERS = frozenset({dict, list, tuple})  # exact built-in containers: plain when empty
 _MAX_DEPTH = 8
 
 
 def _check_plain(v: Any, depth: int = 0) -> None:
-    """Telemetry and control payloads must be plain msgpack data (no bytes, no ext types, no NaN keys)."""
+    """Telemetry and control payloads must be plain msgpack data (no bytes, no ext types, no NaN keys).
+
+    The rules: string keys, finite floats, scalars of `_SCALARS`, at most `_MAX_DEPTH` levels. A member
+    of a container that is a scalar of an exact built-in type, or an empty built-in container, is
+    checked in the container's loop rather than by a call of its own (a stats report carries a
+    hundred of them, and mostly empty maps): the same rules, without the cost of a call per value.
+    """
     if depth > _MAX_DEPTH:
         raise ValueError("nested too deeply")
+    deep = depth + 1 > _MAX_DEPTH  # then every member, scalar or not, is refused by its own call
     if isinstance(v, dict):
         for k, x in v.items():
             if not isinstance(k, str):
                 raise ValueError("map keys must be strings")
-            _check_plain(x, depth + 1)
+            t = type(x)
+            plain = t in _LEAVES or (t is float and math.isfinite(x)) or (t in _CONTAINERS and not x)
+            if deep or not plain:
+                _check_plain(x, depth + 1)
     elif isinstance(v, (list, tuple)):
         for x in v:
-            _check_plain(x, depth + 1)
+            t = type(x)
+            plain = t in _LEAVES or (t is float and math.isfinite(x)) or (t in _CONTAINERS and not x)
+            if deep or not plain:
+                _check_plain(x, depth + 1)
     elif isinstance(v, float):
         if not math.isfinite(v):
             raise ValueError("floats must be finite")

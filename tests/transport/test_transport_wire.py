@@ -334,3 +334,100 @@ def test_rate_limiter_bounds_each_key():
     assert not lim.allow("a", 0.05) and lim.allow("a", 0.15)  # 10 per second refill
     with pytest.raises(ValueError, match="rate limit"):
         RateLimiter(rate=0, burst=1)
+
+
+# ----------------------------------------------------------------------------- fast checks
+
+
+def _plain_reference(v, depth=0):
+    """The plain-data rules of telemetry and control payloads, one call per value (what
+    `wire_kinds._check_plain` must accept and refuse exactly, with the same first error)."""
+    import math
+
+    if depth > 8:
+        raise ValueError("nested too deeply")
+    if isinstance(v, dict):
+        for k, x in v.items():
+            if not isinstance(k, str):
+                raise ValueError("map keys must be strings")
+            _plain_reference(x, depth + 1)
+    elif isinstance(v, (list, tuple)):
+        for x in v:
+            _plain_reference(x, depth + 1)
+    elif isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError("floats must be finite")
+    elif not isinstance(v, (str, int, float, bool, type(None))):
+        raise ValueError(f"unsupported value type {type(v).__name__}")
+
+
+class _Str(str):
+    pass
+
+
+class _Float(float):
+    pass
+
+
+plain_leaves = (
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**70), 2**70)
+    | st.floats()
+    | st.floats().map(_Float)
+    | st.text(max_size=4)
+    | st.text(max_size=4).map(_Str)
+    | st.binary(max_size=4)
+    | st.just(msgpack.ExtType(1, b"x"))
+)
+plain_values = st.recursive(
+    plain_leaves,
+    lambda inner: (
+        st.lists(inner, max_size=4)
+        | st.lists(inner, max_size=3).map(tuple)
+        | st.dictionaries(st.text(max_size=3) | st.integers(0, 3) | st.binary(max_size=2), inner, max_size=3)
+        | st.just([]).map(lambda e: [[[[[[[[[e]]]]]]]]])
+    ),  # nine levels: at and beyond the depth limit
+    max_leaves=30,
+)
+
+
+def _outcome(check, v):
+    try:
+        check(v)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+@settings(max_examples=1500, deadline=None)
+@given(plain_values)
+def test_fast_plain_check_agrees_with_the_one_call_per_value_rules(v):
+    from uavsearch.transport.wire_kinds import _check_plain
+
+    assert _outcome(_check_plain, v) == _outcome(_plain_reference, v)
+
+
+def test_plain_check_refuses_every_rule_at_every_place():
+    from uavsearch.transport.wire_kinds import _check_plain
+
+    deep: list = []
+    inner = deep
+    for _ in range(8):
+        inner.append([])
+        inner = inner[0]
+    _check_plain(deep)  # eight levels of containers, the last one empty: plain
+    inner.append(1)  # a scalar at the ninth
+    for bad in (deep, {"a": {"b": float("nan")}}, [1, (2, b"x")], {"a": {1: 2}}, [{"x": [float("inf")]}]):
+        with pytest.raises(ValueError):
+            _check_plain(bad)
+        assert _outcome(_check_plain, bad) == _outcome(_plain_reference, bad)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=200), st.binary(max_size=80))
+def test_mission_key_tags_are_hmac_sha256(key, packed):
+    import hashlib
+    import hmac
+
+    assert wire.mac(key, packed) == hmac.new(key, packed, hashlib.sha256).digest()[: wire.MAC_BYTES]
