@@ -4,6 +4,8 @@ the same run, on the same machine, because an absolute time alone says nothing a
 - belief update (Algorithm 1) per event at grid sizes 40x40 to 200x200: the numba kernel (and its
   kappa-tolerance window) against the numpy reference;
 - seconds per lockstep trial of every method on the same panel-A scenes, against Proposed;
+- CPU per mission of the simulated agent runtime against a lockstep trial of the same scenes
+  (`uavsearch.cli.bench_runtimes`, JSON key `runtimes`);
 - pub/sub receive path (`uavsearch.transport.bench_peers`): our Bus against a bare zenoh-python subscriber
   and against asyncio-for-robotics' `zenoh.Sub`, same payloads, under the JSON key `peers`;
 - optionally (`--agents-sweep`), real `uavsearch mission` runs on this host at several team sizes:
@@ -45,6 +47,7 @@ class BenchOptions:
     quick: bool = False
     repeats: int | None = None
     trials: int | None = None
+    runtime_scenes: int | None = None
     peers_messages: int | None = None
     peers_rate: float | None = None
     peers_burst: int | None = None
@@ -298,6 +301,7 @@ def _machine() -> dict[str, Any]:
 def run_bench(opts: BenchOptions) -> dict[str, Any]:
     """Every benchmark of the module docstring; returns the JSON document (also written/printed)."""
     from uavsearch.cli import bench_plots
+    from uavsearch.cli.bench_runtimes import bench_runtimes
     from uavsearch.transport import bench_peers
 
     say = Progress("bench", enabled=opts.progress)
@@ -309,6 +313,9 @@ def run_bench(opts: BenchOptions) -> dict[str, Any]:
     doc: dict[str, Any] = {"quick": opts.quick, "machine": _machine()}
     doc["belief_update"] = bench_belief(opts.pick("repeats", 200, 20), 2 if opts.quick else 5, say)
     doc["methods"] = bench_methods(opts.pick("trials", 10, 1), 1 if opts.quick else 2, say)
+    doc["runtimes"] = bench_runtimes(opts.pick("runtime_scenes", 5, 1), say)
+    judged = doc["runtimes"]["rows"][0]["ratio_to_lockstep"]
+    say(f"runtimes: async {doc['runtimes']['goal']['judged_on']} CPU / lockstep CPU = {judged}")
     say("peers: publisher and receiver processes on loopback Zenoh")
     doc["peers"] = bench_peers.run_peers(
         peers_args[0], rate=peers_args[1], burst=peers_burst, warmup=20 if opts.quick else 100
@@ -318,7 +325,8 @@ def run_bench(opts: BenchOptions) -> dict[str, Any]:
     doc["agents_sweep"] = bench_agents(opts.agents_sweep, opts.out, say) if opts.agents_sweep else None
     opts.out.mkdir(parents=True, exist_ok=True)
     figures = {
-        "grid_cost": bench_plots.plot_grid_cost(doc["belief_update"]["rows"], opts.out / "grid_cost.png")
+        "grid_cost": bench_plots.plot_grid_cost(doc["belief_update"]["rows"], opts.out / "grid_cost.png"),
+        "runtime_cost": bench_plots.plot_runtime_cost(doc["runtimes"], opts.out / "runtime_cost.png"),
     }
     if doc["agents_sweep"]:
         figures["team_cost"] = bench_plots.plot_team_cost(
@@ -341,7 +349,10 @@ def run_bench(opts: BenchOptions) -> dict[str, Any]:
 
 def format_bench(doc: dict[str, Any]) -> str:
     """The figures of `run_bench` as tables, each with its same-run baseline."""
-    parts = [_belief_table(doc["belief_update"]), _methods_table(doc["methods"]), _peers_table(doc["peers"])]
+    from uavsearch.cli.bench_runtimes import runtimes_table
+
+    parts = [_belief_table(doc["belief_update"]), _methods_table(doc["methods"])]
+    parts += [runtimes_table(doc["runtimes"]), _peers_table(doc["peers"])]
     if doc.get("agents_sweep"):
         parts.append(_sweep_table(doc["agents_sweep"]))
     return "\n\n".join(parts)
@@ -456,7 +467,8 @@ def register_bench(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
         "bench",
         help="benchmarks, each a ratio to a baseline of the same run",
         description="Per-event belief update at 40x40..200x200 (numba against numpy); seconds per "
-        "lockstep trial of every method against Proposed; the Bus's receive path against a bare "
+        "lockstep trial of every method against Proposed; CPU per simulated async mission against a "
+        "lockstep trial of the same scenes (JSON key 'runtimes'); the Bus's receive path against a bare "
         "zenoh-python subscriber and asyncio-for-robotics' zenoh.Sub (JSON key 'peers'); optionally "
         "missions at several team sizes. Tables on stdout, PNGs in --out.",
     )
@@ -468,6 +480,11 @@ def register_bench(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
     for flag, kind, text in (
         ("--repeats", positive_int, "events per timed batch (default 200; quick 20)"),
         ("--trials", positive_int, "scenes per method (default 10; quick 1)"),
+        (
+            "--runtime-scenes",
+            positive_int,
+            "scenes of the lockstep vs async CPU section (default 5; quick 1)",
+        ),
         ("--peers-messages", positive_int, "paced slots (default 2000; quick 200)"),
         ("--peers-rate", positive_float, "paced slots per second (default 300; quick 500)"),
         ("--peers-burst", positive_int, "messages per burst (default 5000; quick 500)"),
@@ -491,6 +508,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         quick=args.quick,
         repeats=args.repeats,
         trials=args.trials,
+        runtime_scenes=args.runtime_scenes,
         peers_messages=args.peers_messages,
         peers_rate=args.peers_rate,
         peers_burst=args.peers_burst,

@@ -1,5 +1,6 @@
-"""Figures of `uavsearch bench` (matplotlib, Agg): belief-update cost against grid size, and mission
-wall time and memory against team size. Each plots the figures of one run, baseline beside them."""
+"""Figures of `uavsearch bench` (matplotlib, Agg): belief-update cost against grid size, CPU per
+simulated mission against a lockstep trial, and mission wall time and memory against team size. Each
+plots the figures of one run, baseline beside them."""
 
 from __future__ import annotations
 
@@ -82,6 +83,35 @@ def plot_team_cost(rows: Sequence[dict[str, Any]], path: Path) -> Path:
         ax.set_ylim(bottom=0)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_runtime_cost(section: dict[str, Any], path: Path) -> Path:
+    """CPU seconds per lockstep trial and per simulated mission of each asynchronous configuration,
+    as bars on the same scenes, each labelled with its ratio to the lockstep trial and the goal drawn
+    as a line at `max_ratio` times the lockstep bar."""
+    plt = _pyplot()
+    names = ["lockstep"] + [f"async\n{r['profile']}/{r['protocol']}" for r in section["rows"]]
+    base = section["lockstep_cpu_s_per_trial"]
+    values = [base] + [r["cpu_s_per_mission"] for r in section["rows"]]
+    labels = ["1.00x"] + [f"{r['ratio_to_lockstep']:.2f}x" for r in section["rows"]]
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    bars = ax.bar(names, values, color=["#7f8c8d"] + ["#c0392b"] * len(section["rows"]))
+    for bar, label in zip(bars, labels, strict=True):
+        ax.annotate(label, (bar.get_x() + bar.get_width() / 2, bar.get_height()), xytext=(0, 3),
+                    textcoords="offset points", ha="center", fontsize=8)  # fmt: skip
+    goal = section["goal"]
+    ax.axhline(goal["max_ratio"] * base, color="#2471a3", linestyle="--", linewidth=1,
+               label=f"goal: {goal['max_ratio']:g}x lockstep ({goal['judged_on']})")  # fmt: skip
+    ax.set_ylabel("CPU seconds per trial / mission")
+    ax.set_title(
+        f"Panel A, {section['scenes']} scenes, {section['method']}: same scenes, same run", fontsize=10
+    )
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
