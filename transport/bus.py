@@ -37,16 +37,17 @@ import zenoh
 
 from uavsearch.transport import keys, wire
 from uavsearch.transport.clock import Clock
-from uavsearch.transport.faults import IDEAL, FaultShim, Profile, corrupt_payload
+from uavsearch.transport.faults import IDEAL, FaultShim, LinkShim, Profile, corrupt_payload
 
 log = structlog.get_logger("uavsearch.transport")
 
 Position = tuple[float, float]
 
 
-@dataclass(frozen=True, slots=True)
-class Received:
-    """A message as the agent sees it: routing header, validated body, arrival mission time."""
+class Received(NamedTuple):
+    """A message as the agent sees it: routing header, validated body, arrival mission time.
+
+    A NamedTuple, built in one C call for every message delivered."""
 
     channel: str
     src: int
@@ -101,7 +102,7 @@ class _Route(NamedTuple):
 
     parts: keys.KeyParts
     counters: ChannelCounters
-    faulted: bool  # the fault shim applies to its channel
+    link: LinkShim | None  # the shim's link (channel, src -> me); None: the shim leaves the key alone
 
 
 _CLOSED = object()
@@ -407,8 +408,9 @@ class Bus:
         return on_sample
 
     def _route(self, key: str) -> _Route | None:
-        """What a key says (its parts, its channel's counters, whether the shim applies), parsed once
-        per key; None when the key does not follow the schema."""
+        """What a key says (its parts, its channel's counters, the shim's link for it), parsed once
+        per key; None when the key does not follow the schema. Made at the key's first arrival, when
+        the shim would make the link for its first verdict (an echo of our own has none)."""
         try:
             return self._routes[key]
         except KeyError:
@@ -416,8 +418,10 @@ class Bus:
         parts = keys.parse_data_key(key)
         route = None
         if parts is not None:
-            faulted = self.apply_shim and keys.is_faulted(parts.channel)
-            route = _Route(parts, self.counters_for(parts.channel), faulted)
+            ch = parts.channel
+            faulted = self.apply_shim and keys.is_faulted(ch) and parts.src != self.me
+            link = self.shim.link(ch, parts.src, self.me) if faulted else None
+            route = _Route(parts, self.counters_for(ch), link)
         if len(self._routes) < 4096:  # keys are few (channels x peers); bound it anyway
             self._routes[key] = route
         return route
@@ -433,15 +437,15 @@ class Bus:
             c.rejected["bad_key"] += 1
             self._reject_log("?", "bad_key", key[:100], None)
             return
-        parts, c, faulted = route
+        parts, c, link = route
         c.arrived += 1
         if parts.src == self.me:
             return  # our own broadcast echoed back: not a message to us
-        if not faulted:
+        if link is None:
             self._accept(sub, parts, c, data, 0.0, False, False)
             return
         ch = parts.channel
-        verdict = self.shim.decide(ch, parts.src, self.me, self.clock.mission())
+        verdict = link.decide(self.clock.mission())
         if verdict.drop is not None:
             c.dropped[verdict.drop] += 1
             return
@@ -464,6 +468,7 @@ class Bus:
         duplicate: bool,
         faulted: bool,
     ) -> None:
+        """One copy of a sample: decoded, radio-range gated, delivered now or after its delay."""
         ch = parts.channel
         res = wire.decode(
             payload,
