@@ -47,7 +47,8 @@ Position = tuple[float, float]
 class Received(NamedTuple):
     """A message as the agent sees it: routing header, validated body, arrival mission time.
 
-    A NamedTuple, built in one C call for every message delivered."""
+    A NamedTuple: one is built for every message delivered, and a tuple is cheaper to build than a
+    frozen dataclass."""
 
     channel: str
     src: int

@@ -408,6 +408,25 @@ def test_fast_plain_check_agrees_with_the_one_call_per_value_rules(v):
     assert _outcome(_check_plain, v) == _outcome(_plain_reference, v)
 
 
+@settings(max_examples=500, deadline=None)
+@given(st.dictionaries(st.text(min_size=1, max_size=3), plain_values, max_size=4))
+def test_telemetry_and_control_models_accept_exactly_the_plain_maps(data):
+    from pydantic import ValidationError
+
+    plain = _outcome(_plain_reference, data) is None
+    for make in (
+        lambda: Telemetry(src=1, event="e", data=data),
+        lambda: Control(src=1, command="c", args=data),
+        lambda: Telemetry.from_wire(1, None, {"e": "e", "d": data}),
+    ):
+        try:
+            make()
+            accepted = True
+        except ValidationError:
+            accepted = False
+        assert accepted == plain, data
+
+
 def test_plain_check_refuses_every_rule_at_every_place():
     from uavsearch.transport.wire_kinds import _check_plain
 
