@@ -59,6 +59,7 @@ class Received(NamedTuple):
     body: Any
     received_t: float
     duplicate: bool = False
+    epoch: int = 0  # the sender's incarnation (the envelope's epoch)
 
 
 @dataclass
@@ -240,6 +241,10 @@ class Bus:
         self.express = express
         self.congestion_control = congestion_control
         self.replay = wire.ReplayGuard()
+        # a restarted UAV's fresh replay guard has not seen what its earlier incarnation received:
+        # envelopes stamped (by their senders' mission clocks) before this mission time are refused,
+        # so that one recorded then cannot be replayed to it (None: a first incarnation)
+        self.not_before_t: float | None = None
         self.key = key or None  # the mission key: every envelope sent is tagged, every one received checked
         self.limiter = RateLimiter(*rate_limit) if rate_limit else None
         self.channel_counters: dict[str, ChannelCounters] = {}
@@ -485,7 +490,7 @@ class Bus:
             self._reject_log(ch, res.reason, res.detail, parts.src)
             return
         assert type(res) is wire.Decoded
-        if faulted and not self.shim.in_range(ch, res.envelope.pos, self.position()):
+        if faulted and not self.shim.in_range(ch, res.envelope.pos, self.position(), self.clock.mission()):
             c.dropped["out_of_range"] += 1
             return
         if delay_s > 0:
@@ -509,6 +514,9 @@ class Bus:
         env = res.envelope
         clock = self.clock
         now = clock.mission()
+        if self.not_before_t is not None and env.t < self.not_before_t and keys.is_faulted(ch):
+            c.rejected["before_incarnation"] += 1  # sent to an earlier incarnation of this UAV
+            return
         reason = self.replay.check(env.src, ch, env.epoch, env.seq, clock.wall_ns(), now)
         if reason is not None:
             c.rejected[reason] += 1
@@ -522,7 +530,7 @@ class Bus:
         if limiter is not None and keys.is_faulted(ch) and not limiter.allow((env.src, ch), now):
             c.dropped["rate_limited"] += 1
             return
-        msg = Received(ch, env.src, env.dst, env.seq, env.t, env.pos, res.body, now, duplicate)
+        msg = Received(ch, env.src, env.dst, env.seq, env.t, env.pos, res.body, now, duplicate, env.epoch)
         if sub._offer(msg):
             c.delivered += 1
         else:

@@ -38,6 +38,9 @@ Model definitions:
 - Radio: a message whose stamped sender position is farther than d_com from the receiver's current
   position is dropped (`out_of_range`); messages without a stamped position, or when the receiver
   does not know its own position, pass.
+- Heal: from `heal_s` mission seconds on, nothing of the profile applies any more (every message
+  passes as under `ideal`; what an earlier rule delayed still arrives late). A campaign's worlds
+  heal so that the protocols can be asked to converge (`uavsearch swarm`).
 """
 
 from __future__ import annotations
@@ -186,6 +189,9 @@ class Profile(BaseModel):
     rule: list[Rule] = Field(default_factory=list)
     partition: list[Partition] = Field(default_factory=list)
     radio: Radio | None = None
+    heal_s: float | None = Field(
+        None, ge=0.0, description="from this mission time on nothing is faulted (unset: never heals)"
+    )
 
     @property
     def is_ideal(self) -> bool:
@@ -448,12 +454,13 @@ class LinkShim:
         self.partitions = [p for p in profile.partition if channel_matches(p.channels, channel)]
         self.counters = LinkCounters()
         self._noop = not self.partitions and all(_rule_is_noop(r.rule) for r in self.rules)
+        self._heal = math.inf if profile.heal_s is None else profile.heal_s
 
     def decide(self, now: float) -> Verdict:
         """The verdict on the link's next message (see the module docstring for the order)."""
         c = self.counters
         c.messages += 1
-        if self._noop:
+        if self._noop or now >= self._heal:
             return _PASS
         if any(p.separates(self.src, self.dst, now) for p in self.partitions):
             return self._drop("partition")
@@ -520,10 +527,15 @@ class FaultShim:
         channel: str,
         sender_pos: tuple[float, float] | None,
         receiver_pos: tuple[float, float] | None,
+        now: float | None = None,
     ) -> bool:
-        """Radio-range gating: False when both positions are known and farther apart than d_com."""
+        """Radio-range gating: False when both positions are known and farther apart than d_com
+        (and the profile has not healed by mission time `now`)."""
         radio = self.profile.radio
         if radio is None or sender_pos is None or receiver_pos is None:
+            return True
+        heal = self.profile.heal_s
+        if heal is not None and now is not None and now >= heal:
             return True
         if not channel_matches(radio.channels, channel):
             return True

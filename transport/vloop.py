@@ -17,6 +17,7 @@ from __future__ import annotations
 import asyncio
 import contextvars
 import selectors
+from collections import deque
 from collections.abc import Callable, Coroutine, Hashable, Mapping
 from typing import Any, TypeVar, TypeVarTuple, Unpack
 
@@ -25,6 +26,9 @@ Ts = TypeVarTuple("Ts")
 
 # the simulated process the running code belongs to (None: the loop's own, the network's)
 PROCESS: contextvars.ContextVar[Hashable | None] = contextvars.ContextVar("uavsearch_process", default=None)
+
+
+_NO_PROCESS = contextvars.Context()  # where the loop's own callbacks run
 
 
 def in_process(name: Hashable, main: Coroutine[Any, Any, T]) -> asyncio.Task[T]:
@@ -80,9 +84,11 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
         selector = _ClockSelector()
         self._now = float(start)
         self._gating = processes  # only then are callbacks of processes wrapped (see the docstring)
+        # a stopped process's callbacks, and a continued one's until it is through them
         self._held: dict[
-            Hashable, list[tuple[Callable[..., object], tuple[Any, ...], contextvars.Context]]
+            Hashable, deque[tuple[Callable[..., object], tuple[Any, ...], contextvars.Context]]
         ] = {}
+        self._stopped: set[Hashable] = set()
         self._killed: set[Hashable] = set()
         super().__init__(selector)
         selector.loop = self
@@ -134,9 +140,9 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
     def _gated(self, proc: Hashable, callback: Callable[..., object], args: tuple[Any, ...]) -> None:
         if proc in self._killed:
             return
-        held = self._held.get(proc)
-        if held is not None:
-            held.append((callback, args, contextvars.copy_context()))
+        backlog = self._held.get(proc)
+        if backlog is not None:  # stopped, or not yet through what it missed: keep the order
+            backlog.append((callback, args, contextvars.copy_context()))
             return
         callback(*args)
 
@@ -144,21 +150,42 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
         """SIGSTOP: hold every callback of `proc` from now on (see the module docstring)."""
         if not self._gating:
             raise RuntimeError("this loop was made without processes=True")
-        self._held.setdefault(proc, [])
+        self._stopped.add(proc)
+        self._held.setdefault(proc, deque())
 
     def continue_process(self, proc: Hashable) -> None:
-        """SIGCONT: the held callbacks run, in the order they were due, before anything later."""
-        for callback, args, ctx in self._held.pop(proc, []):
-            super().call_soon(self._gated, proc, callback, args, context=ctx)
+        """SIGCONT: what was held runs, one callback per loop iteration and in the order it was
+        due, and anything of `proc` due meanwhile waits behind it."""
+        self._stopped.discard(proc)
+        if proc in self._held:
+            super().call_soon(self._pump, proc, context=_NO_PROCESS)
+
+    def _pump(self, proc: Hashable) -> None:
+        if proc in self._stopped or proc in self._killed:
+            return  # stopped again (the next SIGCONT pumps on) or killed
+        backlog = self._held[proc]
+        if backlog:
+            callback, args, ctx = backlog.popleft()
+            try:
+                ctx.run(callback, *args)
+            except (SystemExit, KeyboardInterrupt):
+                raise
+            except BaseException as exc:  # as the loop itself reports a failing callback
+                self.call_exception_handler({"message": "held callback failed", "exception": exc})
+        if backlog:
+            super().call_soon(self._pump, proc, context=_NO_PROCESS)
+        else:
+            del self._held[proc]
 
     def process_stopped(self, proc: Hashable) -> bool:
-        return proc in self._held
+        return proc in self._stopped
 
     def kill_process(self, proc: Hashable) -> None:
         """SIGKILL: no callback of `proc` runs again (its held ones are dropped)."""
         if not self._gating:
             raise RuntimeError("this loop was made without processes=True")
         self._killed.add(proc)
+        self._stopped.discard(proc)
         self._held.pop(proc, None)
 
     def reap_process(self, proc: Hashable, tasks: list[asyncio.Task[Any]]) -> None:

@@ -536,11 +536,12 @@ class ReplayGuard:
         return None
 
     def forget(self, src: int) -> None:
-        """Drop the state of a sender (e.g. when its liveliness token disappears): its next epoch is
-        believed at once."""
-        self._epoch.pop(src, None)
-        for key in [k for k in self._state if k[0] == src]:
-            del self._state[key]
+        """A sender's incarnation may be gone (its liveliness token disappeared): its next epoch is
+        believed at once. Its current epoch and windows stay, so that what it sent before is still
+        refused when an outsider replays it (a token also vanishes when only the link broke)."""
+        cur = self._epoch.get(src)
+        if cur is not None:
+            cur[1] = None
 
 
 def kinds_summary() -> Mapping[str, str]:

@@ -230,6 +230,20 @@ def test_radio_range_gating():
     assert FaultShim(load_profile("ideal")).in_range("dsf", (0, 0), (1e6, 0))
 
 
+def test_a_healed_profile_faults_nothing_from_its_heal_on():
+    """`heal_s`: loss, partitions and radio range stop at that mission time (a campaign's heal)."""
+    text = (
+        'name="h"\nheal_s=10.0\n[[rule]]\nchannels=["*"]\nloss={model="bernoulli",p=1.0}\n'
+        "[[partition]]\nstart_s=0.0\nend_s=100.0\ngroups=[[0],[1]]\n[radio]\nd_com=15.0\n"
+    )
+    shim = FaultShim(prof(text))
+    assert shim.decide("dsf", 0, 1, 9.99).drop is not None
+    assert shim.decide("dsf", 0, 1, 10.0).drop is None and shim.decide("pose", 1, 0, 50.0).drop is None
+    assert not shim.in_range("dsf", (0.0, 0.0), (100.0, 0.0), 9.0)
+    assert shim.in_range("dsf", (0.0, 0.0), (100.0, 0.0), 10.0)
+    assert shim.link("dsf", 0, 1).counters.messages == 2  # healed messages still count as carried
+
+
 # ----------------------------------------------------------------------------- reproducibility
 
 

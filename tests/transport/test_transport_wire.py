@@ -121,8 +121,10 @@ def test_replay_guard():
     assert g.check(1, "dsf", 5, 13) is None
     assert g.check(1, "dsf", 4, 100) == "stale"  # older incarnation
     assert g.check(1, "dsf", 6, 0) is None  # the sender restarted
-    g.forget(1)
-    assert g.check(1, "dsf", 1, 0) is None
+    g.forget(1)  # its token vanished: the link broke, or it died
+    assert g.check(1, "dsf", 6, 0) == "replayed"  # what it sent before is still refused
+    assert g.check(1, "dsf", 1, 0) == "stale"
+    assert g.check(1, "dsf", 7, 0) is None  # its next incarnation is believed at once
 
 
 def test_make_envelope_refuses_unknown_kind():

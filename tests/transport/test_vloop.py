@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from uavsearch.transport.vloop import SimulationStalled, VirtualClockLoop, run_virtual
+from uavsearch.transport.vloop import SimulationStalled, VirtualClockLoop, in_process, run_virtual
 
 
 async def _tickers() -> list[tuple[float, str]]:
@@ -72,3 +72,55 @@ def test_time_cannot_go_back() -> None:
             loop.advance(-1.0)
     finally:
         loop.close()
+
+
+# -- simulated processes -------------------------------------------------------------------------------
+async def _two_processes(stop_at: float | None, cont_at: float | None, kill_at: float | None) -> list[str]:
+    """Process "p" ticks every second, process "q" every 1.5 s; the root stops, continues or kills p."""
+    loop = asyncio.get_running_loop()
+    assert isinstance(loop, VirtualClockLoop)
+    seen: list[str] = []
+
+    async def ticker(name: str, period: float) -> None:
+        while True:
+            await asyncio.sleep(period)
+            seen.append(f"{name}@{loop.time():g}")
+
+    tasks = [in_process("p", ticker("p", 1.0)), in_process("q", ticker("q", 1.5))]
+    for at, act in sorted((t, a) for t, a in ((stop_at, "stop"), (cont_at, "cont"), (kill_at, "kill")) if t):
+        await asyncio.sleep(at - loop.time())
+        {"stop": loop.stop_process, "cont": loop.continue_process, "kill": loop.kill_process}[act]("p")
+        seen.append(f"{act}@{loop.time():g}")
+    await asyncio.sleep(10.0 - loop.time())
+    loop.reap_process("p", [tasks[0]])
+    for t in tasks:
+        t.cancel()
+    await asyncio.gather(*tasks, return_exceptions=True)
+    return seen
+
+
+def test_a_stopped_process_runs_nothing_until_it_continues_then_catches_up_in_order() -> None:
+    seen = run_virtual(_two_processes(2.5, 6.2, None), processes=True)
+    p = [s for s in seen if s.startswith("p@")]
+    assert p[:2] == ["p@1", "p@2"]
+    # nothing of p between the stop and the continue; its due tick runs late, then it goes on
+    assert not [s for s in p if 2.5 < float(s[2:]) < 6.2]
+    assert "p@6.2" in p and "p@7.2" in p and "p@9.2" in p
+    q = [s for s in seen if s.startswith("q@")]
+    assert q == [f"q@{1.5 * i:g}" for i in range(1, 7)]  # the other process is untouched
+
+
+def test_a_killed_process_never_runs_again_and_is_reaped() -> None:
+    seen = run_virtual(_two_processes(None, None, 3.5), processes=True)
+    assert [s for s in seen if s.startswith("p@")] == ["p@1", "p@2", "p@3"]
+    assert len([s for s in seen if s.startswith("q@")]) == 6
+
+
+def test_processes_are_off_unless_asked_for() -> None:
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        assert isinstance(loop, VirtualClockLoop)
+        loop.stop_process("p")
+
+    with pytest.raises(RuntimeError, match="processes=True"):
+        run_virtual(main())
