@@ -75,15 +75,18 @@ class PeerWatch:
 
     def look(self, now: float) -> float | None:
         """The watchdog looks at `now`: the clock's jump since its last look when this process was
-        frozen (longer than `freeze_gap_s`; every peer and the monitor then get their full timeout
-        again), else None (also before `watch`)."""
+        frozen (longer than `freeze_gap_s`; every peer already gone, and the monitor, then get
+        their full timeout again), else None (also before `watch`)."""
         if self.last_look is None:
             return None
         gap = now - self.last_look
         self.last_look = now
         if gap <= self.freeze_gap_s:
             return None
-        for k in self.peers:
+        # we were away, not they: a peer that was already gone gets its full timeout again; one
+        # whose token is present stays alive (it may be silent only because a partition cuts it
+        # off: declaring it dead would let this UAV take cells a live UAV owns)
+        for k in self.gone_since:
             self.gone_since[k] = now
         if self.monitor_gone_since is not None:
             self.monitor_gone_since = now

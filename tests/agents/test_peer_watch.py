@@ -45,6 +45,23 @@ def test_a_clock_jump_is_a_freeze_and_everyone_gets_the_full_timeout_again() -> 
     assert w.look(21.0) is None
 
 
+def test_after_a_freeze_a_peer_whose_token_is_present_is_not_declared_dead_for_its_silence() -> None:
+    """Swarm seed 7 (robust): UAV 0 woke from a 5.4 s freeze inside a partition that cut it off
+    from UAVs 1 and 2, whose tokens stayed present. Marking every peer gone at the wake made it
+    declare both dead 3 s later, take the whole grid in a round of one, and own 1015 cells that
+    live UAVs owned. Only the peers already gone get their timeout again."""
+    w = watch()
+    w.watch(now=0.0)
+    for k in (0, 2, 3):
+        w.token(k, True, now=0.5)
+    assert w.look(3.0) is None
+    w.token(3, False, now=6.0)  # 3 vanished before the freeze
+    assert w.look(6.0) is None
+    assert w.look(20.0) == 14.0
+    assert w.gone_since == {3: 20.0}  # 0 and 2 are alive: silence alone never makes them gone
+    assert [d.peer for d in w.due(60.0)] == [3]
+
+
 def test_the_monitor_is_lost_only_after_its_grace() -> None:
     w = watch()
     assert not w.monitor_lost(100.0)

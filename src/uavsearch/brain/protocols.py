@@ -27,12 +27,13 @@ from uavsearch.protocols.messages import (
     RegionAck,
     RegionGrant,
     RegionRequest,
+    ResyncReply,
 )
 from uavsearch.protocols.negotiation import PaperNegotiation, RobustNegotiation
 from uavsearch.protocols.port import Composed, Port
 from uavsearch.protocols.region import Regions
 from uavsearch.protocols.retry import Backoff
-from uavsearch.protocols.takeover import SUCCESSION_KINDS, TakeoverProtocol, estate_problem
+from uavsearch.protocols.takeover import SUCCESSION_KINDS, TakeoverProtocol, view_problem
 
 Handler = Callable[[BrainMessage], list[BrainMessage]]
 
@@ -107,8 +108,8 @@ class Protocols:
             cells = list(msg.cells)
         elif isinstance(msg, RegionGrant):
             records, cells = msg.records, list(msg.yielded)
-        if isinstance(msg, EstateShare):
-            bad = estate_problem(msg, port.params.grid_size, team)
+        if isinstance(msg, (EstateShare, ResyncReply)):
+            bad = view_problem(msg, port.params.grid_size, team)
             if bad is not None:
                 return bad
         if any(r.origin >= team for r in records):

@@ -14,7 +14,8 @@ position, `t` a transfer id, `e` epochs, `l` lives, `h` a DSF hop, `m` a DSF mes
 ids, `a` acknowledged message ids, `w` wanted ids, `c` requested cells, `y` yielded cells, `k`
 accepted, `j` a cycle counter, `s` a map's shape, `u` a map's values, `p` a path, `b` auction
 claims, `f` finished tasks, `d` deaths, `o` re-admissions, `g` a held-cells mask, `v` the shares
-held, `z` the life known dead, `x` the life voided, `rn` the life renewed, `st` a resync status.
+held, `z` the life known dead, `x` the life voided, `rn` the life renewed, `st` a resync status,
+`lf` the life a resync reply names.
 """
 
 from __future__ import annotations
@@ -322,11 +323,7 @@ class EstateShare(_Body):
 
     @model_validator(mode="after")
     def _check_dead(self) -> EstateShare:
-        for name, pairs in (("dead", self.dead), ("readmitted", self.readmitted)):
-            if len(set(pairs)) != len(pairs) or list(pairs) != sorted(pairs):
-                raise ValueError(f"{name} names each (uav, life) once, sorted")
-        if not set(self.readmitted) <= set(self.dead):
-            raise ValueError("only a death can be re-admitted")
+        _check_pairs(self.dead, self.readmitted)
         return self
 
     def to_wire(self) -> dict[str, Any]:
@@ -342,14 +339,8 @@ class EstateShare(_Body):
 
     @classmethod
     def from_wire(cls, src: int, dst: int, v: dict[str, Any]) -> EstateShare:
-        flat = v["d"]
-        if not isinstance(flat, (list, tuple)) or len(flat) % 2:
-            raise ValueError("dead must be a flat list of (uav, life) pairs")
-        dead = tuple((flat[k], flat[k + 1]) for k in range(0, len(flat), 2))
-        back = v.get("o", ())
-        if not isinstance(back, (list, tuple)) or len(back) % 2:
-            raise ValueError("readmitted must be a flat list of (uav, life) pairs")
-        readmitted = tuple((back[k], back[k + 1]) for k in range(0, len(back), 2))
+        dead = _pairs(v["d"], "dead")
+        readmitted = _pairs(v.get("o", ()), "readmitted")
         held = v["g"]
         if isinstance(held, str):  # a JSON log of the wire form writes bytes as hex
             held = bytes.fromhex(held)
@@ -388,18 +379,57 @@ class Resync(_Body):
 
 class ResyncReply(_Body):
     """Robust succession: what the sender knows of the receiver: "alive" in life `life`, or declared
-    dead in life `life` with the takeover still under way here ("dead") or finished here ("done")."""
+    dead in life `life` with the takeover still under way here ("dead") or finished here ("done");
+    and the sender's whole view (`lives`, `dead`, `readmitted`, as in `EstateShare`), which the
+    receiver merges: a UAV that resumes carries the view of the peers that let it."""
 
     kind: ClassVar[str] = "resync_reply"
     status: Literal["alive", "dead", "done"]
     life: NonNegativeInt
+    lives: tuple[NonNegativeInt, ...] = ()
+    dead: tuple[tuple[NonNegativeInt, NonNegativeInt], ...] = ()
+    readmitted: tuple[tuple[NonNegativeInt, NonNegativeInt], ...] = ()
+
+    @model_validator(mode="after")
+    def _check_view(self) -> ResyncReply:
+        _check_pairs(self.dead, self.readmitted)
+        return self
 
     def to_wire(self) -> dict[str, Any]:
-        return {"st": self.status, "l": self.life}
+        return {
+            "st": self.status,
+            "lf": self.life,
+            "l": list(self.lives),
+            "d": [x for pair in self.dead for x in pair],
+            "o": [x for pair in self.readmitted for x in pair],
+        }
 
     @classmethod
     def from_wire(cls, src: int, dst: int, v: dict[str, Any]) -> ResyncReply:
-        return cls(src=src, dst=dst, status=v["st"], life=v["l"])
+        return cls(
+            src=src,
+            dst=dst,
+            status=v["st"],
+            life=v["lf"],
+            lives=tuple(v.get("l", ())),
+            dead=_pairs(v.get("d", ()), "dead"),
+            readmitted=_pairs(v.get("o", ()), "readmitted"),
+        )
+
+
+def _pairs(flat: Any, name: str) -> tuple[tuple[Any, Any], ...]:
+    """(uav, life) pairs from their flat wire form."""
+    if not isinstance(flat, (list, tuple)) or len(flat) % 2:
+        raise ValueError(f"{name} must be a flat list of (uav, life) pairs")
+    return tuple((flat[k], flat[k + 1]) for k in range(0, len(flat), 2))
+
+
+def _check_pairs(dead: tuple[tuple[int, int], ...], readmitted: tuple[tuple[int, int], ...]) -> None:
+    for name, pairs in (("dead", dead), ("readmitted", readmitted)):
+        if len(set(pairs)) != len(pairs) or list(pairs) != sorted(pairs):
+            raise ValueError(f"{name} names each (uav, life) once, sorted")
+    if not set(readmitted) <= set(dead):
+        raise ValueError("only a death can be re-admitted")
 
 
 BrainMessage = (

@@ -75,7 +75,7 @@ import enum
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -379,11 +379,13 @@ class Succession:
     def broadcast(self, rnd: Round) -> list[EstateShare]:
         return [self.share_for(rnd, p) for p in sorted(rnd.survivors - {self.uav})]
 
-    def join(self, share: EstateShare) -> bool:
-        """Merge a peer's view into this one (lives: the higher; deaths and re-admissions: the
-        union; a death is never forgotten, only resolved by the dead UAV giving that life up); True
-        if this view changed. Views only grow, so every UAV's view converges, and each change
-        starts a round."""
+    def join(self, share: EstateShare | ResyncReply) -> bool:
+        """Merge a peer's view (its share's or its resync reply's) into this one (lives: the higher;
+        deaths and re-admissions: the union; a death is never forgotten, only resolved by the dead
+        UAV giving that life up); True if this view changed. Views only grow, so every UAV's view
+        converges, and each change starts a round."""
+        if len(share.lives) != self.team_size:
+            return False  # a reply without a view (or of another team) merges nothing
         lives = [max(a, b) for a, b in zip(self.lives, share.lives, strict=True)]
         lives[self.uav] = self.lives[self.uav]  # its own life only it changes
         readmitted = self.readmitted | set(share.readmitted)
@@ -425,24 +427,34 @@ class Succession:
                     (u, life) for u, life in self.deaths if u == peer and life <= msg.voided
                 }
                 self._set_life(peer, max(self.lives[peer], msg.voided + 1))
-                return ResyncReply(
-                    src=self.uav, dst=peer, status="alive", life=self.lives[peer]
-                ), "readmitted"
+                return self._reply(peer, "alive", self.lives[peer]), "readmitted"
             return self.dead_notice(peer), None  # a renewal of a life someone holds dead fails here
         life = self.lives[peer]
         bump = max(x for x in (msg.voided, msg.renew, -1) if x is not None)
         if bump >= life:  # it gave its life up, or renews it: that life can no longer be declared dead
             self._set_life(peer, bump + 1)
-            return ResyncReply(src=self.uav, dst=peer, status="alive", life=bump + 1), None
+            return self._reply(peer, "alive", bump + 1), None
         if msg.known_dead is not None and msg.known_dead == life:
-            return ResyncReply(src=self.uav, dst=peer, status="dead", life=life), "join"
-        return ResyncReply(src=self.uav, dst=peer, status="alive", life=life), None
+            return self._reply(peer, "dead", life), "join"
+        return self._reply(peer, "alive", life), None
 
     def dead_notice(self, peer: int) -> ResyncReply:
         """Told to a UAV declared dead here: "dead" while a takeover of it runs here, then "done"."""
         life = self.dead[peer]
-        status = "dead" if self.pending_about(peer, life) else "done"
-        return ResyncReply(src=self.uav, dst=peer, status=status, life=life)
+        status: Literal["dead", "done"] = "dead" if self.pending_about(peer, life) else "done"
+        return self._reply(peer, status, life)
+
+    def _reply(self, peer: int, status: Literal["alive", "dead", "done"], life: int) -> ResyncReply:
+        """A resync reply to `peer`, with this UAV's view."""
+        return ResyncReply(
+            src=self.uav,
+            dst=peer,
+            status=status,
+            life=life,
+            lives=self.lives,
+            dead=tuple(sorted(self.deaths)),
+            readmitted=tuple(sorted(self.readmitted)),
+        )
 
     # -- returning side (the phases of `TRANSITIONS`) --------------------------------------------
     @property
@@ -541,6 +553,12 @@ class Succession:
             return None
         voided = self.phase.voided
         effect = self._fire(Signal.ANSWERED)
+        if effect is Effect.RESUME_EMPTY and self.known_dead is not None:
+            # its own view carries that death, resolved: a peer that still holds it dead (one that
+            # was down while it was re-admitted, or none was left to re-admit it) learns it is
+            # back from this UAV's shares and replies (swarm seed 11)
+            own = {(self.uav, self.known_dead)}
+            self.deaths, self.readmitted = self.deaths | own, self.readmitted | own
         if effect in (Effect.RESUME, Effect.RESUME_EMPTY):
             assert not voided or self.known_dead is not None
             self._set_life(self.uav, (self.known_dead or 0) + 1 if voided else self.life + 1)

@@ -24,15 +24,17 @@ from uavsearch.protocols.succession import Effect, Phase, Round, Succession, key
 SUCCESSION_KINDS = (EstateShare, Resync, ResyncReply)
 
 
-def estate_problem(msg: EstateShare, grid: tuple[int, int], team_size: int) -> str | None:
-    """Why an estate share cannot be taken at all (its mask or views do not fit the mission)."""
-    m, n = grid
-    if (
-        len(msg.held) != (m * n + 7) // 8
-        or len(msg.lives) != team_size
-        or any(u >= team_size for u, _ in msg.dead)
-    ):
-        return "bad_estate_share"
+def view_problem(msg: EstateShare | ResyncReply, grid: tuple[int, int], team_size: int) -> str | None:
+    """Why an estate share or a resync reply cannot be taken at all (its mask or its view does not
+    fit the mission)."""
+    if isinstance(msg, EstateShare):
+        m, n = grid
+        if len(msg.held) != (m * n + 7) // 8 or len(msg.lives) != team_size:
+            return "bad_estate_share"
+    elif msg.lives and len(msg.lives) != team_size:
+        return "bad_resync_reply"
+    if any(u >= team_size for u, _ in msg.dead):
+        return "bad_estate_share" if isinstance(msg, EstateShare) else "bad_resync_reply"
     return None
 
 
@@ -141,13 +143,19 @@ class TakeoverProtocol(Composed):
         return out
 
     def _on_resync_reply(self, msg: ResyncReply) -> list[BrainMessage]:
-        """A peer's answer, or its unasked news that this UAV was declared dead (returning side)."""
+        """A peer's answer, or its unasked news that this UAV was declared dead (returning side).
+        Its view is merged first: a UAV that resumes must know whom the peers that let it hold
+        dead, or re-admitted (swarm seed 11: a UAV re-admitted by a peer it still held dead took
+        that peer's cells in a round of one)."""
         out: list[BrainMessage] = []
+        merged = self.machine.join(msg)
         if msg.status != "alive":
             out.extend(self._told_dead(msg.life))
-        if not self.machine.on_reply(msg):
-            return out
-        return out + self._advance()
+        if self.machine.on_reply(msg):
+            out.extend(self._advance())
+        if merged:
+            out.extend(self._begin_round())  # every change of the view starts its round
+        return out
 
     # -- the survivor side --------------------------------------------------------------------------
     def _begin_round(self) -> list[BrainMessage]:
