@@ -11,6 +11,7 @@ writes in the mission's output folder. Each fault done is logged with its wall t
 
 from __future__ import annotations
 
+import heapq
 import json
 import os
 import re
@@ -85,13 +86,29 @@ class Chaos(threading.Thread):
         self.done: list[dict[str, object]] = []
 
     def run(self) -> None:
+        """Each fault at its time, and each freeze's SIGCONT at its own: faults overlap as their times
+        say (a second freeze starts while the first agent is still stopped)."""
         start = self._start_wall()
         if start is None:
             return
-        for f in self.faults:
-            if self.stop.wait(max(0.0, start + f.at_s / self.speed - self.clock.wall())):
+        due: list[tuple[float, int, Fault, subprocess.Popen[bytes] | None]] = [
+            (start + f.at_s / self.speed, i, f, None) for i, f in enumerate(self.faults)
+        ]
+        heapq.heapify(due)
+        n = len(due)
+        while due:
+            at, _, f, stopped = heapq.heappop(due)
+            if self.stop.wait(max(0.0, at - self.clock.wall())):
                 return
-            self._apply(f)
+            if stopped is not None:  # the end of a freeze
+                if stopped.poll() is None:
+                    os.kill(stopped.pid, signal.SIGCONT)
+                    self.say(f"chaos: SIGCONT to {f.who} (pid {stopped.pid})")
+                continue
+            p = self._apply(f)
+            if p is not None and f.kind == "freeze":
+                heapq.heappush(due, (self.clock.wall() + f.wall_s, n, f, p))
+                n += 1
         (self.out / "chaos.json").write_text(json.dumps(self.done, indent=1) + "\n")
 
     def _start_wall(self) -> float | None:
@@ -101,11 +118,13 @@ class Chaos(threading.Thread):
                 return None
         return float(json.loads(marker.read_text())["wall_time"])
 
-    def _apply(self, f: Fault) -> None:
+    def _apply(self, f: Fault) -> subprocess.Popen[bytes] | None:
+        """Do fault `f` now; the process it stopped (a freeze), or None."""
         p = self.procs.get(f.who)
         if p is None or p.poll() is not None:
             self.say(f"chaos: {f.who} is not running; {f.kind} at {f.at_s:g} s skipped")
-            return
+            return None
+        self.done.append({**asdict(f), "pid": p.pid, "wall_time": self.clock.wall()})
         if f.kind == "kill":
             os.kill(p.pid, signal.SIGKILL)
             self.say(f"chaos: SIGKILL to {f.who} (pid {p.pid}) at mission {f.at_s:g} s")
@@ -113,15 +132,10 @@ class Chaos(threading.Thread):
                 p.wait(10.0)
                 new = self.respawn(f.who)
                 self.say(f"chaos: {f.who} started again (pid {new.pid}); it carries on from its journal")
-        else:
-            os.kill(p.pid, signal.SIGSTOP)
-            self.say(
-                f"chaos: SIGSTOP to {f.who} (pid {p.pid}) at mission {f.at_s:g} s for {f.wall_s:g} wall s"
-            )
-            if not self.stop.wait(f.wall_s) and p.poll() is None:
-                os.kill(p.pid, signal.SIGCONT)
-                self.say(f"chaos: SIGCONT to {f.who} (pid {p.pid})")
-        self.done.append({**asdict(f), "pid": p.pid, "wall_time": self.clock.wall()})
+            return None
+        os.kill(p.pid, signal.SIGSTOP)
+        self.say(f"chaos: SIGSTOP to {f.who} (pid {p.pid}) at mission {f.at_s:g} s for {f.wall_s:g} wall s")
+        return p
 
     def finish(self) -> list[dict[str, object]]:
         """Stop, resume anything still frozen (so that it can be terminated), the faults applied."""

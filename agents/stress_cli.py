@@ -115,9 +115,22 @@ def cmd_stress(args: argparse.Namespace) -> int:
     _write(doc, args, stress.summary_table(summary))
     failed = [r for r in rows if r.get("error")]
     for r in failed:
-        what = f"{r['profile']}/{r['protocol']} scene {r['scene_seed']}"
-        print(f"uavsearch stress: {what} failed: {r['error']}", file=sys.stderr)
-    return 1 if failed else 0
+        print(f"uavsearch stress: {_what(r)} failed: {r['error']}", file=sys.stderr)
+    unsafe = [r for r in rows if not r.get("error") and _unsafe(r)]
+    for r in unsafe:
+        print(f"uavsearch stress: {_what(r)} broke safety: {_unsafe(r)}", file=sys.stderr)
+    return 1 if failed or unsafe else 0
+
+
+def _what(row: dict[str, Any]) -> str:
+    return f"{row['profile']}/{row['protocol']} scene {row['scene_seed']} run {row['run_seed']}"
+
+
+def _unsafe(row: dict[str, Any]) -> str | None:
+    """What safety invariant a row broke, or None: a cell owned twice at once is never a measure of
+    how well the search went, it is a broken protocol (the run and the replay exit 1)."""
+    double = int(row.get("double_owned_max") or 0)
+    return f"{double} cells owned by two acting UAVs at once (double_owned_max)" if double else None
 
 
 def _protocols(text: str) -> list[str]:
@@ -208,6 +221,8 @@ def _replay(path: Path) -> int:
         print(f"replay DIFFERS in {', '.join(diff)}", file=sys.stderr)
         write_json(new, "-")
         return 1
-    what = f"{row['profile']}/{row['protocol']} scene {row['scene_seed']} run {row['run_seed']}"
-    print(f"replay identical: {what}")
+    print(f"replay identical: {_what(row)}")
+    if _unsafe(new):
+        print(f"uavsearch stress --replay: {_what(row)} broke safety: {_unsafe(new)}", file=sys.stderr)
+        return 1
     return 0

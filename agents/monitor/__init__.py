@@ -8,10 +8,13 @@ C_all, success, rho_rev, L_team, N_msg and payload are computed exactly as in th
 announces T_end (coverage > coverage_stop) and stops the agents, and measures what the paper could
 not see:
 
-- `double_owned_max`: the most cells owned by two or more UAVs at once, checked on every region
-  change. Region telemetry is applied in causal order: an adoption waits for the owner's matching
-  yield (same peer and nonce), so a reordering of telemetry between two agents cannot fake a double
-  ownership (a yield always precedes its grant);
+- `double_owned_max`: the most cells owned by two or more acting UAVs at once, checked on every
+  region change (acting: its token present, not lost, not resynchronising after a restart or a
+  freeze: an agent that may have been declared dead does not act on its cells until its peers told
+  it what changed, and its last reported region may be the team's by then). Region telemetry is
+  applied in causal order: an adoption waits for the owner's matching yield (same peer and nonce),
+  so a reordering of telemetry between two agents cannot fake a double ownership (a yield always
+  precedes its grant). A mission with a double ownership fails (exit 1, `failure` says so);
 - `orphan_cells_end`: cells owned by no surviving UAV in the final regions (the part that belonged
   to a failed agent is also given as `orphan_cells_of_failed_agents`);
 - `dsf_consistency`: of all (UAV, positive record) pairs that could be held at the end, the share

@@ -32,6 +32,15 @@ class MonitorConfig(ProcessConfig):
     causal_timeout_s: float = 120.0  # wall: longest an adoption waits for an owner whose telemetry stopped
     causal_margin_s: float = 10.0  # mission s the owner's telemetry must pass an adoption without its yield
     rejoin_s: float = 20.0  # wall: how long an agent whose token vanished has to come back before it is lost
+    # a campaign's phases (`uavsearch swarm`), in mission seconds after the start: stop the mission at
+    # `stop_at_s` if it has not ended before (the heal), and ask for the final reports no earlier than
+    # `hold_until_s` (the end of the liveness phase); None: neither
+    rejoin_poll_s: float = 0.5  # wall: how often the quiescence looks for an agent restarted after the stop
+    # wall: robust, after the quiescence, how long the team may still settle (a takeover, a resync, an
+    # agent gone and not yet back or lost: `rejoin_s` plus a takeover round) before the final reports
+    settle_timeout_s: float = 60.0
+    stop_at_s: float | None = None
+    hold_until_s: float | None = None
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,8 @@ class Monitor:
         self.progress = Progress("monitor", enabled=cfg.progress, clock=self.clock)
         self.end_reason: str | None = None
         self.wall_start: float | None = None  # the host's monotonic clock at the mission start
+        self.on_report: Callable[[], None] | None = None  # told when the final reports are asked for
+        self.on_start: Callable[[], None] | None = None  # told when the mission starts
 
     # -- helpers ---------------------------------------------------------------------------------------
     def control(self, command: str, dst: int | None = None, **args: Any) -> None:
@@ -146,6 +148,8 @@ class Monitor:
             started = {"wall_time": self.host.clock.wall(), "speed": cfg.speed}
             write_json(started, cfg.out / "started.json", indent=None)
         self._mark_start()
+        if self.on_start is not None:
+            self.on_start()
         self.end_reason = await self._supervise()
         self.ledger.stop()
         self.progress(f"stopping: {self.end_reason}")
@@ -218,6 +222,8 @@ class Monitor:
             return "every UAV loiters with nothing left"
         if now - (self.wall_start or now) > cfg.mission_timeout_s:
             return f"mission timeout ({cfg.mission_timeout_s:.0f}s wall)"
+        if cfg.stop_at_s is not None and now - (self.wall_start or now) >= cfg.stop_at_s / cfg.speed:
+            return f"stopped at {cfg.stop_at_s:g} mission s (the heal)"
         return None
 
     async def _drain(self) -> None:
@@ -226,12 +232,46 @@ class Monitor:
         finish; then the final reports are asked for, so `orphan_cells_end` and `dsf_consistency`
         are judged after it (`double_owned_max` covers the whole run)."""
         cfg = self.cfg
-        await asyncio.sleep(max(cfg.min_wall_s, cfg.quiescence_s / cfg.speed))
+        wait = max(cfg.min_wall_s, cfg.quiescence_s / cfg.speed)
+        if cfg.hold_until_s is not None:
+            until = (self.wall_start or self.clock()) + cfg.hold_until_s / cfg.speed
+            wait = max(wait, until - self.clock())
+        deadline = self.clock() + wait
+        while (left := deadline - self.clock()) > 0:
+            await asyncio.sleep(min(left, cfg.rejoin_poll_s))
+            self._drain_tick()
+        if cfg.hold_until_s is None:  # a campaign judges its own liveness phase: it does not wait
+            await self._settle()
         self.intake.pump()
+
+    def _drain_tick(self) -> None:
+        self.intake.pump()
+        self.intake.check_down()
+        # an agent restarted after the stop joins the stopped mission: started, then stopped
+        for uav in list(self.ledger.rejoining):
+            self.control(tm.CMD_START, dst=uav, mission_t=self.ledger.mission_t)
+            self.control(tm.CMD_STOP, dst=uav, reason=self.end_reason)
+
+    async def _settle(self) -> None:
+        """Robust: a fault near the end leaves the team at work after the quiescence (a takeover
+        round, a resync, an agent gone and not yet back or lost); wait until it settled, at most
+        `settle_timeout_s` wall seconds, so that the final reports judge the protocol, not the moment
+        the mission happened to stop. What it still waited for at the timeout is in `unsettled`."""
+        cfg, led = self.cfg, self.ledger
+        t0 = self.clock()
+        while (busy := led.unsettled()) is not None and self.clock() - t0 < cfg.settle_timeout_s:
+            if self.clock() - t0 >= 1.0:
+                self.progress(f"settling after the stop: {busy}")
+            await asyncio.sleep(cfg.rejoin_poll_s)
+            self._drain_tick()
+        led.settle_wall_s = round(self.clock() - t0, 3)
+        led.unsettled_at_report = led.unsettled()
 
     async def _collect_reports(self) -> None:
         """Ask for the final reports (resending `report`) until every expected agent sent one."""
         led = self.ledger
+        if self.on_report is not None:
+            self.on_report()
         t_rep = self.clock()
         while self.clock() - t_rep < self.cfg.report_timeout_s and not led.expected() <= set(led.finals):
             self.control(tm.CMD_REPORT)

@@ -77,8 +77,13 @@ class Ledger:
     ever_alive: set[int] = field(default_factory=set)
     lost: list[int] = field(default_factory=list)
     down: dict[int, float] = field(default_factory=dict)  # started agents whose token vanished -> when
+    suspended: set[int] = field(default_factory=set)  # robust: resynchronising (told by their telemetry)
+    # tokens back, telemetry not yet past the return -> the mission time when the token came back
+    returning: dict[int, float] = field(default_factory=dict)
     rejoining: dict[int, int] = field(default_factory=dict)  # restarted agents waiting for `start` -> pid
     restarts: int = 0
+    settle_wall_s: float | None = None  # robust: wall seconds the team took to settle after the quiescence
+    unsettled_at_report: str | None = None  # what it still did when the settling timed out
     crashed: dict[int, str] = field(default_factory=dict)
     protocol_errors: Counter[int] = field(default_factory=Counter)
     loiter: dict[int, bool] = field(init=False)
@@ -118,6 +123,10 @@ class Ledger:
         t = event.t
         self.mission_t = max(self.mission_t, t)
         self.applied_t[src] = max(self.applied_t.get(src, -math.inf), t)
+        back = self.returning.get(src)
+        if back is not None and t > back and isinstance(event, (tm.Sense, tm.Region)):
+            del self.returning[src]  # back and acting without a resync (the paper protocol)
+            self._recount()
         handler = _HANDLERS.get(type(event))
         if handler is not None:
             handler(self, src, event, now)
@@ -175,8 +184,16 @@ class Ledger:
         self.last_activity = now
 
     def on_succession(self, src: int, ev: tm.TelemetryEvent, now: float) -> None:
-        """Robust succession's events (resync, resumed, declared_dead): the team is still at work."""
+        """Robust succession's events (resync, resumed, declared_dead): the team is still at work. An
+        agent that resynchronises does not act on its cells until it resumed."""
         self.last_activity = now
+        if isinstance(ev, tm.Resync):
+            self.suspended.add(src)
+            self.returning.pop(src, None)
+        elif isinstance(ev, tm.Resumed):
+            self.suspended.discard(src)
+            self.returning.pop(src, None)
+            self._recount()
 
     def on_region(self, src: int, ev: tm.Region, now: float) -> None:
         cause = ev.cause
@@ -250,7 +267,8 @@ class Ledger:
         if alive:
             self.alive.add(uav)
             self.ever_alive.add(uav)
-            self.down.pop(uav, None)  # back (woken from a freeze, or a new incarnation)
+            if self.down.pop(uav, None) is not None:  # back (woken from a freeze, or a new incarnation):
+                self.returning[uav] = self.mission_t  # it acts once its later telemetry says so
             return
         self.alive.discard(uav)
         if uav in self.ready and uav not in self.finals and uav not in self.lost:
@@ -305,8 +323,31 @@ class Ledger:
     # -- regions and failures ------------------------------------------------------------------------
     def set_region(self, src: int, region: np.ndarray) -> None:
         self.regions[src] = region
+        self._recount()
+
+    def _recount(self) -> None:
         owners = self.owner_count()
         self.double_owned_max = max(self.double_owned_max, int((owners >= 2).sum()))
+
+    def acting(self) -> list[int]:
+        """The agents that act on their cells in the monitor's view: not down (token gone), lost or
+        crashed, not resynchronising (robust: it may have been declared dead), and not back from
+        being down before its telemetry said what it does (its region may be the team's now)."""
+        out = set(self.down) | set(self.lost) | set(self.crashed) | self.suspended | set(self.returning)
+        return [k for k in self.regions if k not in out]
+
+    def unsettled(self) -> str | None:
+        """Robust: what the team is still doing after a fault, or None when it settled: an agent
+        gone and neither back nor lost yet, one resynchronising or back and not yet acting, or
+        cells without an acting owner (a takeover round still running)."""
+        if not self.survivable():
+            return None
+        if self.down:
+            return f"agents {sorted(self.down)} gone, not back and not yet lost"
+        if self.suspended or self.returning:
+            return f"agents {sorted(self.suspended | set(self.returning))} resynchronising"
+        orphans = int((self.owner_count() == 0).sum())
+        return f"{orphans} cells without an acting owner" if orphans else None
 
     def survivable(self) -> bool:
         """Robust: the team goes on without a lost agent (its neighbours take its cells over)."""
@@ -318,8 +359,11 @@ class Ledger:
         return self.survivable() and any(self.regions[k].any() for k in set(self.down) | set(self.lost))
 
     def owner_count(self) -> np.ndarray:
-        """How many UAVs own each cell, in the monitor's causal view of the regions."""
-        return np.sum(np.stack([r.astype(np.int16) for r in self.regions.values()]), axis=0)
+        """How many acting UAVs own each cell, in the monitor's causal view of the regions."""
+        acting = self.acting()
+        if not acting:
+            return np.zeros(self.grid, dtype=np.int16)
+        return np.sum(np.stack([self.regions[k].astype(np.int16) for k in acting]), axis=0)
 
     def failure(self) -> str | None:
         """Why the mission failed (an agent lost beyond what the protocol survives, or crashed), or None."""

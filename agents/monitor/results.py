@@ -109,23 +109,24 @@ def dsf_consistency(ledger: Ledger) -> tuple[float | None, dict[str, Any]]:
 def ownership(ledger: Ledger) -> dict[str, Any]:
     """Double ownership (the most over the run, the final regions included) and orphaned cells of the
     final regions."""
-    owners = ledger.owner_count()
     # a failed agent's region has no surviving owner: orphaned too, and counted apart
     gone = set(ledger.lost) | set(ledger.crashed)
-    alive_owners = np.sum(
-        np.stack(
-            [r.astype(np.int16) for k, r in ledger.regions.items() if k not in gone]
-            or [np.zeros(ledger.grid, np.int16)]
-        ),
-        axis=0,
-    )
+    alive_owners = _owners(ledger, [k for k in ledger.regions if k not in gone])
     orphans = int((alive_owners == 0).sum())
-    orphans_protocol = int((owners == 0).sum())
+    orphans_protocol = int((_owners(ledger, list(ledger.regions)) == 0).sum())
     return {
-        "double_owned_max": max(ledger.double_owned_max, int((owners >= 2).sum())),
+        "double_owned_max": max(ledger.double_owned_max, int((ledger.owner_count() >= 2).sum())),
         "orphan_cells_end": orphans,
         "orphan_cells_of_failed_agents": orphans - orphans_protocol,
     }
+
+
+def _owners(ledger: Ledger, uavs: list[int]) -> np.ndarray:
+    """How many of `uavs` own each cell in their last reported regions."""
+    return np.sum(
+        np.stack([ledger.regions[k].astype(np.int16) for k in uavs] or [np.zeros(ledger.grid, np.int16)]),
+        axis=0,
+    )
 
 
 def _run_fields(ledger: Ledger, cfg: MonitorConfig) -> dict[str, Any]:
@@ -177,6 +178,14 @@ def _unsurvived(ledger: Ledger) -> str | None:
     return f"agent {lost} lost (liveliness token gone); {orphans} of its cells never taken over"
 
 
+def _unsafe(ledger: Ledger) -> str | None:
+    """A broken safety invariant fails the mission, whatever else went well."""
+    double = int(ownership(ledger)["double_owned_max"])
+    if double:
+        return f"safety: {double} cells owned by two acting UAVs at once (double_owned_max)"
+    return None
+
+
 def _reaching_brains(ledger: Ledger) -> dict[str, int]:
     """Brain messages that reached a brain, per channel: summed from the agents' final (or last)
     snapshots, which count them (`brain_recv`); a log whose agents reported each one as a
@@ -213,9 +222,11 @@ def _outcome_fields(ledger: Ledger, ending: Ending, t_end: float | None) -> dict
     return {
         "end_reason": ending.end_reason,
         "failed_agents": sorted(set(ledger.lost) | set(ledger.crashed)),
-        "failure": ledger.failure() or unsurvived,
+        "failure": ledger.failure() or _unsafe(ledger) or unsurvived,
         "losses_survived": sorted(ledger.lost) if ledger.survivable() and not unsurvived else [],
         "takeovers": ledger.takeovers,
+        "settle_wall_s": ledger.settle_wall_s,
+        "unsettled_at_report": ledger.unsettled_at_report,
         "stale_region_events": ledger.stale_regions,
         "protocol_errors": dict(ledger.protocol_errors),
         "region_changes": ledger.region_changes,

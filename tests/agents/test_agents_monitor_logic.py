@@ -112,7 +112,8 @@ def test_an_adoption_waits_for_a_late_yield_as_long_as_it_can_come(tmp_path: Pat
 
 def test_an_adoption_stops_waiting_when_its_yield_can_no_longer_come(tmp_path: Path) -> None:
     """The owner was lost (or reported its final state without that yield): the adoption applies
-    at once, and the double ownership it makes is real and counted."""
+    at once. A lost owner does not act, so its last reported region is no double ownership; an
+    owner that is still there would make one (the next test)."""
     monitor, clock = _clocked_monitor(tmp_path)
     cell, adopt, _ = _handoff(monitor)
     monitor.intake.push(1, C.EV_REGION, adopt)
@@ -120,7 +121,28 @@ def test_an_adoption_stops_waiting_when_its_yield_can_no_longer_come(tmp_path: P
     monitor.ledger.lost.append(0)
     monitor.intake.pump()
     assert monitor.ledger.regions[1][cell] and monitor.ledger.regions[0][cell]
-    assert monitor.ledger.double_owned_max == 1 and monitor.ledger.causal_timeouts == 0
+    assert monitor.ledger.double_owned_max == 0 and monitor.ledger.causal_timeouts == 0
+    assert 0 not in monitor.ledger.acting() and int(monitor.ledger.owner_count()[cell]) == 1
+
+
+def test_a_resynchronising_agent_owns_nothing_until_it_resumed(tmp_path: Path) -> None:
+    """Robust succession: an agent that suspends (restarted, or woken from a freeze) may have been
+    declared dead, and its last region may be the team's: it is not an owner until it resumed; then
+    a cell it still claims beside another owner is a double ownership."""
+    monitor, _ = _clocked_monitor(tmp_path)
+    led = monitor.ledger
+    cell = next(tuple(int(x) for x in c) for c in np.argwhere(led.regions[0]))
+    monitor.intake.push(0, C.EV_RESYNC, {"t": 1.0, "reason": "restarted from its journal"})
+    r1 = led.regions[1].copy()
+    r1[cell] = True  # the team took it over while 0 was down
+    monitor.intake.push(
+        1, C.EV_REGION, {"t": 2.0, "region": C.region_to_hex(r1), "cause": {"type": "takeover"}}
+    )
+    monitor.intake.pump()
+    assert led.double_owned_max == 0 and 0 not in led.acting()
+    monitor.intake.push(0, C.EV_RESUMED, {"t": 3.0, "life": 1, "voided": False})
+    monitor.intake.pump()
+    assert 0 in led.acting() and led.double_owned_max == 1
 
 
 def test_an_adoption_stops_waiting_once_the_owners_telemetry_passed_it(tmp_path: Path) -> None:
@@ -167,6 +189,29 @@ def test_real_double_ownership_is_counted(monitor: Monitor) -> None:
         1, C.EV_REGION, {"t": 1.0, "region": C.region_to_hex(r1), "cause": {"type": "initial"}}
     )
     assert monitor.ledger.double_owned_max == int(monitor.ledger.regions[0].sum())
+    from uavsearch.agents.monitor.results import _unsafe
+
+    assert f"safety: {monitor.ledger.double_owned_max} cells owned by two" in (_unsafe(monitor.ledger) or "")
+
+
+def test_an_agent_back_from_down_acts_again_with_its_first_later_measurement(tmp_path: Path) -> None:
+    """A token back (a freeze past the lease): the agent is not an owner until its telemetry says
+    what it does; a resync keeps it out until it resumed, a later measurement without one (the paper
+    protocol has no resync) makes it an owner again, a measurement from before the return does not."""
+    monitor, clock = _clocked_monitor(tmp_path)
+    led = monitor.ledger
+    led.started.update(range(4))
+    led.ready.update({k: C.Ready(t=0.0) for k in range(4)})
+    led.mission_t = 10.0
+    led.on_alive(2, False, clock())
+    led.on_alive(2, True, clock())
+    assert 2 not in led.acting() and led.returning == {2: 10.0}
+    monitor.intake.push(2, C.EV_SENSE, {"t": 9.5, "cell": [0, 0], "z": 0, "seq": 1})
+    monitor.intake.pump()
+    assert 2 not in led.acting()  # sent before it went down
+    monitor.intake.push(2, C.EV_SENSE, {"t": 11.0, "cell": [0, 0], "z": 0, "seq": 2})
+    monitor.intake.pump()
+    assert 2 in led.acting() and not led.returning
 
 
 def test_evaluator_replay_and_consistency(monitor: Monitor) -> None:
@@ -398,3 +443,30 @@ def test_the_replay_reads_the_split_kinds_and_the_combined_one(tmp_path: Path) -
         assert doc["bad_telemetry"] == {} and doc["telemetry_lines_replayed"] == 6
         assert doc["C_first"] is not None and doc["mission_time_s"] == 1.3
     assert docs[0] == docs[1]
+
+
+def test_a_robust_team_is_unsettled_while_a_takeover_or_a_return_is_under_way(tmp_path: Path) -> None:
+    """After the quiescence the monitor waits for the team to settle (a fault near the stop): an
+    agent gone and not yet lost, then the cells of a lost one that nobody acting owns, then none."""
+    monitor, clock = _clocked_monitor(tmp_path, SearchParams(protocol="robust"))
+    led = monitor.ledger
+    led.started.update(range(4))
+    led.ready.update({k: C.Ready(t=0.0) for k in range(4)})
+    assert led.unsettled() is None
+    led.on_alive(1, False, clock())
+    assert "agents [1] gone" in (led.unsettled() or "")
+    clock.now = led.rejoin_s + 1.0
+    led.check_down(clock())
+    cells = int(led.regions[1].sum())
+    assert led.lost == [1] and led.unsettled() == f"{cells} cells without an acting owner"
+    r0 = led.regions[0] | led.regions[1]  # the takeover round gave them all to UAV 0
+    takeover = {"t": 9.0, "region": C.region_to_hex(r0), "cause": {"type": "takeover"}}
+    monitor.intake.push(0, C.EV_REGION, takeover)
+    monitor.intake.pump()
+    assert led.unsettled() is None
+    (tmp_path / "p").mkdir()
+    paper, _ = _clocked_monitor(tmp_path / "p")
+    paper.ledger.started.add(1)
+    paper.ledger.ready[1] = C.Ready(t=0.0)
+    paper.ledger.on_alive(1, False, 0.0)
+    assert paper.ledger.unsettled() is None  # the paper's protocol has no succession to wait for

@@ -64,3 +64,19 @@ def test_cli_refuses_a_bad_profile_by_name() -> None:
         timeout=60,
     )
     assert r.returncode == 2 and "nope" in r.stderr
+
+
+def test_a_row_that_breaks_safety_exits_1_in_the_run_and_the_replay(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from uavsearch.agents import stress, stress_cli
+
+    row = {"profile": "lossy-30", "protocol": "robust", "scene_seed": 3, "run_seed": 5, "double_owned_max": 4}
+    assert "4 cells owned by two acting UAVs" in (stress_cli._unsafe(row) or "")
+    assert stress_cli._unsafe({**row, "double_owned_max": 0}) is None
+    (tmp_path / "row.json").write_text(json.dumps(row))
+    monkeypatch.setattr(stress, "replay", lambda r: (dict(r), []))  # identical, and unsafe
+    assert stress_cli._replay(tmp_path / "row.json") == 1
+    assert "broke safety: 4 cells" in capsys.readouterr().err
+    monkeypatch.setattr(stress, "replay", lambda r: ({**r, "double_owned_max": 0}, []))
+    assert stress_cli._replay(tmp_path / "row.json") == 0
