@@ -186,12 +186,26 @@ class Agent:
         self.stop_reason = ""
         self.journal: Journal | None = None
         self.restored = 0  # journal entries this incarnation carried on from (0: a fresh start)
+        self.last_epoch: int | None = None  # the last incarnation's Bus epoch (from the journal)
         if cfg.state_dir is not None:
             path = cfg.state_dir / f"uav-{cfg.uav}.jsonl"
-            self.journal, self.restored = carry_on(self.brain, path, self.params.grid_size, self.peers)
+            self.journal, self.restored, self.last_epoch = carry_on(
+                self.brain, path, self.params.grid_size, self.peers, cfg.journal_fsync
+            )
             self.search.journal = self.journal
 
     # -- clocks and kinematics -----------------------------------------------------------------
+    def epoch(self) -> int:
+        """This incarnation's Bus epoch: the time of day in ns (or the host's), and always newer
+        than the last incarnation's, so that a clock stepped back cannot make a restarted UAV's
+        traffic look stale; journalled for the next one."""
+        epoch = self.host.epoch if self.host.epoch is not None else self.clock.wall_ns()
+        if self.last_epoch is not None:
+            epoch = max(epoch, self.last_epoch + 1)
+        if self.journal is not None:
+            self.journal.epoch(epoch)
+        return epoch
+
     def floored_span(self, mission_s: float) -> float:
         """Monotonic seconds for a mission-time span, floored so that timers stay meaningful."""
         return max(self.cfg.min_wall_s, self.clock.span(mission_s))
@@ -221,6 +235,8 @@ class Agent:
                 self.bus.send(ch, m, dst=m.dst)
             except ConnectionError:
                 return
+            if self.host.observer is not None:
+                self.host.observer.sent(self, m)
             body = m.to_wire()
             if isinstance(body.get("g"), bytes):  # an estate share's mask: telemetry carries plain data
                 body["g"] = body["g"].hex()
@@ -263,8 +279,15 @@ class Agent:
             return
         if not isinstance(body, BRAIN_MESSAGE_TYPES):
             return
+        if self.restored and not self.started.is_set():
+            # a restarted UAV takes brain messages only once it knows the mission's time (its Bus
+            # then refuses what was sent to its earlier incarnation): peers send again what matters
+            self.counters.extra["before_start"] = self.counters.extra.get("before_start", 0) + 1
+            return
         self.brain_recv[msg.channel] += 1  # counted, not reported one by one (the stats carry it)
         self.refresh_neighbours()  # forwards go to the neighbours of now
+        if self.host.observer is not None:
+            self.host.observer.handling(self, msg)
         try:
             step = self.brain.handle(body, self.clock.mission())
         except ProtocolError as exc:
@@ -303,6 +326,8 @@ class Agent:
                 self.search.learnt.set()
         self.send_brain(list(step.messages))
         self.robust.arm()
+        if self.host.observer is not None:
+            self.host.observer.stepped(self)
 
     # -- the robust side (`uavsearch.agents.robust`) --------------------------------------------------
     def check_gap(self) -> None:
@@ -342,6 +367,7 @@ class Agent:
     async def liveliness(self, q: asyncio.Queue[tuple[int, bool]]) -> None:
         while True:
             uav, alive = await q.get()
+            self.check_gap()  # woken from a freeze: suspend before acting on what it missed
             if uav == tm.MONITOR_ID and not alive and self.report.is_set():
                 self.exit.set()  # the monitor finished before its `exit` reached us
                 continue
@@ -365,6 +391,7 @@ class Agent:
 
     async def control(self, sub: Any) -> None:
         async for msg in sub:
+            self.check_gap()
             body = msg.body
             if not isinstance(body, Control) or msg.src != tm.MONITOR_ID:
                 continue
@@ -374,6 +401,8 @@ class Agent:
                 # a restarted agent joins a running mission: its clock starts at the mission's time
                 elapsed = float(body.args.get("mission_t", 0.0)) if self.restored else 0.0
                 self.clock.start(elapsed, start_lag(body.args, self.clock.wall(), self.cfg.max_start_lag_s))
+                if self.restored and self.bus is not None:
+                    self.bus.not_before_t = self.clock.mission() - self.cfg.incarnation_margin_s
                 self.started.set()
                 self.tele(tm.EV_STARTED)
             elif body.command == tm.CMD_START:
@@ -420,7 +449,7 @@ class Agent:
                 profile=self.profile,
                 position=self.position,
                 clock=self.clock,
-                epoch=self.host.epoch,
+                epoch=self.epoch(),
                 key=cfg.key,
             )
             async with bus, asyncio.TaskGroup() as tasks:
@@ -477,6 +506,8 @@ class Agent:
         """Announce `ready` until the monitor's `start` arrives; False after `start_timeout_s`."""
         cfg = self.cfg
         ready = ready_notice(self.brain, cfg, self.profile.name, self.restored, real=self.host is REAL_HOST)
+        if self.host.pid is not None:  # a simulated process: one OS process runs them all, and its
+            ready.update(pid=self.host.pid, host="simulated", netns=None)  # run is the same anywhere
         deadline = self.clock.monotonic() + cfg.start_timeout_s
         while not self.started.is_set():
             if self.clock.monotonic() > deadline:

@@ -30,6 +30,7 @@ from uavsearch.transport.secure import add_secure_arguments
 
 from .config import DEFAULT_ENDPOINT, DEFAULT_MISSION, DEFAULT_SECURE_ENDPOINT, KEY_ENV
 from .stress_cli import register as register_stress
+from .swarm.cli import register as register_swarm
 
 if TYPE_CHECKING:
     from uavsearch.transport.session import SessionSpec
@@ -376,6 +377,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     register_watch(sub, "mission-watch")
     _register_figures(sub)
     register_stress(sub)
+    register_swarm(sub)
     _register_fidelity(sub)
 
 

@@ -83,6 +83,10 @@ class AgentConfig(ProcessConfig):
     warm_up: bool = True  # compile the brain's kernels before reporting ready (once per process)
     flight_time_scale: float = 1.0  # ablation only: 0 makes flights instant, as the lockstep cycle's
     state_dir: Path | None = None  # the crash journal's folder (`uavsearch.agents.journal`); None: none
+    journal_fsync: bool = True  # fsync every journal entry (a simulation of one machine needs none)
+    # a restarted UAV refuses what was sent before its start minus this (mission s): under any restart
+    # delay, and over the senders' clock skew, so nothing sent to its earlier incarnation gets in
+    incarnation_margin_s: float = 0.25
     takeover_after_s: float = 3.0  # robust: wall seconds a vanished peer has to come back or speak
     # robust: wall seconds between the succession watchdog's looks (frozen clock, peers gone for good);
     # well under takeover_after_s, so a takeover is at most this late
@@ -120,6 +124,8 @@ class Host:
     scene: Scene | None = None  # None: loaded from ProcessConfig.scene
     epoch: int | None = None  # the Bus's incarnation id; None: wall time in ns
     profile: Profile | None = None  # None: ProcessConfig.profile loaded by name or path
+    pid: int | None = None  # the process id the agent reports; None: this OS process's
+    observer: Any = None  # a simulated mission's observer (`uavsearch.agents.processes.Observer`)
 
     def load_profile(self, cfg: ProcessConfig) -> Profile:
         return self.profile if self.profile is not None else load_profile(cfg.profile)

@@ -37,19 +37,22 @@ class Restored:
     region_hex: str | None = None
     pose: tuple[tuple[float, float], float] | None = None
     succession: dict[str, Any] | None = None  # robust: the last `Brain.protocol_state()`
+    epoch: int | None = None  # the Bus epoch of the last incarnation that journalled one
     entries: int = 0
     torn: int = 0  # lines that could not be read (a crash mid-write)
 
 
 class Journal:
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, fsync: bool = True) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
+        self.fsync = fsync  # False only where no crash can lose a write the OS accepted (a simulation)
         self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o600)
 
     def _write(self, entry: dict[str, Any]) -> None:
         os.write(self._fd, json.dumps(entry, separators=(",", ":")).encode() + b"\n")
-        os.fsync(self._fd)
+        if self.fsync:
+            os.fsync(self._fd)
 
     def record(self, rec: Record) -> None:
         self._write({"e": "rec", "r": rec.to_wire()})
@@ -62,6 +65,10 @@ class Journal:
 
     def succession(self, state: dict[str, Any]) -> None:
         self._write({"e": "succ", "s": state})
+
+    def epoch(self, epoch: int) -> None:
+        """This incarnation's Bus epoch: the next one's must be newer, whatever its clock says."""
+        self._write({"e": "epoch", "n": int(epoch)})
 
     def close(self) -> None:
         os.close(self._fd)
@@ -83,16 +90,21 @@ class Journal:
                     out.pose = ((float(entry["p"][0]), float(entry["p"][1])), float(entry["h"]))
                 elif kind == "succ":
                     out.succession = dict(entry["s"])
+                elif kind == "epoch":
+                    out.epoch = max(out.epoch or 0, int(entry["n"]))
                 out.entries += 1
             except (ValueError, KeyError, TypeError, IndexError):
                 out.torn += 1
         return out
 
 
-def carry_on(brain: Brain, path: Path, grid: tuple[int, int], peers: Iterable[int]) -> tuple[Journal, int]:
+def carry_on(
+    brain: Brain, path: Path, grid: tuple[int, int], peers: Iterable[int], fsync: bool = True
+) -> tuple[Journal, int, int | None]:
     """Carry `brain` on from the journal an earlier incarnation left at `path` (if any; its region
-    a bitmap of `grid`), then keep journalling there. Returns the journal and how many entries it
-    carried on from (0: a fresh start, whose region and pose are journalled at once).
+    a bitmap of `grid`), then keep journalling there. Returns the journal, how many entries it
+    carried on from (0: a fresh start, whose region and pose are journalled at once), and the last
+    incarnation's Bus epoch (None: none journalled).
 
     A restored brain is suspended at once: it may have been declared dead while it was down, and
     until its `peers` say (robust), it neither searches nor yields nor adopts; the questions go out
@@ -104,8 +116,8 @@ def carry_on(brain: Brain, path: Path, grid: tuple[int, int], peers: Iterable[in
         brain.restore(old.records, region, pos, heading, old.succession)
         brain.suspend(0.0, list(peers))
         log.warning("restored", uav=brain.uav, entries=old.entries, torn=old.torn, records=len(old.records))
-    journal = Journal(path)
+    journal = Journal(path, fsync)
     if not old.entries:
         journal.region(tm.region_to_hex(brain.region))
         journal.pose(brain.position, brain.heading)
-    return journal, old.entries
+    return journal, old.entries, old.epoch

@@ -61,7 +61,7 @@ def test_carry_on_starts_a_journal_or_carries_a_brain_on_from_one(tmp_path: Path
     spec = generate_scene("A", 2, params).mission_spec(params)
     path = tmp_path / "state" / "uav-1.jsonl"
     first = make_brain(1, spec, "proposed")
-    journal, restored = carry_on(first, path, params.grid_size, [0, 2, 3])
+    journal, restored, _ = carry_on(first, path, params.grid_size, [0, 2, 3])
     assert restored == 0  # a fresh start: its region and pose are the journal's first entries
     s = first.next_sense()
     assert s is not None
@@ -69,7 +69,7 @@ def test_carry_on_starts_a_journal_or_carries_a_brain_on_from_one(tmp_path: Path
     journal.pose((6.0, 7.0), 0.25)
     journal.close()
     again = make_brain(1, spec, "proposed")
-    journal, restored = carry_on(again, path, params.grid_size, [0, 2, 3])
+    journal, restored, _ = carry_on(again, path, params.grid_size, [0, 2, 3])
     journal.close()
     assert restored == 4 and again.position == (6.0, 7.0) and again.heading == 0.25
     assert (again.region == first.region).all() and again.inspected[s.cell]
