@@ -1,0 +1,196 @@
+"""`uavsearch swarm`: the shell over `uavsearch.agents.swarm` (campaign, replay, minimize, world)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from uavsearch.cli.options import add_sweep_arguments, positive_int
+from uavsearch.cli.output import Progress, write_json
+
+HELP = """Seeded campaigns of whole worlds flown in the deterministic simulation of the agent runtime.
+
+Every seed draws, from the seed alone, a scene (panel A or B, or a generated design of 2-8 UAVs), a
+fault distribution (loss models up to 50% per channel and link, heavy-tailed delays, reordering,
+duplication, corruption, rate limits, 0-3 partitions, sometimes radio range), a process-fault
+schedule (kill, kill and restart from the journal, short and long freezes, clock jumps; sometimes
+K-1 UAVs down at once), sometimes an outsider forging and replaying traffic, and a heal time after
+which the network is ideal and every process is back or gone for good. The real agents run with
+their journals on a virtual clock; the checks watch every event:
+
+  safety (always):  double_ownership, record_lost, forged, replayed
+  liveness (from the heal on, within the bound the protocols' constants give): orphaned,
+                    suspended, dsf_incomplete
+
+A failing seed prints the command that replays it bit for bit (--replay SEED). --minimize SEED
+shrinks it to the smallest schedule that still fails and prints it as a profile TOML and a
+process-fault list (--out keeps the world as JSON for --world FILE).
+
+Outputs in --out: rows-PROTOCOL.jsonl (one row per seed), summary.json, summary.md,
+convergence_vs_loss.png, convergence_vs_partition.png. JSON (--json): {"seeds", "from",
+"protocols", "wall_s", "summary": {PROTOCOL: {"seeds", "broken_seeds", "by_invariant", "by_kind",
+"converged_s", "bound_s", "failing_seeds", ...}}}. Exit 1 when the robust protocol broke an
+invariant (the paper's failures are expected: they show that the checks bite)."""
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "swarm", help="seeded campaigns of faulty worlds: safety and liveness", description=HELP
+    )
+    what = p.add_mutually_exclusive_group()
+    what.add_argument("--seeds", type=positive_int, default=None, help="how many seeds (default 100)")
+    what.add_argument("--replay", type=int, metavar="SEED", help="fly one seed again and say what broke")
+    what.add_argument("--minimize", type=int, metavar="SEED", help="shrink a failing seed's world")
+    what.add_argument("--world", type=Path, metavar="FILE", help="fly a world saved as JSON")
+    p.add_argument("--from", dest="start", type=int, default=0, help="the first seed (default 0)")
+    p.add_argument(
+        "--protocols",
+        default=None,
+        help="a campaign's protocols, comma-separated: robust, paper (default: --protocol; the same "
+        "seeds for both)",
+    )
+    p.add_argument(
+        "--protocol",
+        choices=("robust", "paper"),
+        default="robust",
+        help="the protocol of --replay, --minimize, or a campaign without --protocols (default robust)",
+    )
+    add_sweep_arguments(p)
+    p.add_argument("--out", type=Path, default=None, help="folder for rows, summary and plots")
+    p.add_argument("--json", metavar="PATH", help="write the JSON document to PATH ('-' for stdout)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_swarm)
+
+
+def _fail(message: str) -> int:
+    print(f"uavsearch swarm: {message}", file=sys.stderr)
+    return 2
+
+
+def cmd_swarm(args: argparse.Namespace) -> int:
+    from .run import quiet
+
+    quiet()
+    try:
+        if args.replay is not None:
+            return _replay(args)
+        if args.minimize is not None:
+            return _minimize(args)
+        if args.world is not None:
+            return _fly_file(args)
+        return _campaign(args)
+    except ValueError as exc:
+        return _fail(str(exc))
+
+
+def _print_row(row: dict[str, Any]) -> None:
+    verdict = "broke " + ", ".join(row["broken"]) if row["broken"] else "held every invariant"
+    print(f"seed {row['seed']} ({row['protocol']}): {row['scene']}, heal at {row['heal_s']:g} s: {verdict}")
+    print(f"  faults: {', '.join(row['faults']) or 'none'}; kinds: {', '.join(row['kinds'])}")
+    conv = row["converged_s"]
+    print(
+        f"  converged {conv:g} s after the heal (bound {row['bound_s']:g} s)"
+        if conv is not None
+        else "  never converged"
+    )
+    for k, examples in row.get("examples", {}).items():
+        print(f"  {k}: {json.dumps(examples[:2])[:400]}")
+    print(f"  digest {row['digest']}, {row['cpu_s']} s CPU")
+
+
+def _emit(args: argparse.Namespace, doc: dict[str, Any]) -> None:
+    if args.json:
+        write_json(doc, "-" if args.json == "-" else Path(args.json))
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from .run import fly_seed
+
+    row = fly_seed(args.replay, args.protocol)
+    _print_row(row)
+    _emit(args, row)
+    return 1 if row["broken"] else 0
+
+
+def _fly_file(args: argparse.Namespace) -> int:
+    from .run import fly_world
+    from .world import World
+
+    try:
+        world = World.model_validate_json(args.world.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ValueError(f"--world {args.world}: {exc.strerror}") from None
+    row = fly_world(world)
+    _print_row(row)
+    _emit(args, row)
+    return 1 if row["broken"] else 0
+
+
+def _minimize(args: argparse.Namespace) -> int:
+    from .minimize import minimize, profile_toml
+    from .world import draw_world
+
+    say = Progress("swarm", enabled=not args.quiet)
+    world, removed = minimize(draw_world(args.minimize, args.protocol), say=say)
+    print(f"# seed {args.minimize} ({args.protocol}) shrunk: {len(removed)} faults taken away")
+    print("# the profile (--profile PATH):")
+    print(profile_toml(world.profile), end="")
+    print("# process faults:", ", ".join(f.text() for f in world.faults) or "none")
+    if world.attack:
+        print("# outsider:", ", ".join(world.attack))
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        path = args.out / f"minimal-{args.protocol}-{args.minimize}.json"
+        path.write_text(world.model_dump_json(indent=1), encoding="utf-8")
+        print(f"# world: {path} (uavsearch swarm --world {path})")
+    return 0
+
+
+def _campaign(args: argparse.Namespace) -> int:
+    from uavsearch.sim.sweep import ClusterError
+    from uavsearch.transport.clock import Stopwatch
+
+    from .campaign import plan, run_campaign, summarize, write_outputs
+
+    text = args.protocols if args.protocols is not None else args.protocol
+    protocols = [p.strip() for p in text.split(",") if p.strip()]
+    bad = [p for p in protocols if p not in ("robust", "paper")]
+    if bad or not protocols:
+        raise ValueError(f"--protocols {text!r}: choose robust, paper or both")
+    items = plan(args.seeds or 100, args.start, protocols)
+    say = Progress("swarm", enabled=not args.quiet)
+    watch = Stopwatch()
+    failures: dict[str, int] = {}
+
+    def progress(done: int, total: int, row: dict[str, Any]) -> None:
+        if row["broken"]:
+            failures[row["protocol"]] = failures.get(row["protocol"], 0) + 1
+            say(f"seed {row['seed']} ({row['protocol']}) broke {', '.join(row['broken'])}: "
+                f"uavsearch swarm --replay {row['seed']} --protocol {row['protocol']}")  # fmt: skip
+        if done % 25 == 0 or done == total:
+            rate = watch.wall_s() / done
+            say(f"{done}/{total} seeds, failures {failures or 0}, ETA {rate * (total - done):.0f} s")
+
+    try:
+        rows = run_campaign(items, workers=args.workers, cluster=args.cluster, progress=progress)
+    except ClusterError as exc:
+        return _fail(str(exc))
+    doc = {
+        "seeds": args.seeds or 100,
+        "from": args.start,
+        "protocols": protocols,
+        "wall_s": round(watch.wall_s(), 1),
+        "summary": summarize(rows),
+    }
+    if args.out is not None:
+        write_outputs(args.out, rows, doc)
+    _emit(args, doc)
+    from .campaign import summary_table
+
+    print(summary_table(doc["summary"]), end="")
+    print(f"{len(items)} missions in {doc['wall_s']} s" + (f"; out: {args.out}" if args.out else ""))
+    robust = doc["summary"].get("robust")
+    return 1 if robust and robust["broken_seeds"] else 0

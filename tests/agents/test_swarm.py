@@ -1,0 +1,151 @@
+"""`uavsearch swarm`: worlds drawn from a seed alone, checks that bite, the corpus of failing seeds
+replayed bit for bit, a fresh campaign of 100 seeds with nothing broken, and the minimizer."""
+
+from __future__ import annotations
+
+import os
+import secrets
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+
+from uavsearch.agents.process_faults import parse_fault
+from uavsearch.agents.swarm import corpus
+from uavsearch.agents.swarm.campaign import plan, run_campaign, summarize, summary_table
+from uavsearch.agents.swarm.checks import Checks
+from uavsearch.agents.swarm.minimize import candidates, minimize, profile_toml
+from uavsearch.agents.swarm.world import draw_world, max_down
+from uavsearch.cli import main
+from uavsearch.transport.faults import parse_profile
+
+CORPUS = Path(__file__).parent / "swarm_corpus"
+FRESH = 100  # fresh seeds per `make test` run
+
+
+# -- worlds --------------------------------------------------------------------------------------------
+def test_a_world_is_drawn_from_its_seed_alone() -> None:
+    a, b = draw_world(1234), draw_world(1234)
+    assert a.model_dump_json() == b.model_dump_json()
+    assert draw_world(1235).model_dump_json() != a.model_dump_json()
+    paper = draw_world(1234, "paper")
+    assert paper.model_copy(update={"protocol": "robust"}) == a  # the same world for both protocols
+
+
+def test_the_worlds_hold_every_fault_kind_and_keep_one_uav_up() -> None:
+    worlds = [draw_world(s) for s in range(120)]
+    kinds = {k for w in worlds for k in w.kinds()}
+    assert {"kill", "kill_restart", "short_freeze", "long_freeze", "clock_jump", "outsider", "partition",
+            "loss", "loss_bursts", "heavy_tail_delay", "reorder", "duplicate", "corrupt", "rate_limit",
+            "radio", "concurrent_faults"} <= kinds  # fmt: skip
+    assert sum(bool(w.faults) for w in worlds) >= len(worlds) // 3
+    for w in worlds:
+        assert max_down(w.faults) < len(w.scene.build().starts)
+        assert all(f.end_s <= w.heal_s for f in w.faults)
+        assert not w.attack or w.mission_key  # an outsider meets a keyed mission
+
+
+# -- the checks bite ----------------------------------------------------------------------------------
+def _fake(uav: int, region: np.ndarray, suspended: bool = False) -> Any:
+    brain = SimpleNamespace(
+        region=region, suspended=suspended, robust=True, records={}, flooded={}, neighbours={}
+    )
+    watch = SimpleNamespace(last_look=None, freeze_gap_s=5.0)
+    clock = SimpleNamespace(monotonic=lambda: 0.0, mission=lambda: 1.0)
+    return SimpleNamespace(cfg=SimpleNamespace(uav=uav), brain=brain, watch=watch, clock=clock)
+
+
+def test_two_acting_owners_of_a_cell_break_safety_and_a_suspended_one_does_not() -> None:
+    region = np.zeros((4, 4), dtype=bool)
+    region[0, :2] = True
+    checks = Checks(2, (4, 4), heal_s=None, bound_s=10.0, dsf=True)
+    a, b = _fake(0, region), _fake(1, region.copy(), suspended=True)
+    checks.joined(0, a, restarted=False)
+    checks.joined(1, b, restarted=False)
+    assert checks.verdict.broken == []  # b resynchronises: it does not act on its cells
+    b.brain.suspended = False
+    checks.stepped(b)
+    assert checks.verdict.broken == ["double_ownership"] and checks.verdict.double_owned_max == 2
+
+
+def test_forged_replayed_and_lost_records_are_caught() -> None:
+    checks = Checks(2, (4, 4), heal_s=None, bound_s=10.0, dsf=True)
+    a = _fake(0, np.zeros((4, 4), dtype=bool))
+    checks.joined(0, a, restarted=False)
+    body = SimpleNamespace(kind="dsf", dst=0, src=1, to_wire=lambda: {"h": 1, "r": []})
+    msg = SimpleNamespace(src=1, body=body, epoch=1, channel="dsf", seq=7)
+    checks.handling(a, msg)
+    assert checks.verdict.broken == ["forged"]  # nobody sent it
+    checks.sent(a, body)
+    checks.handling(a, msg)
+    assert checks.verdict.counts["forged"] == 1 and checks.verdict.counts["replayed"] == 1
+    a.brain.records = {(0, 1): object(), (0, 2): object()}
+    checks.faulted(parse_fault("kill 0@5+3"), "kill", 5.0)
+    checks.joined(0, _fake(0, np.zeros((4, 4), dtype=bool)), restarted=True)
+    assert "record_lost" in checks.verdict.broken
+
+
+# -- the corpus ---------------------------------------------------------------------------------------
+@pytest.mark.parametrize("path", sorted(CORPUS.glob("*.json")), ids=lambda p: p.stem)
+def test_the_corpus_replays(path: Path) -> None:
+    """Robust seeds the swarm found failing hold every invariant now; the paper protocol's still
+    break what they broke, bit for bit."""
+    ((_, e),) = [(p, x) for p, x in corpus.load(CORPUS) if p == path]
+    row, problems = corpus.replay(e)
+    assert not problems, f"{path.name}: {problems}; replay: uavsearch swarm --world {path}"
+
+
+def test_the_corpus_holds_found_failures_of_both_protocols() -> None:
+    entries = [e for _, e in corpus.load(CORPUS)]
+    assert {e["protocol"] for e in entries} == {"robust", "paper"}
+    assert all(e["broke_when_found"] and e["found"] for e in entries)
+    assert {"double_ownership", "replayed"} <= {k for e in entries for k in e["broke_when_found"]}
+
+
+# -- fresh seeds --------------------------------------------------------------------------------------
+@pytest.mark.processes
+@pytest.mark.timeout(400)
+def test_a_fresh_campaign_breaks_nothing() -> None:
+    """100 seeds not seen before (a new start each run; UAVSEARCH_SWARM_FROM fixes it), on two
+    worker processes: the robust protocol holds every invariant."""
+    start = int(os.environ.get("UAVSEARCH_SWARM_FROM") or 10_000 + secrets.randbelow(10**9))
+    print(f"fresh swarm seeds {start}..{start + FRESH - 1} (UAVSEARCH_SWARM_FROM={start} replays them)")
+    rows = run_campaign(plan(FRESH, start, ["robust"]), workers=2, cluster=None)
+    broken = [r for r in rows if r["broken"]]
+    replays = "; ".join(f"uavsearch swarm --replay {r['seed']}  # {r['broken']}" for r in broken)
+    assert not broken, replays
+    summary = summarize(rows)
+    assert summary["robust"]["seeds"] == FRESH and "double_ownership" in summary_table(summary)
+
+
+# -- the command and the minimizer -------------------------------------------------------------------
+def test_the_command_refuses_bad_arguments_in_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["swarm", "--seeds", "2", "--protocols", "sturdy"]) == 2
+    assert "--protocols 'sturdy'" in capsys.readouterr().err
+    assert main(["swarm", "--world", "/nonexistent.json"]) == 2
+
+
+def test_replay_reproduces_a_paper_failure_bit_for_bit(capsys: pytest.CaptureFixture[str]) -> None:
+    e = next(e for _, e in corpus.load(CORPUS) if e["protocol"] == "paper" and e["seed"] == 407)
+    assert main(["swarm", "--replay", "407", "--protocol", "paper"]) == 1  # a broken invariant exits 1
+    out = capsys.readouterr().out
+    assert f"digest {e['digest']}" in out and "broke orphaned" in out
+
+
+def test_the_minimizer_keeps_only_what_the_failure_needs() -> None:
+    world = draw_world(7)
+    culprit = world.faults[0]
+    assert len(world.faults) >= 2 and world.profile.rule
+
+    def trial(w: Any) -> dict[str, Any]:  # breaks exactly when the culprit is there
+        return {"broken": ["double_ownership"] if culprit in w.faults else []}
+
+    small, removed = minimize(world, trial=trial)
+    assert small.faults == (culprit,) and not small.profile.rule and not small.profile.partition
+    assert removed and all(w != world for _, w in candidates(world))  # each one takes something away
+    n_faults = sum(what.startswith("process fault") for what, _ in candidates(world))
+    assert n_faults == len(world.faults)
+    again = parse_profile(profile_toml(world.profile), origin="minimized")
+    assert again.model_dump() == world.profile.model_dump()  # the printed TOML loads back the same
