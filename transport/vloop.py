@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import asyncio
 import contextvars
+import heapq
+import itertools
 import selectors
 from collections import deque
 from collections.abc import Callable, Coroutine, Hashable, Mapping
@@ -77,6 +79,19 @@ def _fd(fileobj: Any) -> int:
     return fileobj if isinstance(fileobj, int) else int(fileobj.fileno())
 
 
+class _Timer(asyncio.TimerHandle):
+    """A timer ordered by (due time, the order it was set in)."""
+
+    __slots__ = ("_seq",)
+    _seq: int
+
+    def __lt__(self, other: object) -> bool:
+        if isinstance(other, _Timer):
+            w, o = self._when, other._when  # type: ignore[attr-defined]
+            return w < o or (w == o and self._seq < other._seq)
+        return super().__lt__(other)  # type: ignore[operator]
+
+
 class VirtualClockLoop(asyncio.SelectorEventLoop):
     """An event loop on a virtual clock starting at `start` seconds (see the module docstring)."""
 
@@ -92,6 +107,11 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
         self._killed: set[Hashable] = set()
         super().__init__(selector)
         selector.loop = self
+        self._timer_seq = itertools.count()
+        if not processes:  # no gating: the base loop's method, without a wrapper's call per callback
+            base = asyncio.SelectorEventLoop
+            self.call_soon = base.call_soon.__get__(self)  # type: ignore[method-assign]
+            self.call_soon_threadsafe = base.call_soon.__get__(self)  # type: ignore[method-assign]
 
     def time(self) -> float:
         return self._now
@@ -127,10 +147,21 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
         *args: *Ts,
         context: contextvars.Context | None = None,
     ) -> asyncio.TimerHandle:
+        """As asyncio's, but timers due at the same time run in the order they were set (asyncio's
+        heap leaves their order to the heap's history, so that a timer added or removed anywhere
+        could reorder two others)."""
+        if when is None:
+            raise TypeError("when cannot be None")
+        self._check_closed()  # type: ignore[attr-defined]
         proc = self._owner(context)
-        if proc is None:
-            return super().call_at(when, callback, *args, context=context)
-        return super().call_at(when, self._gated, proc, callback, args, context=context)
+        if proc is not None:
+            timer = _Timer(when, self._gated, (proc, callback, args), self, context)
+        else:
+            timer = _Timer(when, callback, args, self, context)
+        timer._seq = next(self._timer_seq)
+        heapq.heappush(self._scheduled, timer)  # type: ignore[attr-defined]
+        timer._scheduled = True  # type: ignore[attr-defined]
+        return timer
 
     def _owner(self, context: contextvars.Context | None) -> Hashable | None:
         if not self._gating:

@@ -124,3 +124,26 @@ def test_processes_are_off_unless_asked_for() -> None:
 
     with pytest.raises(RuntimeError, match="processes=True"):
         run_virtual(main())
+
+
+def test_timers_due_at_the_same_time_run_in_the_order_they_were_set() -> None:
+    """asyncio's heap leaves equal-time timers in the order of its history, so that a timer set or
+    cancelled anywhere could reorder two others; the virtual loop runs them first set, first run."""
+    import random
+
+    rng = random.Random(5)
+    fired: list[tuple[float, int]] = []
+
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        handles = []
+        for i in range(300):
+            when = loop.time() + rng.choice((0.5, 1.0, 1.5))
+            handles.append(loop.call_at(when, fired.append, (when, i)))
+        for h in handles[::7]:
+            h.cancel()  # gone from the order, the others keep theirs
+        await asyncio.sleep(2.0)
+
+    run_virtual(main())
+    assert fired == sorted(fired)  # by due time, then by the order they were set
+    assert len(fired) == 300 - len(range(0, 300, 7))
