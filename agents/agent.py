@@ -44,7 +44,6 @@ from uavsearch.brain import (
     Brain,
     FlyTo,
     MissionSpec,
-    ProtocolState,
     RecordsFused,
     RegionChanged,
     Resumed,
@@ -122,6 +121,16 @@ def warm_up(uav: int, spec: MissionSpec, method: MethodSpec) -> None:
         spare.next_sense()
 
 
+def incarnation_epoch(now_ns: int, last: int | None, journal: Journal | None) -> int:
+    """This incarnation's Bus epoch: the time of day in ns (`now_ns`; or the host's), and always
+    newer than the last incarnation's (`last`, from the journal), so that a clock stepped back cannot
+    make a restarted UAV's traffic look stale; journalled for the next one."""
+    epoch = now_ns if last is None else max(now_ns, last + 1)
+    if journal is not None:
+        journal.epoch(epoch)
+    return epoch
+
+
 def start_lag(args: dict[str, Any], wall_now: float, max_lag_s: float) -> float:
     """Seconds since the monitor started the mission (the `start` carries its time of day), so that
     every agent's mission clock reads the same: on a loaded host an agent may take the command
@@ -195,17 +204,6 @@ class Agent:
             self.search.journal = self.journal
 
     # -- clocks and kinematics -----------------------------------------------------------------
-    def epoch(self) -> int:
-        """This incarnation's Bus epoch: the time of day in ns (or the host's), and always newer
-        than the last incarnation's, so that a clock stepped back cannot make a restarted UAV's
-        traffic look stale; journalled for the next one."""
-        epoch = self.host.epoch if self.host.epoch is not None else self.clock.wall_ns()
-        if self.last_epoch is not None:
-            epoch = max(epoch, self.last_epoch + 1)
-        if self.journal is not None:
-            self.journal.epoch(epoch)
-        return epoch
-
     def floored_span(self, mission_s: float) -> float:
         """Monotonic seconds for a mission-time span, floored so that timers stay meaningful."""
         return max(self.cfg.min_wall_s, self.clock.span(mission_s))
@@ -219,7 +217,9 @@ class Agent:
             return
         data.setdefault("t", round(self.clock.mission(), 4))
         try:
-            self.bus.send_telemetry(Telemetry(src=self.cfg.uav, event=event, data=data))
+            # not validated here: its data is this agent's own plain values (the monitor's Bus
+            # validates every telemetry body it takes, and refuses and counts a bad one)
+            self.bus.send_telemetry(Telemetry.outgoing(event, data))
         except Exception as exc:  # telemetry must never kill the UAV
             log.warning("telemetry_failed", telemetry_event=event, error=str(exc))
 
@@ -302,26 +302,17 @@ class Agent:
     def apply(self, step: Step) -> None:
         """Act on what the brain did (its events) and send what it returned."""
         for ev in step.notices:
+            if self.journal is not None:
+                self.journal.note(ev, lambda: self.brain.region)
             if isinstance(ev, RegionChanged) and ev.cause != "release":  # release leaves R_k as it is
-                cause: dict[str, Any] = {"type": ev.cause, "peer": ev.peer, "nonce": ev.nonce, "tid": ev.tid}
-                if ev.dead:
-                    cause["dead"] = [list(p) for p in ev.dead]
-                self.tele_region(cause)
-                if self.journal is not None:
-                    self.journal.region(tm.region_to_hex(self.brain.region))
+                self.tele_region(tm.region_cause(ev))
                 self.search.wake.set()
-            elif isinstance(ev, ProtocolState):
-                if self.journal is not None:
-                    self.journal.succession(ev.state)
             elif isinstance(ev, Resumed):
                 self.tele(tm.EV_RESUMED, life=ev.life, voided=ev.voided)
                 log.warning("resumed", uav=self.cfg.uav, life=ev.life, voided=ev.voided)
                 self.search.wake.set()
                 self.robust.resumed.set()
             elif isinstance(ev, RecordsFused):
-                if self.journal is not None:
-                    for rec in ev.records:
-                        self.journal.record(rec)
                 self.search.wake.set()
                 self.search.learnt.set()
         self.send_brain(list(step.messages))
@@ -414,10 +405,16 @@ class Agent:
                 self.stopping.set()
                 self.report.set()
             elif body.command == tm.CMD_EXIT:
+                # the mission is over: an agent that missed `stop` and `report` (frozen or cut off
+                # when they were sent) stops, reports and leaves too, instead of searching for ever
+                self.stopping.set()
+                self.report.set()
                 self.exit.set()
 
     async def stats(self) -> None:
-        period = max(self.cfg.stats_min_period_s, len(self.scene.starts) / self.cfg.stats_budget_per_s)
+        cfg = self.cfg
+        team = len(self.scene.starts) / cfg.stats_budget_per_s
+        period = max(self.clock.span(cfg.stats_period_s), cfg.stats_min_period_s, team)
         while True:
             await asyncio.sleep(period)
             self.tele(tm.EV_STATS, **self.snapshot())
@@ -449,7 +446,11 @@ class Agent:
                 profile=self.profile,
                 position=self.position,
                 clock=self.clock,
-                epoch=self.epoch(),
+                epoch=incarnation_epoch(
+                    self.host.epoch if self.host.epoch is not None else self.clock.wall_ns(),
+                    self.last_epoch,
+                    self.journal,
+                ),
                 key=cfg.key,
             )
             async with bus, asyncio.TaskGroup() as tasks:
@@ -510,6 +511,8 @@ class Agent:
             ready.update(pid=self.host.pid, host="simulated", netns=None)  # run is the same anywhere
         deadline = self.clock.monotonic() + cfg.start_timeout_s
         while not self.started.is_set():
+            if self.exit.is_set():  # the mission ended before this agent was started
+                return False
             if self.clock.monotonic() > deadline:
                 log.error("no_start", uav=cfg.uav, timeout_s=cfg.start_timeout_s)
                 return False

@@ -88,9 +88,10 @@ class AgentConfig(ProcessConfig):
     # delay, and over the senders' clock skew, so nothing sent to its earlier incarnation gets in
     incarnation_margin_s: float = 0.25
     takeover_after_s: float = 3.0  # robust: wall seconds a vanished peer has to come back or speak
-    # robust: wall seconds between the succession watchdog's looks (frozen clock, peers gone for good);
-    # well under takeover_after_s, so a takeover is at most this late
-    watch_period_s: float = 0.1
+    # robust: the succession watchdog wakes at each vanished peer's deadline (so a takeover is never
+    # late) and at least every watch_period_s wall seconds to look at its own clock (a freeze; every
+    # message, sensing and command looks too); well under freeze_gap_s
+    watch_period_s: float = 1.0
     # robust: a wall-clock jump this long means this process was frozen; below the session lease
     # (10 s) plus takeover_after_s, so every freeze that can get it declared dead is noticed
     freeze_gap_s: float = 5.0
@@ -100,8 +101,11 @@ class AgentConfig(ProcessConfig):
     kernels: str = "numpy"
     nice: int = 0  # added to the process's niceness by `run_agent`
     max_start_lag_s: float = 60.0  # a longer lag behind the monitor's `start` means unsynchronised clocks
-    # wall seconds between periodic stats: stats_min_period_s, and longer for big teams, so that the
-    # monitor gets at most `stats_budget_per_s` of them per wall second from the whole team
+    # between periodic stats: `stats_period_s` mission seconds, at least `stats_min_period_s` wall
+    # seconds, and longer for big teams, so that the monitor gets at most `stats_budget_per_s` of them
+    # per wall second from the whole team (a mission at speed 50 reports every 25 mission s, a
+    # simulated one at speed 1 every 5)
+    stats_period_s: float = 5.0
     stats_min_period_s: float = 0.5
     stats_budget_per_s: float = 16.0
 

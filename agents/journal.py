@@ -12,13 +12,15 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import structlog
 
+from uavsearch.brain import ProtocolState, RecordsFused, RegionChanged
 from uavsearch.protocols.messages import Record
 
 from . import telemetry as tm
@@ -69,6 +71,17 @@ class Journal:
     def epoch(self, epoch: int) -> None:
         """This incarnation's Bus epoch: the next one's must be newer, whatever its clock says."""
         self._write({"e": "epoch", "n": int(epoch)})
+
+    def note(self, notice: object, region: Callable[[], np.ndarray]) -> None:
+        """Journal what a brain notice changed: a region (`region()`: R_k now; a release leaves it
+        as it is), the succession state, fused records."""
+        if isinstance(notice, RegionChanged) and notice.cause != "release":
+            self.region(tm.region_to_hex(region()))
+        elif isinstance(notice, ProtocolState):
+            self.succession(notice.state)
+        elif isinstance(notice, RecordsFused):
+            for rec in notice.records:
+                self.record(rec)
 
     def close(self) -> None:
         os.close(self._fd)

@@ -100,3 +100,8 @@ class PeerWatch:
             for peer, since in sorted(self.gone_since.items())
             if now - since >= self.takeover_after_s
         ]
+
+    def next_due(self, skip: Collection[int] = ()) -> float | None:
+        """When the next peer (not in `skip`: those already declared dead) becomes due, or None."""
+        times = [since for peer, since in self.gone_since.items() if peer not in skip]
+        return min(times) + self.takeover_after_s if times else None

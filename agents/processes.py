@@ -42,6 +42,8 @@ if TYPE_CHECKING:
 
 SIM_SCENE = Path("<simulated>")  # agents and monitor get the scene object, not a file
 KILLED = -9  # the exit code reported for an incarnation that was killed (as for SIGKILL)
+HUNG = -1  # the exit code reported for an agent still running EXIT_GRACE_S after the monitor ended
+EXIT_GRACE_S = 60.0  # virtual seconds: above the agent's own exit_timeout_s and monitor_grace_s
 
 
 class Observer(Protocol):
@@ -178,8 +180,12 @@ class Team:
         try:
             doc = await monitor.run()
             live = list(self.tasks.items())
-            for (u, _), code in zip(live, await asyncio.gather(*(t for _, t in live)), strict=True):
-                self.codes[u] = code
+            # every agent got `exit` (or sees the monitor's token vanish): one still running after
+            # EXIT_GRACE_S is a bug of the agent; it is named in the document, not waited for for ever
+            done, _ = await asyncio.wait([t for _, t in live], timeout=EXIT_GRACE_S)
+            for u, t in live:
+                self.codes[u] = t.result() if t in done else HUNG
+            doc["agents_not_exited"] = sorted(u for u, t in live if t not in done)
         finally:
             for h in helpers:
                 h.cancel()

@@ -119,7 +119,14 @@ class RobustDriver:
             self.tele(tm.EV_RESYNC, reason="restarted from its journal")
             self.suspend()
         while True:
-            await asyncio.sleep(self.cfg.watch_period_s)
+            # wake at the next peer's deadline, and at least every `watch_period_s` (the look that
+            # finds this process's own freezes); never sooner than `timer_floor_s`: a deadline
+            # met up to rounding would otherwise wake the loop without the clock moving, for ever
+            wait = self.cfg.watch_period_s
+            nxt = self.watch.next_due(self.brain.gone)
+            if nxt is not None:
+                wait = min(wait, max(self.cfg.timer_floor_s, nxt - self.clock.monotonic()))
+            await asyncio.sleep(wait)
             self.check_gap()
             for due in self.watch.due(self.clock.monotonic()):
                 if due.peer in self.brain.gone:

@@ -37,13 +37,16 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import structlog
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from uavsearch.transport import keys
+
+if TYPE_CHECKING:
+    from uavsearch.brain import RegionChanged
 
 log = structlog.get_logger("uavsearch.monitor")
 
@@ -307,6 +310,14 @@ def decode(
             "bad_telemetry", src=src, telemetry_event=event, error=f"{type(exc).__name__}: {exc}"[:200]
         )
         return None
+
+
+def region_cause(ev: RegionChanged) -> dict[str, Any]:
+    """A region event's cause from the brain's `RegionChanged` notice."""
+    cause: dict[str, Any] = {"type": ev.cause, "peer": ev.peer, "nonce": ev.nonce, "tid": ev.tid}
+    if ev.dead:
+        cause["dead"] = [list(p) for p in ev.dead]
+    return cause
 
 
 def region_to_hex(region: np.ndarray) -> str:

@@ -38,10 +38,17 @@ import zenoh
 from uavsearch.transport import keys, wire
 from uavsearch.transport.clock import Clock
 from uavsearch.transport.faults import IDEAL, FaultShim, LinkShim, Profile, corrupt_payload
+from uavsearch.transport.liveliness import Liveliness
 
 log = structlog.get_logger("uavsearch.transport")
 
 Position = tuple[float, float]
+
+
+# the last payload this process decoded, with the decode's arguments and its result: a broadcast
+# reaches every receiver in the same bytes, and in a simulation all of them live in one process, so
+# each decodes it once (a result is immutable: a NamedTuple of a frozen envelope and a frozen body)
+_LAST_DECODE: list[Any] = [None, None, None]
 
 
 class Received(NamedTuple):
@@ -259,7 +266,7 @@ class Bus:
         self._intake_limit = intake_limit
         self._intake_overflow: Counter[str] = Counter()
         self._reject_log = _RejectLog()
-        self._alive: Any = None
+        self.alive = Liveliness(session, mission, me)
         self.closed = False
 
     # ------------------------------------------------------------------ lifecycle
@@ -287,12 +294,7 @@ class Bus:
             except Exception:
                 pass
         self._publishers.clear()
-        if self._alive is not None:
-            try:
-                self._alive.undeclare()
-            except Exception:
-                pass
-            self._alive = None
+        self.alive.undeclare()
 
     def _running_loop(self) -> asyncio.AbstractEventLoop:
         if self._loop is None:
@@ -344,7 +346,10 @@ class Bus:
         if pub is None:
             key = keys.data_key(self.mission, channel, self.me, dst)
             pub = self._publishers[(channel, dst)] = self.session.declare_publisher(
-                key, express=self.express, congestion_control=self.congestion_control
+                key,
+                express=self.express,
+                congestion_control=self.congestion_control,
+                allowed_destination=zenoh.Locality.REMOTE,  # not back to this session: no echo to drop
             )
         pub.put(data)
         self.counters_for(channel).sent += 1
@@ -396,6 +401,14 @@ class Bus:
     ) -> Callable[[zenoh.Sample], None]:
         lock = self._intake_lock
         on_loop = self._on_sample
+        if getattr(self.session, "delivers_on_loop", None) is loop:
+            # a simulated network that delivers on this very loop: no thread to hop from
+            def on_loop_sample(sample: Any) -> None:
+                with lock:
+                    self._intake_pending += 1
+                on_loop(sub, str(sample.key_expr), sample.payload.to_bytes())
+
+            return on_loop_sample
 
         def on_sample(sample: zenoh.Sample) -> None:  # runs on a Zenoh thread
             key = str(sample.key_expr)
@@ -476,15 +489,21 @@ class Bus:
     ) -> None:
         """One copy of a sample: decoded, radio-range gated, delivered now or after its delay."""
         ch = parts.channel
-        res = wire.decode(
-            payload,
-            max_bytes=self.max_bytes,
-            mission=self.mission,
-            channel=ch,
-            src=parts.src,
-            dst=parts.dst,
-            key=self.key,
-        )
+        args = (self.max_bytes, self.mission, ch, parts.src, parts.dst, self.key)
+        last = _LAST_DECODE
+        if last[0] is payload and last[1] == args:
+            res = last[2]  # the same bytes decoded a moment ago by another receiver of this process
+        else:
+            res = wire.decode(
+                payload,
+                max_bytes=self.max_bytes,
+                mission=self.mission,
+                channel=ch,
+                src=parts.src,
+                dst=parts.dst,
+                key=self.key,
+            )
+            last[0], last[1], last[2] = payload, args, res
         if type(res) is wire.Rejection:
             c.rejected[res.reason] += 1
             self._reject_log(ch, res.reason, res.detail, parts.src)
@@ -539,47 +558,17 @@ class Bus:
     # ------------------------------------------------------------------ liveliness
 
     def declare_alive(self) -> None:
-        """Declare this node's liveliness token `uavsearch/<mission>/alive/<me>`."""
-        if self._alive is None:
-            self._alive = self.session.liveliness().declare_token(keys.alive_key(self.mission, self.me))
+        """Declare this node's liveliness token (`uavsearch.transport.liveliness`)."""
+        self.alive.declare()
 
     def redeclare_alive(self) -> None:
-        """Declare the liveliness token again (after this process was frozen past its session lease,
-        the peers may have seen the token vanish)."""
-        if self._alive is not None:
-            try:
-                self._alive.undeclare()
-            except Exception:  # an already closed token must not stop the re-declaration
-                pass
-            self._alive = None
-        self.declare_alive()
+        """Declare the token again (after a freeze past the session lease)."""
+        self.alive.redeclare()
 
     def watch_alive(self, maxsize: int = 256) -> asyncio.Queue[tuple[int, bool]]:
-        """A queue of (uav, alive) liveliness changes, starting with the tokens already present."""
-        loop = self._running_loop()
-        q: asyncio.Queue[tuple[int, bool]] = asyncio.Queue(maxsize)
-
-        def offer(item: tuple[int, bool]) -> None:
-            if not item[1]:
-                self.replay.forget(item[0])  # that incarnation is gone: believe its next epoch at once
-            try:
-                q.put_nowait(item)
-            except asyncio.QueueFull:
-                self._intake_overflow["alive"] += 1
-
-        def on_sample(sample: zenoh.Sample) -> None:  # Zenoh thread
-            parsed = keys.parse_alive_key(str(sample.key_expr))
-            if parsed is None or parsed[0] != self.mission:
-                return
-            item = (parsed[1], sample.kind == zenoh.SampleKind.PUT)
-            try:
-                loop.call_soon_threadsafe(offer, item)
-            except RuntimeError:
-                pass
-
-        zsub = self.session.liveliness().declare_subscriber(
-            keys.alive_selector(self.mission), on_sample, history=True
-        )
+        """A queue of (uav, alive) liveliness changes, starting with the tokens already present; a
+        vanished incarnation's replay windows are forgotten (its next epoch is believed at once)."""
+        q, zsub = self.alive.watch(self._running_loop(), self.replay.forget, self._intake_overflow, maxsize)
         holder = Subscription(self, (keys.ALIVE,), 1)
         holder._zsubs.append(zsub)
         self._subs.append(holder)

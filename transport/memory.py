@@ -78,7 +78,7 @@ class MemoryNetwork:
         self._subs: dict[int, tuple[re.Pattern[str], Callable[[Any], Any], int]] = {}
         self._alive_subs: dict[int, tuple[re.Pattern[str], Callable[[Any], Any], int]] = {}
         self._tokens: dict[int, tuple[str, int]] = {}
-        self._routes: dict[tuple[str, bool], list[Callable[[Any], Any]]] = {}
+        self._routes: dict[tuple[str, bool, int | None], list[Callable[[Any], Any]]] = {}
         self._loop = loop
         self._processes = processes and loop is not None
         self._proc_of: dict[int, Any] = {}  # session id -> its simulated process (processes=True)
@@ -153,27 +153,38 @@ class MemoryNetwork:
         """A subscriber came or went: forget the cached routes (caller holds the lock)."""
         self._routes.clear()
 
-    def _put(self, key: str, data: bytes, *, alive: bool = False, kind: Any = zenoh.SampleKind.PUT) -> None:
+    def _put(
+        self,
+        key: str,
+        data: bytes,
+        *,
+        alive: bool = False,
+        kind: Any = zenoh.SampleKind.PUT,
+        not_to: int | None = None,
+    ) -> None:
+        """To every subscriber of `key` (but those of session `not_to`)."""
         if self._processes:
-            self._put_to_processes(key, data, alive, kind)
+            self._put_to_processes(key, data, alive, kind, not_to=not_to)
             return
         with self._lock:
-            targets = self._routes.get((key, alive))
+            targets = self._routes.get((key, alive, not_to))
             if targets is None:
                 table = self._alive_subs if alive else self._subs
-                targets = [cb for rx, cb, _ in table.values() if rx.match(key)]
-                self._routes[(key, alive)] = targets
+                targets = [cb for rx, cb, sid in table.values() if rx.match(key) and sid != not_to]
+                self._routes[(key, alive, not_to)] = targets
         self._enqueue((targets, MemorySample(key, _Payload(bytes(data)), kind)))
 
     # -- simulated processes (processes=True; see the module docstring) ------------------------
-    def _put_to_processes(self, key: str, data: bytes, alive: bool, kind: Any, only: Any = None) -> None:
+    def _put_to_processes(
+        self, key: str, data: bytes, alive: bool, kind: Any, only: Any = None, not_to: int | None = None
+    ) -> None:
         """One delivery per target, in the target's process; none to a process that is cut off."""
         table = self._alive_subs if alive else self._subs
         sample = MemorySample(key, _Payload(bytes(data)), kind)
         assert self._loop is not None
         for rx, cb, sid in list(table.values()):
             proc = self._proc_of.get(sid)
-            if proc in self._cut or (only is not None and proc != only) or not rx.match(key):
+            if proc in self._cut or (only is not None and proc != only) or sid == not_to or not rx.match(key):
                 continue
             self._loop.call_soon(self._dispatch, ([cb], sample), context=self._context(proc))
 
@@ -233,11 +244,12 @@ class _Handle:
 
 
 class _Publisher:
-    def __init__(self, session: MemorySession, key: str) -> None:
+    def __init__(self, session: MemorySession, key: str, remote_only: bool = False) -> None:
         self._session, self.key_expr = session, key
+        self._dest = zenoh.Locality.REMOTE if remote_only else None
 
     def put(self, data: bytes) -> None:
-        self._session.put(self.key_expr, data)
+        self._session.put(self.key_expr, data, allowed_destination=self._dest)
 
     def undeclare(self) -> None:
         pass
@@ -292,6 +304,12 @@ class MemorySession:
         self._closed = False
         self._on_close: list[Callable[[], None]] = []
 
+    @property
+    def delivers_on_loop(self) -> asyncio.AbstractEventLoop | None:
+        """The loop this network hands samples to its callbacks on (loop-scheduled mode), or None
+        (a delivery thread, as Zenoh's)."""
+        return self.net._loop
+
     def zid(self) -> str:
         return f"memory-{self.id}"
 
@@ -310,15 +328,18 @@ class MemorySession:
         self._on_close.append(undeclare)
         return _Handle(undeclare)
 
-    def declare_publisher(self, key: str, **_kw: Any) -> _Publisher:
+    def declare_publisher(self, key: str, allowed_destination: Any = None, **_kw: Any) -> _Publisher:
         self._check()
-        return _Publisher(self, key)
+        return _Publisher(self, key, remote_only=allowed_destination == zenoh.Locality.REMOTE)
 
-    def put(self, key: str, data: bytes, **_kw: Any) -> None:
+    def put(self, key: str, data: bytes, allowed_destination: Any = None, **_kw: Any) -> None:
+        """As Zenoh's: to every matching subscriber, those of this session too unless
+        `allowed_destination` is `Locality.REMOTE`."""
         self._check()
         if self.net._processes and self.net._proc_of.get(self.id) in self.net._cut:
             return  # its lease expired: nothing it sends reaches anyone until it reconnects
-        self.net._put(key, data)
+        remote = allowed_destination == zenoh.Locality.REMOTE
+        self.net._put(key, data, not_to=self.id if remote else None)
 
     def liveliness(self) -> MemoryLiveliness:
         return MemoryLiveliness(self)

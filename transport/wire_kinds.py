@@ -9,7 +9,7 @@ that `uavsearch.transport.wire` can carry every body through one registry.
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -77,6 +77,17 @@ class PoseBeacon(_RuntimeBody):
         return cls(src=src, dst=dst, position=(x, y), heading=h, speed=s)
 
 
+class Outgoing(NamedTuple):
+    """A body this process made of its own plain values, already in its wire form: sent without a
+    model's validation (every receiver validates it as it validates everything it takes)."""
+
+    kind: str
+    wire: Any
+
+    def to_wire(self) -> Any:
+        return self.wire
+
+
 class Telemetry(_RuntimeBody):
     """One observation for the monitor (telemetry plane, never faulted): an event name and plain data."""
 
@@ -92,6 +103,11 @@ class Telemetry(_RuntimeBody):
 
     def to_wire(self) -> dict[str, Any]:
         return {"e": self.event, "d": self.data}
+
+    @staticmethod
+    def outgoing(event: str, data: dict[str, Any]) -> Outgoing:
+        """What `Telemetry(event=event, data=data)` puts on the wire, without building the model."""
+        return Outgoing("telemetry", {"e": event, "d": data})
 
     @classmethod
     def from_wire(cls, src: int, dst: int | None, v: Any) -> Telemetry:

@@ -19,6 +19,8 @@ or gone for good) until the final reports are asked for, at most `bound_s` later
   to holds (a DSF method; connected: a path of neighbours within d_com, the communication graph of
   the paper's section 4 on which DSF floods; after the stop nobody moves, so the graph is fixed).
 Each is judged at the report time, and the convergence time is when all three last became true.
+- `hung`: every agent process ends once the mission has (`exit`, or the monitor's token gone): one
+  still running `EXIT_GRACE_S` after the monitor ended (`uavsearch.agents.processes`) is counted.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ if TYPE_CHECKING:
     from ..agent import Agent
 
 SAFETY = ("double_ownership", "record_lost", "forged", "replayed")
-LIVENESS = ("orphaned", "suspended", "dsf_incomplete")
+LIVENESS = ("orphaned", "suspended", "dsf_incomplete", "hung")
 INVARIANTS = SAFETY + LIVENESS
 KEEP = 20  # violations kept in full per invariant (all are counted)
 
@@ -91,6 +93,11 @@ class Checks:
         self.before_kill: dict[int, set[tuple[int, int]]] = {}
         self._converged = False
         self._converged_at: float | None = None
+
+    def ended(self, doc: dict[str, Any]) -> None:
+        """The mission is over: the agents that did not exit (the monitor's document says which)."""
+        for uav in doc.get("agents_not_exited") or ():
+            self.verdict.add("hung", uav=uav)
 
     # -- the observer's events ----------------------------------------------------------------------
     def joined(self, uav: int, agent: Agent, restarted: bool) -> None:

@@ -54,6 +54,7 @@ def fly_world(world: World) -> dict[str, Any]:
         len(scene.starts), scene.grid_size, world.heal_s, world.hold_s, get_method(world.method).dsf
     )
     doc = simulate_mission(run, checks)
+    checks.ended(doc)
     verdict = checks.verdict
     row: dict[str, Any] = {
         "seed": world.seed,

@@ -1,7 +1,8 @@
 """Write `docs/results.md` from the outputs of `make results` (see the Makefile for the commands).
 
 `python -m uavsearch.agents.tools.results_page RESULTS_DIR PAGE`: RESULTS_DIR holds `stress/`,
-`sweep/` and `zenoh/` (each a `uavsearch stress --out` folder), `fidelity.json`
+`sweep/` and `zenoh/` (each a `uavsearch stress --out` folder), `swarm/` (`uavsearch swarm
+--out`), `fidelity.json`
 (`uavsearch fidelity --json`), and `sensitivity/` and `scalability/` (each a `uavsearch study --out`
 folder: Tables 7 and 8); the page gets their tables, the robust protocol's payload overhead,
 the figures (copied next to the page) and the time each command took.
@@ -32,6 +33,7 @@ COMMANDS = {
     "--json out/results/fidelity.json",
     "zenoh": "uavsearch stress --runtime zenoh --profiles lossy-30,bursty --protocols paper,robust "
     "--scenes 3 --seed 9 --out out/results/zenoh",
+    "swarm": "uavsearch swarm --seeds 1000 --protocols robust,paper --out out/results/swarm",
     "sensitivity": "uavsearch study sensitivity --reps 20 --seed 1 --workers 2 --out out/results/sensitivity",
     "scalability": "uavsearch study scalability --reps 20 --seed 1 --workers 2 --out out/results/scalability",
 }
@@ -193,6 +195,29 @@ def _fidelity_section(doc: dict[str, Any]) -> list[str]:
     ]
 
 
+def _swarm_section(doc: dict[str, Any], folder: Path, figs: Path) -> list[str]:
+    """`uavsearch swarm`: seeded worlds of random faults, invariants per phase (docs/swarm.md)."""
+    from ..swarm.campaign import summary_table as swarm_table
+
+    for name in ("convergence_vs_loss.png", "convergence_vs_partition.png"):
+        _copy(folder / name, figs / f"swarm_{name}")
+    robust = doc["summary"].get("robust", {})
+    return [
+        "## Seeded worlds: random fault distributions, process faults and a liveness phase",
+        "",
+        f"`{COMMANDS['swarm']}` — {doc['seeds']} seeds from {doc['from']} for "
+        f"{', '.join(doc['protocols'])} in {doc['wall_s']} s on this 2-core machine. Each seed draws a",
+        "scene, a fault distribution, process faults, maybe an outsider and a heal time; safety is",
+        "checked on every event, liveness from the heal within the bound (docs/swarm.md). The robust",
+        f"protocol broke an invariant in {robust.get('broken_seeds', '-')} of {robust.get('seeds', '-')}",
+        "seeds; the paper protocol's failures on the same seeds show that the checks bite.",
+        "",
+        swarm_table(doc["summary"]),
+        "![convergence against loss](figures/swarm_convergence_vs_loss.png)",
+        "![convergence against partition length](figures/swarm_convergence_vs_partition.png)",
+    ]
+
+
 def _zenoh_section(doc: dict[str, Any]) -> list[str]:
     rows = [
         (r["profile"], r["protocol"], r["scene_seed"], r["double_owned_max"], r["orphan_cells_end"],
@@ -335,6 +360,7 @@ def write_page(results: Path, page: Path) -> Path:
         ("sweep", lambda d: _sweep_section(d, results / "sweep", figs), results / "sweep" / "stress.json"),
         ("fidelity", _fidelity_section, results / "fidelity.json"),
         ("zenoh", _zenoh_section, results / "zenoh" / "stress.json"),
+        ("swarm", lambda d: _swarm_section(d, results / "swarm", figs), results / "swarm" / "summary.json"),
         (
             "sensitivity",
             lambda d: _study_section(d, "sensitivity"),

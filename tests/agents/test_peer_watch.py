@@ -69,3 +69,16 @@ def test_the_monitor_is_lost_only_after_its_grace() -> None:
     assert not w.monitor_lost(11.9) and w.monitor_lost(12.0)
     w.monitor_token(True, now=12.5)
     assert not w.monitor_lost(50.0)
+
+
+def test_the_next_deadline_is_the_earliest_gone_peer_not_yet_declared_dead() -> None:
+    """The watchdog sleeps until it: a takeover is never late, however rarely it looks otherwise."""
+    w = PeerWatch([1, 2, 3], takeover_after_s=3.0, freeze_gap_s=5.0, monitor_grace_s=2.0)
+    for k in (1, 2, 3):
+        w.token(k, True, 0.0)
+    w.watch(0.0)
+    assert w.next_due() is None  # nobody gone
+    w.token(2, False, 4.0)
+    w.token(3, False, 5.5)
+    assert w.next_due() == 7.0 and w.next_due(skip={2}) == 8.5
+    assert [d.peer for d in w.due(7.0)] == [2]

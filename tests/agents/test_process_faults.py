@@ -39,19 +39,25 @@ def test_a_schedule_names_agents_of_the_team_and_never_takes_one_down_twice() ->
         SimulatedMission(scene=generate_scene("A", 3), faults=(parse_fault("kill 1@8+50"),), heal_s=40.0)
 
 
-def _fly(faults: tuple[str, ...], profile: str = "lossy-10", heal: float = 45.0) -> tuple[dict, Checks]:
+def _fly(
+    faults: tuple[str, ...],
+    profile: str = "lossy-10",
+    heal: float = 45.0,
+    protocol: str = "robust",
+    hold: float = 40.0,
+) -> tuple[dict, Checks]:
     quiet()
     scene = generate_scene("A", 3)
     run = SimulatedMission(
         scene=scene,
         profile=profile,
         run_seed=4,
-        params={"protocol": "robust"},
+        params={"protocol": protocol},
         faults=tuple(parse_fault(f) for f in faults),
         heal_s=heal,
-        hold_s=40.0,
+        hold_s=hold,
     )
-    checks = Checks(len(scene.starts), scene.grid_size, heal, 40.0, dsf=True)
+    checks = Checks(len(scene.starts), scene.grid_size, heal, hold, dsf=True)
     return simulate_mission(run, checks), checks
 
 
@@ -83,3 +89,17 @@ def test_a_killed_agent_that_stays_dead_has_its_cells_taken_over() -> None:
 def test_a_short_freeze_and_a_clock_step_change_no_ownership() -> None:
     doc, checks = _fly(("freeze 3@12:2", "jump 1@15:-20"), profile="ideal")
     assert doc["takeovers"] == 0 and checks.verdict.broken == []
+
+
+@pytest.mark.timeout(120)
+def test_an_agent_cut_off_when_the_mission_stopped_still_ends_with_it() -> None:
+    """The paper protocol's monitor stops the mission when UAV 1 is lost; UAV 2, frozen past its
+    lease then, misses `stop`; the others report by themselves after `drain_timeout_s`, before the
+    hold ends, so no `report` is sent, and UAV 2 gets only `exit`: it must stop, report and leave
+    (it used to search for ever, and the simulated mission never ended: seed 1172 of the corpus)."""
+    doc, checks = _fly(
+        ("kill 1@6", "freeze 2@5:30"), profile="ideal", heal=60.0, protocol="paper", hold=100.0
+    )
+    assert "agent 1 lost" in str(doc["end_reason"])
+    assert doc["agents_not_exited"] == [] and "hung" not in checks.verdict.broken
+    assert doc["agent_exit_codes"][2] in (0, 4)  # 4: it never got `report` (it had missed it)

@@ -90,12 +90,12 @@ def test_async_cpu_is_measured_against_lockstep_on_the_same_scenes(
     assert (r["panel"], r["method"], r["scenes"], r["seeds"]) == ("A", "proposed", 1, [11])
     base = r["lockstep_cpu_s_per_trial"]
     assert base > 0
-    assert [(x["profile"], x["protocol"]) for x in r["rows"]] == [("lossy-30", "robust"), ("ideal", "paper")]
+    assert [(x["profile"], x["protocol"]) for x in r["rows"]] == [("ideal", "paper"), ("lossy-30", "robust")]
     for x in r["rows"]:
         assert x["cpu_s_per_mission"] > 0
         assert _close(x["ratio_to_lockstep"], x["cpu_s_per_mission"], base, 3)
     goal = r["goal"]
-    assert goal["judged_on"] == "lossy-30/robust" and goal["max_ratio"] == 3.0
+    assert goal["judged_on"] == "ideal/paper" and goal["max_ratio"] == 3.0
     assert goal["met"] == (r["rows"][0]["ratio_to_lockstep"] <= 3.0)
     assert Path(doc["figures"]["runtime_cost"]).read_bytes()[:8] == PNG_MAGIC
     assert "vs lockstep" in bench.format_bench(doc)

@@ -240,6 +240,43 @@ def test_the_one_clock_rule_sees_a_time_call(tmp_path: Path) -> None:
     assert _time_uses(REPO / "transport" / "clock.py")  # the clock module itself does read it
 
 
+MAX_FUNCTION, MAX_CLASS = 60, 400  # lines, decorators counted
+
+
+def _oversized(path: Path) -> list[str]:
+    out = []
+    for n in ast.walk(ast.parse(path.read_text())):
+        if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            size = (n.end_lineno or n.lineno) - min([n.lineno] + [d.lineno for d in n.decorator_list]) + 1
+            limit = MAX_CLASS if isinstance(n, ast.ClassDef) else MAX_FUNCTION
+            if size > limit:
+                out.append(f"{path.relative_to(REPO)}:{n.lineno} {n.name}: {size} lines (limit {limit})")
+    return out
+
+
+def _python_files() -> list[Path]:
+    trees = [*SOURCES.values(), REPO / "tests", REPO / "examples", REPO / "deploy"]
+    return sorted({p for t in trees if t.exists() for p in t.rglob("*.py") if not _via_symlink(p)})
+
+
+def _via_symlink(path: Path) -> bool:
+    return any(q.is_symlink() for q in path.parents if REPO in q.parents)
+
+
+def test_no_function_is_over_60_lines_and_no_class_over_400() -> None:
+    """Sizes a reader can hold (docs/architecture.md): every Python file of the repository."""
+    files = _python_files()
+    assert len(files) > 100
+    assert [line for p in files for line in _oversized(p)] == []
+
+
+def test_the_size_rule_sees_a_long_function(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(sys.modules[__name__], "REPO", tmp_path)
+    long = tmp_path / "long.py"
+    long.write_text("@dec\ndef f():\n" + "    x = 1\n" * 59 + "\n\nclass C:\n    pass\n")
+    assert _oversized(long) == ["long.py:2 f: 61 lines (limit 60)"]
+
+
 @pytest.mark.processes
 def test_importing_the_core_loads_no_runtime() -> None:
     core = [m for m in modules() if room_of(m) in CORE]

@@ -45,10 +45,14 @@ async def test_unicast_broadcast_and_liveliness(backend):
         await alive(a, 1)
         a.send(keys.DSF, DsfMessage(src=0, dst=1, hop=2, records=()), dst=1)
         a.send(keys.DSF, DsfMessage(src=0, dst=2, hop=2, records=()), dst=2)  # not for b
+        a_pose = a.subscribe([keys.POSE])
         a.send(keys.POSE, PoseBeacon(src=0, position=(2.0, 3.0), heading=1.0))
         got = await recv_n(sub, 2, T)
         assert sorted((m.channel, m.dst) for m in got) == [(keys.DSF, 1), (keys.POSE, None)]
         assert all(m.pos == (2.0, 3.0) for m in got)
+        # a sender's session does not hand its own broadcast back to it (a local echo is delivered
+        # before any remote copy, so it would be here by now)
+        assert a.counters().get(keys.POSE, {}).get("arrived", 0) == 0 and a_pose.get_nowait() is None
         b.close()
         close_session(sb)
         await alive(a, 1, up=False, timeout=15)

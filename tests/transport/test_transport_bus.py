@@ -47,8 +47,6 @@ async def test_ideal_unicast_and_broadcast(fake_net):
         m = next(m for m in got if m.channel == keys.DSF)
         assert (m.src, m.dst, m.seq, m.pos, m.body) == (0, 1, 0, (1.0, 2.0), dsf(0, 1))
         fake_net.drain()
-        # wait for the echo of a's own broadcast to reach a
-        await async_wait_until(lambda: a.counters().get(keys.POSE, {}).get("arrived", 0) >= 1)
         assert sub_a.get_nowait() is None  # own broadcast is not a message to self
         assert a.counters()[keys.DSF]["sent"] == 1
         assert b.counters()[keys.DSF]["delivered"] == 1
@@ -315,3 +313,42 @@ async def test_a_flooding_sender_is_rate_limited_after_the_checks(fake_net):
         for _ in range(80):  # the telemetry plane is never limited
             sender.send_telemetry(Telemetry(src=0, event="x"))
         assert len(await recv_n(sub, 80)) == 80
+
+
+async def test_a_bus_does_not_hear_itself_and_a_broadcast_is_decoded_once_for_all(fake_net, monkeypatch):
+    """Publishers send to remote sessions only (`Locality.REMOTE`: no echo to receive and drop), and
+    the receivers of one broadcast in one process share its decode; a copy under another key (a
+    spoofed sender) is decoded again, and refused."""
+    decodes: list[int] = []
+    real = wire.decode
+
+    def counting(data, **kw):  # type: ignore[no-untyped-def]
+        decodes.append(kw["src"])
+        return real(data, **kw)
+
+    monkeypatch.setattr(wire, "decode", counting)
+    async with (
+        Bus(fake_net.session(), mission=M, me=0) as a,
+        Bus(fake_net.session(), mission=M, me=1) as b,
+        Bus(fake_net.session(), mission=M, me=2) as c,
+    ):
+        subs = [x.subscribe([keys.POSE]) for x in (a, b, c)]
+        a.send(keys.POSE, PoseBeacon(src=0, position=(1.0, 2.0), heading=0.0))
+        got = [await recv_n(s, 1) for s in subs[1:]]
+        assert all(g[0].body.position == (1.0, 2.0) for g in got)
+        fake_net.drain()
+        await asyncio.sleep(0.05)
+        assert a.counters()[keys.POSE]["arrived"] == 0 and subs[0].get_nowait() is None  # no echo
+        assert decodes == [0]  # b and c: one decode
+        data = wire.encode_message(
+            mission=M,
+            channel=keys.POSE,
+            src=0,
+            seq=1,
+            epoch=a.epoch,
+            body=PoseBeacon(src=0, position=(1.0, 2.0), heading=0.0),
+        )
+        fake_net.put(keys.data_key(M, keys.POSE, 0), data)
+        fake_net.put(keys.data_key(M, keys.POSE, 3), data)  # the same bytes under another sender's key
+        await async_wait_until(lambda: b.counters()[keys.POSE]["rejected"].get("spoofed") == 1)
+        assert decodes.count(3) >= 1 and b.counters()[keys.POSE]["delivered"] == 2
