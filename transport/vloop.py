@@ -105,6 +105,10 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
         ] = {}
         self._stopped: set[Hashable] = set()
         self._killed: set[Hashable] = set()
+        # the task wake-ups a killed process missed (see `_keep_wakeup`)
+        self._lost_wakeups: dict[
+            Hashable, list[tuple[Callable[..., object], tuple[Any, ...], contextvars.Context]]
+        ] = {}
         super().__init__(selector)
         selector.loop = self
         self._timer_seq = itertools.count()
@@ -170,6 +174,7 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
 
     def _gated(self, proc: Hashable, callback: Callable[..., object], args: tuple[Any, ...]) -> None:
         if proc in self._killed:
+            self._keep_wakeup(proc, callback, args, contextvars.copy_context())
             return
         backlog = self._held.get(proc)
         if backlog is not None:  # stopped, or not yet through what it missed: keep the order
@@ -217,7 +222,16 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
             raise RuntimeError("this loop was made without processes=True")
         self._killed.add(proc)
         self._stopped.discard(proc)
-        self._held.pop(proc, None)
+        for callback, args, ctx in self._held.pop(proc, ()):
+            self._keep_wakeup(proc, callback, args, ctx)
+
+    def _keep_wakeup(
+        self, proc: Hashable, callback: Callable[..., object], args: tuple[Any, ...], ctx: contextvars.Context
+    ) -> None:
+        """A killed process's callback is dropped, but a task's wake-up is kept for `reap_process`:
+        a task whose wake-up was lost can never take its cancellation, and the loop could not close."""
+        if isinstance(getattr(callback, "__self__", None), asyncio.Task):
+            self._lost_wakeups.setdefault(proc, []).append((callback, args, ctx))
 
     def reap_process(self, proc: Hashable, tasks: list[asyncio.Task[Any]]) -> None:
         """After the run: let a killed process's tasks be cancelled (their cleanup runs then, on a
@@ -225,6 +239,10 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
         self._killed.discard(proc)
         for t in tasks:
             t.cancel()
+        for callback, args, ctx in self._lost_wakeups.pop(proc, ()):
+            task = getattr(callback, "__self__", None)
+            if isinstance(task, asyncio.Task) and not task.done():  # it takes its cancellation now
+                super().call_soon(callback, *args, context=ctx)
 
 
 def run_virtual(main: Coroutine[Any, Any, T], *, start: float = 0.0, processes: bool = False) -> T:

@@ -20,7 +20,9 @@ or gone for good) until the final reports are asked for, at most `bound_s` later
   the paper's section 4 on which DSF floods; after the stop nobody moves, so the graph is fixed).
 Each is judged at the report time, and the convergence time is when all three last became true.
 - `hung`: every agent process ends once the mission has (`exit`, or the monitor's token gone): one
-  still running `EXIT_GRACE_S` after the monitor ended (`uavsearch.agents.processes`) is counted.
+  still running `EXIT_GRACE_S` after the monitor ended (`uavsearch.agents.processes`) is counted;
+- `crashed`: the simulated mission runs to its end (an exception out of it, such as a loop with
+  nothing left to run, `SimulationStalled`, is a finding of its seed, not the end of a campaign).
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ if TYPE_CHECKING:
     from ..agent import Agent
 
 SAFETY = ("double_ownership", "record_lost", "forged", "replayed")
-LIVENESS = ("orphaned", "suspended", "dsf_incomplete", "hung")
+LIVENESS = ("orphaned", "suspended", "dsf_incomplete", "hung", "crashed")
 INVARIANTS = SAFETY + LIVENESS
 KEEP = 20  # violations kept in full per invariant (all are counted)
 

@@ -23,7 +23,8 @@ their journals on a virtual clock; the checks watch every event:
 
   safety (always):  double_ownership, record_lost, forged, replayed
   liveness (from the heal on, within the bound the protocols' constants give): orphaned,
-                    suspended, dsf_incomplete, hung (an agent that never exits)
+                    suspended, dsf_incomplete, hung (an agent that never
+                    exits), crashed (the simulation raised)
 
 A failing seed prints the command that replays it bit for bit (--replay SEED). --minimize SEED
 shrinks it to the smallest schedule that still fails and prints it as a profile TOML and a

@@ -53,7 +53,13 @@ def fly_world(world: World) -> dict[str, Any]:
     checks = Checks(
         len(scene.starts), scene.grid_size, world.heal_s, world.hold_s, get_method(world.method).dsf
     )
-    doc = simulate_mission(run, checks)
+    try:
+        doc = simulate_mission(run, checks)
+    except (
+        Exception
+    ) as exc:  # the simulation itself failed (a stall, a bug): a finding, not the campaign's end
+        doc = {"crashed": f"{type(exc).__name__}: {exc}"[:300]}
+        checks.verdict.add("crashed", error=doc["crashed"])
     checks.ended(doc)
     verdict = checks.verdict
     row: dict[str, Any] = {

@@ -149,3 +149,18 @@ def test_the_minimizer_keeps_only_what_the_failure_needs() -> None:
     assert n_faults == len(world.faults)
     again = parse_profile(profile_toml(world.profile), origin="minimized")
     assert again.model_dump() == world.profile.model_dump()  # the printed TOML loads back the same
+
+
+def test_a_mission_that_raises_is_its_seeds_finding_not_the_campaigns_end(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from uavsearch.agents.swarm import run
+    from uavsearch.transport.vloop import SimulationStalled
+
+    def stalls(*_: Any) -> dict[str, Any]:
+        raise SimulationStalled("nothing scheduled at virtual time 168.840000 s")
+
+    monkeypatch.setattr(run, "simulate_mission", stalls)
+    row = run.fly_world(draw_world(446))
+    assert row["broken"] == ["crashed"] and "SimulationStalled" in row["examples"]["crashed"][0]["error"]
+    assert summarize([row])["robust"]["by_invariant"]["crashed"] == 1

@@ -116,6 +116,38 @@ def test_a_killed_process_never_runs_again_and_is_reaped() -> None:
     assert len([s for s in seen if s.startswith("q@")]) == 6
 
 
+@pytest.mark.parametrize("frozen", [False, True], ids=["running", "frozen"])
+def test_a_process_killed_as_its_timer_fires_is_still_reaped(frozen: bool) -> None:
+    """The kill lands in the loop iteration in which a child task's sleep ended: the sleep's future is
+    done, the task's wake-up comes one iteration later and is dropped (as every callback of a killed
+    process). Reaping must still let the task take its cancellation, or the loop stalls for ever
+    (swarm seed 446: a UAV killed at the very moment of one of its beacons). The same for a process
+    frozen at that moment and killed while frozen (its held wake-up)."""
+
+    async def main() -> str:
+        loop = asyncio.get_running_loop()
+        assert isinstance(loop, VirtualClockLoop)
+
+        async def agent() -> None:
+            async with asyncio.TaskGroup() as g:
+                g.create_task(asyncio.sleep(1.0))  # its timer is set before the killer's: it fires first
+                await asyncio.sleep(100.0)
+
+        root = in_process("p", agent())
+        await asyncio.sleep(0.5)  # the agent set its timers: due at 1.0, they fire before ours
+        if frozen:  # stopped in the iteration its sleep ended (the wake-up is held), killed later
+            loop.call_at(1.0, loop.stop_process, "p")
+            loop.call_at(1.5, loop.kill_process, "p")
+        else:
+            loop.call_at(1.0, loop.kill_process, "p")
+        await asyncio.sleep(2.0)
+        loop.reap_process("p", [root])
+        await asyncio.wait_for(asyncio.gather(root, return_exceptions=True), 5.0)
+        return "reaped"
+
+    assert run_virtual(main(), processes=True) == "reaped"
+
+
 def test_processes_are_off_unless_asked_for() -> None:
     async def main() -> None:
         loop = asyncio.get_running_loop()
