@@ -127,10 +127,17 @@ class Team:
         state_dir = None
         if self._journals is not None and uav in self.restarting:
             state_dir = Path(self._journals.name)
+        # a campaign's monitor holds the final reports until the heal plus the liveness bound: an agent
+        # stopped early (T_end) must wait for them, not report by itself and leave mid-phase (its
+        # peers would see every token vanish and take its cells: swarm seeds 567 and 678)
+        drain = AgentConfig.drain_timeout_s
+        if self.run.heal_s is not None:
+            drain += self.run.heal_s + self.run.hold_s
         cfg = AgentConfig(
             uav=uav,
             warm_up=False,
             flight_time_scale=self.run.flight_time_scale,
+            drain_timeout_s=drain,
             state_dir=state_dir,
             journal_fsync=False,  # one simulated machine: a crash loses no write, fsync buys nothing
             **self.common,

@@ -92,11 +92,18 @@ def test_a_short_freeze_and_a_clock_step_change_no_ownership() -> None:
 
 
 @pytest.mark.timeout(120)
-def test_an_agent_cut_off_when_the_mission_stopped_still_ends_with_it() -> None:
+def test_an_agent_cut_off_when_the_mission_stopped_still_ends_with_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     """The paper protocol's monitor stops the mission when UAV 1 is lost; UAV 2, frozen past its
     lease then, misses `stop`; the others report by themselves after `drain_timeout_s`, before the
     hold ends, so no `report` is sent, and UAV 2 gets only `exit`: it must stop, report and leave
     (it used to search for ever, and the simulated mission never ended: seed 1172 of the corpus)."""
+    # a simulated mission with a heal gives its agents a drain timeout past the hold (drain default
+    # + heal + hold); a short one makes the others report by themselves at 26 + 60 s, before the hold
+    from uavsearch.agents import processes
+
+    monkeypatch.setattr(processes.AgentConfig, "drain_timeout_s", 60.0 - 60.0 - 100.0)
     doc, checks = _fly(
         ("kill 1@6", "freeze 2@5:30"), profile="ideal", heal=60.0, protocol="paper", hold=100.0
     )
