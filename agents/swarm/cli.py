@@ -6,9 +6,11 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
-from uavsearch.cli.options import add_sweep_arguments, positive_int
+from pydantic import ValidationError
+
+from uavsearch.cli.options import add_sweep_arguments, non_negative_int, positive_int
 from uavsearch.cli.output import Progress, write_json
 
 HELP = """Seeded campaigns of whole worlds flown in the deterministic simulation of the agent runtime.
@@ -43,10 +45,16 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     what = p.add_mutually_exclusive_group()
     what.add_argument("--seeds", type=positive_int, default=None, help="how many seeds (default 100)")
-    what.add_argument("--replay", type=int, metavar="SEED", help="fly one seed again and say what broke")
-    what.add_argument("--minimize", type=int, metavar="SEED", help="shrink a failing seed's world")
+    what.add_argument(
+        "--replay", type=non_negative_int, metavar="SEED", help="fly one seed again and say what broke"
+    )
+    what.add_argument(
+        "--minimize", type=non_negative_int, metavar="SEED", help="shrink a failing seed's world"
+    )
     what.add_argument("--world", type=Path, metavar="FILE", help="fly a world saved as JSON")
-    p.add_argument("--from", dest="start", type=int, default=0, help="the first seed (default 0)")
+    p.add_argument(
+        "--from", dest="start", type=non_negative_int, default=0, help="the first seed (default 0)"
+    )
     p.add_argument(
         "--protocols",
         default=None,
@@ -76,6 +84,8 @@ def cmd_swarm(args: argparse.Namespace) -> int:
 
     quiet()
     try:
+        if args.out is not None and args.out.exists() and not args.out.is_dir():
+            raise ValueError(f"--out {args.out}: exists and is not a folder")
         if args.replay is not None:
             return _replay(args)
         if args.minimize is not None:
@@ -87,19 +97,23 @@ def cmd_swarm(args: argparse.Namespace) -> int:
         return _fail(str(exc))
 
 
-def _print_row(row: dict[str, Any]) -> None:
+def _text_out(args: argparse.Namespace) -> TextIO:
+    """Where the readable text goes: stderr when stdout carries the JSON document (`--json -`)."""
+    return sys.stderr if args.json == "-" else sys.stdout
+
+
+def _print_row(row: dict[str, Any], out: TextIO) -> None:
     verdict = "broke " + ", ".join(row["broken"]) if row["broken"] else "held every invariant"
-    print(f"seed {row['seed']} ({row['protocol']}): {row['scene']}, heal at {row['heal_s']:g} s: {verdict}")
-    print(f"  faults: {', '.join(row['faults']) or 'none'}; kinds: {', '.join(row['kinds'])}")
-    conv = row["converged_s"]
-    print(
-        f"  converged {conv:g} s after the heal (bound {row['bound_s']:g} s)"
-        if conv is not None
-        else "  never converged"
-    )
-    for k, examples in row.get("examples", {}).items():
-        print(f"  {k}: {json.dumps(examples[:2])[:400]}")
-    print(f"  digest {row['digest']}, {row['cpu_s']} s CPU")
+    lines = [
+        f"seed {row['seed']} ({row['protocol']}): {row['scene']}, heal at {row['heal_s']:g} s: {verdict}",
+        f"  faults: {', '.join(row['faults']) or 'none'}; kinds: {', '.join(row['kinds'])}",
+        f"  converged {row['converged_s']:g} s after the heal (bound {row['bound_s']:g} s)"
+        if row["converged_s"] is not None
+        else "  never converged",
+        *(f"  {k}: {json.dumps(examples[:2])[:400]}" for k, examples in row.get("examples", {}).items()),
+        f"  digest {row['digest']}, {row['cpu_s']} s CPU",
+    ]
+    print("\n".join(lines), file=out)
 
 
 def _emit(args: argparse.Namespace, doc: dict[str, Any]) -> None:
@@ -111,7 +125,7 @@ def _replay(args: argparse.Namespace) -> int:
     from .run import fly_seed
 
     row = fly_seed(args.replay, args.protocol)
-    _print_row(row)
+    _print_row(row, _text_out(args))
     _emit(args, row)
     return 1 if row["broken"] else 0
 
@@ -124,8 +138,14 @@ def _fly_file(args: argparse.Namespace) -> int:
         world = World.model_validate_json(args.world.read_text(encoding="utf-8"))
     except OSError as exc:
         raise ValueError(f"--world {args.world}: {exc.strerror}") from None
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(x) for x in first["loc"]) or "the document"
+        raise ValueError(
+            f"--world {args.world}: not a saved world ({exc.error_count()} errors; {where}: {first['msg']})"
+        ) from None
     row = fly_world(world)
-    _print_row(row)
+    _print_row(row, _text_out(args))
     _emit(args, row)
     return 1 if row["broken"] else 0
 
@@ -157,7 +177,7 @@ def _campaign(args: argparse.Namespace) -> int:
     from .campaign import plan, run_campaign, summarize, write_outputs
 
     text = args.protocols if args.protocols is not None else args.protocol
-    protocols = [p.strip() for p in text.split(",") if p.strip()]
+    protocols = list(dict.fromkeys(p.strip() for p in text.split(",") if p.strip()))
     bad = [p for p in protocols if p not in ("robust", "paper")]
     if bad or not protocols:
         raise ValueError(f"--protocols {text!r}: choose robust, paper or both")
@@ -191,7 +211,9 @@ def _campaign(args: argparse.Namespace) -> int:
     _emit(args, doc)
     from .campaign import summary_table
 
-    print(summary_table(doc["summary"]), end="")
-    print(f"{len(items)} missions in {doc['wall_s']} s" + (f"; out: {args.out}" if args.out else ""))
+    out = _text_out(args)
+    out.write(summary_table(doc["summary"]))
+    where = f"; out: {args.out}" if args.out else ""
+    out.write(f"{len(items)} missions in {doc['wall_s']} s{where}\n")
     robust = doc["summary"].get("robust")
     return 1 if robust and robust["broken_seeds"] else 0

@@ -7,7 +7,7 @@ change to how worlds are drawn cannot lose it), what it broke when it was found 
   A deliberate change of the simulated schedule changes the digests: refresh them with
   `python -m uavsearch.agents.swarm.corpus refresh DIR` and say so in the commit.
 
-`make test` replays the corpus (`tests/agents/test_swarm.py`); `uavsearch swarm --corpus DIR` too.
+`make test` replays the corpus (`tests/agents/test_swarm.py`).
 """
 
 from __future__ import annotations

@@ -15,9 +15,10 @@ distribution of the distributions; the README's swarm section and docs/swarm.md 
   loss rate is at most 50%), a delay (constant, uniform, normal or Pareto heavy tails), reordering,
   duplication, corruption and a rate limit, each present or not; 0-3 partitions of the team into
   groups, inside the faulted period; and in a quarter of the worlds radio range at d_com;
-- processes (45% of the worlds): 1-5 faults of the kinds kill, kill and restart from the journal,
-  short freeze (under `LEASE_S`), long freeze (past it) and clock jump; in a fifth of them K-1 of
-  the K UAVs are down (dead or frozen) at one moment; at every moment at least one UAV is up;
+- processes (45% of the worlds): 1-5 faults (up to 7 with K-1 down at once) of the kinds kill,
+  kill and restart from the journal, short freeze (under `LEASE_S`), long freeze (past it) and
+  clock jump; in a fifth of them K-1 of the K UAVs are down (dead or frozen) at one moment; at
+  every moment at least one UAV is up;
 - an outsider (12%): forging DSF records, grants and epochs and replaying real envelopes it
   overheard; then the mission has a key (as a deployment that fears one would), and otherwise 30%
   of the worlds have one too.

@@ -125,6 +125,34 @@ def test_the_command_refuses_bad_arguments_in_one_line(capsys: pytest.CaptureFix
     assert main(["swarm", "--seeds", "2", "--protocols", "sturdy"]) == 2
     assert "--protocols 'sturdy'" in capsys.readouterr().err
     assert main(["swarm", "--world", "/nonexistent.json"]) == 2
+    capsys.readouterr()
+
+
+def test_bad_files_and_seeds_are_named_before_anything_flies(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "bad.json").write_text('{"seed":', encoding="utf-8")
+    (tmp_path / "afile").write_text("", encoding="utf-8")
+    cases = [
+        (["--world", str(tmp_path / "bad.json")], "bad.json: not a saved world"),
+        (["--seeds", "3", "--out", str(tmp_path / "afile")], "afile: exists and is not a folder"),
+    ]
+    for argv, said in cases:
+        assert main(["swarm", *argv]) == 2
+        err = capsys.readouterr().err
+        assert said in err and len(err.strip().splitlines()) == 1, err
+    for argv in (["--replay", "-1"], ["--seeds", "1", "--from", "-1"]):
+        with pytest.raises(SystemExit) as ex:
+            main(["swarm", *argv])
+        assert ex.value.code == 2 and "must be >= 0" in capsys.readouterr().err
+
+
+def test_json_on_stdout_is_the_document_alone(capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    assert main(["swarm", "--replay", "407", "--protocol", "paper", "--json", "-"]) == 1
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["broken"] == ["orphaned"] and "digest" in captured.err
 
 
 def test_replay_reproduces_a_paper_failure_bit_for_bit(capsys: pytest.CaptureFixture[str]) -> None:

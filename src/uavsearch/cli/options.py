@@ -157,6 +157,17 @@ def usage_error(message: str, *, prog: str = "uavsearch") -> NoReturn:
     raise SystemExit(2)
 
 
+def non_negative_int(text: str) -> int:
+    """An argparse type: an integer >= 0 (a seed; a bad value is argparse's error, exit code 2)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 0")
+    return value
+
+
 def positive_int(text: str) -> int:
     """An argparse type: an integer >= 1 (a bad value is argparse's error, exit code 2)."""
     try:
