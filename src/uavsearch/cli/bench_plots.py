@@ -24,6 +24,13 @@ def _pyplot() -> Any:
     return plt
 
 
+def _save(plt: Any, fig: Any, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_grid_cost(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     """Microseconds per event (log scale) against grid side, one line per backend; the ratio
     numpy/numba written at each point, so the figure carries its baseline."""
@@ -49,10 +56,7 @@ def plot_grid_cost(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     ax.set_title("Per-event belief update (Algorithm 1); labels: numpy / numba", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_team_cost(rows: Sequence[dict[str, Any]], path: Path) -> Path:
@@ -83,10 +87,7 @@ def plot_team_cost(rows: Sequence[dict[str, Any]], path: Path) -> Path:
         ax.set_ylim(bottom=0)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_runtime_cost(section: dict[str, Any], path: Path) -> Path:
@@ -112,7 +113,4 @@ def plot_runtime_cost(section: dict[str, Any], path: Path) -> Path:
     )
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)

@@ -157,26 +157,24 @@ def usage_error(message: str, *, prog: str = "uavsearch") -> NoReturn:
     raise SystemExit(2)
 
 
-def non_negative_int(text: str) -> int:
-    """An argparse type: an integer >= 0 (a seed; a bad value is argparse's error, exit code 2)."""
+def _int_at_least(text: str, minimum: int) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value} must be >= 0")
+    if value < minimum:
+        raise argparse.ArgumentTypeError(f"{value} must be >= {minimum}")
     return value
+
+
+def non_negative_int(text: str) -> int:
+    """An argparse type: an integer >= 0 (a seed; a bad value is argparse's error, exit code 2)."""
+    return _int_at_least(text, 0)
 
 
 def positive_int(text: str) -> int:
     """An argparse type: an integer >= 1 (a bad value is argparse's error, exit code 2)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
-    return value
+    return _int_at_least(text, 1)
 
 
 def positive_float(text: str) -> float:
