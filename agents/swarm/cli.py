@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any, TextIO
+from typing import IO, Any, TextIO
 
 from pydantic import ValidationError
 
@@ -33,7 +33,8 @@ shrinks it to the smallest schedule that still fails and prints it as a profile 
 process-fault list (--out keeps the world as JSON for --world FILE).
 
 Outputs in --out: rows-PROTOCOL.jsonl (one row per seed), summary.json, summary.md,
-convergence_vs_loss.png, convergence_vs_partition.png. JSON (--json): {"seeds", "from",
+convergence_vs_loss.png, convergence_vs_partition.png, and flown.jsonl (each row as its seed
+finishes, so a campaign stopped part-way keeps what it flew). JSON (--json): {"seeds", "from",
 "protocols", "wall_s", "summary": {PROTOCOL: {"seeds", "broken_seeds", "by_invariant", "by_kind",
 "converged_s", "bound_s", "failing_seeds", ...}}}. Exit 1 when the robust protocol broke an
 invariant (the paper's failures are expected: they show that the checks bite)."""
@@ -170,11 +171,20 @@ def _minimize(args: argparse.Namespace) -> int:
     return 0
 
 
+def _flown_log(out: Path | None) -> IO[str] | None:
+    """OUT/flown.jsonl: each row as its seed finishes (completion order), so a campaign stopped
+    part-way keeps what it flew; the ordered rows-PROTOCOL.jsonl are written at the end."""
+    if out is None:
+        return None
+    out.mkdir(parents=True, exist_ok=True)
+    return open(out / "flown.jsonl", "w", encoding="utf-8")  # noqa: SIM115 (closed by the caller)
+
+
 def _campaign(args: argparse.Namespace) -> int:
     from uavsearch.sim.sweep import ClusterError
     from uavsearch.transport.clock import Stopwatch
 
-    from .campaign import plan, run_campaign, summarize, write_outputs
+    from .campaign import ROW_KEEP, plan, run_campaign, summarize, write_outputs
 
     text = args.protocols if args.protocols is not None else args.protocol
     protocols = list(dict.fromkeys(p.strip() for p in text.split(",") if p.strip()))
@@ -185,8 +195,12 @@ def _campaign(args: argparse.Namespace) -> int:
     say = Progress("swarm", enabled=not args.quiet)
     watch = Stopwatch()
     failures: dict[str, int] = {}
+    flown = _flown_log(args.out)
 
     def progress(done: int, total: int, row: dict[str, Any]) -> None:
+        if flown is not None:
+            flown.write(json.dumps({k: row.get(k) for k in ROW_KEEP}) + "\n")
+            flown.flush()
         if row["broken"]:
             failures[row["protocol"]] = failures.get(row["protocol"], 0) + 1
             say(f"seed {row['seed']} ({row['protocol']}) broke {', '.join(row['broken'])}: "
@@ -199,6 +213,9 @@ def _campaign(args: argparse.Namespace) -> int:
         rows = run_campaign(items, workers=args.workers, cluster=args.cluster, progress=progress)
     except ClusterError as exc:
         return _fail(str(exc))
+    finally:
+        if flown is not None:
+            flown.close()
     doc = {
         "seeds": args.seeds or 100,
         "from": args.start,

@@ -3,6 +3,7 @@ replayed bit for bit, a fresh campaign of 100 seeds with nothing broken, and the
 
 from __future__ import annotations
 
+import json
 import os
 import secrets
 from pathlib import Path
@@ -121,6 +122,14 @@ def test_a_fresh_campaign_breaks_nothing() -> None:
 
 
 # -- the command and the minimizer -------------------------------------------------------------------
+def test_a_campaign_keeps_each_row_as_its_seed_finishes(tmp_path: Path) -> None:
+    out = tmp_path / "camp"
+    assert main(["swarm", "--seeds", "2", "--from", "3", "--workers", "1", "--out", str(out), "--quiet"]) == 0
+    flown = [json.loads(line) for line in (out / "flown.jsonl").read_text().splitlines()]
+    ordered = [json.loads(line) for line in (out / "rows-robust.jsonl").read_text().splitlines()]
+    assert sorted(r["seed"] for r in flown) == [3, 4] and sorted(flown, key=lambda r: r["seed"]) == ordered
+
+
 def test_the_command_refuses_bad_arguments_in_one_line(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["swarm", "--seeds", "2", "--protocols", "sturdy"]) == 2
     assert "--protocols 'sturdy'" in capsys.readouterr().err

@@ -23,17 +23,28 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, pr
 from uavsearch.brain import Brain, RegionChanged, Resumed
 from uavsearch.methods import get_method
 from uavsearch.protocols import succession as succession_module
+from uavsearch.protocols.handoff import Handoff
 from uavsearch.protocols.messages import (
     BrainMessage,
     EstateShare,
+    RegionAck,
     RegionGrant,
     RegionRequest,
     Resync,
     ResyncReply,
 )
-from uavsearch.protocols.region import CellLedger, Ownership, ProtocolError
+from uavsearch.protocols.region import CellLedger, Input, Ownership, ProtocolError
 from uavsearch.protocols.retry import Backoff
-from uavsearch.protocols.succession import REFUSED, TRANSITIONS, Effect, Phase, Signal, Succession, transition
+from uavsearch.protocols.succession import (
+    REFUSED,
+    TRANSITIONS,
+    Effect,
+    Phase,
+    Signal,
+    Succession,
+    Takeover,
+    transition,
+)
 
 from .test_protocol_stateful import QUIESCE_STEPS, FakeNetwork, Team, make_team
 
@@ -340,7 +351,7 @@ def test_a_restarted_requester_keeps_its_decision_on_an_offer_it_accepted() -> N
     assert m.brains[0].stats.rejected.get("suspended", 0) == 0  # the copy got the remembered answer
 
 
-def test_a_death_learnt_and_then_renewed_elsewhere_does_not_give_back_a_reclaimed_offer() -> None:
+def test_a_death_learnt_and_then_renewed_elsewhere_leaves_the_offer_to_the_round() -> None:
     d, g, h = 0, 1, 2
     m = SuccessionTeam()
     m.setup(seed=3, n=3)
@@ -360,8 +371,10 @@ def test_a_death_learnt_and_then_renewed_elsewhere_does_not_give_back_a_reclaime
     drop(m, lambda x: True)
     m.net.inflight += keep
     m.crash(d, freeze=True)
-    m.declare(g, d)  # g reclaims its offer to d
-    assert m.brains[g].stats.cells_reclaimed == len(offer.yielded)
+    m.declare(g, d)  # d had accepted g's offer: g may not reclaim it, only the round settles it
+    assert m.brains[g].stats.cells_reclaimed == 0
+    states = m.brains[g].ledger.state_array()
+    assert all(states[c] == Ownership.OFFERED for c in offer.yielded)
     drop(m, lambda x: isinstance(x, EstateShare) and x.src == g)
     pump(m, lambda x: x in keep)  # h's renewal reaches g: the death stays until d gives its life up
     assert m.brains[g].succession.dead == {d: 0}
@@ -525,3 +538,69 @@ def test_the_dirty_check_can_fail() -> None:
         m.every_change_is_marked()
     with pytest.raises((TypeError, AttributeError)):
         m.m.lives[1] = 2  # type: ignore[index]
+
+
+# -- swarm seed 2216: a cell accepted, passed on to a UAV that died, still OFFERED at its first owner --
+def _hand_over(giver: Handoff, taker: Handoff, cell: tuple[int, int], nonce: int) -> RegionGrant:
+    """`giver` offers `cell` to `taker`, which accepts it; the ack is not delivered."""
+    taker.open_round([giver.uav], nonce, [cell], 0.0)
+    offer = giver.offer(
+        RegionGrant(src=giver.uav, dst=taker.uav, yielded=(cell,), records=(), nonce=nonce), 0.0
+    )
+    assert taker.decide(offer).accepted
+    return offer
+
+
+def _round_of_survivors(
+    machines: dict[int, Succession], handoffs: dict[int, Handoff], dead: int
+) -> dict[int, Takeover]:
+    """Every survivor judges `dead` gone, snapshots and receives every share; the completed rounds."""
+    rounds = {}
+    for k, m in machines.items():
+        m.judge_gone(dead)
+        rounds[k] = m.snapshot((float(k), 0.0), 1.0, handoffs[k].pending(), handoffs[k].accepted())
+    for rnd in rounds.values():
+        for j, other in rounds.items():
+            rnd.shares.setdefault(j, other.mine)
+    return {k: machines[k].complete(rounds[k], (6, 6)) for k in machines}
+
+
+def test_a_cell_passed_on_to_the_dead_while_its_first_offer_is_unacknowledged_is_in_the_estate() -> None:
+    g, k, d, c = 0, 1, 2, (4, 4)
+    ledgers = {u: CellLedger(np.zeros((6, 6), dtype=bool)) for u in (g, k, d)}
+    ledgers[g].apply([c], Input.TAKE)  # g owns c
+    backoff = Backoff(0.5, 4.0, 3)
+    hand = {u: Handoff(u, ledgers[u], backoff, grant_timeout=5.0) for u in (g, k, d)}
+    first = _hand_over(hand[g], hand[k], c, nonce=1)  # k accepts; its ack is lost
+    second = _hand_over(hand[k], hand[d], c, nonce=1)  # k passes c on to d
+    assert hand[k].on_ack(RegionAck(src=d, dst=k, tid=second.tid, accepted=True)) is not None
+    assert ledgers[g].state(c) is Ownership.OFFERED and ledgers[d].state(c) is Ownership.MINE
+    machines = {u: Succession(u, 3, ledgers[u], backoff) for u in (g, k)}
+    done = _round_of_survivors(machines, hand, dead=d)
+    owner = int(done[g].assignment[c])
+    assert owner in (g, k) and all(int(t.assignment[c]) == owner for t in done.values())  # d's cell
+    for u in (g, k):  # what `TakeoverProtocol` does on completion
+        hand[u].settle([c])
+        if u == owner:
+            ledgers[u].apply([c], Input.TAKE)
+    late = hand[g].on_ack(RegionAck(src=k, dst=g, tid=first.tid, accepted=True))
+    assert late is None  # the offer was settled by the round: k's late "accepted" changes nothing
+    owners = [u for u in (g, k) if ledgers[u].state(c) is Ownership.MINE]
+    assert owners == [owner]
+
+
+def test_an_unaccepted_offer_to_a_survivor_is_held_and_one_to_the_dead_is_not() -> None:
+    g, k, d = 0, 1, 2
+    ledgers = {u: CellLedger(np.zeros((6, 6), dtype=bool)) for u in (g, k, d)}
+    ledgers[g].apply([(1, 1), (2, 2)], Input.TAKE)
+    backoff = Backoff(0.5, 4.0, 3)
+    hand = {u: Handoff(u, ledgers[u], backoff, grant_timeout=5.0) for u in (g, k, d)}
+    for peer, cell in ((k, (1, 1)), (d, (2, 2))):  # offers that nobody has answered yet
+        hand[peer].open_round([g], 1, [cell], 0.0)
+        hand[g].offer(RegionGrant(src=g, dst=peer, yielded=(cell,), records=(), nonce=1), 0.0)
+    hand[g].abandon(d)  # d is declared dead: its offer is not reclaimed (d may have accepted it)
+    assert ledgers[g].state((2, 2)) is Ownership.OFFERED
+    machines = {u: Succession(u, 3, ledgers[u], backoff) for u in (g, k)}
+    done = _round_of_survivors(machines, hand, dead=d)
+    assert int(done[g].assignment[1, 1]) == -1  # k is locked and will refuse: g reclaims it later
+    assert int(done[g].assignment[2, 2]) in (g, k)  # offered to the dead: the round gives it

@@ -59,6 +59,8 @@ from uavsearch.protocols.messages import Cell, RegionAck, RegionGrant, RegionReq
 from uavsearch.protocols.region import Action, CellLedger, Input
 from uavsearch.protocols.retry import Backoff, Retry
 
+Offered = tuple[int, int, tuple[Cell, ...]]  # an offer awaiting its ack: (peer, tid, cells OFFERED)
+
 
 @dataclass
 class Transfer:
@@ -260,18 +262,40 @@ class Handoff:
         return Decision(False, fresh=True, reason=reason)
 
     # -- succession (`uavsearch.protocols.succession`) -----------------------------------------------------
-    def abandon(self, peer: int) -> list[Settled]:
-        """`peer` was declared dead: what was offered to it comes back (it will never acknowledge,
-        and its claim ends with its life), and rounds awaiting its grants close."""
-        settled = []
-        for tid in sorted(t for t, tr in self.transfers.items() if tr.peer == peer):
-            ack = RegionAck(src=peer, dst=self.uav, tid=tid, accepted=False)
-            s = self.on_ack(ack)
-            if s is not None:
-                settled.append(s)
+    def abandon(self, peer: int) -> None:
+        """`peer` was declared dead: rounds awaiting its grants close. What was offered to it stays
+        OFFERED: it may have accepted a cell and passed it on before it died, so only the takeover
+        round can say where the cell is (`pending`, `accepted`, `settle`); reclaiming it here could
+        give it a second owner."""
         for key in [k for k in self.open if k[0] == peer]:
             del self.open[key]
-        return settled
+
+    def pending(self) -> tuple[Offered, ...]:
+        """The offers awaiting an ack, as a takeover snapshot names them: (peer, tid, cells)."""
+        return tuple((t.peer, t.tid, tuple(sorted(t.cells))) for _, t in sorted(self.transfers.items()))
+
+    def accepted(self) -> tuple[tuple[int, int], ...]:
+        """Every offer this UAV accepted, as (owner, tid): a takeover round learns from it which
+        cells an owner still has OFFERED are no longer that owner's to reclaim."""
+        return tuple(sorted(key for key, ok in self.decided.items() if ok))
+
+    def settle(self, cells: Iterable[Cell]) -> list[Settled]:
+        """A takeover round put `cells` in the estate: those this UAV still has OFFERED leave their
+        offers (OFFERED -settle-> NOT_MINE); the round's assignment decides their owner."""
+        by_tid: dict[int, list[Cell]] = {}
+        for c in cells:
+            tid = self._offered_in.pop(c, None)
+            if tid is not None:
+                by_tid.setdefault(tid, []).append(c)
+        out = []
+        for tid, moved in sorted(by_tid.items()):
+            t = self.transfers[tid]
+            t.cells.difference_update(moved)
+            if not t.cells:
+                del self.transfers[tid]
+            out.append(Settled(t, self.ledger.apply(sorted(moved), Input.SETTLE), tuple(sorted(moved))))
+            self.dirty = True
+        return out
 
     def forget(self) -> None:
         """This UAV was declared dead and gave its cells up (`Regions.void`): its offers and open

@@ -307,8 +307,10 @@ class EstateShare(_Body):
     """Robust succession (`uavsearch.protocols.succession`): the sender's part of one takeover round. The
     round's key is the sender's view: `lives` (every UAV's life), `dead` (every (uav, life) ever
     declared dead) and `readmitted` (the deaths whose UAV gave that life's region up). `held` is the
-    sender's MINE-or-OFFERED mask at the moment it locked for the round (row-major,
-    `numpy.packbits`); `position` decides which survivor takes which cell; `epoch_hi` is the highest
+    sender's MINE mask at the moment it locked for the round (row-major, `numpy.packbits`);
+    `offers` its offers then awaiting an ack, (peer, tid, cells), and `accepted` every offer it
+    had accepted, (owner, tid): an OFFERED cell is held only while its receiver has not accepted it
+    (swarm seed 2216); `position` decides which survivor takes which cell; `epoch_hi` is the highest
     cell epoch the sender knows; `have` lists the UAVs whose share of this round the sender holds
     (a peer missing from it is sent the share again)."""
 
@@ -320,6 +322,10 @@ class EstateShare(_Body):
     position: tuple[float, float]
     epoch_hi: NonNegativeInt = 0
     have: tuple[NonNegativeInt, ...] = ()
+    offers: tuple[
+        tuple[NonNegativeInt, NonNegativeInt, tuple[tuple[NonNegativeInt, NonNegativeInt], ...]], ...
+    ] = ()
+    accepted: tuple[tuple[NonNegativeInt, NonNegativeInt], ...] = ()
 
     @model_validator(mode="after")
     def _check_dead(self) -> EstateShare:
@@ -335,6 +341,8 @@ class EstateShare(_Body):
             "q": [self.position[0], self.position[1]],
             "e": self.epoch_hi,
             "v": list(self.have),
+            "f": [[peer, tid, [x for c in cells for x in c]] for peer, tid, cells in self.offers],
+            "a": [x for pair in self.accepted for x in pair],
         }
 
     @classmethod
@@ -354,6 +362,8 @@ class EstateShare(_Body):
             position=tuple(v["q"]),
             epoch_hi=v["e"],
             have=tuple(v["v"]),
+            offers=tuple(_offer(x) for x in v.get("f", ())),
+            accepted=_pairs(v.get("a", ()), "accepted"),
         )
 
 
@@ -418,10 +428,17 @@ class ResyncReply(_Body):
 
 
 def _pairs(flat: Any, name: str) -> tuple[tuple[Any, Any], ...]:
-    """(uav, life) pairs from their flat wire form."""
+    """Pairs ((uav, life), (owner, tid), cells) from their flat wire form."""
     if not isinstance(flat, (list, tuple)) or len(flat) % 2:
-        raise ValueError(f"{name} must be a flat list of (uav, life) pairs")
+        raise ValueError(f"{name} must be a flat list of pairs")
     return tuple((flat[k], flat[k + 1]) for k in range(0, len(flat), 2))
+
+
+def _offer(v: Any) -> tuple[Any, Any, tuple[tuple[Any, Any], ...]]:
+    """(peer, tid, cells) of an estate share's pending offer from its wire form."""
+    if not isinstance(v, (list, tuple)) or len(v) != 3:
+        raise ValueError("an offer must be [peer, tid, flat cells]")
+    return v[0], v[1], _pairs(v[2], "offered cells")
 
 
 def _check_pairs(dead: tuple[tuple[int, int], ...], readmitted: tuple[tuple[int, int], ...]) -> None:

@@ -13,12 +13,12 @@ Every cell moves through the transition table of `uavsearch.protocols.region`.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from uavsearch.protocols.handoff import Handoff, Settled
+from uavsearch.protocols.handoff import Handoff, Offered, Settled
 from uavsearch.protocols.messages import BrainMessage, Cell, RegionAck, RegionGrant, RegionRequest
 from uavsearch.protocols.notices import GrantTimedOut, RecordsFused, RegionChanged
 from uavsearch.protocols.port import Composed, Port
@@ -263,10 +263,18 @@ class RobustNegotiation(_Negotiation):
 
     # -- succession (`uavsearch.protocols.takeover`) -----------------------------------------------
     def abandon(self, peer: int) -> None:
-        """`peer` was declared dead: what was offered to it comes back, rounds awaiting it close."""
-        for settled in self.handoff.abandon(peer):
-            if settled.action is Action.RECLAIM:
-                self._reclaimed(settled)
+        """`peer` was declared dead: rounds awaiting it close (its offers wait for the round)."""
+        self.handoff.abandon(peer)
+
+    def snapshot_offers(self) -> tuple[tuple[Offered, ...], tuple[tuple[int, int], ...]]:
+        """What a takeover snapshot names besides the MINE cells: (pending offers, accepted offers)."""
+        return self.handoff.pending(), self.handoff.accepted()
+
+    def settle(self, cells: Iterable[Cell]) -> None:
+        """A takeover round put `cells` in the estate: those still OFFERED here are released."""
+        for settled in self.handoff.settle(cells):
+            t = settled.transfer
+            self.port.notify(RegionChanged("release", t.peer, t.offer.nonce, t.tid, settled.cells))
 
     def void(self) -> tuple[Cell, ...]:
         """This UAV was declared dead: it gives up every cell it holds and forgets its offers."""

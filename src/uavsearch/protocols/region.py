@@ -40,6 +40,7 @@ class Input(enum.Enum):
     ACCEPTED = "accepted"  # robust owner: the requester acknowledged the offer: the cell is its now
     REJECTED = "rejected"  # robust owner: the requester refused the offer: the cell comes back
     TAKE = "take"  # robust survivor: an estate cell of a UAV gone for good (`uavsearch.protocols.succession`)
+    SETTLE = "settle"  # robust survivor: an offered cell that a takeover round put in the estate
     VOID = "void"  # robust: a UAV declared dead gives its region up before it is re-admitted
 
 
@@ -61,7 +62,9 @@ class Action(enum.Enum):
 # is a cell offered to a peer that, having adopted it (the epoch proves it), offers it back before
 # its acknowledgement arrived. TAKE and VOID are the succession of a UAV gone for good
 # (`uavsearch.protocols.succession`): survivors take the cells nobody held, and the dead UAV, if it
-# comes back, gives up everything it held before it may own again.
+# comes back, gives up everything it held before it may own again. SETTLE ends an offer whose cell
+# the round put in the estate: its receiver is dead, or accepted it and has passed it on since
+# (swarm seed 2216), so the cell is the round's to give, not the offerer's to reclaim.
 TRANSITIONS: dict[tuple[Ownership, Input], tuple[Action, Ownership]] = {
     (Ownership.MINE, Input.YIELD): (Action.YIELD, Ownership.NOT_MINE),
     (Ownership.MINE, Input.OFFER): (Action.YIELD, Ownership.OFFERED),
@@ -70,6 +73,7 @@ TRANSITIONS: dict[tuple[Ownership, Input], tuple[Action, Ownership]] = {
     (Ownership.OFFERED, Input.ACCEPTED): (Action.RELEASE, Ownership.NOT_MINE),
     (Ownership.OFFERED, Input.REJECTED): (Action.RECLAIM, Ownership.MINE),
     (Ownership.NOT_MINE, Input.TAKE): (Action.TAKE, Ownership.MINE),
+    (Ownership.OFFERED, Input.SETTLE): (Action.RELEASE, Ownership.NOT_MINE),
     (Ownership.MINE, Input.VOID): (Action.VOID, Ownership.NOT_MINE),
     (Ownership.OFFERED, Input.VOID): (Action.VOID, Ownership.NOT_MINE),
 }

@@ -21,16 +21,20 @@ at any peer that holds that life dead (so a takeover, once begun anywhere, is ne
 
 Takeover round (survivor side). Every change of the view starts the round of the new view (its
 key; a key gets one snapshot, ever); its survivors are the UAVs the view does not hold dead:
-1. reclaim the cells this UAV had offered to a dead UAV (it will never acknowledge them), then
-   *lock*: take a snapshot of the cells this UAV holds (MINE or OFFERED) and refuse to adopt any
-   other cell (offers are rejected, `succession_lock`) until the round ends;
+1. *lock*: take a snapshot of the cells this UAV holds (MINE), of its offers awaiting an ack
+   (their cells OFFERED: to whom, under which tid) and of every offer it ever accepted, and refuse
+   to adopt any other cell (offers are rejected, `succession_lock`) until the round ends;
 2. send the snapshot (`EstateShare`: view, held mask, position, highest epoch known) to every
    survivor, again every `rto` to those whose share is missing, and answer a share that lacks ours
    with ours; a share of another view is merged into ours, and ours is sent back;
-3. with every survivor's share: the estate is every cell that no survivor held (the dead's cells,
-   and any cell left without an owner before: a round also sweeps orphans); each estate cell goes to
-   the survivor nearest to it (positions of the shares; ties to the lower index), which adopts its
-   part with an epoch above every epoch any survivor knows; unlock.
+3. with every survivor's share: a cell is held if a survivor has it MINE, or OFFERED to a survivor
+   whose share does not list that offer as accepted (a locked receiver refuses it, so the offerer
+   will reclaim it); the estate is every other cell (the dead's cells, cells offered to the dead,
+   cells a survivor accepted and passed on to the dead, and any cell left without an owner before:
+   a round also sweeps orphans). Each estate cell goes to the survivor nearest to it (positions of
+   the shares; ties to the lower index), which adopts its part with an epoch above every epoch any
+   survivor knows; a survivor that still has an estate cell OFFERED releases it first (-settle->);
+   unlock.
 A round superseded by a new view is abandoned (never completed later). A round has no time-out:
 re-locking with a new snapshot under the same key after unlocking would be unsafe (a peer may
 complete with the old one), so a survivor stays locked until every share is in or the view
@@ -39,13 +43,17 @@ changes (a survivor that never answers is, in the end, declared dead itself).
 Safety (no cell with two acting owners). Every survivor locks before it sends its share, and
 completes only with every share, so just before the first completion all survivors are locked at
 once; a locked UAV cannot gain a cell, so at that instant no survivor holds a cell that is not in
-some snapshot (a cell moving between two survivors is OFFERED at the giver, or already adopted by a
-receiver that was not yet locked, and then in that receiver's snapshot). Estate cells were held by
-no survivor at that instant and can be gained afterwards only by their one assignee: every
-survivor computes the same estate and the same assignment from the same shares. The dead UAV's own
-claim on them ends with its life: when it comes back it must void its region before it owns
-anything again, and a UAV that knows it is dead takes no part in rounds and adopts nothing until it
-is re-admitted. A cell whose takeover never completes stays unowned: never doubly owned.
+some snapshot (a cell moving between two survivors is OFFERED at the giver, and either its
+receiver had accepted it before it locked, and then adopted it - the cell is in its snapshot, or
+it passed it on along offers the same rule follows - or it had not, and then it refuses it while
+locked and the giver reclaims it: the giver's offer counts as held). Estate cells were held by no
+survivor at that instant and can be gained afterwards only by their one assignee: every survivor
+computes the same estate and the same assignment from the same shares, and an offerer cannot
+reclaim an estate cell (it settles the offer instead; an offer to a UAV declared dead is never
+reclaimed, since that UAV may have accepted it and passed the cell on). The dead UAV's own claim
+on them ends with its life: when it comes back it must void its region before it owns anything
+again, and a UAV that knows it is dead takes no part in rounds and adopts nothing until it is
+re-admitted. A cell whose takeover never completes stays unowned: never doubly owned.
 
 Resync (returning side). A suspended UAV senses nothing, plans nothing, yields nothing and adopts
 nothing; it asks every peer not judged gone (`Resync`), in the phases of `Phase`, moved only by
@@ -79,6 +87,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from uavsearch.protocols.handoff import Offered
 from uavsearch.protocols.messages import EstateShare, Resync, ResyncReply
 from uavsearch.protocols.region import CellLedger, Ownership, ProtocolError, pack_mask, unpack_mask
 from uavsearch.protocols.retry import Backoff, Retry
@@ -156,6 +165,24 @@ def transition(phase: Phase, signal: Signal) -> tuple[Effect, Phase]:
         why = REFUSED.get((phase, signal), "no such transition")
         raise ProtocolError(f"succession: {signal.value!r} in phase {phase.name.lower()!r}: {why}")
     return row
+
+
+def held_cells(rnd: Round, shape: tuple[int, int]) -> np.ndarray:
+    """The cells some survivor held when it locked: MINE there, or OFFERED to a survivor that had
+    not accepted the offer (it refuses it while locked, so the offerer reclaims it). An offer to a
+    UAV declared dead, or one its receiver accepted, holds nothing: the receiver, or whoever it
+    passed the cell to, says where the cell is (swarm seed 2216: a cell accepted, passed on to a
+    UAV that then died, and still OFFERED at its first owner, was counted as held and orphaned)."""
+    held = np.zeros(shape, dtype=bool)
+    for sh in rnd.shares.values():
+        held |= unpack_mask(sh.held, shape)
+    accepted = {k: set(sh.accepted) for k, sh in rnd.shares.items()}
+    for giver, sh in rnd.shares.items():
+        for peer, tid, cells in sh.offers:
+            if peer in rnd.survivors and (giver, tid) not in accepted.get(peer, ()) and cells:
+                ii, jj = zip(*cells, strict=True)
+                held[list(ii), list(jj)] = True
+    return held
 
 
 def assign_estate(estate: np.ndarray, positions: dict[int, tuple[float, float]]) -> np.ndarray:
@@ -277,6 +304,8 @@ class Succession:
                 list(m.position),
                 m.epoch_hi,
                 r.started,
+                [[p, t, [list(c) for c in cells]] for p, t, cells in m.offers],
+                [list(p) for p in m.accepted],
             ]
 
         return {
@@ -317,6 +346,12 @@ class Succession:
             held=bytes.fromhex(v[3]),
             position=(float(v[4][0]), float(v[4][1])),
             epoch_hi=int(v[5]),
+            offers=tuple(
+                (int(p), int(t), tuple((int(c[0]), int(c[1])) for c in cells)) for p, t, cells in v[7]
+            )
+            if len(v) > 7
+            else (),
+            accepted=tuple((int(o), int(t)) for o, t in v[8]) if len(v) > 8 else (),
         )
         key = key_of(mine)
         survivors = frozenset(range(self.team_size)) - set(unresolved(key))
@@ -339,14 +374,20 @@ class Succession:
             self.add_death(peer, self.lives[peer])
         return True
 
-    def snapshot(self, position: tuple[float, float], now: float) -> Round | None:
-        """Lock and start the round of the current view with what this UAV holds now; None when
+    def snapshot(
+        self,
+        position: tuple[float, float],
+        now: float,
+        offers: tuple[Offered, ...] = (),
+        accepted: tuple[tuple[int, int], ...] = (),
+    ) -> Round | None:
+        """Lock and start the round of the current view with what this UAV holds now (its MINE
+        cells; its offers awaiting an ack and the offers it accepted, from its hand-off); None when
         that round exists already (a key is never given a second snapshot)."""
         key = self.view()
         if (self.round is not None and self.round.key == key) or key in self.past:
             return None
-        states = self.ledger.state_array()
-        held = (states == Ownership.MINE) | (states == Ownership.OFFERED)
+        held = self.ledger.state_array() == Ownership.MINE
         mine = EstateShare(
             src=self.uav,
             dst=self.uav,
@@ -356,6 +397,8 @@ class Succession:
             held=pack_mask(held),
             position=position,
             epoch_hi=int(self.ledger.epoch.max(initial=0)),
+            offers=offers,
+            accepted=accepted,
         )
         survivors = frozenset(range(self.team_size)) - set(unresolved(key))
         rnd = Round(key, survivors, mine, {self.uav: mine}, started=now, retry=Retry(self.backoff))
@@ -398,11 +441,8 @@ class Succession:
 
     def complete(self, rnd: Round, shape: tuple[int, int]) -> Takeover:
         """Every share is here: the estate, its division, and this UAV's part (not yet adopted)."""
-        held = np.zeros(shape, dtype=bool)
-        positions: dict[int, tuple[float, float]] = {}
-        for k, sh in rnd.shares.items():
-            held |= unpack_mask(sh.held, shape)
-            positions[k] = sh.position
+        held = held_cells(rnd, shape)
+        positions = {k: sh.position for k, sh in rnd.shares.items()}
         owners = assign_estate(~held, positions)
         ci, cj = np.nonzero(owners == self.uav)
         epoch = max(sh.epoch_hi for sh in rnd.shares.values()) + 1

@@ -13,6 +13,8 @@ from __future__ import annotations
 from collections.abc import Collection, Mapping
 from typing import Any
 
+import numpy as np
+
 from uavsearch.protocols.messages import BrainMessage, DsfAck, DsfMessage, EstateShare, Resync, ResyncReply
 from uavsearch.protocols.negotiation import RobustNegotiation
 from uavsearch.protocols.notices import RegionChanged, Resumed
@@ -30,6 +32,11 @@ def view_problem(msg: EstateShare | ResyncReply, grid: tuple[int, int], team_siz
     if isinstance(msg, EstateShare):
         m, n = grid
         if len(msg.held) != (m * n + 7) // 8 or len(msg.lives) != team_size:
+            return "bad_estate_share"
+        offers_fit = all(
+            peer < team_size and all(i < m and j < n for i, j in cells) for peer, _, cells in msg.offers
+        )
+        if not offers_fit or any(owner >= team_size for owner, _ in msg.accepted):
             return "bad_estate_share"
     elif msg.lives and len(msg.lives) != team_size:
         return "bad_resync_reply"
@@ -159,7 +166,7 @@ class TakeoverProtocol(Composed):
 
     # -- the survivor side --------------------------------------------------------------------------
     def _begin_round(self) -> list[BrainMessage]:
-        """The view changed: reclaim what was offered to the dead, then lock, snapshot and send the
+        """The view changed: close the rounds that await the dead, then lock, snapshot and send the
         share of the round of the new view; nothing if that round exists already."""
         succ = self.machine
         out: list[BrainMessage] = []
@@ -176,7 +183,8 @@ class TakeoverProtocol(Composed):
         if succ.voided:  # dead in every view but its own: no survivor needs its share until it rejoins
             succ.abandon()
             return out
-        rnd = succ.snapshot(self.port.position, self.port.now)
+        offers, accepted = self.negotiation.snapshot_offers() if self.negotiation is not None else ((), ())
+        rnd = succ.snapshot(self.port.position, self.port.now, offers, accepted)
         if rnd is None:
             return out
         out.extend(succ.broadcast(rnd))
@@ -189,6 +197,9 @@ class TakeoverProtocol(Composed):
         port, ledger = self.port, self.regions.ledger
         tk = self.machine.complete(rnd, port.params.grid_size)
         assigned = tk.assignment >= 0
+        if self.negotiation is not None:  # offers of estate cells end: the round gives them
+            ii, jj = np.nonzero(assigned)
+            self.negotiation.settle(zip(ii.tolist(), jj.tolist(), strict=True))
         self.regions.owner[assigned] = tk.assignment[assigned]
         port.stats.takeovers += 1
         cells = tk.cells
