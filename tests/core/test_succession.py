@@ -371,10 +371,10 @@ def test_a_death_learnt_and_then_renewed_elsewhere_leaves_the_offer_to_the_round
     drop(m, lambda x: True)
     m.net.inflight += keep
     m.crash(d, freeze=True)
-    m.declare(g, d)  # d had accepted g's offer: g may not reclaim it, only the round settles it
+    m.declare(g, d)  # d had accepted g's offer: g may not reclaim it; it lets it go, the round gives it
     assert m.brains[g].stats.cells_reclaimed == 0
     states = m.brains[g].ledger.state_array()
-    assert all(states[c] == Ownership.OFFERED for c in offer.yielded)
+    assert all(states[c] == Ownership.NOT_MINE for c in offer.yielded)
     drop(m, lambda x: isinstance(x, EstateShare) and x.src == g)
     pump(m, lambda x: x in keep)  # h's renewal reaches g: the death stays until d gives its life up
     assert m.brains[g].succession.dead == {d: 0}
@@ -598,9 +598,62 @@ def test_an_unaccepted_offer_to_a_survivor_is_held_and_one_to_the_dead_is_not() 
     for peer, cell in ((k, (1, 1)), (d, (2, 2))):  # offers that nobody has answered yet
         hand[peer].open_round([g], 1, [cell], 0.0)
         hand[g].offer(RegionGrant(src=g, dst=peer, yielded=(cell,), records=(), nonce=1), 0.0)
-    hand[g].abandon(d)  # d is declared dead: its offer is not reclaimed (d may have accepted it)
-    assert ledgers[g].state((2, 2)) is Ownership.OFFERED
+    hand[g].abandon(d)  # d is declared dead: its offer is let go, not reclaimed (d may have accepted it)
+    assert ledgers[g].state((2, 2)) is Ownership.NOT_MINE and not hand[g].pending()[1:]
     machines = {u: Succession(u, 3, ledgers[u], backoff) for u in (g, k)}
     done = _round_of_survivors(machines, hand, dead=d)
     assert int(done[g].assignment[1, 1]) == -1  # k is locked and will refuse: g reclaims it later
     assert int(done[g].assignment[2, 2]) in (g, k)  # offered to the dead: the round gives it
+
+
+def test_a_survivor_locked_for_a_round_yields_nothing() -> None:
+    """Review of seed 2216's fix (scenario A): a locked survivor that still gave cells away left its
+    snapshot (MINE) stale; a cell it gave to a peer that passed it on to a UAV about to be declared
+    dead ended with no owner. A locked UAV now refuses requests."""
+    g, k, d = 0, 1, 2
+    m = SuccessionTeam()
+    m.setup(seed=3, n=3)
+    m.crash(d, freeze=False)
+    m.declare(g, d)  # g locks
+    drop(m, lambda x: True)
+    assert m.brains[g].succession.locked
+    m.deplete(k)
+    m.request(k)
+    asks = [x for x in m.net.inflight if isinstance(x, RegionRequest) and x.dst == g]
+    assert asks
+    drop(m, lambda x: True)
+    answer = m.brains[g].handle(asks[0], m.net.now)
+    assert not [x for x in answer.messages if isinstance(x, RegionGrant) and x.yielded]
+    assert m.brains[g].stats.rejected.get("succession_lock", 0) >= 1
+    m.declare(k, d)
+    quiet(m)
+
+
+def test_an_offer_to_the_dead_is_let_go_so_a_later_rejection_cannot_reclaim_it() -> None:
+    """Review of seed 2216's fix (scenario B): an offer to a UAV declared dead, kept OFFERED through a
+    round its offerer never completed, was reclaimed when the dead UAV, re-admitted, rejected a copy:
+    the estate's assignee owned the cells too."""
+    a, p, d, e = 0, 1, 2, 3
+    m = SuccessionTeam()
+    m.setup(seed=3, n=4)
+    m.deplete(d)
+    m.request(d)
+    pump(m, lambda x: isinstance(x, RegionRequest) and x.dst == a)  # a offers cells to d
+    offer = next(x for x in m.net.inflight if isinstance(x, RegionGrant) and x.src == a and x.yielded)
+    drop(m, lambda x: True)  # the offer is lost
+    m.crash(d, freeze=True)
+    m.brains[p].arrived(tuple(map(float, sorted(offer.yielded)[0])), 0.0)  # p is the nearest survivor
+    for o in (a, p, e):
+        m.declare(o, d)
+    pump(m, lambda x: isinstance(x, EstateShare) and not (x.src == p and x.dst == a))
+    drop(m, lambda x: isinstance(x, EstateShare) and x.src == p and x.dst == a)  # a never completes
+    assert any(m.brains[p].region[c] for c in offer.yielded)
+    assert all(m.brains[a].ledger.state(c) is Ownership.NOT_MINE for c in offer.yielded)
+    m.crash(e, freeze=False)
+    for o in (a, p):
+        m.declare(o, e)
+    pump(m, lambda x: isinstance(x, EstateShare))
+    m.wake(d, restart=False)
+    m.declare(d, e)
+    quiet(m)  # safe after every step: no cell with two acting owners
+    assert m.brains[a].stats.cells_reclaimed == 0

@@ -262,13 +262,25 @@ class Handoff:
         return Decision(False, fresh=True, reason=reason)
 
     # -- succession (`uavsearch.protocols.succession`) -----------------------------------------------------
-    def abandon(self, peer: int) -> None:
-        """`peer` was declared dead: rounds awaiting its grants close. What was offered to it stays
-        OFFERED: it may have accepted a cell and passed it on before it died, so only the takeover
-        round can say where the cell is (`pending`, `accepted`, `settle`); reclaiming it here could
-        give it a second owner."""
+    def abandon(self, peer: int) -> list[Settled]:
+        """`peer` was declared dead: rounds awaiting its grants close, and what was offered to it is
+        let go (OFFERED -settle-> NOT_MINE), never reclaimed: it may have accepted a cell and passed
+        it on before it died, so the takeover round, whose snapshots count an offer to the dead as
+        holding nothing, gives the cell to whoever holds it or to the estate's assignee (reclaiming
+        it could make a second owner; keeping it offered could be reclaimed later, when the dead
+        UAV, re-admitted, rejects a copy)."""
         for key in [k for k in self.open if k[0] == peer]:
             del self.open[key]
+        return self.settle_offers(t for t, tr in self.transfers.items() if tr.peer == peer)
+
+    def settle_offers(self, tids: Iterable[int]) -> list[Settled]:
+        """The offers `tids` (those still pending) end without an ack: their cells go NOT_MINE."""
+        out = []
+        for tid in sorted(set(tids)):
+            t = self.transfers.get(tid)
+            if t is not None:
+                out.extend(self.settle(sorted(t.cells)))
+        return out
 
     def pending(self) -> tuple[Offered, ...]:
         """The offers awaiting an ack, as a takeover snapshot names them: (peer, tid, cells)."""
@@ -280,8 +292,8 @@ class Handoff:
         return tuple(sorted(key for key, ok in self.decided.items() if ok))
 
     def settle(self, cells: Iterable[Cell]) -> list[Settled]:
-        """A takeover round put `cells` in the estate: those this UAV still has OFFERED leave their
-        offers (OFFERED -settle-> NOT_MINE); the round's assignment decides their owner."""
+        """Those of `cells` this UAV still has OFFERED leave their offers (OFFERED -settle->
+        NOT_MINE): a takeover round, or a death, decides their owner."""
         by_tid: dict[int, list[Cell]] = {}
         for c in cells:
             tid = self._offered_in.pop(c, None)

@@ -116,8 +116,12 @@ class _Negotiation(Composed):
         """The owner's answer to a batch of requests: the tie-break (46), yields (47) and returned
         records (48); a yielded cell leaves R_l before the grant is sent (robust: as an offer)."""
         p = self.port
-        if p.suspended:  # what it holds may not be its own: it yields nothing
-            p.reject("suspended", requests[0] if requests else None)
+        lock = p.adoption_lock
+        if lock is not None:
+            # suspended: what it holds may not be its own; locked for a takeover round: its share
+            # says what it held when it locked, and a cell it gave away now could reach a UAV that
+            # dies before the round ends without the round knowing (review of swarm seed 2216)
+            p.reject(lock, requests[0] if requests else None)
             return []
         requests = self._fresh(requests)
         busy = p.inspected
@@ -263,18 +267,24 @@ class RobustNegotiation(_Negotiation):
 
     # -- succession (`uavsearch.protocols.takeover`) -----------------------------------------------
     def abandon(self, peer: int) -> None:
-        """`peer` was declared dead: rounds awaiting it close (its offers wait for the round)."""
-        self.handoff.abandon(peer)
+        """`peer` was declared dead: rounds awaiting it close, and what was offered to it is let go
+        (the takeover round gives it)."""
+        self._released(self.handoff.abandon(peer))
 
     def snapshot_offers(self) -> tuple[tuple[Offered, ...], tuple[tuple[int, int], ...]]:
         """What a takeover snapshot names besides the MINE cells: (pending offers, accepted offers)."""
         return self.handoff.pending(), self.handoff.accepted()
 
-    def settle(self, cells: Iterable[Cell]) -> None:
-        """A takeover round put `cells` in the estate: those still OFFERED here are released."""
-        for settled in self.handoff.settle(cells):
-            t = settled.transfer
-            self.port.notify(RegionChanged("release", t.peer, t.offer.nonce, t.tid, settled.cells))
+    def settle(self, tids: Iterable[int], cells: Iterable[Cell]) -> None:
+        """A takeover round completed: the offers `tids` (their receivers had accepted them) and the
+        estate `cells` still OFFERED here are released."""
+        self._released(self.handoff.settle_offers(tids))
+        self._released(self.handoff.settle(cells))
+
+    def _released(self, settled: Iterable[Settled]) -> None:
+        for s in settled:
+            t = s.transfer
+            self.port.notify(RegionChanged("release", t.peer, t.offer.nonce, t.tid, s.cells))
 
     def void(self) -> tuple[Cell, ...]:
         """This UAV was declared dead: it gives up every cell it holds and forgets its offers."""

@@ -33,8 +33,11 @@ key; a key gets one snapshot, ever); its survivors are the UAVs the view does no
    cells a survivor accepted and passed on to the dead, and any cell left without an owner before:
    a round also sweeps orphans). Each estate cell goes to the survivor nearest to it (positions of
    the shares; ties to the lower index), which adopts its part with an epoch above every epoch any
-   survivor knows; a survivor that still has an estate cell OFFERED releases it first (-settle->);
-   unlock.
+   survivor knows; a survivor lets go (-settle->) of its offers that held nothing in the round
+   and of any estate cell it still has OFFERED, before it takes its part; unlock.
+   A locked UAV yields nothing either (requests are refused, `succession_lock`): a cell it gave
+   away after its snapshot could reach a UAV that dies before the round ends, unseen by the round.
+   An offer to a UAV declared dead is let go at once (`Handoff.abandon`), never reclaimed.
 A round superseded by a new view is abandoned (never completed later). A round has no time-out:
 re-locking with a new snapshot under the same key after unlocking would be unsafe (a peer may
 complete with the old one), so a survivor stays locked until every share is in or the view
@@ -49,8 +52,9 @@ it passed it on along offers the same rule follows - or it had not, and then it 
 locked and the giver reclaims it: the giver's offer counts as held). Estate cells were held by no
 survivor at that instant and can be gained afterwards only by their one assignee: every survivor
 computes the same estate and the same assignment from the same shares, and an offerer cannot
-reclaim an estate cell (it settles the offer instead; an offer to a UAV declared dead is never
-reclaimed, since that UAV may have accepted it and passed the cell on). The dead UAV's own claim
+reclaim an estate cell (it settles the offer instead; an offer to a UAV declared dead is let go,
+never reclaimed, since that UAV may have accepted it and passed the cell on; and since a locked
+UAV gives nothing away, its snapshot stays exact until it completes). The dead UAV's own claim
 on them ends with its life: when it comes back it must void its region before it owns anything
 again, and a UAV that knows it is dead takes no part in rounds and adopts nothing until it is
 re-admitted. A cell whose takeover never completes stays unowned: never doubly owned.
@@ -167,6 +171,18 @@ def transition(phase: Phase, signal: Signal) -> tuple[Effect, Phase]:
     return row
 
 
+def spent_offers(rnd: Round, uav: int) -> tuple[int, ...]:
+    """The tids of `uav`'s snapshot offers that hold nothing in the round: their receiver is not a
+    survivor, or its share lists the offer as accepted. The offerer lets them go when the round
+    completes (their cells are the receiver's, whoever it passed them to, or the estate's)."""
+    accepted = {k: set(sh.accepted) for k, sh in rnd.shares.items()}
+    return tuple(
+        tid
+        for peer, tid, _ in rnd.shares[uav].offers
+        if peer not in rnd.survivors or (uav, tid) in accepted.get(peer, ())
+    )
+
+
 def held_cells(rnd: Round, shape: tuple[int, int]) -> np.ndarray:
     """The cells some survivor held when it locked: MINE there, or OFFERED to a survivor that had
     not accepted the offer (it refuses it while locked, so the offerer reclaims it). An offer to a
@@ -223,6 +239,7 @@ class Takeover:
     cells: tuple[tuple[int, int], ...]
     epoch: int
     assignment: np.ndarray  # the whole estate's new owners (-1 elsewhere)
+    spent: tuple[int, ...] = ()  # this UAV's offers that held nothing in the round (`spent_offers`)
 
 
 class Succession:
@@ -450,7 +467,7 @@ class Succession:
         self._retire(rnd)
         self.completed = self.completed | {rnd.key}
         cells = tuple((int(i), int(j)) for i, j in zip(ci, cj, strict=True))
-        return Takeover(rnd.key, cells, epoch, owners)
+        return Takeover(rnd.key, cells, epoch, owners, spent_offers(rnd, self.uav))
 
     def pending_about(self, uav: int, life: int) -> bool:
         """Whether a round about (uav, life) is still under way here."""

@@ -197,9 +197,9 @@ class TakeoverProtocol(Composed):
         port, ledger = self.port, self.regions.ledger
         tk = self.machine.complete(rnd, port.params.grid_size)
         assigned = tk.assignment >= 0
-        if self.negotiation is not None:  # offers of estate cells end: the round gives them
+        if self.negotiation is not None:  # offers that held nothing end: the round gives their cells
             ii, jj = np.nonzero(assigned)
-            self.negotiation.settle(zip(ii.tolist(), jj.tolist(), strict=True))
+            self.negotiation.settle(tk.spent, zip(ii.tolist(), jj.tolist(), strict=True))
         self.regions.owner[assigned] = tk.assignment[assigned]
         port.stats.takeovers += 1
         cells = tk.cells
