@@ -48,6 +48,7 @@ from uavsearch.brain import (
     RegionChanged,
     Resumed,
     Step,
+    TeamStop,
     make_brain,
 )
 from uavsearch.methods import MethodSpec, get_method
@@ -86,6 +87,7 @@ CHANNEL_OF_KIND = {
     "estate": keys.SUCCESSION,
     "resync": keys.SUCCESSION,
     "resync_reply": keys.SUCCESSION,
+    "coverage": keys.COVERAGE,
 }
 BRAIN_MESSAGE_TYPES = typing.get_args(BrainMessage)
 
@@ -156,6 +158,13 @@ def session_spec(cfg: ProcessConfig) -> SessionSpec:
     )
 
 
+def _check_config(cfg: AgentConfig, team_size: int) -> None:
+    if not 0 <= cfg.uav < team_size:
+        raise ValueError(f"--uav {cfg.uav}: the scene has UAVs 0..{team_size - 1}")
+    if cfg.speed <= 0:
+        raise ValueError("--speed must be positive")
+
+
 class Agent:
     """One UAV's host (see the module docstring): its brain, its Bus and its tasks; `run` is its life."""
 
@@ -164,10 +173,7 @@ class Agent:
         self.host = host
         self.scene = host.load_scene(cfg)
         self.params = mission_params(self.scene, cfg.params_json)
-        if not 0 <= cfg.uav < len(self.scene.starts):
-            raise ValueError(f"--uav {cfg.uav}: the scene has UAVs 0..{len(self.scene.starts) - 1}")
-        if cfg.speed <= 0:
-            raise ValueError("--speed must be positive")
+        _check_config(cfg, len(self.scene.starts))
         # this agent's mission clock, on the host's sources: started by the monitor's `start`
         self.clock = host.clock.at_speed(cfg.speed)
         self.profile = host.load_profile(cfg).for_mission(self.params.d_com)
@@ -315,6 +321,10 @@ class Agent:
             elif isinstance(ev, RecordsFused):
                 self.search.wake.set()
                 self.search.learnt.set()
+            elif isinstance(ev, TeamStop):  # local termination: the team decided (here or heard)
+                self.tele(tm.EV_TEAM_STOP, by=ev.by, at=ev.at, estimate=round(ev.estimate, 6))
+                self.stop_reason = f"team decision (UAV {ev.by} at {ev.at:.1f} mission s)"
+                self.stopping.set()
         self.send_brain(list(step.messages))
         self.robust.arm()
         if self.host.observer is not None:
@@ -399,7 +409,8 @@ class Agent:
             elif body.command == tm.CMD_START:
                 self.tele(tm.EV_STARTED)  # the monitor missed our first answer
             elif body.command == tm.CMD_STOP:
-                self.stop_reason = str(body.args.get("reason", ""))
+                if not self.stopping.is_set():  # a team decision it stopped on stays its reason
+                    self.stop_reason = str(body.args.get("reason", ""))
                 self.stopping.set()
             elif body.command == tm.CMD_REPORT:
                 self.stopping.set()
@@ -479,8 +490,9 @@ class Agent:
                 return 3
             self.tele_region({"type": "initial"})
             daemons.append(tasks.create_task(self.stats(), name="stats"))
-            if self.brain.robust:
+            if self.brain.robust or self.brain.termination is not None:  # retransmissions, gossip
                 daemons.append(tasks.create_task(self.robust.timers(), name="timers"))
+            if self.brain.robust:
                 daemons.append(
                     tasks.create_task(self.robust.succession(self.restored > 0), name="succession")
                 )

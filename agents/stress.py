@@ -154,6 +154,8 @@ def run_row(spec: RowSpec) -> dict[str, Any]:
     row["profile_source"] = spec.profile
     for f in ROW_FIELDS[4:] + EXTRA_FIELDS:
         row[f] = doc.get(f)
+    if "termination" in doc:  # local termination (the paper's rule adds nothing to a row)
+        row["termination"] = doc["termination"]
     row["cpu_s"] = doc.get("cpu_s")
     row["wall_s"] = doc.get("sim_wall_s", doc.get("wall_s"))
     return row
@@ -332,8 +334,31 @@ def summarize_rows(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 "payload_bytes": mean_of([r["payload_bytes"] for r in rs]),
                 "cpu_s": mean_of([r.get("cpu_s") for r in rs]),
             }
+            | termination_summary(rs)
         )
     return out
+
+
+def termination_summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Local termination over rows: every UAV's lag (stop - oracle T_end) pooled, p50/p99/max; the
+    stops before the crossing and the UAVs that never stopped, summed (both must be 0). Nothing
+    when no row ran the local rule."""
+    terms = [r["termination"] for r in rows if r.get("termination")]
+    if not terms:
+        return {}
+    lags = sorted(
+        stop["t"] - t["oracle_t_end_s"]
+        for t in terms
+        if t["oracle_t_end_s"] is not None
+        for stop in t["stops"].values()
+    )
+    return {
+        "termination_lag_p50": _rank(lags, 0.5),
+        "termination_lag_p99": _rank(lags, 0.99),
+        "termination_lag_max": _rank(lags, 1.0),
+        "early_stops": sum(int(t["early_stops"]) for t in terms),
+        "never_stopped": sum(len(t["never_stopped"]) for t in terms),
+    }
 
 
 def _channel_totals(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, int]]:
@@ -347,6 +372,28 @@ def _channel_totals(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, int]]
             for f in t:
                 t[f] += int(c.get(f, 0) or 0)
     return dict(sorted(total.items()))
+
+
+def _rank(values: Sequence[float], q: float) -> float | None:
+    """The q-quantile of sorted `values` by rank (None when empty)."""
+    return round(values[min(len(values) - 1, int(q * len(values)))], 3) if values else None
+
+
+def termination_table(summary: Sequence[dict[str, Any]]) -> str:
+    """Local termination per (profile, protocol): lag p50 / p99 / max (mission s), early stops and
+    UAVs that never stopped; empty when no row ran the local rule."""
+    from uavsearch.cli.output import format_table
+
+    rows = [
+        (s["profile"], s["protocol"], _f(s["termination_lag_p50"], 2), _f(s["termination_lag_p99"], 2),
+         _f(s["termination_lag_max"], 2), s["early_stops"], s["never_stopped"])
+        for s in summary
+        if "termination_lag_p50" in s
+    ]  # fmt: skip
+    if not rows:
+        return ""
+    header = ("profile", "protocol", "lag p50 s", "lag p99 s", "lag max s", "early_stops", "never_stopped")
+    return "\ntermination (local rule)\n" + format_table(header, rows, align="<<" + ">" * 5)
 
 
 def summary_table(summary: Sequence[dict[str, Any]]) -> str:
@@ -387,7 +434,7 @@ def summary_table(summary: Sequence[dict[str, Any]]) -> str:
         )
         for s in summary
     ]
-    return format_table(header, rows, align="<<" + ">" * (len(header) - 2))
+    return format_table(header, rows, align="<<" + ">" * (len(header) - 2)) + termination_table(summary)
 
 
 def _f(v: float | None, digits: int = 3) -> str:

@@ -52,6 +52,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--seed", type=int, default=9, help="first scene seed (default 9)")
     p.add_argument("--panel", choices=("A", "B"), default="A")
     p.add_argument("--method", choices=method_names(), default="proposed")
+    p.add_argument(
+        "--termination",
+        choices=("oracle", "local"),
+        default="oracle",
+        help="oracle: the paper's T_end, the monitor stops the team when the team-wide union crosses "
+        "coverage_stop (default); local: every UAV stops on the team's own gossiped decision, and the "
+        "rows carry termination lag, early stops and UAVs that never stopped",
+    )
     add_sweep_arguments(p, zenoh=True)
     p.add_argument(
         "--speed", type=positive_float, default=50.0, help="zenoh runtime: mission speed-up (default 50)"
@@ -87,6 +95,7 @@ def cmd_stress(args: argparse.Namespace) -> int:
             panel=args.panel,
             method=args.method,
             speed=args.speed,
+            params={"termination": "local"} if args.termination == "local" else None,
         )
     except ValueError as exc:  # bad profile, protocol or count: say which
         print(f"uavsearch stress: {exc}", file=sys.stderr)

@@ -16,6 +16,8 @@ whose `event` is the kind and `data` the model's fields; every event carries `t`
 |                              | restarted from its journal)            |                                   |
 | `resumed` (`Resumed`)        | robust: searching again after a resync | life, voided                      |
 | `declared_dead`              | robust: this UAV judged a peer dead    | peer (`DeclaredDead`)             |
+| `team_stop` (`TeamStopped`)  | local termination: it stops on the     | by, at, estimate                  |
+|                              | team's decision (its own or heard)     |                                   |
 | `region` (`Region`)          | the responsibility region changed      | region (hex bitmap), cause        |
 | `msg_sent` (`MsgSent`)       | a brain message was put on the wire    | kind, channel, dst, body          |
 | `msg_recv` (`MsgRecv`)       | not sent (`brain_recv` counts them)    | kind, channel, src                |
@@ -141,6 +143,17 @@ class Resumed(TelemetryEvent):
     voided: bool
 
 
+class TeamStopped(TelemetryEvent):
+    """Local termination: the agent stops searching on the team's decision, made at mission time
+    `at` by UAV `by` (this one when its own estimate crossed); `estimate` is its coverage estimate
+    then. The event's `t` is when it stopped."""
+
+    event: ClassVar[str] = "team_stop"
+    by: int
+    at: float
+    estimate: float
+
+
 class DeclaredDead(TelemetryEvent):
     """Robust: this agent judged `peer` dead (gone longer than the takeover timeout)."""
 
@@ -242,6 +255,7 @@ TELEMETRY_KINDS: dict[str, type[TelemetryEvent]] = {
         Loiter,
         Resync,
         Resumed,
+        TeamStopped,
         DeclaredDead,
         Region,
         MsgSent,
@@ -260,6 +274,7 @@ EV_ARRIVE = Arrive.event
 EV_LOITER = Loiter.event
 EV_RESYNC = Resync.event
 EV_RESUMED = Resumed.event
+EV_TEAM_STOP = TeamStopped.event
 EV_DECLARED_DEAD = DeclaredDead.event
 EV_REGION = Region.event
 EV_MSG_SENT = MsgSent.event

@@ -36,10 +36,11 @@ REGION_GRANT = "region/grant"
 FUSION = "fusion"  # Hollinger-TRO: belief maps and planned paths
 AUCTION = "auction"  # Hou: task-auction bids
 SUCCESSION = "region/estate"  # robust: takeover shares of a UAV gone for good, resync of one back
+COVERAGE = "coverage"  # local termination: coverage gossip and the team's stop decision
 TELEMETRY = "telemetry"
 CONTROL = "control"
 MONITOR_ID = 9999  # the ground station's (monitor's) id in key expressions: no UAV index reaches it
-AGENT_CHANNELS = (POSE, DSF, REGION_REQUEST, REGION_GRANT, FUSION, AUCTION, SUCCESSION)
+AGENT_CHANNELS = (POSE, DSF, REGION_REQUEST, REGION_GRANT, FUSION, AUCTION, SUCCESSION, COVERAGE)
 UNFAULTED_CHANNELS = TELEMETRY_PLANE_CHANNELS
 
 _MISSION = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")

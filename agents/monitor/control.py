@@ -213,6 +213,8 @@ class Monitor:
         cfg, led = self.cfg, self.ledger
         if led.ev.ended:
             return f"T_end: coverage {led.ev.coverage:.3f} > {self.setup.params.coverage_stop}"
+        if led.team_stopped():
+            return f"the team stopped by itself: every UAV on a decision (coverage {led.ev.coverage:.3f})"
         failure = led.failure()
         if failure:
             return failure

@@ -100,10 +100,12 @@ class Ledger:
     causal_waits: int = 0  # adoptions held back for their yield
     causal_timeouts: int = 0  # adoptions applied without their yield
     bad_telemetry: Counter[str] = field(default_factory=Counter)  # malformed events per event name
+    # local termination: each agent's stop on the team's decision (the oracle T_end is only measured)
+    team_stops: dict[int, tm.TeamStopped] = field(default_factory=dict)
 
     def __post_init__(self, now: float) -> None:
         s = self.setup
-        self.ev = Evaluator(s.scene.truth.targets, s.grid, s.params.coverage_stop)
+        self.ev = Evaluator(s.scene.truth.targets, s.grid, self.evaluator_stop)
         self.regions = {k: s.initial_owner == k for k in range(s.k)}
         self.paths = {k: [(float(s.starts[k][0]), float(s.starts[k][1]))] for k in range(s.k)}
         self.loiter = {k: False for k in range(s.k)}
@@ -112,6 +114,25 @@ class Ledger:
     @property
     def k(self) -> int:
         return self.setup.k
+
+    @property
+    def local(self) -> bool:
+        """The team ends its own mission (`termination="local"`): T_end is measured, not acted on."""
+        return self.setup.params.termination == "local"
+
+    @property
+    def evaluator_stop(self) -> float:
+        """The evaluators' threshold: the paper's (they end at T_end), or none under the local rule
+        (the mission runs on until the team stops, and is measured up to then)."""
+        return 1.0 if self.local else self.setup.params.coverage_stop
+
+    def crossed(self, ev: Evaluator) -> bool:
+        return ev.coverage > self.setup.params.coverage_stop
+
+    def team_stopped(self) -> bool:
+        """Local termination: every agent still in the mission stopped on the team's decision."""
+        gone = set(self.lost) | set(self.crashed) | set(self.down)
+        return self.local and all(k in self.team_stops for k in self.started - gone) and bool(self.started)
 
     @property
     def grid(self) -> tuple[int, int]:
@@ -156,9 +177,13 @@ class Ledger:
             self.after_t_end["sense"] += 1
             return
         self.ev.on_sense(src, ev.cell, ev.z)
-        if self.ev.ended:
+        if self.t_end_mission is None and self.crossed(self.ev):
             self.t_end_mission = ev.t
             self.t_end_wall = now
+
+    def on_team_stop(self, src: int, ev: tm.TeamStopped, now: float) -> None:
+        self.team_stops.setdefault(src, ev)
+        self.last_activity = now
 
     def on_move(self, src: int, ev: tm.Move, now: float) -> None:
         self.paths[src].append(ev.to)
@@ -303,13 +328,17 @@ class Ledger:
 
     def causal_evaluator(self) -> tuple[Evaluator, float | None]:
         """The evaluator fed every recorded sense, move and message in mission-time order (ties in
-        arrival order, which keeps each agent's own order), up to T_end; and T_end's mission time
-        (None when the coverage threshold was never passed)."""
+        arrival order, which keeps each agent's own order), up to T_end (the paper's rule; the whole
+        run under the local rule, where T_end is only measured); and T_end's mission time (None
+        when the coverage threshold was never passed)."""
         s = self.setup
-        ev = Evaluator(s.scene.truth.targets, s.grid, s.params.coverage_stop)
+        ev = Evaluator(s.scene.truth.targets, s.grid, self.evaluator_stop)
+        crossed: float | None = None
         for t, _, what, args in sorted(self.timeline, key=lambda e: (e[0], e[1])):
             if what == "sense":
                 ev.on_sense(*args)
+                if crossed is None and self.crossed(ev):
+                    crossed = t
                 if ev.ended:
                     return ev, t
             elif what == "move":
@@ -318,7 +347,7 @@ class Ledger:
                 ev.travel -= args[0]
             else:
                 ev.on_message(*args)
-        return ev, None
+        return ev, crossed
 
     # -- regions and failures ------------------------------------------------------------------------
     def set_region(self, src: int, region: np.ndarray) -> None:
@@ -388,6 +417,7 @@ _HANDLERS: dict[type[tm.TelemetryEvent], Handler] = {
     tm.Loiter: Ledger.on_loiter,
     tm.Resync: Ledger.on_succession,
     tm.Resumed: Ledger.on_succession,
+    tm.TeamStopped: Ledger.on_team_stop,
     tm.DeclaredDead: Ledger.on_succession,
     tm.Region: Ledger.on_region,
     tm.MsgSent: Ledger.on_msg_sent,

@@ -46,11 +46,43 @@ def finish(ledger: Ledger, cfg: MonitorConfig, ending: Ending) -> dict[str, Any]
     t_end = causal_t_end if causal_t_end is not None or live_t_end is None else live_t_end
     fields = _run_fields(ledger, cfg) | ownership(ledger) | _dsf_fields(ledger) | _traffic_fields(ledger)
     fields["t_end_arrival_order_s"] = live_t_end
+    if ledger.local:  # the paper's rule adds nothing: its documents (and digests) stay as they were
+        fields["termination"] = termination(ledger, causal_t_end)
     trial = ev.result(ledger.setup.scene.seed, **fields, **_outcome_fields(ledger, ending, t_end))
     doc = trial.model_dump(mode="json")
     if cfg.out is not None:
         _write_results(doc, cfg, ledger, ev, ending.started)
     return doc
+
+
+def termination(ledger: Ledger, oracle_t: float | None) -> dict[str, Any]:
+    """How the mission ended. `rule`: "oracle" (the paper's: the monitor stops the team when the
+    team-wide union crosses coverage_stop) or "local" (each agent stops on the team's own decision,
+    `uavsearch.protocols.coverage`). Under the local rule: `oracle_t_end_s`, when the union crossed
+    (measured, not acted on); `stops`, each agent's stop (`t`) and the decision it stopped on (made
+    `at` by `by`; its `estimate` then); `termination_lag_s` (p50, p99, max of stop - oracle_t_end_s);
+    `early_stops`, stops before the crossing (must be 0); `never_stopped`, agents in the mission at
+    the end that never stopped on a decision (must be empty)."""
+    out: dict[str, Any] = {"rule": ledger.setup.params.termination, "oracle_t_end_s": oracle_t}
+    stops = {k: ev for k, ev in sorted(ledger.team_stops.items())}
+    lags = sorted(ev.t - oracle_t for ev in stops.values()) if oracle_t is not None else []
+    gone = set(ledger.lost) | set(ledger.crashed)
+    out.update(
+        stops={
+            str(k): {"t": ev.t, "by": ev.by, "at": ev.at, "estimate": ev.estimate} for k, ev in stops.items()
+        },
+        termination_lag_s=_lag_quantiles(lags),
+        early_stops=sum(1 for ev in stops.values() if oracle_t is None or ev.t < oracle_t),
+        never_stopped=sorted(k for k in ledger.started - gone if k not in stops),
+    )
+    return out
+
+
+def _lag_quantiles(lags: list[float]) -> dict[str, float | None]:
+    if not lags:
+        return {"p50": None, "p99": None, "max": None}
+    q = np.quantile(np.asarray(lags), [0.5, 0.99])
+    return {"p50": round(float(q[0]), 4), "p99": round(float(q[1]), 4), "max": round(lags[-1], 4)}
 
 
 # -- sums over the agents' reports -------------------------------------------------------------------

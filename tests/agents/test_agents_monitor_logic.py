@@ -298,6 +298,7 @@ def test_every_kind_has_its_model_and_a_good_body_decodes() -> None:
         C.EV_LOITER: {"loiter": True, "reason": "nothing left"},
         C.EV_RESYNC: {"reason": "restarted from its journal"},
         C.EV_RESUMED: {"life": 1, "voided": False},
+        C.EV_TEAM_STOP: {"by": 2, "at": 101.5, "estimate": 0.81},
         C.EV_DECLARED_DEAD: {"peer": 2},
         C.EV_REGION: {"region": "ff00", "cause": {"type": "adopt", "peer": 0, "nonce": 3, "tid": None}},
         C.EV_MSG_SENT: {"kind": "dsf", "channel": "dsf", "dst": 1, "body": {"h": 1, "r": []}},

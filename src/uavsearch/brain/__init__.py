@@ -21,6 +21,7 @@ from uavsearch.protocols.notices import (
     Rejected,
     Resumed,
     Step,
+    TeamStop,
 )
 
 
@@ -45,5 +46,6 @@ __all__ = [
     "Resumed",
     "Sense",
     "Step",
+    "TeamStop",
     "make_brain",
 ]

@@ -61,10 +61,11 @@ class Brain:
         self._renewed_at: dict[int, float] = {}  # robust: when `heard` last renewed a peer's budgets
         self.planner = method.planner(self)
         self.protocols: Protocols = compose(self, method)
-        self.dsf, self.negotiation, self.succession = (
+        self.dsf, self.negotiation, self.succession, self.termination = (
             self.protocols.flooding,
             self.protocols.negotiation,
             self.protocols.takeover,
+            self.protocols.termination,
         )
         self._handlers: dict[type, Callable[[BrainMessage], list[BrainMessage]]] = self.protocols.handlers(
             self.planner
@@ -192,6 +193,8 @@ class Brain:
         self.fuse(rec)
         self.inspected[cell] = True
         self.stats.sensed += 1
+        if self.termination is not None:
+            self.termination.sensed(cell)
         if rec.z == 1:
             self.stats.positives += 1
             if self.dsf is not None:

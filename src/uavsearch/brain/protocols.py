@@ -6,6 +6,7 @@ message table that reaches them.
 | `dsf` | `PaperFlooding` (Algorithm 2) | `RobustFlooding` (acknowledged) |
 | `adapt` | `PaperNegotiation` ((47)-(50)) | `RobustNegotiation` (acknowledged hand-off) |
 | `regions` | - | `TakeoverProtocol` (succession of a UAV gone for good) |
+| any, with `termination="local"` | `Termination` (coverage gossip, stop decision) | the same |
 
 A method without one of these composes nothing in its place; a message of a kind no composed
 protocol (nor the planner) takes is refused with the reason `refusal` names.
@@ -18,9 +19,11 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from uavsearch.methods.spec import MethodSpec, Planner
+from uavsearch.protocols.coverage import Termination
 from uavsearch.protocols.flooding import PaperFlooding, RobustFlooding
 from uavsearch.protocols.messages import (
     BrainMessage,
+    CoverageGossip,
     DsfMessage,
     EstateShare,
     Record,
@@ -54,10 +57,12 @@ class Protocols:
     flooding: PaperFlooding | RobustFlooding | None
     negotiation: PaperNegotiation | RobustNegotiation | None
     takeover: TakeoverProtocol | None
+    termination: Termination | None = None
 
     @property
     def composed(self) -> list[Composed]:
-        return [c for c in (self.flooding, self.negotiation, self.takeover) if c is not None]
+        every = (self.flooding, self.negotiation, self.takeover, self.termination)
+        return [c for c in every if c is not None]
 
     def handlers(self, planner: Planner) -> dict[type, Handler]:
         """The message table: kind -> handler (the succession kinds pass through its gate first)."""
@@ -81,6 +86,8 @@ class Protocols:
             return "dsf_disabled"
         if isinstance(msg, (RegionRequest, RegionGrant, RegionAck)) and self.negotiation is None:
             return "adaptation_disabled"
+        if isinstance(msg, CoverageGossip):
+            return "termination_not_local"
         if isinstance(msg, SUCCESSION_KINDS):
             return (
                 "succession_needs_robust"
@@ -110,6 +117,10 @@ class Protocols:
             records, cells = msg.records, list(msg.yielded)
         if isinstance(msg, (EstateShare, ResyncReply)):
             bad = view_problem(msg, port.params.grid_size, team)
+            if bad is not None:
+                return bad
+        if isinstance(msg, CoverageGossip):
+            bad = gossip_problem(msg, port.params.grid_size, team)
             if bad is not None:
                 return bad
         if any(r.origin >= team for r in records):
@@ -180,4 +191,15 @@ def compose(brain: BrainPort, method: MethodSpec) -> Protocols:
     if robust and method.regions:
         robust_negotiation = negotiation if isinstance(negotiation, RobustNegotiation) else None
         takeover = TakeoverProtocol(brain, regions, robust_negotiation, backoff)
-    return Protocols(brain, backoff, flooding, negotiation, takeover)
+    termination = Termination(brain, p.gossip_s) if p.termination == "local" else None
+    return Protocols(brain, backoff, flooding, negotiation, takeover, termination)
+
+
+def gossip_problem(msg: CoverageGossip, grid: tuple[int, int], team_size: int) -> str | None:
+    """Why a coverage gossip cannot be taken at all (its digest, logs or cells do not fit)."""
+    cells = grid[0] * grid[1]
+    if len(msg.lengths) != team_size or (msg.stop is not None and msg.stop[1] >= team_size):
+        return "bad_coverage_gossip"
+    if any(u >= team_size or any(c >= cells for c in part) for u, _, part in msg.suffixes):
+        return "bad_coverage_gossip"
+    return None

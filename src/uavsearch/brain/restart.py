@@ -36,6 +36,9 @@ def carry_on(
             brain.stats.sensed += 1
         if rec.z == 1 and brain.dsf is not None:
             brain.dsf.add_local(rec)
+    if brain.termination is not None:  # its own inspection log, in the order it sensed
+        own = sorted((r for r in records if r.origin == brain.uav), key=lambda r: r.seq)
+        brain.termination.rebuild(r.cell for r in own)
     if region is not None:
         mask = np.asarray(region, dtype=bool)
         if mask.shape != brain.inspected.shape:

@@ -57,6 +57,15 @@ class SearchParams(BaseModel):
     d_com: float = Field(15.0, gt=0, description="communication radius (cells)")
     n_r: int = Field(2, ge=1, description="N_r, DSF rounds (hop budget) per activation")
     coverage_stop: float = Field(0.8, gt=0, le=1, description="T_end: team coverage threshold")
+    termination: Literal["oracle", "local"] = Field(
+        "oracle",
+        description="oracle: the paper's T_end, the team-wide inspection union crossing coverage_stop; "
+        "local: each UAV stops when its own gossiped estimate crosses it, or when it learns that a "
+        "peer's did (uavsearch.protocols.coverage)",
+    )
+    gossip_s: float = Field(
+        2.0, gt=0, description="local termination: mission seconds between coverage gossips to each neighbour"
+    )
     clip: float = Field(1e-6, ge=0, lt=0.5, description="beliefs are clipped to [clip, 1-clip]")
     kernel_tol: float = Field(
         0.0,

@@ -24,7 +24,7 @@ from abc import ABC, abstractmethod
 from typing import Any, ClassVar, Literal
 
 import msgpack
-from pydantic import BaseModel, ConfigDict, Field, NonNegativeInt, model_validator
+from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, NonNegativeInt, model_validator
 
 Cell = tuple[int, int]
 RecordId = tuple[int, int]  # (origin UAV, origin sequence)
@@ -449,6 +449,42 @@ def _check_pairs(dead: tuple[tuple[int, int], ...], readmitted: tuple[tuple[int,
         raise ValueError("only a death can be re-admitted")
 
 
+class CoverageGossip(_Body):
+    """Local termination (`uavsearch.protocols.coverage`): the sender's digest of the team's
+    inspection logs (`lengths`: how many entries of each UAV's log it holds), the entries the
+    receiver lacked by its last digest (`suffixes`: (uav, first entry index, flat cell indices)),
+    and the earliest stop decision the sender knows (`stop`: mission time, deciding UAV)."""
+
+    kind: ClassVar[str] = "coverage"
+    lengths: tuple[NonNegativeInt, ...] = Field(min_length=1)
+    suffixes: tuple[tuple[NonNegativeInt, NonNegativeInt, tuple[NonNegativeInt, ...]], ...] = ()
+    stop: tuple[NonNegativeFloat, NonNegativeInt] | None = None
+
+    def to_wire(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"n": list(self.lengths)}
+        if self.suffixes:
+            out["x"] = [[u, start, list(cells)] for u, start, cells in self.suffixes]
+        if self.stop is not None:
+            out["s"] = [self.stop[0], self.stop[1]]
+        return out
+
+    @classmethod
+    def from_wire(cls, src: int, dst: int, v: dict[str, Any]) -> CoverageGossip:
+        suffixes = []
+        for x in v.get("x", ()):
+            if not isinstance(x, (list, tuple)) or len(x) != 3 or not isinstance(x[2], (list, tuple)):
+                raise ValueError("a suffix must be [uav, start, [cells]]")
+            suffixes.append((x[0], x[1], tuple(x[2])))
+        stop = v.get("s")
+        return cls(
+            src=src,
+            dst=dst,
+            lengths=tuple(v["n"]),
+            suffixes=tuple(suffixes),
+            stop=None if stop is None else tuple(stop),
+        )
+
+
 BrainMessage = (
     DsfMessage
     | RegionRequest
@@ -460,6 +496,7 @@ BrainMessage = (
     | EstateShare
     | Resync
     | ResyncReply
+    | CoverageGossip
 )
 BRAIN_MESSAGE_KINDS: dict[str, type[_Body]] = {
     m.kind: m
@@ -474,6 +511,7 @@ BRAIN_MESSAGE_KINDS: dict[str, type[_Body]] = {
         EstateShare,
         Resync,
         ResyncReply,
+        CoverageGossip,
     )
 }
 

@@ -3,7 +3,8 @@
 Notices tell the host what changed, so it need not diff the brain's state: a region changed hands
 (`RegionChanged`), records were fused (`RecordsFused`), an input was refused (`Rejected`), a grant
 wait ended (`GrantTimedOut`), the journalled protocol state changed (`ProtocolState`, robust), a
-suspended UAV may search again (`Resumed`). `BrainStats` counts what the brain did.
+suspended UAV may search again (`Resumed`), the team decided to stop (`TeamStop`, local
+termination). `BrainStats` counts what the brain did.
 """
 
 from __future__ import annotations
@@ -73,7 +74,17 @@ class Resumed:
     voided: bool  # it had been declared dead and gave its region up
 
 
-Notice = RegionChanged | RecordsFused | Rejected | GrantTimedOut | Resumed | ProtocolState
+@dataclass(frozen=True)
+class TeamStop:
+    """Local termination (`uavsearch.protocols.coverage`): this UAV holds its first stop decision,
+    made here (`by` is this UAV: its estimate crossed `coverage_stop`) or learnt from a peer."""
+
+    by: int
+    at: float  # the mission time the decision was made
+    estimate: float  # this UAV's coverage estimate when it made or learnt it
+
+
+Notice = RegionChanged | RecordsFused | Rejected | GrantTimedOut | Resumed | ProtocolState | TeamStop
 
 
 @dataclass(frozen=True)
