@@ -99,7 +99,7 @@ class SearchLoop:
             await asyncio.sleep(self.params.tau_s / self.cfg.speed)
             self.host.check_gap()
             z = self.sensor.sense(self.cfg.uav, s.cell, brain.position)
-            rec = brain.observe(s.cell, z)
+            rec = brain.observe(s.cell, z, self.clock.mission())
             if self.journal is not None:
                 self.journal.record(rec)
             self.tele(

@@ -23,6 +23,8 @@ def test_the_team_stops_by_itself_and_never_before_the_oracle(profile: str) -> N
     assert sorted(term["stops"]) == ["0", "1", "2", "3"] and term["never_stopped"] == []
     assert term["early_stops"] == 0
     assert all(s["t"] >= term["oracle_t_end_s"] for s in term["stops"].values())
+    # the decisions too (telemetry rounds times to 0.1 ms)
+    assert all(s["at"] >= term["oracle_t_end_s"] - 1e-3 for s in term["stops"].values())
     assert 0 <= term["termination_lag_s"]["max"] <= 10.0  # seconds of mission time, not minutes
     assert doc["messages"]["coverage"]["delivered"] > 0
 

@@ -184,8 +184,10 @@ class Brain:
             return None
         return self.detection.next(self.belief, self.planner.sense_mask)
 
-    def observe(self, cell: Cell, z: int) -> Record:
-        """Fuse the outcome of sensing `cell` from the current pose (Algorithm 1); returns the record."""
+    def observe(self, cell: Cell, z: int, now: float | None = None) -> Record:
+        """Fuse the outcome of sensing `cell` from the current pose (Algorithm 1); returns the record.
+        `now` (optional): the mission time of the outcome, which dates a local stop decision that
+        this sensing brings (`termination="local"`); nothing else reads it."""
         d = math.hypot(cell[0] - self.position[0], cell[1] - self.position[1])
         pd = float(detection_probability(d, self.params))
         rec = Record(origin=self.uav, seq=self._seq, cell=cell, z=1 if z else 0, pd=pd, pf=self.params.p_fa)
@@ -194,7 +196,7 @@ class Brain:
         self.inspected[cell] = True
         self.stats.sensed += 1
         if self.termination is not None:
-            self.termination.sensed(cell)
+            self.termination.sensed(cell, now)
         if rec.z == 1:
             self.stats.positives += 1
             if self.dsf is not None:

@@ -135,10 +135,11 @@ class Termination(Composed):
         return self.crdt.estimate()
 
     # -- inputs ---------------------------------------------------------------------------------
-    def sensed(self, cell: Cell) -> None:
-        """This UAV sensed `cell` (every sensing action, as the oracle counts it)."""
+    def sensed(self, cell: Cell, now: float | None = None) -> None:
+        """This UAV sensed `cell` at mission time `now` (default: the latest its host gave), every
+        sensing action, as the oracle counts it."""
         if self.crdt.append(self.port.uav, cell[0] * self.n + cell[1]):
-            self._check()
+            self._check(now)
 
     def handle(self, msg: BrainMessage, now: float) -> list[BrainMessage]:
         assert isinstance(msg, CoverageGossip)
@@ -152,9 +153,9 @@ class Termination(Composed):
         self._check()
         return []
 
-    def _check(self) -> None:
+    def _check(self, now: float | None = None) -> None:
         if self.decision is None and self.crdt.estimate() > self.port.params.coverage_stop:
-            self._learn((self.port.now, self.port.uav))
+            self._learn((self.port.now if now is None else max(now, self.port.now), self.port.uav))
 
     def _learn(self, decision: Decision) -> None:
         if self.decision is None or decision < self.decision:
