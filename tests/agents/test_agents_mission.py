@@ -205,9 +205,11 @@ async def test_a_robust_team_divides_a_dead_agents_cells_and_completes(
 async def test_a_frozen_agent_wakes_gives_up_its_taken_region_and_rejoins(
     tmp_path: Path, cleanup_launched
 ) -> None:  # type: ignore[no-untyped-def]
-    # at speed 10 the mission outlasts the freeze: the agent wakes while the team still searches
+    # at speed 8 the mission outlasts the freeze: the agent wakes (mission ~130 s) while the team
+    # still searches (T_end ~165-175 s). At speed 10 it woke at ~160 s, and on a loaded machine the
+    # team reached T_end (165 s) before the woken agent had resynchronised, so it counted as lost
     lm = await launch_mission(
-        tmp_path, "--agents", "4", "--panel", "A", "--seed", "2", "--profile", "ideal", "--speed", "10",
+        tmp_path, "--agents", "4", "--panel", "A", "--seed", "2", "--profile", "ideal", "--speed", "8",
         "--protocol", "robust", "--no-figures", "--freeze", "1@10:15",
     )  # fmt: skip
     cleanup_launched.append(lm)
