@@ -244,6 +244,8 @@ def _mission_options(args: argparse.Namespace) -> MissionOptions | None:
 
     if args.protocol != "paper":
         args.set = [*(args.set or []), f"protocol={args.protocol}"]
+    if args.termination != "oracle":
+        args.set = [*(args.set or []), f"termination={args.termination}"]
     if args.scene is None and args.seed is None:
         args.seed = 3
     try:
@@ -485,6 +487,14 @@ def _add_mission_ending(p: argparse.ArgumentParser) -> None:
         default="robust",
         help="region hand-off and DSF: robust (default; acknowledged, safe under faults) or the paper's "
         "one-shot protocols (ideal delivery assumed)",
+    )
+    p.add_argument(
+        "--termination",
+        choices=("oracle", "local"),
+        default="oracle",
+        help="who ends the mission: oracle (default, the paper's T_end: the monitor stops the team when "
+        "the team-wide union crosses coverage_stop) or local (each UAV stops on the team's own gossiped "
+        "coverage decision; the monitor only measures; docs/termination.md)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 

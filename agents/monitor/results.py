@@ -350,6 +350,14 @@ def format_table(doc: dict[str, Any]) -> str:
         ("mission time (s)", doc.get("mission_time_s")),
         ("wall (s)", doc.get("wall_s")),
     ]
+    term = doc.get("termination")
+    if term:  # local termination: how late the team learnt it was done, and whether any stopped early
+        lag = term.get("termination_lag_s") or {}
+        pairs[4:4] = [
+            ("oracle T_end (s)", term.get("oracle_t_end_s")),
+            ("termination lag p50 / max (s)", f"{lag.get('p50')} / {lag.get('max')}"),
+            ("early_stops / never_stopped", f"{term.get('early_stops')} / {term.get('never_stopped')}"),
+        ]
     text = format_pairs(pairs)
     msgs = doc.get("messages") or {}
     if msgs:

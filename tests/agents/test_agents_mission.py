@@ -314,3 +314,23 @@ async def test_a_monitor_killed_by_chaos_leaves_its_measurements(tmp_path: Path,
     assert [f["who"] for f in doc["chaos"]] == ["monitor"]
     assert lm.saw(r"measurements were rebuilt from")
     await no_process_left(lm.processes())
+
+
+@pytest.mark.processes
+async def test_a_team_stops_by_itself_over_zenoh(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
+    """`--termination local`: every agent stops on the team's gossiped decision, none before the
+    oracle T_end the monitor measured, and the table says how late."""
+    lm = await launch_mission(
+        tmp_path, "--agents", "4", "--panel", "A", "--seed", "2", "--profile", "lossy-30", "--speed", "50",
+        "--no-figures", "--termination", "local",
+    )  # fmt: skip
+    cleanup_launched.append(lm)
+    rc = await lm.wait(150)
+    assert rc == 0, "\n".join(lm.stderr[-30:])
+    doc = lm.metrics()
+    term = doc["termination"]
+    assert doc["end_reason"].startswith("the team stopped by itself"), doc["end_reason"]
+    assert term["early_stops"] == 0 and term["never_stopped"] == [] and len(term["stops"]) == 4
+    assert all(s["t"] >= term["oracle_t_end_s"] for s in term["stops"].values())
+    assert lm.saw(r"termination lag p50 / max")
+    await no_process_left(lm.processes())
