@@ -168,3 +168,9 @@ def test_trial_is_identical_with_numba_jit_disabled() -> None:
     plain = json.loads(r.stdout)
     jit = json.loads(json.dumps(run_trial(generate_scene("A", 12), "proposed").model_dump()))
     assert plain == jit
+
+
+def test_the_lockstep_reference_refuses_a_team_that_stops_by_itself() -> None:
+    scene = generate_scene("A", 3, SearchParams())
+    with pytest.raises(ValueError, match="termination='local'.*simulate --runtime async"):
+        run_trial(scene, "proposed", SearchParams(termination="local"))

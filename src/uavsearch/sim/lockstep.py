@@ -63,6 +63,13 @@ def run_trial(
             f"protocol={params.protocol!r}: the lockstep reference runs the paper's protocol; "
             "use `simulate --runtime async` (or `stress`) for the robust one"
         )
+    if params.termination != "oracle":
+        # the paper's trials end at T_end, which the lockstep cycle reads from the team-wide union
+        raise ValueError(
+            f"termination={params.termination!r}: the lockstep reference ends trials at the paper's "
+            "T_end; use `simulate --runtime async`, `stress --termination local` or `mission "
+            "--termination local` for a team that stops by itself"
+        )
     method = get_method(method) if isinstance(method, str) else method
     sim = _Lockstep(scene, method, params, trace)
     sim.run()
