@@ -83,3 +83,8 @@ def test_paired_test_is_the_paired_t_test() -> None:
     assert 0 < r["p"] < 1
     assert paired_test([1, 1], [1, 1]) == {"diff": 0.0, "ci95": [0.0, 0.0], "p": 1.0}
     assert paired_test([2, 2], [1, 1])["p"] == 0.0
+
+
+def test_compare_refuses_a_team_that_stops_by_itself(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["compare", "--scenes", "1", "--set", "termination=local", "--out", ""]) == 2
+    assert "ends trials at the paper's T_end" in capsys.readouterr().err

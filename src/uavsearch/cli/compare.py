@@ -286,6 +286,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if params.protocol != "paper":
         print("uavsearch compare: the lockstep reference runs the paper's protocol", file=sys.stderr)
         return 2
+    if params.termination != "oracle":
+        why = "the lockstep reference ends trials at the paper's T_end (termination=oracle)"
+        print(f"uavsearch compare: {why}; a team that stops by itself flies in stress", file=sys.stderr)
+        return 2
     try:
         check_writable(args.out, args.json)
     except ValueError as exc:
