@@ -64,7 +64,7 @@ def termination(ledger: Ledger, oracle_t: float | None) -> dict[str, Any]:
     `early_stops`, stops before the crossing (must be 0); `never_stopped`, agents in the mission at
     the end that never stopped on a decision (must be empty)."""
     out: dict[str, Any] = {"rule": ledger.setup.params.termination, "oracle_t_end_s": oracle_t}
-    stops = {k: ev for k, ev in sorted(ledger.team_stops.items())}
+    stops = dict(sorted(ledger.team_stops.items()))
     lags = sorted(ev.t - oracle_t for ev in stops.values()) if oracle_t is not None else []
     gone = set(ledger.lost) | set(ledger.crashed)
     out.update(

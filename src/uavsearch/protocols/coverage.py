@@ -34,8 +34,8 @@ exceeds the truth; some cells are only counted later than they could be.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
-from typing import Any, ClassVar
+from collections.abc import Iterable
+from typing import ClassVar
 
 import numpy as np
 
@@ -53,7 +53,7 @@ class CoverageLogs:
         self.logs: list[list[int]] = [[] for _ in range(team_size)]
         self.known = np.zeros(cells, dtype=bool)  # the union of every copy
         self.count = 0
-        self._own_seen = [set[int]() for _ in range(team_size)]  # the cells of each copy
+        self._cells = [set[int]() for _ in range(team_size)]  # the cells of each copy
 
     @property
     def cells(self) -> int:
@@ -67,14 +67,14 @@ class CoverageLogs:
 
     def append(self, uav: int, cell: int) -> bool:
         """UAV `uav` (this one) sensed `cell`: a new entry of its log if it is new there."""
-        if cell in self._own_seen[uav]:
+        if cell in self._cells[uav]:
             return False
         self._add(uav, cell)
         return True
 
     def _add(self, uav: int, cell: int) -> None:
         self.logs[uav].append(cell)
-        self._own_seen[uav].add(cell)
+        self._cells[uav].add(cell)
         if not self.known[cell]:
             self.known[cell] = True
             self.count += 1
@@ -110,7 +110,9 @@ class CoverageLogs:
 
 
 class Termination(Composed):
-    """One UAV's coverage estimate, gossip and stop decision (see the module docstring)."""
+    """One UAV's coverage estimate, gossip and stop decision (see the module docstring). Nothing of
+    it is journalled (`Composed.state` stays empty): a restarted UAV rebuilds its own log from its
+    records (`rebuild`) and hears the rest again."""
 
     kinds: ClassVar[tuple[type[BrainMessage], ...]] = (CoverageGossip,)
 
@@ -211,9 +213,3 @@ class Termination(Composed):
         for cell in own_cells:
             self.crdt.append(self.port.uav, cell[0] * self.n + cell[1])
         self._check()
-
-    def state(self) -> dict[str, Any]:
-        return {}
-
-    def load(self, state: Mapping[str, Any], now: float) -> None:
-        """Nothing is journalled here (the own log comes back from the records, `rebuild`)."""
