@@ -32,7 +32,6 @@ import math
 import os
 import resource
 import signal
-import socket
 import typing
 from collections import Counter
 from dataclasses import asdict, dataclass, field, fields
@@ -41,7 +40,6 @@ from typing import Any
 import structlog
 
 from uavsearch.brain import (
-    Brain,
     FlyTo,
     MissionSpec,
     RecordsFused,
@@ -58,18 +56,19 @@ from uavsearch.protocols.region import ProtocolError
 from uavsearch.sim.scenes import MatchedSensor
 from uavsearch.transport import keys
 from uavsearch.transport.bus import Bus, Received
-from uavsearch.transport.clock import Stopwatch
 from uavsearch.transport.process import die_with_parent
 from uavsearch.transport.session import SessionSpec, close_session, open_session
-from uavsearch.transport.wire_kinds import Control, PoseBeacon, Telemetry
+from uavsearch.transport.wire_kinds import Hello, PoseBeacon, Telemetry
 
 from . import telemetry as tm
 from .config import REAL_HOST, AgentConfig, Host, ProcessConfig, mission_params
+from .control_plane import obey_control, ready_data, watch_liveliness
 from .journal import Journal, carry_on
 from .neighbourhood import Neighbourhood
 from .peer_watch import PeerWatch
 from .robust import RobustDriver
 from .search import SearchLoop
+from .standalone import Summary, TeamStart, linger, self_start, summary_path
 from .waits import wait_for
 
 log = structlog.get_logger("uavsearch.agent")
@@ -131,19 +130,6 @@ def incarnation_epoch(now_ns: int, last: int | None, journal: Journal | None) ->
     if journal is not None:
         journal.epoch(epoch)
     return epoch
-
-
-def start_lag(args: dict[str, Any], wall_now: float, max_lag_s: float) -> float:
-    """Seconds since the monitor started the mission (the `start` carries its time of day), so that
-    every agent's mission clock reads the same: on a loaded host an agent may take the command
-    seconds after another, which at --speed 20 would skew its clock by a minute of mission time and
-    put its telemetry out of order with the team's. 0 when the clocks cannot be compared (no time
-    sent, or a lag that is negative or over `max_lag_s`)."""
-    sent = args.get("wall")
-    if not isinstance(sent, (int, float)):
-        return 0.0
-    lag = wall_now - float(sent)
-    return lag if 0.0 <= lag <= max_lag_s else 0.0
 
 
 def session_spec(cfg: ProcessConfig) -> SessionSpec:
@@ -208,6 +194,12 @@ class Agent:
                 self.brain, path, self.params.grid_size, self.peers, cfg.journal_fsync
             )
             self.search.journal = self.journal
+        # a team that needs nobody: it assembles by itself, and each agent keeps its own summary
+        self.team_start = TeamStart(self) if cfg.self_start else None
+        self.summary: Summary | None = None
+        if cfg.summary and cfg.state_dir is not None:
+            self.summary = Summary(summary_path(cfg.state_dir, cfg.uav), cfg.uav)
+        self.monitor_alive = False  # the monitor's liveliness token is there
 
     # -- clocks and kinematics -----------------------------------------------------------------
     def floored_span(self, mission_s: float) -> float:
@@ -219,9 +211,11 @@ class Agent:
 
     # -- telemetry -------------------------------------------------------------------------------
     def tele(self, event: str, **data: Any) -> None:
+        data.setdefault("t", round(self.clock.mission(), 4))
+        if self.summary is not None:
+            self.summary.note(event, data)
         if self.bus is None or self.bus.closed:
             return
-        data.setdefault("t", round(self.clock.mission(), 4))
         try:
             # not validated here: its data is this agent's own plain values (the monitor's Bus
             # validates every telemetry body it takes, and refuses and counts a bad one)
@@ -283,6 +277,10 @@ class Agent:
             self.brain.heard(msg.src, self.clock.mission())
             self.robust.arm()  # its retry budgets may have been renewed
             return
+        if isinstance(body, Hello):
+            if self.team_start is not None:
+                self.team_start.hear(msg.src, body)
+            return
         if not isinstance(body, BRAIN_MESSAGE_TYPES):
             return
         if self.restored and not self.started.is_set():
@@ -341,6 +339,8 @@ class Agent:
     def check_monitor(self) -> None:
         if self.exit.is_set() or not self.watch.monitor_lost(self.clock.monotonic()):
             return
+        if self.brain.termination is not None:  # the team ends its mission by itself: it carries on
+            return
         log.warning("monitor_lost", uav=self.cfg.uav)
         self.stop_reason = "monitor lost"
         self.stopping.set()
@@ -366,61 +366,10 @@ class Agent:
             await asyncio.sleep(self.beacon_s)
 
     async def liveliness(self, q: asyncio.Queue[tuple[int, bool]]) -> None:
-        while True:
-            uav, alive = await q.get()
-            self.check_gap()  # woken from a freeze: suspend before acting on what it missed
-            if uav == tm.MONITOR_ID and not alive and self.report.is_set():
-                self.exit.set()  # the monitor finished before its `exit` reached us
-                continue
-            if uav == tm.MONITOR_ID and not alive and self.started.is_set():
-                # the monitor may be gone (crashed host, Ctrl-C on it): unless its token comes back
-                # within `monitor_grace_s` (this process was frozen, a link blinked), nobody will
-                # stop or read us
-                self.watch.monitor_token(False, self.clock.monotonic())
-                continue
-            if uav == tm.MONITOR_ID and alive:
-                self.watch.monitor_token(True, self.clock.monotonic())
-                continue
-            if uav == self.cfg.uav or uav >= len(self.scene.starts):
-                continue
-            self.watch.token(uav, alive, self.clock.monotonic())
-            if alive and self.started.is_set():
-                self.apply(self.brain.peer_back(uav, self.clock.mission()))
-            elif not alive:
-                self.hood.forget(uav)
-                self.refresh_neighbours()
+        await watch_liveliness(self, q)
 
     async def control(self, sub: Any) -> None:
-        async for msg in sub:
-            self.check_gap()
-            body = msg.body
-            if not isinstance(body, Control) or msg.src != tm.MONITOR_ID:
-                continue
-            if body.dst is not None and body.dst != self.cfg.uav:
-                continue
-            if body.command == tm.CMD_START and not self.started.is_set():
-                # a restarted agent joins a running mission: its clock starts at the mission's time
-                elapsed = float(body.args.get("mission_t", 0.0)) if self.restored else 0.0
-                self.clock.start(elapsed, start_lag(body.args, self.clock.wall(), self.cfg.max_start_lag_s))
-                if self.restored and self.bus is not None:
-                    self.bus.not_before_t = self.clock.mission() - self.cfg.incarnation_margin_s
-                self.started.set()
-                self.tele(tm.EV_STARTED)
-            elif body.command == tm.CMD_START:
-                self.tele(tm.EV_STARTED)  # the monitor missed our first answer
-            elif body.command == tm.CMD_STOP:
-                if not self.stopping.is_set():  # a team decision it stopped on stays its reason
-                    self.stop_reason = str(body.args.get("reason", ""))
-                self.stopping.set()
-            elif body.command == tm.CMD_REPORT:
-                self.stopping.set()
-                self.report.set()
-            elif body.command == tm.CMD_EXIT:
-                # the mission is over: an agent that missed `stop` and `report` (frozen or cut off
-                # when they were sent) stops, reports and leaves too, instead of searching for ever
-                self.stopping.set()
-                self.report.set()
-                self.exit.set()
+        await obey_control(self, sub)
 
     async def stats(self) -> None:
         cfg = self.cfg
@@ -429,6 +378,8 @@ class Agent:
         while True:
             await asyncio.sleep(period)
             self.tele(tm.EV_STATS, **self.snapshot())
+            if self.summary is not None:
+                self.summary.write(self, final=False)
 
     def snapshot(self) -> dict[str, Any]:
         assert self.bus is not None
@@ -486,8 +437,13 @@ class Agent:
         its error), and they all end with it."""
         daemons = self._start_tasks(bus, tasks)
         try:
-            if not await self._await_start():
+            started = await (
+                self._await_start() if self.team_start is None else self_start(self, ready_data(self))
+            )
+            if not started:
                 return 3
+            if self.summary is not None:
+                self.summary.write(self, final=False)
             self.tele_region({"type": "initial"})
             daemons.append(tasks.create_task(self.stats(), name="stats"))
             if self.brain.robust or self.brain.termination is not None:  # retransmissions, gossip
@@ -497,6 +453,8 @@ class Agent:
                     tasks.create_task(self.robust.succession(self.restored > 0), name="succession")
                 )
             await self._search_until_stopped(tasks)
+            if self.brain.termination is not None:  # nobody may ask for the report: leave by itself
+                daemons.append(tasks.create_task(linger(self), name="linger"))
             return await self._drain_and_report()
         finally:
             for t in daemons:
@@ -504,11 +462,16 @@ class Agent:
 
     def _start_tasks(self, bus: Bus, tasks: asyncio.TaskGroup) -> list[asyncio.Task[None]]:
         """Subscriptions, liveliness and the tasks that run from before the start to the exit."""
-        sub = bus.subscribe(list(keys.AGENT_CHANNELS), maxsize=4096)
+        channels = [*keys.AGENT_CHANNELS, *([keys.TEAM] if self.team_start is not None else [])]
+        sub = bus.subscribe(channels, maxsize=4096)
         ctl = bus.subscribe([keys.CONTROL], maxsize=64)
         alive_q = bus.watch_alive()
         bus.declare_alive()
+        hellos = (
+            [] if self.team_start is None else [tasks.create_task(self.team_start.hellos(), name="hellos")]
+        )
         return [
+            *hellos,
             tasks.create_task(self.intake(sub), name="intake"),
             tasks.create_task(self.control(ctl), name="control"),
             tasks.create_task(self.liveliness(alive_q), name="liveliness"),
@@ -518,9 +481,7 @@ class Agent:
     async def _await_start(self) -> bool:
         """Announce `ready` until the monitor's `start` arrives; False after `start_timeout_s`."""
         cfg = self.cfg
-        ready = ready_notice(self.brain, cfg, self.profile.name, self.restored, real=self.host is REAL_HOST)
-        if self.host.pid is not None:  # a simulated process: one OS process runs them all, and its
-            ready.update(pid=self.host.pid, host="simulated", netns=None)  # run is the same anywhere
+        ready = ready_data(self)
         deadline = self.clock.monotonic() + cfg.start_timeout_s
         while not self.started.is_set():
             if self.exit.is_set():  # the mission ended before this agent was started
@@ -560,14 +521,13 @@ class Agent:
             stop_reason=self.stop_reason,
         )
         self.tele(tm.EV_FINAL, **final)
+        if self.summary is not None:
+            self.summary.write(self, final=True)
         try:
             await wait_for(self.exit.wait(), cfg.exit_timeout_s)
         except TimeoutError:
             log.warning("no_exit", uav=cfg.uav)
         return rc
-
-
-_STARTUP = Stopwatch()  # made at the import of this module: the agent's start-up begins about here
 
 
 def _first_error(exc: BaseException) -> BaseException:
@@ -612,31 +572,6 @@ def peak_rss_mb() -> float:
     except (OSError, ValueError, IndexError):
         pass
     return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
-
-
-def ready_notice(brain: Brain, cfg: AgentConfig, profile: str, restored: int, real: bool) -> dict[str, Any]:
-    """The `ready` telemetry's data: who and where this agent is (`real`: a process of its own)."""
-    return {
-        "pid": os.getpid(),
-        "host": socket.gethostname(),
-        "position": list(brain.position),
-        "heading": brain.heading,
-        "method": cfg.method,
-        "profile": profile,
-        "netns": _netns_id(),
-        "restored": restored,
-        # wall seconds from the start of the process (None on a simulated clock)
-        "startup_s": round(_STARTUP.wall_s(), 3) if real else None,
-        "region": tm.region_to_hex(brain.region),
-    }
-
-
-def _netns_id() -> int | None:
-    """The inode of this process's network namespace (distinct per virtual host of the test bed)."""
-    try:
-        return os.stat("/proc/self/ns/net").st_ino
-    except OSError:
-        return None
 
 
 def run_agent(cfg: AgentConfig) -> int:

@@ -112,11 +112,12 @@ class Chaos(threading.Thread):
         (self.out / "chaos.json").write_text(json.dumps(self.done, indent=1) + "\n")
 
     def _start_wall(self) -> float | None:
-        marker = self.out / "started.json"
-        while not marker.exists():
+        from .standalone import mission_origin
+
+        while (start := mission_origin(self.out)) is None:
             if self.stop.wait(0.1):
                 return None
-        return float(json.loads(marker.read_text())["wall_time"])
+        return start
 
     def _apply(self, f: Fault) -> subprocess.Popen[bytes] | None:
         """Do fault `f` now; the process it stopped (a freeze), or None."""

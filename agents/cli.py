@@ -28,6 +28,7 @@ from uavsearch.transport.logs import configure_logging
 from uavsearch.transport.options import add_network_arguments, session_spec_from_args
 from uavsearch.transport.secure import add_secure_arguments
 
+from .collect import register_collect
 from .config import DEFAULT_ENDPOINT, DEFAULT_MISSION, DEFAULT_SECURE_ENDPOINT, KEY_ENV
 from .stress_cli import register as register_stress
 from .swarm.cli import register as register_swarm
@@ -183,15 +184,52 @@ def cmd_agent(args: argparse.Namespace) -> int:
     from .agent import AgentConfig, run_agent
 
     configure_logging(args.log_level)
+    team: dict[str, Any] = {}
+    if args.mission is not None:
+        team = _apply_mission_file(args)
+    elif args.scene is None:
+        usage_error("give --mission FILE (a team that needs nobody) or --scene FILE", prog="uavsearch agent")
+    if args.self_start:
+        team["self_start"] = True
+    if args.quorum is not None:
+        team["quorum"] = args.quorum
     cfg = AgentConfig(
         uav=args.uav,
         state_dir=args.state_dir,
+        summary=args.state_dir is not None,
         takeover_after_s=args.takeover_after,
         kernels=args.kernels,
         nice=args.nice,
+        **team,
         **_process_config(args),
     )
-    return run_agent(cfg)
+    try:
+        return run_agent(cfg)
+    except ValueError as exc:  # --uav out of the scene's range, and the like: before any session
+        usage_error(one_line(exc), prog="uavsearch agent")
+
+
+def _apply_mission_file(args: argparse.Namespace) -> dict[str, Any]:
+    """`--mission FILE`: the scene, method, profile, speed, parameters and mission id come from the
+    file (--set still applies on top); the state folder defaults to `state/` beside it. Returns the
+    agent's assembly settings (it starts by itself)."""
+    from .mission_file import load_mission_file
+
+    try:
+        mf = load_mission_file(args.mission)
+    except ValueError as exc:
+        usage_error(f"--mission {one_line(exc)}", prog="uavsearch agent")
+    args.scene = mf.scene_path(args.mission)
+    args.mission_id, args.method, args.profile, args.speed = mf.mission, mf.method, mf.profile, mf.speed
+    args.params_json = mf.params_json()
+    if args.state_dir is None:
+        args.state_dir = args.mission.parent / "state"
+    return {
+        "self_start": True,
+        "start_at": mf.start_at,
+        "quorum": mf.quorum,
+        "assemble_deadline_s": mf.assemble_deadline_s,
+    }
 
 
 def cmd_monitor(args: argparse.Namespace) -> int:
@@ -206,6 +244,7 @@ def cmd_monitor(args: argparse.Namespace) -> int:
         mission_timeout_s=args.mission_timeout,
         startup_timeout_s=args.startup_timeout,
         progress=not args.quiet,
+        observe=args.observe,
     )
     doc, rc = run_monitor(cfg)
     if args.json:
@@ -275,16 +314,25 @@ def _mission_options(args: argparse.Namespace) -> MissionOptions | None:
         secure=args.secure,
         certs=args.certs,
         faults=[*(replace(f, restart=args.restart) for f in args.kill or []), *(args.freeze or [])],
+        monitor=not args.no_monitor,
     )
+    if (refused := _refused(args, opts)) is not None:
+        print(f"uavsearch mission: {refused}", file=sys.stderr)
+        return None
     if args.secure and opts.endpoint == DEFAULT_ENDPOINT:
         opts.endpoint = DEFAULT_SECURE_ENDPOINT
-    if args.restart and not any(f.who.startswith("agent ") for f in args.kill or []):
-        print(
-            "uavsearch mission: --restart starts a killed agent again: give --kill UAV@SECONDS",
-            file=sys.stderr,
-        )
-        return None
     return opts
+
+
+def _refused(args: argparse.Namespace, opts: MissionOptions) -> str | None:
+    """Why these mission arguments are refused before anything starts, or None."""
+    if args.restart and not any(f.who.startswith("agent ") for f in args.kill or []):
+        return "--restart starts a killed agent again: give --kill UAV@SECONDS"
+    if args.no_monitor and args.termination != "local":
+        return "--no-monitor: under the oracle rule the monitor ends the mission; give --termination local"
+    if args.no_monitor and any(f.who == "monitor" for f in opts.faults):
+        return "--kill monitor@T: there is no monitor (--no-monitor)"
+    return None
 
 
 def _print_mission(doc: dict[str, Any]) -> None:
@@ -293,7 +341,11 @@ def _print_mission(doc: dict[str, Any]) -> None:
     figs = doc.get("figures") or []
     if figs:
         print("\nfigures: " + ", ".join(figs))
-    print(f"results: {doc.get('out')}/metrics.json, {doc.get('out')}/telemetry.jsonl")
+    out = Path(str(doc.get("out")))
+    wrote = [
+        str(out / n) for n in ("metrics.json", "telemetry.jsonl", "collected.json") if (out / n).exists()
+    ]
+    print("results: " + ", ".join(wrote))
 
 
 def cmd_router(args: argparse.Namespace) -> int:
@@ -376,6 +428,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     _register_agent(sub)
     _register_monitor(sub)
     _register_mission_compare(sub)
+    register_collect(sub)
     register_watch(sub, "mission-watch")
     _register_figures(sub)
     register_stress(sub)
@@ -491,10 +544,18 @@ def _add_mission_ending(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--termination",
         choices=("oracle", "local"),
-        default="oracle",
-        help="who ends the mission: oracle (default, the paper's T_end: the monitor stops the team when "
-        "the team-wide union crosses coverage_stop) or local (each UAV stops on the team's own gossiped "
-        "coverage decision; the monitor only measures; docs/termination.md)",
+        default="local",
+        help="who ends the mission: local (default: the team starts and ends by itself, each UAV stopping "
+        "on the team's own gossiped coverage decision; the monitor only watches; docs/termination.md) "
+        "or oracle (the paper's T_end: the monitor starts the team and stops it when the team-wide "
+        "union crosses coverage_stop)",
+    )
+    p.add_argument(
+        "--no-monitor",
+        action="store_true",
+        help="with --termination local: no monitor at all; the team starts, ends and measures itself "
+        "(each agent writes OUT/state/uav-K.summary.json; the launcher merges them as `uavsearch "
+        "collect OUT` does)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
@@ -504,18 +565,21 @@ def _register_agent(sub: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "agent",
         help="run one UAV agent process (for multi-host runs by hand)",
         description="One UAV: hosts the core brain, emulated kinematics and sensing clock, talks only "
-        "through Zenoh (fault shim on every agent channel). Waits for the monitor's start command.",
-        epilog="Example: uavsearch agent --uav 2 --scene scene.json --connect tcp/10.0.0.1:7447 "
-        "--mode client --speed 50",
+        "through Zenoh (fault shim on every agent channel). With --mission FILE it needs no other "
+        "process: it assembles with its team, stops on the team's decision and writes its summary; "
+        "with --scene it waits for the monitor's start command.",
+        epilog="Examples: uavsearch agent --mission out/m/mission.json --uav 2 --connect tcp/10.0.0.1:7447; "
+        "uavsearch agent --uav 2 --scene scene.json --connect tcp/10.0.0.1:7447 --mode client --speed 50",
     )
     p.add_argument("--uav", type=int, required=True, help="this UAV's index in the scene")
     p.add_argument(
         "--scene",
         type=Path,
-        required=True,
         metavar="FILE",
-        help="scene JSON (`uavsearch scene` writes one)",
+        help="scene JSON (`uavsearch scene` writes one); without --mission the agent waits for the "
+        "monitor's start",
     )
+    _add_team_start(p)
     p.add_argument(
         "--state-dir",
         type=Path,
@@ -554,6 +618,31 @@ def _register_agent(sub: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.set_defaults(func=cmd_agent)
 
 
+def _add_team_start(p: argparse.ArgumentParser) -> None:
+    """An agent that starts with its team by itself (`uavsearch.agents.standalone`)."""
+    p.add_argument(
+        "--mission",
+        type=Path,
+        metavar="FILE",
+        help="the mission file (`uavsearch mission` writes OUT/mission.json; docs/termination.md): scene, "
+        "method, profile, speed and parameters; the agent starts with its team by itself, ends on the "
+        "team's own decision and writes its summary under --state-dir (default: state/ beside FILE)",
+    )
+    p.add_argument(
+        "--self-start",
+        action="store_true",
+        help="start with the team by itself (hellos on the `team` channel) instead of at the monitor's "
+        "start (implied by --mission)",
+    )
+    p.add_argument(
+        "--quorum",
+        type=positive_int,
+        metavar="N",
+        help="with --self-start: members (this one counted) that may start without the rest after the "
+        "assembly deadline (default: a majority)",
+    )
+
+
 def _register_monitor(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "monitor",
@@ -577,6 +666,12 @@ def _register_monitor(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     )
     p.add_argument(
         "--startup-timeout", type=positive_float, default=120.0, help="wall seconds to wait for every agent"
+    )
+    p.add_argument(
+        "--observe",
+        action="store_true",
+        help="the team starts by itself (agents with --mission or --self-start): send no start, "
+        "only watch and measure",
     )
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     _add_network(p)

@@ -108,6 +108,20 @@ class AgentConfig(ProcessConfig):
     stats_period_s: float = 5.0
     stats_min_period_s: float = 0.5
     stats_budget_per_s: float = 16.0
+    # a team that needs nobody (`uavsearch.agents.standalone`): it starts by itself, from hellos
+    # (`uavsearch.protocols.assembly`), instead of at the monitor's `start`
+    self_start: bool = False
+    start_at: float | None = None  # a start time of day from the mission file (then no proposal counts)
+    assemble_margin_s: float = 1.0  # wall seconds from ready to the origin this UAV proposes
+    assemble_deadline_s: float = 60.0  # wall seconds from ready after which a quorum may start
+    quorum: int | None = None  # members (this one counted) that may start at the deadline; None: a majority
+    hello_period_s: float = 0.25  # wall seconds between hellos before the start
+    hello_running_s: float = 1.0  # after it (a late or restarted UAV joins on them)
+    # write `uav-K.summary.json` beside the journal (needs state_dir): what `uavsearch collect` merges
+    summary: bool = False
+    # local termination: mission seconds a stopped UAV goes on flooding and gossiping before it
+    # leaves by itself, when no monitor watches (the monitor's quiescence, by default)
+    linger_s: float = 30.0
 
 
 @dataclass(frozen=True)

@@ -82,6 +82,7 @@ class MissionOptions:
     certs: Path | None = None  # with secure: the certificates; None: fresh ones in out/certs
     faults: list[Fault] = field(default_factory=list)  # --kill / --freeze (uavsearch.agents.chaos)
     design: Any = None  # a `uavsearch.sim.designs.SceneDesign` to generate scene `seed` from
+    monitor: bool = True  # False (--no-monitor): a team that needs nobody flies alone (local termination)
 
 
 def _endpoint_addr(endpoint: str) -> tuple[str, int]:
@@ -233,9 +234,11 @@ class Mission:
         self.out = out = self.opts.out or Path("out") / f"mission-{mission}"
         _make_out(out)
         shutil.rmtree(out / "state", ignore_errors=True)  # a new mission starts with no journal
-        for stale in ("metrics.json", "started.json", "chaos.json"):  # a new mission in an old folder
+        for stale in ("metrics.json", "started.json", "chaos.json", "collected.json", "mission.json"):
             (out / stale).unlink(missing_ok=True)
         scene_path = self._prepare_scene(out)
+        if self.record.local:
+            self._write_mission_file(out, scene_path)
         self._check_endpoint()
         common = self._common_args(mission, scene_path, self._certs(out))
         interrupted = aborted = ""
@@ -243,6 +246,9 @@ class Mission:
         # caller owns signals and the finally-cleanup still runs on every exception
         in_main = threading.current_thread() is threading.main_thread()
         old_term = signal.signal(signal.SIGTERM, _on_term) if in_main else None
+        # Ctrl-C is KeyboardInterrupt even where the launcher inherited SIGINT ignored (a background
+        # job of a non-interactive shell): the README's exit code 130 holds wherever it runs
+        old_int = signal.signal(signal.SIGINT, signal.default_int_handler) if in_main else None
         try:
             self._launch_and_supervise(common, out)
         except KeyboardInterrupt:
@@ -257,12 +263,14 @@ class Mission:
             self.cleanup()
             if in_main:
                 signal.signal(signal.SIGTERM, old_term)
+                signal.signal(signal.SIGINT, old_int)
         doc = self.record.collect(mission, out, interrupted or aborted)
         if aborted:
             return doc, EXIT_FAILED
         if interrupted:
             return doc, EXIT_SIGTERM if interrupted.startswith("terminated") else EXIT_SIGINT
-        ok = self.rc_monitor == 0 and not doc.get("failure")
+        # a team that ends its own mission needs no monitor at its end: the agents' summaries tell
+        ok = (self.rc_monitor == 0 or self.record.local) and not doc.get("failure")
         return doc, EXIT_OK if ok else EXIT_FAILED
 
     # -- preparation -----------------------------------------------------------------------------------
@@ -289,6 +297,22 @@ class Mission:
         scene_path = out / "scene.json"
         scene.save(scene_path)
         return scene_path
+
+    def _write_mission_file(self, out: Path, scene_path: Path) -> None:
+        """`out/mission.json`: what a team that needs nobody shares (`uavsearch.agents.mission_file`);
+        every agent starts from it, as `uavsearch agent --mission FILE --uav K` does by hand."""
+        from .mission_file import MissionFile, write_mission_file
+
+        o = self.opts
+        mf = MissionFile(
+            mission=self.mission,
+            scene=scene_path.name,
+            method=o.method,
+            profile=o.profile,
+            speed=o.speed,
+            params=json.loads(o.params_json) if o.params_json else {},
+        )
+        write_mission_file(out / "mission.json", mf)
 
     def _check_endpoint(self) -> None:
         host, port = _endpoint_addr(self.opts.endpoint)
@@ -332,7 +356,7 @@ class Mission:
     def _launch_and_supervise(self, common: list[str], out: Path) -> None:
         quiet = [] if self.opts.progress else ["--quiet"]
         router = self._start_router(quiet)
-        monitor = self._start_monitor(common, out, quiet)
+        monitor = self._start_monitor(common, out, quiet) if self.opts.monitor else None
         agents = self._start_agents(common)
         write_json({n: p.pid for n, p in self.procs.items()}, out / "processes.json", indent=None)
         if self.opts.faults:
@@ -368,6 +392,8 @@ class Mission:
     def _start_monitor(self, common: list[str], out: Path, quiet: list[str]) -> subprocess.Popen[bytes]:
         o = self.opts
         args = ["monitor", *common, "--agents", str(o.agents), "--out", str(out)]
+        if self.record.local:
+            args.append("--observe")  # the team starts by itself
         args += [
             "--mission-timeout",
             repr(o.mission_timeout_s),
@@ -379,6 +405,9 @@ class Mission:
         return self.spawn("monitor", [*args, *quiet])
 
     def _start_agents(self, common: list[str]) -> dict[int, subprocess.Popen[bytes]]:
+        if self.record.local:  # the mission file, and the network this host gives
+            net = ["--connect", self.opts.endpoint, *self.secure_args, "--log-level", self.opts.log_level]
+            common = ["--mission", str(self.out / "mission.json"), *net]
         self.agent_args = {
             k: [
                 "agent",
@@ -406,7 +435,7 @@ class Mission:
     def _supervise(
         self,
         router: subprocess.Popen[bytes],
-        monitor: subprocess.Popen[bytes],
+        monitor: subprocess.Popen[bytes] | None,
         agents: dict[int, subprocess.Popen[bytes]],
     ) -> None:
         """Until the monitor exits. A failed agent leaves the monitor 30 s to end the mission, except
@@ -415,10 +444,13 @@ class Mission:
         grace_until: float | None = None
         router_gone = False
         while True:
-            self.rc_monitor = monitor.poll()
+            self.rc_monitor = None if monitor is None else monitor.poll()
+            if self.rc_monitor is not None and self.rc_monitor < 0 and self.record.monitor_death_t is None:
+                self.record.monitor_death_t = self._death_t("monitor")
+            if monitor is None or self.record.local and self.rc_monitor is not None and self.rc_monitor != 0:
+                self._supervise_team(agents)  # no monitor (any longer): the team ends by itself
+                return
             if self.rc_monitor is not None:
-                if self.rc_monitor < 0:
-                    self.record.monitor_death_t = self._death_t("monitor")
                 return
             if self._note_failed_agents(agents) and not self._robust():
                 grace_until = self.clock.monotonic() + 30.0
@@ -427,6 +459,20 @@ class Mission:
                 router_gone = True
             if grace_until is not None and self.clock.monotonic() > grace_until:
                 self.say("the monitor did not end the mission after an agent failed: stopping everything")
+                return
+            self.clock.sleep(0.1)
+
+    def _supervise_team(self, agents: dict[int, subprocess.Popen[bytes]]) -> None:
+        """A team that ends its own mission, with no monitor: until every agent exited (each leaves
+        by itself once the team has stopped), or the mission timeout."""
+        if self.procs.get("monitor") is not None:
+            self.say("the monitor is gone: the team goes on and ends its mission by itself")
+        deadline = self.clock.monotonic() + self.opts.startup_timeout_s + self.opts.mission_timeout_s
+        while any(self.procs[f"agent {k}"].poll() is None for k in agents):
+            self._note_failed_agents(agents)
+            if self.clock.monotonic() > deadline:
+                self.say(f"mission timeout ({self.opts.mission_timeout_s:.0f}s wall): stopping the team")
+                self.record.notes.append("mission timeout: the team had not ended its mission")
                 return
             self.clock.sleep(0.1)
 

@@ -32,11 +32,11 @@ def describe_exit(rc: int) -> str:
 
 
 def started_wall(out: Path) -> float | None:
-    """The time of day the monitor started the mission at (its `started.json` in `out`), or None before."""
-    try:
-        return float(json.loads((out / "started.json").read_text())["wall_time"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
+    """The time of day the mission started at (the monitor's `started.json` in `out`, else the agents'
+    own origin from their summaries), or None before."""
+    from .standalone import mission_origin
+
+    return mission_origin(out)
 
 
 class MissionRecord:
@@ -61,7 +61,13 @@ class MissionRecord:
         """The monitor's metrics completed with the processes' exits and failures; `out/metrics.json`."""
         metrics_path = out / "metrics.json"
         mon = self.procs.get("monitor")
-        doc, monitor_death = self._monitor_doc(mission, out)
+        if self.local and (mon is None or mon.poll() not in (None, 0)):  # no monitor at the end
+            assert mon is None or mon.returncode is not None
+            at = "" if self.monitor_death_t is None else f" at mission t={self.monitor_death_t:.1f}s"
+            gone = "" if mon is None else f"the monitor {describe_exit(mon.returncode)}{at}"
+            doc, monitor_death = self._team_doc(out, gone), ""
+        else:
+            doc, monitor_death = self._monitor_doc(mission, out)
         abnormal = abnormal or monitor_death
         doc.setdefault("runtime", "zenoh")
         doc["mission"] = mission
@@ -85,6 +91,33 @@ class MissionRecord:
         leftover = [n for n, p in self.procs.items() if p.poll() is None]
         if leftover:  # cannot happen after cleanup(); say so loudly if it ever does
             doc["leftover_processes"] = leftover
+        return doc
+
+    @property
+    def local(self) -> bool:
+        """The team ends its own mission (`termination="local"`): the monitor only watches it."""
+        values = json.loads(self.opts.params_json) if self.opts.params_json else {}
+        return bool(values.get("termination") == "local")
+
+    def _team_doc(self, out: Path, monitor_death: str) -> dict[str, Any]:
+        """A team that ended its own mission with no monitor at its end (none was started, or it died):
+        the metrics the agents' summaries give (`uavsearch.agents.collect`), with what happened to
+        the monitor as a note, not as a failure."""
+        from .collect import CollectError, collect
+
+        try:
+            doc = collect(out)
+        except CollectError as exc:
+            return {"failure": f"no metrics: {exc}"}
+        write_json(doc, out / "collected.json")
+        if monitor_death:
+            doc["notes"] = [f"{monitor_death}; the team went on and ended its mission by itself"]
+        term = doc["termination"]
+        doc["end_reason"] = "the team stopped by itself" if term["stops"] else "no UAV stopped on a decision"
+        if term["early_stops"]:
+            doc["failure"] = f"{term['early_stops']} UAVs stopped before the oracle T_end"
+        elif term["never_stopped"]:
+            doc["failure"] = f"UAVs {term['never_stopped']} never stopped on a decision"
         return doc
 
     def _failed_agents(self, doc: dict[str, Any]) -> None:

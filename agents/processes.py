@@ -163,7 +163,8 @@ class Team:
                 figures=False,
                 progress=False,
                 mission_timeout_s=run.mission_timeout_s,
-                stop_at_s=run.heal_s,
+                # the team that ends its own mission is not stopped at the heal: it searches on
+                stop_at_s=None if run.params.get("termination") == "local" else run.heal_s,
                 hold_until_s=hold,
                 **self.common,
             ),

@@ -379,6 +379,50 @@ def _rank(values: Sequence[float], q: float) -> float | None:
     return round(values[min(len(values) - 1, int(q * len(values)))], 3) if values else None
 
 
+def rule_cost(oracle: Sequence[dict[str, Any]], local: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The cost of the team's own rule: per (profile, protocol), the rows flown under both rules on
+    the same scene and fault streams, paired; C_first, C_all and success (P_succ), local - oracle,
+    with the paired t-test's 95% CI (`uavsearch.sim.metrics.paired_test`)."""
+    from uavsearch.sim.metrics import paired_test
+
+    def key(r: dict[str, Any]) -> tuple[Any, ...]:
+        return (r["profile"], r["protocol"], r["scene_seed"], r["run_seed"])
+
+    base = {key(r): r for r in oracle if not r.get("error")}
+    pairs: dict[tuple[str, str], list[tuple[dict[str, Any], dict[str, Any]]]] = {}
+    for r in local:
+        if not r.get("error") and key(r) in base:
+            pairs.setdefault((r["profile"], r["protocol"]), []).append((base[key(r)], r))
+    out = []
+    for (profile, protocol), ps in pairs.items():
+        row: dict[str, Any] = {"profile": profile, "protocol": protocol, "pairs": len(ps)}
+        for f in ("C_first", "C_all", "success"):
+            o = [float(a[f]) for a, _ in ps]
+            lo = [float(b[f]) for _, b in ps]
+            row[f] = {"oracle": round(sum(o) / len(o), 4), "local": round(sum(lo) / len(lo), 4)}
+            row[f] |= {k: v for k, v in paired_test(lo, o).items()}
+        out.append(row)
+    return out
+
+
+def rule_cost_table(cost: Sequence[dict[str, Any]]) -> str:
+    """`rule_cost` as a table: each metric's means under both rules and local - oracle [95% CI]."""
+    from uavsearch.cli.output import format_table
+
+    def cell(m: dict[str, Any]) -> str:
+        lo, hi = m["ci95"]
+        return f"{m['oracle']:.3f} {m['local']:.3f} {m['diff']:+.3f} [{lo:+.3f}, {hi:+.3f}]"
+
+    header = ("profile", "protocol", "pairs", "C_first oracle local diff [CI]", "C_all ...", "P_succ ...")
+    rows = [
+        (c["profile"], c["protocol"], c["pairs"], *(cell(c[f]) for f in ("C_first", "C_all", "success")))
+        for c in cost
+    ]
+    return "\nthe local rule against the oracle (same scenes and fault streams)\n" + format_table(
+        header, rows, align="<<>" + "<" * 3
+    )
+
+
 def termination_table(summary: Sequence[dict[str, Any]]) -> str:
     """Local termination per (profile, protocol): lag p50 / p99 / max (mission s), early stops and
     UAVs that never stopped; empty when no row ran the local rule."""

@@ -54,11 +54,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--method", choices=method_names(), default="proposed")
     p.add_argument(
         "--termination",
-        choices=("oracle", "local"),
+        choices=("oracle", "local", "both"),
         default="oracle",
         help="oracle: the paper's T_end, the monitor stops the team when the team-wide union crosses "
         "coverage_stop (default); local: every UAV stops on the team's own gossiped decision, and the "
-        "rows carry termination lag, early stops and UAVs that never stopped",
+        "rows carry termination lag, early stops and UAVs that never stopped; both: every row under "
+        "each rule (same scenes and fault streams), with the paired cost of the local rule "
+        "(C_first, C_all, P_succ: local - oracle, 95%% CI)",
     )
     add_sweep_arguments(p, zenoh=True)
     p.add_argument(
@@ -85,18 +87,23 @@ def cmd_stress(args: argparse.Namespace) -> int:
         return _replay(args.replay)
     from . import stress
 
+    rules = ("oracle", "local") if args.termination == "both" else (args.termination,)
     try:
-        specs = stress.plan_rows(
-            runtime=args.runtime,
-            profiles=_profiles(args),
-            protocols=_protocols(args.protocols),
-            scenes=args.scenes,
-            seed=args.seed,
-            panel=args.panel,
-            method=args.method,
-            speed=args.speed,
-            params={"termination": "local"} if args.termination == "local" else None,
-        )
+        specs = [
+            spec
+            for rule in rules
+            for spec in stress.plan_rows(
+                runtime=args.runtime,
+                profiles=_profiles(args),
+                protocols=_protocols(args.protocols),
+                scenes=args.scenes,
+                seed=args.seed,
+                panel=args.panel,
+                method=args.method,
+                speed=args.speed,
+                params={"termination": "local"} if rule == "local" else None,
+            )
+        ]
     except ValueError as exc:  # bad profile, protocol or count: say which
         print(f"uavsearch stress: {exc}", file=sys.stderr)
         return 2
@@ -118,10 +125,8 @@ def cmd_stress(args: argparse.Namespace) -> int:
     except ClusterError as exc:
         print(f"uavsearch stress: {exc}", file=sys.stderr)
         return 2
-    summary = stress.summarize_rows(rows)
     doc = {"runtime": args.runtime, "seed": args.seed, "wall_s": round(watch.wall_s(), 1)}
-    doc |= {"rows": rows, "summary": summary}
-    _write(doc, args, stress.summary_table(summary))
+    _write(doc, args, _summarize(doc, rows, both=args.termination == "both"))
     failed = [r for r in rows if r.get("error")]
     for r in failed:
         print(f"uavsearch stress: {_what(r)} failed: {r['error']}", file=sys.stderr)
@@ -131,15 +136,39 @@ def cmd_stress(args: argparse.Namespace) -> int:
     return 1 if failed or unsafe else 0
 
 
+def _summarize(doc: dict[str, Any], rows: list[dict[str, Any]], *, both: bool) -> str:
+    """The rows and summary into `doc`; the table. `both`: a summary per termination rule and the
+    paired cost of the local rule (`stress.rule_cost`)."""
+    from . import stress
+
+    if not both:
+        summary = stress.summarize_rows(rows)
+        doc |= {"rows": rows, "summary": summary}
+        return stress.summary_table(summary)
+    by_rule = {
+        rule: [r for r in rows if ("termination" in r) == (rule == "local")] for rule in ("oracle", "local")
+    }
+    summaries = {rule: stress.summarize_rows(rs) for rule, rs in by_rule.items()}
+    cost = stress.rule_cost(by_rule["oracle"], by_rule["local"])
+    doc |= {"rows": rows, "summary": summaries["local"], "summary_oracle": summaries["oracle"]}
+    doc["local_rule_cost"] = cost
+    table = "\n\n".join(f"termination {r}\n" + stress.summary_table(s) for r, s in summaries.items())
+    return table + "\n" + stress.rule_cost_table(cost)
+
+
 def _what(row: dict[str, Any]) -> str:
     return f"{row['profile']}/{row['protocol']} scene {row['scene_seed']} run {row['run_seed']}"
 
 
 def _unsafe(row: dict[str, Any]) -> str | None:
     """What safety invariant a row broke, or None: a cell owned twice at once is never a measure of
-    how well the search went, it is a broken protocol (the run and the replay exit 1)."""
+    how well the search went, it is a broken protocol (the run and the replay exit 1); nor is a UAV
+    that stopped on the team's decision before the team-wide union crossed (local termination)."""
     double = int(row.get("double_owned_max") or 0)
-    return f"{double} cells owned by two acting UAVs at once (double_owned_max)" if double else None
+    if double:
+        return f"{double} cells owned by two acting UAVs at once (double_owned_max)"
+    early = int((row.get("termination") or {}).get("early_stops") or 0)
+    return f"{early} UAVs stopped before the oracle T_end (early_stops)" if early else None
 
 
 def _protocols(text: str) -> list[str]:

@@ -85,9 +85,10 @@ class Ready(TelemetryEvent):
 
 
 class Started(TelemetryEvent):
-    """The `start` command arrived."""
+    """The `start` command arrived, or the team assembled by itself on `origin` (a time of day)."""
 
     event: ClassVar[str] = "started"
+    origin: float | None = None
 
 
 class Sense(TelemetryEvent):

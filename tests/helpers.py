@@ -143,9 +143,13 @@ async def _pump(stream: asyncio.StreamReader, sink: list[str], echo: bool) -> No
 
 async def launch_mission(tmp: Path, *args: str, echo: bool = False, scheme: str = "tcp") -> Launched:
     """Start `python -m uavsearch.agents mission` on a free loopback port (`scheme` tls for a
-    `--secure` mission), its output under `tmp`."""
+    `--secure` mission), its output under `tmp`. A test that names no `--termination` runs under the
+    paper's oracle rule, the monitor ending the mission at T_end (what most of them check); `mission`
+    itself defaults to the team's own rule."""
     from uavsearch.transport.session import free_port
 
+    if "--termination" not in args:
+        args = (*args, "--termination", "oracle")
     endpoint = f"{scheme}/127.0.0.1:{free_port()}"
     out = tmp / "mission"
     proc = await asyncio.create_subprocess_exec(

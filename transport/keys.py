@@ -5,6 +5,7 @@ Every key is `uavsearch/<mission>/` followed by:
 | rest of the key                     | who puts                | who subscribes             | faulted |
 |-------------------------------------|-------------------------|----------------------------|---------|
 | `pose/<src>`                        | every agent (beacon)    | every agent                | yes     |
+| `team/<src>`                        | a self-starting agent   | every self-starting agent  | yes     |
 | `dsf/<src>/<dst>`                   | DSF sender              | `dst`                      | yes     |
 | `region/request/<src>/<dst>`        | requester               | owner `dst`                | yes     |
 | `region/grant/<src>/<dst>`          | owner                   | requester `dst`            | yes     |
@@ -37,6 +38,7 @@ FUSION = "fusion"  # Hollinger-TRO: belief maps and planned paths
 AUCTION = "auction"  # Hou: task-auction bids
 SUCCESSION = "region/estate"  # robust: takeover shares of a UAV gone for good, resync of one back
 COVERAGE = "coverage"  # local termination: coverage gossip and the team's stop decision
+TEAM = "team"  # assembly without a coordinator: hellos (`uavsearch.protocols.assembly`)
 TELEMETRY = "telemetry"
 CONTROL = "control"
 MONITOR_ID = 9999  # the ground station's (monitor's) id in key expressions: no UAV index reaches it

@@ -158,6 +158,25 @@ class SelftestProbe(_RuntimeBody):
         return cls(src=src, dst=dst, index=i, t_send_ns=t, pad=pad)
 
 
+class Hello(_RuntimeBody):
+    """Team assembly without a coordinator (`uavsearch.protocols.assembly`): every proposed time
+    origin the sender knows (its own and those it heard, relayed so that they cross a team out of
+    one another's radio range) and, once it started, the origin it started on (times of day, s)."""
+
+    kind: ClassVar[str] = "hello"
+    proposals: tuple[tuple[int, float], ...] = Field(max_length=4096)
+    origin: float | None = None
+
+    def to_wire(self) -> list[Any]:
+        return [[list(p) for p in self.proposals], self.origin]
+
+    @classmethod
+    def from_wire(cls, src: int, dst: int | None, v: Any) -> Hello:
+        if not isinstance(v, list) or len(v) != 2 or not isinstance(v[0], list):
+            raise ValueError("hello body must be [[[uav, proposal], ...], origin]")
+        return cls(src=src, dst=dst, proposals=tuple(tuple(p) for p in v[0]), origin=v[1])
+
+
 RUNTIME_MESSAGE_KINDS: dict[str, type[_RuntimeBody]] = {
-    m.kind: m for m in (PoseBeacon, Telemetry, Control, SelftestProbe)
+    m.kind: m for m in (PoseBeacon, Telemetry, Control, SelftestProbe, Hello)
 }

@@ -41,6 +41,9 @@ class MonitorConfig(ProcessConfig):
     settle_timeout_s: float = 60.0
     stop_at_s: float | None = None
     hold_until_s: float | None = None
+    # the team starts by itself (`uavsearch.agents.standalone`): the monitor sends no `start`, it
+    # waits for the agents' own `started` and counts mission time from their origin
+    observe: bool = False
 
 
 @dataclass(frozen=True)

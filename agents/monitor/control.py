@@ -140,12 +140,14 @@ class Monitor:
         """Ready, start, supervise, stop, drain, report, exit; the metrics document."""
         cfg = self.cfg
         self.progress(f"waiting for {self.k} agents on mission {cfg.mission!r}")
-        if not await self._await_ready():
+        if not await (self._await_team() if cfg.observe else self._await_ready()):
             return self.finish(started=False)
-        await self._start_barrier()
+        if not cfg.observe:
+            await self._start_barrier()
         self.progress(f"mission started: {self.k} agents, profile {cfg.profile}, speed x{cfg.speed:g}")
         if cfg.out is not None:  # the launcher's fault injection counts mission time from here
-            started = {"wall_time": self.host.clock.wall(), "speed": cfg.speed}
+            origin = self.ledger.origin_wall if cfg.observe else None
+            started = {"wall_time": origin or self.host.clock.wall(), "speed": cfg.speed}
             write_json(started, cfg.out / "started.json", indent=None)
         self._mark_start()
         if self.on_start is not None:
@@ -171,6 +173,17 @@ class Monitor:
             return True
         missing = sorted(set(range(self.k)) - set(led.ready))
         self.end_reason = led.failure() or f"agents {missing} not ready within {cfg.startup_timeout_s:.0f}s"
+        return False
+
+    async def _await_team(self) -> bool:
+        """A team that starts by itself: until every agent said it started (or one failed, or the
+        start-up timeout, after which the mission goes on if any agent started)."""
+        cfg, led = self.cfg, self.ledger
+        everyone = lambda: len(led.started) == self.k or led.failure() is not None  # noqa: E731
+        await self._until(everyone, cfg.startup_timeout_s)
+        if led.started and not led.failure():
+            return True
+        self.end_reason = led.failure() or f"no agent started within {cfg.startup_timeout_s:.0f}s"
         return False
 
     async def _start_barrier(self) -> None:

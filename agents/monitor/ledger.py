@@ -102,6 +102,7 @@ class Ledger:
     bad_telemetry: Counter[str] = field(default_factory=Counter)  # malformed events per event name
     # local termination: each agent's stop on the team's decision (the oracle T_end is only measured)
     team_stops: dict[int, tm.TeamStopped] = field(default_factory=dict)
+    origin_wall: float | None = None  # a team that started by itself: its time origin (time of day)
 
     def __post_init__(self, now: float) -> None:
         s = self.setup
@@ -165,6 +166,8 @@ class Ledger:
     def on_started(self, src: int, ev: tm.Started, now: float) -> None:
         self.started.add(src)
         self.rejoining.pop(src, None)
+        if ev.origin is not None:  # a team that started by itself: the earliest origin is the mission's
+            self.origin_wall = ev.origin if self.origin_wall is None else min(self.origin_wall, ev.origin)
 
     def on_sense(self, src: int, ev: tm.Sense, now: float) -> None:
         if ev.z:

@@ -63,19 +63,31 @@ def termination(ledger: Ledger, oracle_t: float | None) -> dict[str, Any]:
     `at` by `by`; its `estimate` then); `termination_lag_s` (p50, p99, max of stop - oracle_t_end_s);
     `early_stops`, stops before the crossing (must be 0); `never_stopped`, agents in the mission at
     the end that never stopped on a decision (must be empty)."""
-    out: dict[str, Any] = {"rule": ledger.setup.params.termination, "oracle_t_end_s": oracle_t}
-    stops = dict(sorted(ledger.team_stops.items()))
-    lags = sorted(ev.t - oracle_t for ev in stops.values()) if oracle_t is not None else []
+    stops = {
+        k: {"t": ev.t, "by": ev.by, "at": ev.at, "estimate": ev.estimate}
+        for k, ev in ledger.team_stops.items()
+    }
     gone = set(ledger.lost) | set(ledger.crashed)
-    out.update(
-        stops={
-            str(k): {"t": ev.t, "by": ev.by, "at": ev.at, "estimate": ev.estimate} for k, ev in stops.items()
-        },
-        termination_lag_s=_lag_quantiles(lags),
-        early_stops=sum(1 for ev in stops.values() if oracle_t is None or ev.t < oracle_t),
-        never_stopped=sorted(k for k in ledger.started - gone if k not in stops),
-    )
-    return out
+    return {
+        "rule": ledger.setup.params.termination,
+        "oracle_t_end_s": oracle_t,
+        **stop_figures(oracle_t, stops, ledger.started - gone),
+    }
+
+
+def stop_figures(
+    oracle_t: float | None, stops: dict[int, dict[str, Any]], present: set[int]
+) -> dict[str, Any]:
+    """`stops` (each UAV's stop `t` and its decision), `termination_lag_s`, `early_stops` and
+    `never_stopped` of the UAVs `present` at the end, against the oracle T_end (see `termination`)."""
+    stops = dict(sorted(stops.items()))
+    lags = sorted(d["t"] - oracle_t for d in stops.values()) if oracle_t is not None else []
+    return {
+        "stops": {str(k): {f: d[f] for f in ("t", "by", "at", "estimate")} for k, d in stops.items()},
+        "termination_lag_s": _lag_quantiles(lags),
+        "early_stops": sum(1 for d in stops.values() if oracle_t is None or d["t"] < oracle_t),
+        "never_stopped": sorted(k for k in present if k not in stops),
+    }
 
 
 def _lag_quantiles(lags: list[float]) -> dict[str, float | None]:

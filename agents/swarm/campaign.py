@@ -21,21 +21,25 @@ ROW_KEEP = ("seed", "protocol", "scene", "uavs", "kinds", "faults", "max_down", 
             "loss_max", "partition_s", "broken", "counts", "converged_s", "cpu_s", "digest")  # fmt: skip
 
 
-def plan(seeds: int, start: int, protocols: Sequence[str]) -> list[tuple[int, str]]:
-    """The (seed, protocol) items of a campaign, protocol-major (a protocol's seeds in order)."""
+def plan(
+    seeds: int, start: int, protocols: Sequence[str], termination: str = "oracle"
+) -> list[tuple[int, str, str]]:
+    """The (seed, protocol, termination) items of a campaign, protocol-major (a protocol's seeds in
+    order)."""
     if seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {seeds}")
-    return [(s, p) for p in protocols for s in range(start, start + seeds)]
+    return [(s, p, termination) for p in protocols for s in range(start, start + seeds)]
 
 
-def fly_item(item: tuple[int, str]) -> dict[str, Any]:
-    """One (seed, protocol) item (a module-level function of plain data, for the worker pools)."""
-    seed, protocol = item
-    return fly_seed(seed, protocol)
+def fly_item(item: tuple[int, str, str]) -> dict[str, Any]:
+    """One (seed, protocol, termination) item (a module-level function of plain data, for the
+    worker pools)."""
+    seed, protocol, termination = item
+    return fly_seed(seed, protocol, termination)
 
 
 def run_campaign(
-    items: list[tuple[int, str]],
+    items: list[tuple[int, str, str]],
     *,
     workers: int | None,
     cluster: str | None,

@@ -10,6 +10,8 @@ Safety, after every brain step any agent applies and every process fault:
 - `forged`: no brain handles a message that no agent sent (with a mission key, an outsider's
   forgeries must be refused by the Bus).
 - `replayed`: no brain handles the same envelope (sender, epoch, channel, sequence) twice.
+- `early_stop` (local termination, `uavsearch swarm --termination local`): when a UAV first holds
+  a stop decision, the team-wide union of what every agent sensed already exceeds `coverage_stop`.
 
 Liveness, from the heal on (the network ideal, every frozen agent awake, every killed one restarted
 or gone for good) until the final reports are asked for, at most `bound_s` later:
@@ -19,6 +21,9 @@ or gone for good) until the final reports are asked for, at most `bound_s` later
   to holds (a DSF method; connected: a path of neighbours within d_com, the communication graph of
   the paper's section 4 on which DSF floods; after the stop nobody moves, so the graph is fixed).
 Each is judged at the report time, and the convergence time is when all three last became true.
+- `never_stopped` (local termination): every live agent has stopped on a decision. Under the local
+  rule the team searches on after the heal, so the phase starts at the later of the heal and the
+  last stop;
 - `hung`: every agent process ends once the mission has (`exit`, or the monitor's token gone): one
   still running `EXIT_GRACE_S` after the monitor ended (`uavsearch.agents.processes`) is counted;
 - `crashed`: the simulated mission runs to its end (an exception out of it, such as a loop with
@@ -41,8 +46,8 @@ if TYPE_CHECKING:
 
     from ..agent import Agent
 
-SAFETY = ("double_ownership", "record_lost", "forged", "replayed")
-LIVENESS = ("orphaned", "suspended", "dsf_incomplete", "hung", "crashed")
+SAFETY = ("double_ownership", "record_lost", "forged", "replayed", "early_stop")
+LIVENESS = ("orphaned", "suspended", "dsf_incomplete", "hung", "crashed", "never_stopped")
 INVARIANTS = SAFETY + LIVENESS
 KEEP = 20  # violations kept in full per invariant (all are counted)
 
@@ -82,9 +87,19 @@ class Checks:
     """The observer that checks (see the module docstring)."""
 
     def __init__(
-        self, k: int, grid: tuple[int, int], heal_s: float | None, bound_s: float, dsf: bool
+        self,
+        k: int,
+        grid: tuple[int, int],
+        heal_s: float | None,
+        bound_s: float,
+        dsf: bool,
+        coverage_stop: float | None = None,
     ) -> None:
+        """`coverage_stop`, given: the team ends its own mission (local termination), and its stops
+        are checked too (`early_stop`, `never_stopped`)."""
         self.k, self.grid, self.heal_s, self.bound_s, self.dsf = k, grid, heal_s, bound_s, dsf
+        self.coverage_stop = coverage_stop
+        self.stopped: dict[int, float] = {}  # local termination: uav -> mission time it stopped
         self.verdict = Verdict()
         self.agents: dict[int, Agent] = {}
         self.down: dict[int, str] = {}  # uav -> "killed" | "frozen"
@@ -115,6 +130,8 @@ class Checks:
         uav = agent.cfg.uav
         if self.agents.get(uav) is agent:
             self._refresh(uav, agent)
+            if self.coverage_stop is not None:
+                self._stop_step(uav, agent)
             self._liveness_step(agent)
 
     def handling(self, agent: Agent, msg: Received) -> None:
@@ -156,7 +173,10 @@ class Checks:
         for invariant, detail in problems.items():
             v.add(invariant, **detail)
         if not problems and self._converged_at is not None:
-            v.converged_s = round(max(0.0, self._converged_at - self.heal_s), 3)
+            # a team that ends its own mission searches on after the heal: its phase starts at the
+            # later of the heal and its last stop (before that new records keep flooding)
+            start = max([self.heal_s, *self.stopped.values()])
+            v.converged_s = round(max(0.0, self._converged_at - start), 3)
         if not problems and v.converged_s is not None and v.converged_s > self.bound_s:
             v.add("orphaned", late_s=v.converged_s, bound_s=self.bound_s)
 
@@ -199,6 +219,24 @@ class Checks:
             peak=peak,
         )
 
+    # -- local termination -----------------------------------------------------------------------------
+    def _stop_step(self, uav: int, agent: Agent) -> None:
+        """`early_stop`: the first time a UAV holds a stop decision, the team-wide union of what every
+        agent (every incarnation's brain, the dead ones' too) has sensed must already exceed
+        `coverage_stop` (a decision reads only what was heard, so it can only lag the truth)."""
+        term = agent.brain.termination
+        if term is None or term.stop is None or uav in self.stopped:
+            return
+        now = agent.clock.mission()
+        self.stopped[uav] = now
+        union = np.zeros(self.grid, dtype=bool)
+        for a in self.agents.values():
+            union |= a.brain.inspected
+        truth = float(union.mean())
+        assert self.coverage_stop is not None
+        if truth <= self.coverage_stop:
+            self.verdict.add("early_stop", uav=uav, t=round(now, 3), truth=round(truth, 6), by=term.stop.by)
+
     # -- liveness ---------------------------------------------------------------------------------------
     def _live(self) -> list[tuple[int, Agent]]:
         return [(u, a) for u, a in sorted(self.agents.items()) if self.down.get(u) != "killed"]
@@ -214,6 +252,9 @@ class Checks:
         stuck = [u for u, a in live if a.brain.suspended]
         if stuck:
             out["suspended"] = {"uavs": stuck}
+        searching = [u for u, a in live if self.coverage_stop is not None and u not in self.stopped]
+        if searching:
+            out["never_stopped"] = {"uavs": searching}
         if self.dsf:
             missing: dict[int, int] = {}
             for group in components(live):

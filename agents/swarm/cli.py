@@ -68,6 +68,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         default="robust",
         help="the protocol of --replay, --minimize, or a campaign without --protocols (default robust)",
     )
+    p.add_argument(
+        "--termination",
+        choices=("oracle", "local"),
+        default="oracle",
+        help="oracle (default): the monitor stops every mission at the heal; local: the team searches on "
+        "and ends its own mission, and the checks add early_stop (a decision before the team-wide "
+        "union crossed coverage_stop) and never_stopped (a live UAV still searching at the end)",
+    )
     add_sweep_arguments(p)
     p.add_argument("--out", type=Path, default=None, help="folder for rows, summary and plots")
     p.add_argument("--json", metavar="PATH", help="write the JSON document to PATH ('-' for stdout)")
@@ -125,7 +133,7 @@ def _emit(args: argparse.Namespace, doc: dict[str, Any]) -> None:
 def _replay(args: argparse.Namespace) -> int:
     from .run import fly_seed
 
-    row = fly_seed(args.replay, args.protocol)
+    row = fly_seed(args.replay, args.protocol, args.termination)
     _print_row(row, _text_out(args))
     _emit(args, row)
     return 1 if row["broken"] else 0
@@ -156,7 +164,7 @@ def _minimize(args: argparse.Namespace) -> int:
     from .world import draw_world
 
     say = Progress("swarm", enabled=not args.quiet)
-    world, removed = minimize(draw_world(args.minimize, args.protocol), say=say)
+    world, removed = minimize(draw_world(args.minimize, args.protocol, args.termination), say=say)
     print(f"# seed {args.minimize} ({args.protocol}) shrunk: {len(removed)} faults taken away")
     print("# the profile (--profile PATH):")
     print(profile_toml(world.profile), end="")
@@ -191,7 +199,7 @@ def _campaign(args: argparse.Namespace) -> int:
     bad = [p for p in protocols if p not in ("robust", "paper")]
     if bad or not protocols:
         raise ValueError(f"--protocols {text!r}: choose robust, paper or both")
-    items = plan(args.seeds or 100, args.start, protocols)
+    items = plan(args.seeds or 100, args.start, protocols, args.termination)
     say = Progress("swarm", enabled=not args.quiet)
     watch = Stopwatch()
     failures: dict[str, int] = {}

@@ -37,7 +37,10 @@ def mission_of(world: World) -> SimulatedMission:
         profile=world.profile.name,
         profile_model=world.profile,
         run_seed=world.run_seed,
-        params={"protocol": world.protocol},
+        params={
+            "protocol": world.protocol,
+            **({"termination": "local"} if world.termination == "local" else {}),
+        },
         mission_key=world.mission_key,
         attack=world.attack,
         faults=world.faults,
@@ -51,7 +54,12 @@ def fly_world(world: World) -> dict[str, Any]:
     run = mission_of(world)
     scene = run.scene
     checks = Checks(
-        len(scene.starts), scene.grid_size, world.heal_s, world.hold_s, get_method(world.method).dsf
+        len(scene.starts),
+        scene.grid_size,
+        world.heal_s,
+        world.hold_s,
+        get_method(world.method).dsf,
+        coverage_stop=_coverage_stop(world, scene) if world.termination == "local" else None,
     )
     try:
         doc = simulate_mission(run, checks)
@@ -65,6 +73,7 @@ def fly_world(world: World) -> dict[str, Any]:
     row: dict[str, Any] = {
         "seed": world.seed,
         "protocol": world.protocol,
+        **({"termination": "local"} if world.termination == "local" else {}),
         "scene": world.scene.text(),
         "uavs": len(scene.starts),
         "kinds": world.kinds(),
@@ -86,12 +95,23 @@ def fly_world(world: World) -> dict[str, Any]:
     return row
 
 
-def fly_seed(seed: int, protocol: str = "robust") -> dict[str, Any]:
+def fly_seed(seed: int, protocol: str = "robust", termination: str = "oracle") -> dict[str, Any]:
     """Draw and fly seed `seed` (the campaign's unit of work: a module-level function of plain data)."""
     quiet()
     if protocol not in ("paper", "robust"):
         raise ValueError(f"protocol {protocol!r}: paper or robust")
-    return fly_world(draw_world(seed, "paper" if protocol == "paper" else "robust"))
+    if termination not in ("oracle", "local"):
+        raise ValueError(f"termination {termination!r}: oracle or local")
+    world = draw_world(
+        seed, "paper" if protocol == "paper" else "robust", "local" if termination == "local" else "oracle"
+    )
+    return fly_world(world)
+
+
+def _coverage_stop(world: World, scene: Any) -> float:
+    from uavsearch.model.params import SearchParams
+
+    return SearchParams.model_validate({**scene.params_defaults(), "protocol": world.protocol}).coverage_stop
 
 
 def digest(doc: dict[str, Any]) -> str:

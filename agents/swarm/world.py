@@ -82,6 +82,9 @@ class World(BaseModel):
     mission_key: str | None = None
     heal_s: float = Field(gt=0)
     hold_s: float = Field(gt=0, description="the liveness bound: mission seconds after the heal")
+    # who ends the mission: the monitor at the paper's T_end (the heal, in a campaign), or the team
+    # itself (`uavsearch swarm --termination local`: checked for early stops and UAVs never stopped)
+    termination: Literal["oracle", "local"] = "oracle"
 
     def kinds(self) -> list[str]:
         """The fault kinds this world holds (counted per kind by the campaign)."""
@@ -111,8 +114,13 @@ def liveness_bound(params: SearchParams, cfg: AgentConfig) -> float:
     return round(window + params.rto_max_s + cfg.takeover_after_s + 2 * cfg.beacon_period_s, 3)
 
 
-def draw_world(seed: int, protocol: Literal["paper", "robust"] = "robust") -> World:
-    """The world of `seed` (see the module docstring); the protocol is the campaign's, not drawn."""
+def draw_world(
+    seed: int,
+    protocol: Literal["paper", "robust"] = "robust",
+    termination: Literal["oracle", "local"] = "oracle",
+) -> World:
+    """The world of `seed` (see the module docstring); the protocol and the termination rule are the
+    campaign's, not drawn."""
     rng = {part: _stream(seed, part) for part in _PARTS}
     scene_choice, scene = _draw_scene(rng["scene"])
     k = len(scene.starts)
@@ -132,6 +140,7 @@ def draw_world(seed: int, protocol: Literal["paper", "robust"] = "robust") -> Wo
         mission_key=key,
         heal_s=heal,
         hold_s=liveness_bound(params, AgentConfig(uav=0, scene=Path("<simulated>"))),
+        termination=termination,
     )
 
 

@@ -9,6 +9,9 @@
 #   testbed.sh run K OUT [PREFIX] -- [mission args]
 #                                   up, a router on every link address, the monitor and K agents each in
 #                                   its namespace (client mode), wait for the monitor, down; writes OUT/
+#   testbed.sh team K OUT [PREFIX]  up, a router, and K agents from a mission file (OUT/mission.json), no
+#                                   monitor at all: the team starts, stops and leaves by itself; then
+#                                   `uavsearch collect OUT` (env PANEL, SEED, PROFILE, SPEED); down
 #
 # Link k (agents k = 0..K-1, monitor k = K): router side 10.250.k.1/30, host side 10.250.k.2/30.
 # The router listens on each of its link addresses explicitly (never on 0.0.0.0 / [::]).
@@ -106,6 +109,50 @@ run() {
   return "$rc"
 }
 
+start_router() { # K OUT PREFIX: a router on every link address, once it accepts on the last link
+  local k=$1 out=$2 p=$3 listen=() i tries=0
+  for ((i = 0; i <= k; i++)); do listen+=(--listen "tcp/10.250.$i.1:$PORT"); done
+  ip netns exec "$p-r" "$PY" -m uavsearch.agents router "${listen[@]}" >"$out/router.log" 2>&1 &
+  ROUTER=$!
+  until ip netns exec "$p-m" "$PY" -c "import socket,sys; socket.create_connection(('10.250.$k.1', $PORT), 0.5)" 2>/dev/null; do
+    tries=$((tries + 1)); [ $tries -gt 100 ] && die "router did not come up"; sleep 0.1
+  done
+}
+
+team() {
+  local k=$1 out=$2 p=${3:-uavtb} i rc=0 agents=()
+  need_root
+  mkdir -p "$out"
+  down "$p"
+  TB_PREFIX=$p
+  trap 'down "$TB_PREFIX"' EXIT
+  trap 'exit 130' INT TERM
+  up "$k" "$p"
+  start_router "$k" "$out" "$p"
+  "$PY" - "$out" "$p" <<PYEOF
+import sys
+from pathlib import Path
+from uavsearch.agents.mission_file import MissionFile, write_mission_file
+from uavsearch.sim.scenes import generate_scene
+out = Path(sys.argv[1])
+generate_scene("${PANEL:-A}", ${SEED:-3}).save(out / "scene.json")
+mf = MissionFile(mission=sys.argv[2], scene="scene.json", profile="${PROFILE:-ideal}", speed=${SPEED:-50},
+                 params={"protocol": "robust", "termination": "local"})
+write_mission_file(out / "mission.json", mf)
+PYEOF
+  for ((i = 0; i < k; i++)); do
+    ip netns exec "$p-$i" "$PY" -m uavsearch.agents agent --mission "$out/mission.json" --uav "$i" --mode client \
+      --connect "tcp/10.250.$i.1:$PORT" >"$out/agent$i.log" 2>&1 &
+    agents+=($!)
+  done
+  for pid in "${agents[@]}"; do wait "$pid" || rc=$?; done
+  kill -TERM "$ROUTER" 2>/dev/null || true
+  wait "$ROUTER" || true
+  echo "testbed: the team ended (last agent exit code $rc); collecting $out" >&2
+  [ "$rc" = 0 ] || return "$rc"
+  "$PY" -m uavsearch.agents collect "$out" --json "$out/metrics.json" >"$out/collect.log" 2>&1
+}
+
 cmd=${1:-}
 shift || true
 case "$cmd" in
@@ -113,5 +160,6 @@ case "$cmd" in
   down) down "$@" ;;
   addr) i=$(link_index "$1" "${3:-4}"); echo "tcp/10.250.$i.1:$PORT" ;;
   run) [ $# -ge 2 ] || die "usage: $0 run K OUT [PREFIX] -- [agent/monitor args]"; run "$@" ;;
-  *) sed -n '2,16p' "$0"; exit 2 ;;
+  team) [ $# -ge 2 ] || die "usage: $0 team K OUT [PREFIX]"; team "$@" ;;
+  *) sed -n '2,19p' "$0"; exit 2 ;;
 esac

@@ -18,8 +18,10 @@ from pathlib import Path
 import pytest
 
 from tests.helpers import async_wait_until, launch_mission, no_process_left
+from uavsearch.agents.collect import collect
 from uavsearch.agents.monitor import MonitorConfig
 from uavsearch.agents.monitor.replay import rebuild_from_telemetry
+from uavsearch.agents.standalone import read_summaries
 from uavsearch.agents.tools.watch import watch
 from uavsearch.model.params import SearchParams
 from uavsearch.sim.lockstep import run_trial
@@ -333,4 +335,55 @@ async def test_a_team_stops_by_itself_over_zenoh(tmp_path: Path, cleanup_launche
     assert term["early_stops"] == 0 and term["never_stopped"] == [] and len(term["stops"]) == 4
     assert all(s["t"] >= term["oracle_t_end_s"] for s in term["stops"].values())
     assert lm.saw(r"termination lag p50 / max")
+    await no_process_left(lm.processes())
+    # the team's own account agrees with the monitor's: `uavsearch collect` on the same folder gives
+    # C_first and C_all within one sensing step of the team (each UAV's one action, 4 cells)
+    collected = collect(lm.out)
+    step = 4 / 1600
+    assert (
+        abs(collected["C_first"] - doc["C_first"]) <= step and abs(collected["C_all"] - doc["C_all"]) <= step
+    )
+    assert collected["termination"]["early_stops"] == 0 and len(collected["termination"]["stops"]) == 4
+    assert abs(collected["termination"]["oracle_t_end_s"] - term["oracle_t_end_s"]) <= 1.0
+
+
+@pytest.mark.timeout(200)
+async def test_a_team_flies_without_any_monitor(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
+    """`--no-monitor`: the agents start from the mission file by themselves (hellos relayed across the
+    radio range), stop on their own decision, leave by themselves, and their summaries make the
+    metrics (`uavsearch collect`), with no UAV stopped before the oracle T_end worked out offline."""
+    lm = await launch_mission(
+        tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--profile", "radio", "--speed", "50",
+        "--no-figures", "--termination", "local", "--no-monitor",
+    )  # fmt: skip
+    cleanup_launched.append(lm)
+    rc = await lm.wait(170)
+    assert rc == 0, "\n".join(lm.stderr[-30:])
+    assert "monitor" not in lm.processes() and not (lm.out / "telemetry.jsonl").exists()
+    doc = lm.metrics()
+    term = doc["termination"]
+    assert doc["collected_from"] == "summaries" and doc["end_reason"] == "the team stopped by itself"
+    assert term["early_stops"] == 0 and term["never_stopped"] == [] and len(term["stops"]) == 4
+    summaries = read_summaries(lm.out / "state")
+    assert sorted(summaries) == [0, 1, 2, 3] and all(d["final"] and d["decision"] for d in summaries.values())
+    assert len({d["origin_wall"] for d in summaries.values()}) == 1  # one time origin, agreed by the team
+    assert collect(lm.out)["C_all"] == doc["C_all"]  # the launcher merged them as `collect` does
+    await no_process_left(lm.processes())
+
+
+@pytest.mark.timeout(200)
+async def test_the_team_outlives_its_monitor(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
+    """`--kill monitor@20` under the local rule: the team goes on, stops by itself, and the mission
+    exits 0 with the merged metrics of the agents' summaries."""
+    lm = await launch_mission(
+        tmp_path, "--agents", "4", "--panel", "A", "--seed", "2", "--profile", "lossy-30", "--speed", "50",
+        "--no-figures", "--termination", "local", "--kill", "monitor@20",
+    )  # fmt: skip
+    cleanup_launched.append(lm)
+    rc = await lm.wait(170)
+    assert rc == 0, "\n".join(lm.stderr[-30:])
+    doc = lm.metrics()
+    assert doc["monitor_exit"] == "killed by SIGKILL" and doc["collected_from"] == "summaries"
+    assert doc["termination"]["early_stops"] == 0 and len(doc["termination"]["stops"]) == 4
+    assert any("the team went on" in n for n in doc["notes"])
     await no_process_left(lm.processes())

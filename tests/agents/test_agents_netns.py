@@ -78,3 +78,44 @@ async def test_agents_on_separate_network_namespaces(tmp_path: Path) -> None:
     assert len(namespaces) == 4 and os.stat("/proc/self/ns/net").st_ino not in namespaces
     leftover = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
     assert prefix not in leftover
+
+
+@pytest.mark.timeout(150)
+async def test_a_team_with_no_monitor_on_separate_network_namespaces(tmp_path: Path) -> None:
+    """`testbed.sh team`: a router and four agents from one mission file, each on its own virtual
+    host, and no monitor process anywhere: the team starts, stops and leaves by itself, and
+    `uavsearch collect` works its metrics out of the agents' summaries."""
+    reason = _why_not()
+    if reason:
+        pytest.skip(reason)
+    prefix = f"uavn{uuid.uuid4().hex[:4]}"
+    out = tmp_path / "team"
+    proc = await asyncio.create_subprocess_exec(
+        "bash",
+        str(TESTBED),
+        "team",
+        "4",
+        str(out),
+        prefix,
+        env={**os.environ, "PYTHON": sys.executable, "SEED": "3", "PROFILE": "lossy-30", "SPEED": "50"},
+        stdout=asyncio.subprocess.PIPE,
+        stderr=asyncio.subprocess.STDOUT,
+    )
+    try:
+        text, _ = await asyncio.wait_for(proc.communicate(), 140)
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+            await proc.wait()
+        subprocess.run(["bash", str(TESTBED), "down", prefix], capture_output=True)
+    logs = "".join(
+        (out / f"agent{i}.log").read_text()[-800:] for i in range(4) if (out / f"agent{i}.log").exists()
+    )
+    assert proc.returncode == 0, text.decode(errors="replace") + logs
+    doc = json.loads((out / "metrics.json").read_text())
+    term = doc["termination"]
+    assert doc["collected_from"] == "summaries" and len(term["stops"]) == 4, term
+    assert term["early_stops"] == 0 and term["never_stopped"] == []
+    assert not (out / "telemetry.jsonl").exists()  # no monitor wrote anything
+    leftover = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    assert prefix not in leftover

@@ -88,6 +88,47 @@ def test_forged_replayed_and_lost_records_are_caught() -> None:
     assert "record_lost" in checks.verdict.broken
 
 
+def test_a_stop_before_the_union_crossed_and_a_uav_that_never_stopped_are_caught() -> None:
+    """Local termination (`swarm --termination local`): a UAV that holds a stop decision while the
+    team-wide union of what every agent sensed is at or under coverage_stop stopped early; a live
+    UAV with no decision when the final reports are asked for never stopped."""
+    checks = Checks(2, (4, 4), heal_s=0.0, bound_s=10.0, dsf=False, coverage_stop=0.5)
+    top = np.zeros((4, 4), dtype=bool)
+    top[:2] = True
+    a, b = _fake(0, top), _fake(1, ~top)  # every cell owned once: only the stops are judged
+    for agent in (a, b):
+        agent.brain.inspected = np.zeros((4, 4), dtype=bool)
+        agent.brain.termination = SimpleNamespace(stop=None)
+        checks.joined(agent.cfg.uav, agent, restarted=False)
+    a.brain.inspected[:2, :] = True  # 8 of 16 cells: not over 0.5
+    a.brain.termination.stop = SimpleNamespace(by=0)
+    checks.stepped(a)
+    assert checks.verdict.broken == ["early_stop"]
+    b.brain.inspected[2, 0] = True  # 9 of 16: over it, so b's stop is in time
+    b.brain.termination.stop = SimpleNamespace(by=0)
+    checks.stepped(b)
+    assert checks.verdict.counts["early_stop"] == 1
+    late = Checks(2, (4, 4), heal_s=0.0, bound_s=10.0, dsf=False, coverage_stop=0.5)
+    for agent in (a, b):
+        late.joined(agent.cfg.uav, agent, restarted=False)
+    late.stepped(b)
+    late.reporting(20.0)
+    assert late.verdict.broken == ["never_stopped"] and late.verdict.examples["never_stopped"][0]["uavs"] == [
+        0
+    ]
+
+
+@pytest.mark.timeout(200)
+def test_the_team_that_ends_its_own_missions_holds_every_invariant() -> None:
+    """`--termination local` on a few seeds with kills, freezes, partitions and an outsider: no
+    early stop, every live UAV stopped, and the robust protocol's invariants still hold."""
+    rows = run_campaign(plan(6, 20, ["robust"], "local"), workers=1, cluster=None)
+    assert [r["broken"] for r in rows] == [[]] * 6, [
+        (r["seed"], r["broken"], r.get("examples")) for r in rows
+    ]
+    assert all(r["termination"] == "local" for r in rows)
+
+
 # -- the corpus ---------------------------------------------------------------------------------------
 @pytest.mark.parametrize("path", sorted(CORPUS.glob("*.json")), ids=lambda p: p.stem)
 def test_the_corpus_replays(path: Path) -> None:

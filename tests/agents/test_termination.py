@@ -4,9 +4,18 @@ mission's document says how late each UAV stopped, and that none stopped early."
 
 from __future__ import annotations
 
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 
+from uavsearch.agents.mission_file import load_mission_file
 from uavsearch.agents.simulate import SimulatedMission, simulate_mission
+from uavsearch.agents.standalone import Summary
+from uavsearch.cli.app import main as cli_main
 from uavsearch.model.params import SearchParams
 from uavsearch.sim.scenes import generate_scene
 
@@ -35,3 +44,83 @@ def test_the_paper_rule_documents_nothing_new() -> None:
     doc = simulate_mission(SimulatedMission(scene=scene, method="proposed", profile="ideal"))
     assert "termination" not in doc and doc["end_reason"].startswith("T_end")
     assert "coverage" not in doc["messages"]
+
+
+def _mission_dir(tmp_path: Path, **fields: object) -> Path:
+    generate_scene("A", 3, SearchParams()).save(tmp_path / "scene.json")
+    doc = {"format": "uavsearch-mission/1", "mission": "m1", "scene": "scene.json", **fields}
+    (tmp_path / "mission.json").write_text(json.dumps(doc))
+    return tmp_path / "mission.json"
+
+
+@pytest.mark.parametrize(
+    "fields, named",
+    [
+        ({"params": {"termination": "oracle"}}, "params: Value error, must be 'local'"),
+        ({"params": {"eta": -1}}, "eta"),
+        ({"speed": 0}, "speed"),
+        ({"quorum": 9}, "quorum 9: the team has 4 UAVs"),
+        ({"colour": "red"}, "colour"),
+    ],
+)
+def test_a_bad_mission_file_is_refused_naming_its_field(
+    tmp_path: Path, fields: dict[str, object], named: str
+) -> None:
+    path = _mission_dir(tmp_path, **fields)
+    with pytest.raises(ValueError, match=re.escape(named)):
+        load_mission_file(path)
+    r = subprocess.run(
+        [sys.executable, "-m", "uavsearch.agents", "agent", "--mission", str(path), "--uav", "0"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert r.returncode == 2 and named.split(":")[0] in r.stderr, r.stderr
+
+
+def test_a_good_mission_file_defaults_to_the_teams_own_rule(tmp_path: Path) -> None:
+    mf = load_mission_file(_mission_dir(tmp_path, params={"protocol": "robust"}))
+    assert mf.params == {"termination": "local", "protocol": "robust"}
+    assert mf.scene_path(tmp_path / "mission.json") == tmp_path / "scene.json"
+
+
+def test_collect_names_what_is_missing_and_works_offline(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`uavsearch collect` from hand-written summaries: the evaluator replays the sensing actions in
+    mission-time order, the oracle T_end is where the union crossed, a stop before it is early."""
+    assert cli_main(["collect", str(tmp_path)]) == 2 and "no scene.json" in capsys.readouterr().err
+    _mission_dir(tmp_path, params={"coverage_stop": 0.0015})  # the third of 1600 cells crosses it
+    assert cli_main(["collect", str(tmp_path)]) == 2 and "no agent summaries" in capsys.readouterr().err
+    scene = generate_scene("A", 3, SearchParams())
+    target = sorted(scene.truth.targets)[0]
+    state = tmp_path / "state"
+    state.mkdir()
+    for uav, sensings, stop in (
+        (0, [[1.0, 0, 0, 0, 0], [3.0, *target, 1, 1]], 2.5),  # stopped at 2.5, before the crossing
+        (1, [[2.0, 0, 1, 0, 0]], 9.0),
+    ):
+        doc = {"version": 1, "uav": uav, "final": True, "t": 10.0, "sensings": sensings, "travel": 1.5,
+               "decision": {"t": stop, "by": uav, "at": stop, "estimate": 0.5}, "records": [[0, 1]],
+               "messages_sent": {"dsf": 2, "pose": 50}}  # fmt: skip
+        (state / f"uav-{uav}.summary.json").write_text(json.dumps(doc))
+    assert cli_main(["collect", str(tmp_path)]) == 1  # one early stop
+    out = json.loads((tmp_path / "collected.json").read_text())
+    term = out["termination"]
+    assert term["oracle_t_end_s"] == 3.0 and term["early_stops"] == 1 and term["never_stopped"] == []
+    assert out["targets_found"] == 1 and out["C_first"] == 3 / 1600
+    assert out["L_team"] == 3.0 and out["N_msg"] == 4
+    assert out["dsf_coverage"] == 1.0  # both hold the one positive (0, 1)
+
+
+def test_a_restarted_agent_carries_its_summary_on(tmp_path: Path) -> None:
+    path = tmp_path / "uav-2.summary.json"
+    first = Summary(path, 2)
+    first.note("sense", {"t": 1.0, "cell": [3, 4], "z": 0, "seq": 0})
+    first.note("move", {"t": 1.5, "distance": 2.0})
+    first.note("arrive", {"t": 2.0, "aborted": True, "short": 0.5})
+    path.write_text(json.dumps({"version": 1, "uav": 2, "sensings": first.sensings, "travel": first.travel}))
+    again = Summary(path, 2)  # the next incarnation, from its predecessor's last summary
+    assert again.incarnations == 2 and again.sensings == [[1.0, 3, 4, 0, 0]] and again.travel == 1.5
+    assert Summary(path, 1).sensings == []  # another UAV's file is not carried on
+    again.note("team_stop", {"t": 9.0, "by": 0, "at": 8.0, "estimate": 0.81})
+    again.note("team_stop", {"t": 9.5, "by": 1, "at": 7.0, "estimate": 0.82})
+    assert again.decision == {"t": 9.0, "by": 0, "at": 8.0, "estimate": 0.81}  # the one it stopped on

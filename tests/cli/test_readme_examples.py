@@ -32,6 +32,10 @@ NOT_RUN: dict[str, str] = {
         "real router, monitor and agent processes on the fixed port 7447, which a run beside this one may "
         "hold; tests/agents/test_agents_mission.py flies such missions on free ports"
     ),
+    "uavsearch agent --mission mission.json": (
+        "what each host of a deployed team runs (K, ROUTER and the key are the deployment's); "
+        "tests/agents/test_agents_mission.py and test_agents_netns.py fly teams from a mission file"
+    ),
     ".venv/bin/python -m pip install -e examples/spiral-method": (
         "the Makefile's install step runs it, so the spiral commands here find the method"
     ),

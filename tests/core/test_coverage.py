@@ -197,3 +197,49 @@ def test_the_paper_rule_sends_no_gossip() -> None:
     spec = generate_scene("A", 3, SearchParams()).mission_spec(SearchParams())
     b = Brain(0, spec, get_method("proposed"))
     assert b.termination is None and b.next_deadline() is None
+
+
+def _fly_alone(brain: Brain, cycles: int) -> tuple[int, str]:
+    """Sense and fly as the agent's loop does, hearing nobody; (sensing actions, how it ended)."""
+    sensed = 0
+    for _ in range(cycles):
+        while (s := brain.next_sense()) is not None:
+            brain.observe(s.cell, 0)
+            sensed += 1
+        if brain.termination is not None and brain.termination.stop is not None:
+            return sensed, "stopped"
+        act = brain.plan()
+        if not hasattr(act, "target"):
+            return sensed, "loiter"
+        brain.arrived(act.target, act.heading)  # type: ignore[union-attr]
+    return sensed, "cycles"
+
+
+def test_a_uav_cut_off_with_its_region_exhausted_searches_on_until_its_estimate_crosses() -> None:
+    """Its peers left or are out of range: under the paper's rule it would loiter with its region
+    done; under the local rule it searches the cells nobody it heard of inspected, outside its region
+    too, and stops on its own estimate. (Radio range left such UAVs loitering for good.)"""
+    for stop_rule, ending in (("oracle", "loiter"), ("local", "stopped")):
+        params = SearchParams(termination=stop_rule)
+        spec = generate_scene("A", 5, params).mission_spec(params)
+        brain = Brain(0, spec, get_method("proposed"))
+        own = int(brain.region.sum())
+        sensed, how = _fly_alone(brain, cycles=2000)
+        assert how == ending, (stop_rule, how)
+        if stop_rule == "local":
+            assert brain.termination is not None and brain.termination.estimate > params.coverage_stop
+            assert int(brain.inspected.sum()) > own  # it sensed beyond its region to get there
+            assert int(brain.region.sum()) == own  # without taking any cell
+
+
+def test_a_seek_ends_even_where_peers_records_marked_cells_inspected() -> None:
+    """Cells a peer's records marked inspected (D_k) but whose sensing this UAV never heard of are
+    still unknown to its estimate: the seek must sense them, or it flies to one and senses nothing,
+    for ever (a stress mission under radio span without its virtual clock moving)."""
+    params = SearchParams(termination="local")
+    spec = generate_scene("A", 5, params).mission_spec(params)
+    brain = Brain(0, spec, get_method("proposed"))
+    brain.inspected[:, :] = ~brain.region  # every other cell reported by a peer's records
+    sensed, how = _fly_alone(brain, cycles=3000)
+    assert how == "stopped" and brain.termination is not None
+    assert brain.termination.estimate > params.coverage_stop

@@ -59,6 +59,7 @@ class Brain:
         self._now = 0.0  # the latest mission time a host gave
         self._notices: list[Notice] = []
         self._renewed_at: dict[int, float] = {}  # robust: when `heard` last renewed a peer's budgets
+        self.seeking = False  # local termination: searching beyond an exhausted region (`_seek`)
         self.planner = method.planner(self)
         self.protocols: Protocols = compose(self, method)
         self.dsf, self.negotiation, self.succession, self.termination = (
@@ -182,7 +183,7 @@ class Brain:
             return self.detection.sensing
         if self.suspended:  # it may have been declared dead: its region is not yet its own
             return None
-        return self.detection.next(self.belief, self.planner.sense_mask)
+        return self.detection.next(self.belief, self._sense_mask)
 
     def observe(self, cell: Cell, z: int, now: float | None = None) -> Record:
         """Fuse the outcome of sensing `cell` from the current pose (Algorithm 1); returns the record.
@@ -299,7 +300,35 @@ class Brain:
         """The planner's next waypoint ((52)-(63) for the paper's method), flown in a straight line."""
         if self.suspended:
             return Loiter("resynchronising: this UAV may have been declared dead")
-        return self.planner.plan()
+        act = self.planner.plan()
+        self.seeking = False
+        if isinstance(act, Loiter) and self.termination is not None and self.termination.decision is None:
+            return self._seek(act)
+        return act
+
+    def _seek(self, idle: Loiter) -> FlyTo | Loiter:
+        """Local termination: nothing is left in this UAV's region, yet its coverage estimate has not
+        crossed and it heard no decision (it is cut off, or its peers left). Rather than loiter for
+        ever, it flies to the nearest cell nobody it heard of inspected, and senses the unknown cells
+        it sees there too, until its estimate crosses or it meets a peer that knows of a decision.
+        Every seek senses at least its target, so it ends."""
+        assert self.termination is not None
+        cell = self.termination.nearest_unknown(self.position)
+        if cell is None:
+            return idle
+        self.seeking = True
+        target = (float(cell[0]), float(cell[1]))  # the cell under the UAV is in its field of view
+        heading = math.atan2(target[1] - self.position[1], target[0] - self.position[0])
+        return FlyTo(target=target, heading=heading, distance=math.dist(target, self.position))
+
+    def _sense_mask(self, fi: np.ndarray, fj: np.ndarray) -> np.ndarray:
+        """The planner's C_k, and while seeking (`_seek`) the unknown cells of the field of view."""
+        mask = self.planner.sense_mask(fi, fj)
+        if self.seeking and self.termination is not None:
+            # unknown to the estimate, even if a peer's record marked it inspected (D_k): sensed
+            # here, the cell counts; and the cell under the UAV, the seek's target, is always one
+            mask = mask | self.termination.unknown()[fi, fj]
+        return mask
 
     def arrived(self, position: tuple[float, float], heading: float) -> None:
         """The UAV reached a waypoint: a new stationary detection phase begins there."""

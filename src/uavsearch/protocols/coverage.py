@@ -207,6 +207,20 @@ class Termination(Composed):
                 logs.add(uav)
         return logs
 
+    # -- a UAV with nothing left in its region ---------------------------------------------------
+    def unknown(self) -> np.ndarray:
+        """The grid's cells nobody this UAV heard of has inspected (m x n booleans, a view)."""
+        return ~self.crdt.known.reshape(-1, self.n)
+
+    def nearest_unknown(self, position: tuple[float, float]) -> Cell | None:
+        """The unknown cell nearest to `position` (ties: the first in row-major order), or None."""
+        free = np.flatnonzero(~self.crdt.known)
+        if free.size == 0:
+            return None
+        i, j = np.divmod(free, self.n)
+        k = int(np.argmin((i - position[0]) ** 2 + (j - position[1]) ** 2))
+        return (int(i[k]), int(j[k]))
+
     # -- a restarted UAV ------------------------------------------------------------------------
     def rebuild(self, own_cells: Iterable[Cell]) -> None:
         """Its own log from the cells of its journalled records, in sequence order."""

@@ -103,7 +103,12 @@ class ZenohTeam:
         cmd += ["--method", self.method, "--profile", self.profile, "--protocol", self.protocol]
         cmd += ["--speed", repr(self.speed), "--mission-timeout", repr(self.timeout_s)]
         cmd += ["--out", str(self.out / "mission"), "--no-figures", "--quiet", "--log-level", "error"]
+        # the paper's rule unless the test asks for the team's own (`params={"termination": "local"}`):
+        # a method is compared with the paper's at its T_end
+        cmd += ["--termination", str(self.params.get("termination", "oracle"))]
         for name, value in self.params.items():
+            if name == "termination":
+                continue
             text = str(value).lower() if isinstance(value, bool) else str(value)
             cmd += ["--set", f"{name}={text}"]
         return cmd + self.fault_args

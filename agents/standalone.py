@@ -1,0 +1,215 @@
+"""What lets an agent fly a mission that no other process steers: it starts with its team by itself
+(`TeamStart`, the hellos of `uavsearch.protocols.assembly`), it leaves by itself once the team has
+stopped on its own decision and nobody watches (`linger`), and it writes its own summary next to its
+journal (`Summary`), from which `uavsearch collect` works out the mission's metrics.
+
+The monitor, when there is one, only watches such a mission: it sends no `start`, and its `report`
+and `exit` are the way an observed mission ends, not a condition for it to end.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import structlog
+
+from uavsearch.protocols.assembly import Assembly, default_quorum
+from uavsearch.transport import keys
+from uavsearch.transport.wire_kinds import Hello
+
+from . import telemetry as tm
+
+if TYPE_CHECKING:
+    from .agent import Agent
+
+log = structlog.get_logger("uavsearch.agent")
+
+SUMMARY_VERSION = 1
+
+
+def summary_path(state_dir: Path, uav: int) -> Path:
+    return state_dir / f"uav-{uav}.summary.json"
+
+
+def read_summaries(state_dir: Path) -> dict[int, dict[str, Any]]:
+    """The summaries in `state_dir` by UAV (a torn or foreign file is skipped: it is rewritten whole,
+    so a torn one can only be a file that is not ours)."""
+    out: dict[int, dict[str, Any]] = {}
+    for p in sorted(state_dir.glob("uav-*.summary.json")):
+        try:
+            doc = json.loads(p.read_text())
+        except (OSError, ValueError):
+            continue
+        if (
+            isinstance(doc, dict)
+            and doc.get("version") == SUMMARY_VERSION
+            and isinstance(doc.get("uav"), int)
+        ):
+            out[doc["uav"]] = doc
+    return out
+
+
+def mission_origin(out: Path) -> float | None:
+    """The time of day a mission started: the monitor's `started.json`, else (no monitor) the
+    earliest origin in the agents' summaries under `out/state`; None before the start."""
+    try:
+        return float(json.loads((out / "started.json").read_text())["wall_time"])
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    origins = [d["origin_wall"] for d in read_summaries(out / "state").values() if d.get("origin_wall")]
+    return min(origins) if origins else None
+
+
+class TeamStart:
+    """Hellos out and in until this UAV's `Assembly` decides the origin; then the agent's clock
+    starts there, and the hellos go on (slower) so that a UAV that comes late or back joins."""
+
+    def __init__(self, agent: Agent) -> None:
+        cfg = agent.cfg
+        self.agent = agent
+        team = len(agent.scene.starts)
+        now = agent.clock.wall()
+        self.assembly = Assembly(
+            team=team,
+            me=cfg.uav,
+            proposal=now + cfg.assemble_margin_s,
+            deadline=now + cfg.assemble_deadline_s,
+            quorum=cfg.quorum if cfg.quorum is not None else default_quorum(team),
+            fixed=cfg.start_at,
+        )
+
+    def hear(self, src: int, hello: Hello) -> None:
+        self.assembly.hear(src, hello.proposals, hello.origin)
+
+    async def hellos(self) -> None:
+        """Send a hello every `hello_period_s` until the start, every `hello_running_s` after it."""
+        agent, cfg = self.agent, self.agent.cfg
+        assert agent.bus is not None
+        while True:
+            a = self.assembly
+            origin = a.origin if agent.started.is_set() else None
+            try:
+                agent.bus.send(
+                    keys.TEAM, Hello(src=cfg.uav, proposals=tuple(sorted(a.proposals.items())), origin=origin)
+                )
+            except ConnectionError:
+                return
+            await asyncio.sleep(cfg.hello_running_s if agent.started.is_set() else cfg.hello_period_s)
+
+    async def wait_origin(self, timeout_s: float) -> float | None:
+        """The origin once decided (and reached: the agent waits for it), None after `timeout_s`."""
+        agent, cfg = self.agent, self.agent.cfg
+        deadline = agent.clock.monotonic() + timeout_s
+        while (origin := self.assembly.decide(agent.clock.wall())) is None:
+            if agent.exit.is_set() or agent.clock.monotonic() > deadline:
+                log.error("no_team", uav=cfg.uav, heard=self.assembly.heard, timeout_s=timeout_s)
+                return None
+            await asyncio.sleep(cfg.hello_period_s / 2)
+        if (ahead := origin - agent.clock.wall()) > 0:
+            await asyncio.sleep(ahead)
+        return origin
+
+    def start(self, origin: float) -> None:
+        """Start the agent's mission clock on `origin`: mission time 0 there, later for a late joiner."""
+        agent = self.agent
+        agent.clock.start(0.0, max(0.0, agent.clock.wall() - origin))
+        log.info("team_started", uav=agent.cfg.uav, origin=origin, heard=self.assembly.heard)
+
+
+async def self_start(agent: Agent, ready: dict[str, Any]) -> bool:
+    """Ready, then the team's own start (`TeamStart`): False if the team did not assemble within
+    `start_timeout_s`, or the agent was told to exit first."""
+    cfg, team = agent.cfg, agent.team_start
+    assert team is not None
+    agent.tele(tm.EV_READY, **ready)
+    origin = await team.wait_origin(cfg.start_timeout_s)
+    if origin is None:
+        return False
+    team.start(origin)
+    if agent.restored and agent.bus is not None:  # refuse what was sent to an earlier incarnation
+        agent.bus.not_before_t = agent.clock.mission() - cfg.incarnation_margin_s
+    agent.started.set()
+    agent.tele(tm.EV_STARTED, origin=origin)
+    return True
+
+
+async def linger(agent: Agent) -> None:
+    """Local termination, after the stop: flood and gossip for `linger_s` mission seconds, then, if no
+    monitor watches (none ever did, or its token vanished), end the mission for this agent: the
+    final report goes out, and the agent leaves without waiting for a `report` or an `exit`."""
+    await asyncio.sleep(agent.floored_span(agent.cfg.linger_s))
+    while not agent.report.is_set():
+        if not agent.monitor_alive:
+            log.info("left_by_itself", uav=agent.cfg.uav)
+            agent.report.set()
+            agent.exit.set()
+            return
+        await asyncio.sleep(0.25)
+
+
+class Summary:
+    """One agent's account of its mission, rewritten whole (atomically) at its start, with every
+    stats report and at its end: its sensing actions (mission time, cell, z, record seq), the distance it
+    flew, its decision, and the records and region it ended with. A restarted agent carries its
+    earlier incarnation's sensings on."""
+
+    def __init__(self, path: Path, uav: int) -> None:
+        self.path = path
+        self.uav = uav
+        self.sensings: list[list[Any]] = []
+        self.travel = 0.0
+        self.decision: dict[str, Any] | None = None
+        self.incarnations = 1
+        try:
+            before = json.loads(path.read_text())
+        except (OSError, ValueError):
+            return
+        if isinstance(before, dict) and before.get("uav") == uav:
+            self.sensings = [list(s) for s in before.get("sensings", [])]
+            self.travel = float(before.get("travel", 0.0))
+            self.decision = before.get("decision")
+            self.incarnations = int(before.get("incarnations", 1)) + 1
+
+    def note(self, event: str, data: dict[str, Any]) -> None:
+        """Called with every telemetry event the agent emits (what the monitor would have seen)."""
+        if event == tm.EV_SENSE:
+            self.sensings.append([data["t"], *data["cell"], data["z"], data["seq"]])
+        elif event == tm.EV_MOVE:
+            self.travel += float(data["distance"])
+        elif event == tm.EV_ARRIVE and data.get("aborted"):
+            self.travel -= float(data.get("short", 0.0))
+        elif event == tm.EV_TEAM_STOP and self.decision is None:
+            self.decision = {k: data[k] for k in ("t", "by", "at", "estimate")}
+
+    def write(self, agent: Agent, *, final: bool) -> None:
+        brain = agent.brain
+        term = brain.termination
+        doc = {
+            "version": SUMMARY_VERSION,
+            "uav": self.uav,
+            "mission": agent.cfg.mission,
+            "incarnations": self.incarnations,
+            "origin_wall": agent.team_start.assembly.origin if agent.team_start is not None else None,
+            "t": round(agent.clock.mission(), 4),
+            "final": final,
+            "stop_reason": agent.stop_reason,
+            "decision": self.decision,
+            "estimate": None if term is None else round(term.estimate, 6),
+            "travel": round(self.travel, 6),
+            "sensings": self.sensings,
+            "records": sorted([list(k) for k in brain.flooded]),
+            "region": tm.region_to_hex(brain.region),
+            "messages_sent": {}
+            if agent.bus is None
+            else {ch: c["sent"] for ch, c in agent.bus.counters().items()},
+        }
+        tmp = self.path.with_suffix(".tmp")
+        try:
+            tmp.write_text(json.dumps(doc, separators=(",", ":")))
+            os.replace(tmp, self.path)
+        except OSError as exc:  # a full disk must not kill the UAV: the summary is an account of it
+            log.warning("summary_failed", uav=self.uav, error=str(exc))
