@@ -1,8 +1,10 @@
 """A virtual-time asyncio event loop: the real agent code on a simulated clock (FoundationDB's practice).
 
 `VirtualClockLoop` is an ordinary `SelectorEventLoop` whose `time()` is a number it owns. When no
-callback is ready, asyncio asks its selector to wait until the next timer; this loop's selector does
-not wait, it moves the clock forward to that timer instead. So every `asyncio.sleep`, `wait_for`
+callback is ready, asyncio asks its selector to wait until the next timer; this loop does not wait,
+it moves the clock forward to that timer instead (its `_run_once` is asyncio's, step for step, without
+the selector: there is nothing to poll; its handles skip asyncio's debug-mode checks outside debug
+mode, and its heap of timers compares tuples, not handles). So every `asyncio.sleep`, `wait_for`
 timeout and `call_later` (the shim's delays included) advances simulated time and costs no wall time,
 and a run is a pure function of its inputs: the same callbacks in the same order on every run.
 
@@ -19,6 +21,7 @@ import contextvars
 import heapq
 import itertools
 import selectors
+from asyncio import base_events
 from collections import deque
 from collections.abc import Callable, Coroutine, Hashable, Mapping
 from typing import Any, TypeVar, TypeVarTuple, Unpack
@@ -38,6 +41,12 @@ def in_process(name: Hashable, main: Coroutine[Any, Any, T]) -> asyncio.Task[T]:
     ctx = contextvars.copy_context()
     ctx.run(PROCESS.set, name)
     return asyncio.get_running_loop().create_task(main, name=str(name), context=ctx)
+
+
+# asyncio's `base_events` constants of its `_run_once` (kept the same so the schedule is too)
+_MIN_SCHEDULED = base_events._MIN_SCHEDULED_TIMER_HANDLES  # type: ignore[attr-defined]
+_MIN_CANCELLED_FRACTION = base_events._MIN_CANCELLED_TIMER_HANDLES_FRACTION  # type: ignore[attr-defined]
+_MAX_SELECT_TIMEOUT = base_events.MAXIMUM_SELECT_TIMEOUT  # type: ignore[attr-defined]
 
 
 class SimulationStalled(RuntimeError):
@@ -80,16 +89,71 @@ def _fd(fileobj: Any) -> int:
 
 
 class _Timer(asyncio.TimerHandle):
-    """A timer ordered by (due time, the order it was set in)."""
+    """A timer of the virtual loop, kept in its heap as `(due time, order it was set in, timer)`: two
+    timers due at the same time run in the order they were set (asyncio's heap of timers leaves
+    their order to the heap's history, so that a timer added or removed anywhere could reorder two
+    others), and the heap compares tuples in C instead of calling a method per comparison."""
 
-    __slots__ = ("_seq",)
-    _seq: int
+    __slots__ = ()
 
-    def __lt__(self, other: object) -> bool:
-        if isinstance(other, _Timer):
-            w, o = self._when, other._when  # type: ignore[attr-defined]
-            return w < o or (w == o and self._seq < other._seq)
-        return super().__lt__(other)  # type: ignore[operator]
+    def __init__(
+        self,
+        when: float,
+        callback: Callable[..., object],
+        args: tuple[Any, ...],
+        loop: VirtualClockLoop,
+        context: contextvars.Context | None,
+    ) -> None:
+        if loop._debug:  # type: ignore[attr-defined]
+            super().__init__(when, callback, args, loop, context)
+            return
+        # asyncio's `TimerHandle.__init__` without its debug checks (a traceback only in debug mode)
+        self._context = contextvars.copy_context() if context is None else context
+        self._loop = loop
+        self._callback = callback
+        self._args = args
+        self._cancelled = False
+        self._repr = None
+        self._source_traceback = None
+        self._when = when
+        self._scheduled = False
+
+    def cancel(self) -> None:
+        """asyncio's (counted as cancelled while still in the heap), with one call instead of three."""
+        if self._cancelled:
+            return
+        loop = self._loop
+        if self._scheduled:
+            loop._timer_cancelled_count += 1  # type: ignore[attr-defined]
+        self._cancelled = True
+        if loop._debug:  # type: ignore[attr-defined]
+            self._repr = repr(self)  # type: ignore[assignment]
+        self._callback = None  # type: ignore[assignment]
+        self._args = None  # type: ignore[assignment]
+
+
+class _Handle(asyncio.Handle):
+    """A `call_soon` callback: asyncio's `Handle` without its debug checks outside debug mode."""
+
+    __slots__ = ()
+
+    def __init__(
+        self,
+        callback: Callable[..., object],
+        args: tuple[Any, ...],
+        loop: VirtualClockLoop,
+        context: contextvars.Context | None,
+    ) -> None:
+        if loop._debug:  # type: ignore[attr-defined]
+            super().__init__(callback, args, loop, context)
+            return
+        self._context = contextvars.copy_context() if context is None else context
+        self._loop = loop
+        self._callback = callback
+        self._args = args
+        self._cancelled = False
+        self._repr = None
+        self._source_traceback = None
 
 
 class VirtualClockLoop(asyncio.SelectorEventLoop):
@@ -112,10 +176,9 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
         super().__init__(selector)
         selector.loop = self
         self._timer_seq = itertools.count()
-        if not processes:  # no gating: the base loop's method, without a wrapper's call per callback
-            base = asyncio.SelectorEventLoop
-            self.call_soon = base.call_soon.__get__(self)  # type: ignore[method-assign]
-            self.call_soon_threadsafe = base.call_soon.__get__(self)  # type: ignore[method-assign]
+        if not processes:  # no gating: no wrapper's call per callback
+            self.call_soon = self._soon_plain  # type: ignore[method-assign,assignment]
+            self.call_soon_threadsafe = self._soon_plain  # type: ignore[method-assign]
 
     def time(self) -> float:
         return self._now
@@ -132,6 +195,18 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
         # a simulated run has one thread: no wake-up byte through the self-pipe is needed
         return self.call_soon(callback, *args, context=context)
 
+    def _soon_plain(
+        self, callback: Callable[..., object], *args: Any, context: contextvars.Context | None = None
+    ) -> asyncio.Handle:
+        """asyncio's `call_soon` (its own, checks and all, in debug mode), with a lean handle."""
+        if self._closed:  # type: ignore[attr-defined]
+            raise RuntimeError("Event loop is closed")
+        if self._debug:  # type: ignore[attr-defined]
+            return asyncio.SelectorEventLoop.call_soon(self, callback, *args, context=context)
+        handle = _Handle(callback, args, self, context)
+        self._ready.append(handle)  # type: ignore[attr-defined]
+        return handle
+
     # -- simulated processes -----------------------------------------------------------------------
     def call_soon(
         self,
@@ -141,8 +216,22 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
     ) -> asyncio.Handle:
         proc = self._owner(context)
         if proc is None:
-            return super().call_soon(callback, *args, context=context)
-        return super().call_soon(self._gated, proc, callback, args, context=context)
+            return self._soon_plain(callback, *args, context=context)
+        return self._soon_plain(self._gated, proc, callback, args, context=context)
+
+    def call_later(
+        self,
+        delay: float,
+        callback: Callable[[Unpack[Ts]], object],
+        *args: *Ts,
+        context: contextvars.Context | None = None,
+    ) -> asyncio.TimerHandle:
+        if delay is None:
+            raise TypeError("delay must not be None")
+        timer = self.call_at(self._now + delay, callback, *args, context=context)
+        if timer._source_traceback:  # type: ignore[attr-defined]
+            del timer._source_traceback[-1]  # type: ignore[attr-defined]
+        return timer
 
     def call_at(
         self,
@@ -151,21 +240,65 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
         *args: *Ts,
         context: contextvars.Context | None = None,
     ) -> asyncio.TimerHandle:
-        """As asyncio's, but timers due at the same time run in the order they were set (asyncio's
-        heap leaves their order to the heap's history, so that a timer added or removed anywhere
-        could reorder two others)."""
+        """As asyncio's, but timers due at the same time run in the order they were set (`_Timer`)."""
         if when is None:
             raise TypeError("when cannot be None")
-        self._check_closed()  # type: ignore[attr-defined]
+        if self._closed:  # type: ignore[attr-defined]
+            raise RuntimeError("Event loop is closed")
         proc = self._owner(context)
         if proc is not None:
             timer = _Timer(when, self._gated, (proc, callback, args), self, context)
         else:
             timer = _Timer(when, callback, args, self, context)
-        timer._seq = next(self._timer_seq)
-        heapq.heappush(self._scheduled, timer)  # type: ignore[attr-defined]
+        heapq.heappush(self._scheduled, (when, next(self._timer_seq), timer))  # type: ignore[attr-defined]
         timer._scheduled = True  # type: ignore[attr-defined]
         return timer
+
+    def _run_once(self) -> None:
+        """asyncio's `BaseEventLoop._run_once` step for step, on the heap of `(when, order, timer)`:
+        drop cancelled timers, move the clock to the next timer when nothing is ready (no selector
+        call: there is nothing to poll), make the timers now due ready, run what is ready."""
+        scheduled: list[tuple[float, int, _Timer]] = self._scheduled  # type: ignore[has-type]
+        n = len(scheduled)
+        if n > _MIN_SCHEDULED and self._timer_cancelled_count / n > _MIN_CANCELLED_FRACTION:  # type: ignore[has-type]
+            kept = []
+            for entry in scheduled:
+                if entry[2]._cancelled:  # type: ignore[attr-defined]
+                    entry[2]._scheduled = False  # type: ignore[attr-defined]
+                else:
+                    kept.append(entry)
+            heapq.heapify(kept)
+            self._scheduled = scheduled = kept
+            self._timer_cancelled_count = 0
+        else:
+            while scheduled and scheduled[0][2]._cancelled:  # type: ignore[attr-defined]
+                self._timer_cancelled_count -= 1
+                heapq.heappop(scheduled)[2]._scheduled = False  # type: ignore[attr-defined]
+        ready: deque[asyncio.Handle] = self._ready  # type: ignore[attr-defined]
+        if not ready and not self._stopping:  # type: ignore[attr-defined]
+            if not scheduled:
+                raise SimulationStalled(f"nothing scheduled at virtual time {self._now:.6f} s")
+            timeout = min(max(0, scheduled[0][0] - self._now), _MAX_SELECT_TIMEOUT)
+            if timeout > 0:
+                self._now += timeout
+        end_time = self._now + self._clock_resolution  # type: ignore[attr-defined]
+        while scheduled and scheduled[0][0] < end_time:
+            timer = heapq.heappop(scheduled)[2]
+            timer._scheduled = False  # type: ignore[attr-defined]
+            ready.append(timer)
+        popleft = ready.popleft
+        for _ in range(len(ready)):
+            handle = popleft()
+            if handle._cancelled:  # type: ignore[attr-defined]
+                continue
+            if self._debug:  # type: ignore[attr-defined]
+                self._current_handle = handle
+                try:
+                    handle._run()  # type: ignore[attr-defined]
+                finally:
+                    self._current_handle = None  # type: ignore[assignment]
+            else:
+                handle._run()  # type: ignore[attr-defined]
 
     def _owner(self, context: contextvars.Context | None) -> Hashable | None:
         if not self._gating:
