@@ -402,11 +402,12 @@ class Bus:
         lock = self._intake_lock
         on_loop = self._on_sample
         if getattr(self.session, "delivers_on_loop", None) is loop:
-            # a simulated network that delivers on this very loop: no thread to hop from
+            # a simulated network that delivers on this very loop: no thread to hop from, and no
+            # hand-off pending (counting one in and out again around the call would change nothing)
+            take = self._take
+
             def on_loop_sample(sample: Any) -> None:
-                with lock:
-                    self._intake_pending += 1
-                on_loop(sub, str(sample.key_expr), sample.payload.to_bytes())
+                take(sub, str(sample.key_expr), sample.payload.to_bytes())
 
             return on_loop_sample
 
@@ -446,8 +447,13 @@ class Bus:
         return route
 
     def _on_sample(self, sub: Subscription, key: str, data: bytes) -> None:
+        """A sample handed over from a Zenoh thread: one hand-off less pending, then `_take`."""
         with self._intake_lock:
             self._intake_pending -= 1
+        self._take(sub, key, data)
+
+    def _take(self, sub: Subscription, key: str, data: bytes) -> None:
+        """One received sample on the loop: routed, shimmed, and each copy accepted."""
         if sub.closed or self.closed:
             return
         route = self._route(key)
@@ -509,7 +515,12 @@ class Bus:
             self._reject_log(ch, res.reason, res.detail, parts.src)
             return
         assert type(res) is wire.Decoded
-        if faulted and not self.shim.in_range(ch, res.envelope.pos, self.position(), self.clock.mission()):
+        shim = self.shim
+        if (  # (no radio in the profile: always in range, and our position is not needed)
+            faulted
+            and shim.profile.radio is not None
+            and not shim.in_range(ch, res.envelope.pos, self.position(), self.clock.mission())
+        ):
             c.dropped["out_of_range"] += 1
             return
         if delay_s > 0:
@@ -533,7 +544,8 @@ class Bus:
         env = res.envelope
         clock = self.clock
         now = clock.mission()
-        if self.not_before_t is not None and env.t < self.not_before_t and keys.is_faulted(ch):
+        faulted = ch not in keys.UNFAULTED_CHANNELS  # `keys.is_faulted(ch)`
+        if self.not_before_t is not None and env.t < self.not_before_t and faulted:
             c.rejected["before_incarnation"] += 1  # sent to an earlier incarnation of this UAV
             return
         reason = self.replay.check(env.src, ch, env.epoch, env.seq, clock.wall_ns(), now)
@@ -546,7 +558,7 @@ class Bus:
         # cannot use up that UAV's budget
         # (the telemetry plane is the measuring instrument: like the shim, the limiter leaves it alone)
         limiter = self.limiter
-        if limiter is not None and keys.is_faulted(ch) and not limiter.allow((env.src, ch), now):
+        if limiter is not None and faulted and not limiter.allow((env.src, ch), now):
             c.dropped["rate_limited"] += 1
             return
         msg = Received(ch, env.src, env.dst, env.seq, env.t, env.pos, res.body, now, duplicate, env.epoch)

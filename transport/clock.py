@@ -39,18 +39,14 @@ class Clock:
         self._wall_ns = wall_ns
         self._wall = wall
         self._sleep = sleep
+        # the readings are the sources themselves: one call, not a method's call around it (a
+        # simulated mission reads the clock some 50,000 times)
+        self.monotonic: Callable[[], float] = monotonic  #: seconds that never go back
+        self.wall_ns: Callable[[], int] = wall_ns  #: the time of day in ns
+        #: the time of day in seconds (what `time.time()` gives on a real host)
+        self.wall: Callable[[], float] = wall
         self.speed = float(speed)
         self._origin: float | None = None  # the monotonic reading at mission time 0
-
-    def monotonic(self) -> float:
-        return self._monotonic()
-
-    def wall_ns(self) -> int:
-        return self._wall_ns()
-
-    def wall(self) -> float:
-        """The time of day in seconds (what `time.time()` gives on a real host)."""
-        return self._wall()
 
     def sleep(self, seconds: float) -> None:
         """Block this thread (supervisor threads only: the launcher's loops and fault injector)."""

@@ -30,14 +30,15 @@ class Backoff:
             raise ValueError(f"need 0 < rto <= rto_max, got rto={self.rto}, rto_max={self.rto_max}")
         if self.budget < 1:
             raise ValueError(f"retry budget must be >= 1, got {self.budget}")
-
-    def bound_s(self) -> float:
-        """The longest one contact keeps retransmitting (the docstring's formula)."""
         total, interval = 0.0, self.rto
         for _ in range(self.budget):
             total += interval
             interval = min(2.0 * interval, self.rto_max)
-        return total
+        object.__setattr__(self, "_bound_s", total)  # asked for every pose beacon heard: summed once
+
+    def bound_s(self) -> float:
+        """The longest one contact keeps retransmitting (the docstring's formula)."""
+        return self._bound_s  # type: ignore[attr-defined,no-any-return]
 
 
 class Retry:
