@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import asyncio
 import threading
-from collections import Counter
-from collections.abc import Callable, Iterable
+from collections import Counter, deque
+from collections.abc import Callable, Coroutine, Iterable
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -118,50 +118,93 @@ _CLOSED = object()
 
 
 class Subscription:
-    """Messages of some channels, in a bounded queue; `async for msg in sub` or `await sub.recv()`."""
+    """Messages of some channels, in a bounded queue; `async for msg in sub` or `await sub.recv()`.
+
+    The queue is `asyncio.Queue`'s, step for step, for what a subscription does with it (bounded
+    `put_nowait` by the Bus, `get` by its readers, nobody awaiting a put or joining): a deque of
+    items and a deque of the readers' futures, the first live one woken per item put. Written out
+    because every delivered message goes through it, and the Queue spends eight calls on each."""
 
     def __init__(self, bus: Bus, channels: tuple[str, ...], maxsize: int) -> None:
         self.bus = bus
         self.channels = channels
-        self.queue: asyncio.Queue[Any] = asyncio.Queue(maxsize)
+        self.maxsize = maxsize  # 0 or less: unbounded (as asyncio.Queue)
+        self._items: deque[Any] = deque()
+        self._getters: deque[asyncio.Future[None]] = deque()
         self._zsubs: list[Any] = []
         self.closed = False
 
-    async def recv(self) -> Received:
+    def qsize(self) -> int:
+        return len(self._items)
+
+    def recv(self) -> Coroutine[Any, Any, Received]:
         """The next message; raises `ConnectionError` once the subscription or the bus is closed."""
-        if self.closed and self.queue.empty():
-            raise ConnectionError("subscription closed")
-        item = await self.queue.get()
-        if item is _CLOSED:
-            self.queue.put_nowait(_CLOSED)  # wake other waiters too
-            raise ConnectionError("subscription closed")
-        return item  # type: ignore[no-any-return]
+        return self._next(ConnectionError)
 
     def get_nowait(self) -> Received | None:
-        try:
-            item = self.queue.get_nowait()
-        except asyncio.QueueEmpty:
+        items = self._items
+        if not items:
             return None
+        item = items.popleft()
         if item is _CLOSED:
-            self.queue.put_nowait(_CLOSED)
+            self._put(_CLOSED)
             return None
         return item  # type: ignore[no-any-return]
 
     def __aiter__(self) -> Subscription:
         return self
 
-    async def __anext__(self) -> Received:
-        try:
-            return await self.recv()
-        except ConnectionError:
-            raise StopAsyncIteration from None
+    def __anext__(self) -> Coroutine[Any, Any, Received]:
+        return self._next(StopAsyncIteration)
 
-    def _offer(self, msg: Received) -> bool:
-        try:
-            self.queue.put_nowait(msg)
-            return True
-        except asyncio.QueueFull:
+    async def _next(self, closed: type[Exception]) -> Received:
+        """`recv` (`closed` is ConnectionError) or the next step of `async for` (StopAsyncIteration)."""
+        items = self._items
+        if self.closed and not items:
+            raise closed("subscription closed")
+        while not items:  # asyncio.Queue.get
+            getter = asyncio.get_running_loop().create_future()
+            self._getters.append(getter)
+            try:
+                await getter
+            except BaseException:
+                getter.cancel()  # just in case getter is not done yet
+                try:
+                    self._getters.remove(getter)
+                except ValueError:
+                    pass
+                if items and not getter.cancelled():
+                    self._wake()
+                raise
+        item = items.popleft()
+        if item is _CLOSED:
+            self._put(_CLOSED)  # wake other waiters too
+            raise closed("subscription closed")
+        return item  # type: ignore[no-any-return]
+
+    def _put(self, item: Any) -> bool:
+        """asyncio.Queue.put_nowait; False when the queue is full."""
+        items = self._items
+        if 0 < self.maxsize <= len(items):
             return False
+        items.append(item)
+        getters = self._getters
+        while getters:
+            getter = getters.popleft()
+            if not getter.done():
+                getter.set_result(None)
+                break
+        return True
+
+    def _wake(self) -> None:
+        getters = self._getters
+        while getters:
+            getter = getters.popleft()
+            if not getter.done():
+                getter.set_result(None)
+                break
+
+    _offer = _put  # a message from the Bus: False when the queue is full
 
     def close(self) -> None:
         if self.closed:
@@ -173,9 +216,9 @@ class Subscription:
             except Exception:  # session may already be closed
                 pass
         self._zsubs.clear()
-        if self.queue.full():
-            self.queue.get_nowait()
-        self.queue.put_nowait(_CLOSED)
+        if 0 < self.maxsize <= len(self._items):
+            self._items.popleft()
+        self._put(_CLOSED)
 
 
 RATE_LIMIT = (500.0, 1000.0)  # messages per second of the Bus clock, burst, per (sender, channel)
