@@ -373,18 +373,10 @@ class Bus:
             raise ConnectionError("bus closed")
         seq = self._seq[channel]
         self._seq[channel] = seq + 1
-        data = wire.encode_message(
-            key=self.key,
-            mission=self.mission,
-            channel=channel,
-            src=self.me,
-            dst=dst,
-            seq=seq,
-            epoch=self.epoch,
-            t=self.clock.mission(),
-            pos=self.position(),
-            body=body,
+        env = wire.envelope_of(
+            self.mission, channel, self.me, dst, seq, self.epoch, self.clock.mission(), self.position(), body
         )
+        data = wire.encode(env, self.key)
         pub = self._publishers.get((channel, dst))
         if pub is None:
             key = keys.data_key(self.mission, channel, self.me, dst)
@@ -543,15 +535,7 @@ class Bus:
         if last[0] is payload and last[1] == args:
             res = last[2]  # the same bytes decoded a moment ago by another receiver of this process
         else:
-            res = wire.decode(
-                payload,
-                max_bytes=self.max_bytes,
-                mission=self.mission,
-                channel=ch,
-                src=parts.src,
-                dst=parts.dst,
-                key=self.key,
-            )
+            res = wire.decode_as(payload, *args)
             last[0], last[1], last[2] = payload, args, res
         if type(res) is wire.Rejection:
             c.rejected[res.reason] += 1

@@ -27,7 +27,6 @@ import re
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import zenoh
@@ -51,9 +50,14 @@ def selector_regex(sel: str) -> re.Pattern[str]:
     return re.compile("^" + "".join(out) + "$")
 
 
-@dataclass(frozen=True)
 class _Payload:
-    data: bytes
+    """A sample's payload (`to_bytes`, as Zenoh's); one is made per put, so a slotted class, not a
+    frozen dataclass (whose `__init__` sets every field through `object.__setattr__`)."""
+
+    __slots__ = ("data",)
+
+    def __init__(self, data: bytes) -> None:
+        self.data = data
 
     def to_bytes(self) -> bytes:
         return self.data
@@ -246,10 +250,10 @@ class _Handle:
 class _Publisher:
     def __init__(self, session: MemorySession, key: str, remote_only: bool = False) -> None:
         self._session, self.key_expr = session, key
-        self._dest = zenoh.Locality.REMOTE if remote_only else None
+        self._remote_only = remote_only
 
     def put(self, data: bytes) -> None:
-        self._session.put(self.key_expr, data, allowed_destination=self._dest)
+        self._session._send(self.key_expr, data, self._remote_only)
 
     def undeclare(self) -> None:
         pass
@@ -335,11 +339,14 @@ class MemorySession:
     def put(self, key: str, data: bytes, allowed_destination: Any = None, **_kw: Any) -> None:
         """As Zenoh's: to every matching subscriber, those of this session too unless
         `allowed_destination` is `Locality.REMOTE`."""
+        self._send(key, data, allowed_destination == zenoh.Locality.REMOTE)
+
+    def _send(self, key: str, data: bytes, remote_only: bool) -> None:
         self._check()
-        if self.net._processes and self.net._proc_of.get(self.id) in self.net._cut:
+        net = self.net
+        if net._processes and net._proc_of.get(self.id) in net._cut:
             return  # its lease expired: nothing it sends reaches anyone until it reconnects
-        remote = allowed_destination == zenoh.Locality.REMOTE
-        self.net._put(key, data, not_to=self.id if remote else None)
+        net._put(key, data, not_to=self.id if remote_only else None)
 
     def liveliness(self) -> MemoryLiveliness:
         return MemoryLiveliness(self)

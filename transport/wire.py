@@ -34,6 +34,7 @@ import hashlib
 import hmac
 import math
 import struct
+import threading
 import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -178,6 +179,21 @@ def make_envelope(
 
     Raises ValueError naming the field when the header breaks EnvelopeModel's rules (a caller bug).
     """
+    return envelope_of(mission, channel, src, dst, seq, epoch, t, pos, body)
+
+
+def envelope_of(
+    mission: str,
+    channel: str,
+    src: int,
+    dst: int | None,
+    seq: int,
+    epoch: int,
+    t: float,
+    pos: tuple[float, float] | None,
+    body: Any,
+) -> Envelope:
+    """`make_envelope` with its arguments in wire order (the Bus's send path: no keywords to parse)."""
     kind = body.kind
     if kind not in MESSAGE_KINDS:
         raise ValueError(f"unknown message kind {kind!r}")
@@ -288,9 +304,23 @@ def seal(packed: bytes, key: bytes | None = None) -> bytes:
     return framed + _CRC.pack(zlib.crc32(framed))
 
 
+_PACKERS = threading.local()  # a msgpack Packer per thread (a Packer is not thread-safe)
+
+
+def _packer() -> Any:
+    try:
+        return _PACKERS.packer
+    except AttributeError:
+        packer = _PACKERS.packer = msgpack.Packer(use_bin_type=True)
+        return packer
+
+
 def encode(envelope: Envelope, key: bytes | None = None) -> bytes:
-    """The envelope's wire bytes: msgpack (a tuple packs as an array, no copy) [+ tag] + CRC-32."""
-    return seal(msgpack.packb(envelope, use_bin_type=True), key)
+    """The envelope's wire bytes: msgpack (a tuple packs as an array, no copy) [+ tag] + CRC-32.
+
+    `msgpack.packb(envelope, use_bin_type=True)`'s bytes, from this thread's Packer instead of a new
+    one per message (a Packer resets itself after each `pack`, and after a failed one)."""
+    return seal(_packer().pack(envelope), key)
 
 
 def encode_message(key: bytes | None = None, **kwargs: Any) -> bytes:
@@ -315,6 +345,19 @@ def decode(
     default) skips the destination check; `dst=None` requires a broadcast. With `key`, the mission
     key's tag must be there and right (`unauthenticated`).
     """
+    return decode_as(data, max_bytes, mission, channel, src, dst, key)
+
+
+def decode_as(
+    data: bytes,
+    max_bytes: int,
+    mission: str | None,
+    channel: str | None,
+    src: int | None,
+    dst: int | None | object,
+    key: bytes | None,
+) -> Decoded | Rejection:
+    """`decode` with its arguments in order (the Bus's receive path: no keywords to parse)."""
     try:
         return _decode(data, max_bytes, mission, channel, src, dst, key)
     except Exception as exc:  # the contract is that nothing escapes

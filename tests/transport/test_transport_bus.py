@@ -320,13 +320,13 @@ async def test_a_bus_does_not_hear_itself_and_a_broadcast_is_decoded_once_for_al
     the receivers of one broadcast in one process share its decode; a copy under another key (a
     spoofed sender) is decoded again, and refused."""
     decodes: list[int] = []
-    real = wire.decode
+    real = wire.decode_as  # the Bus's entry: (data, max_bytes, mission, channel, src, dst, key)
 
-    def counting(data, **kw):  # type: ignore[no-untyped-def]
-        decodes.append(kw["src"])
-        return real(data, **kw)
+    def counting(data, *args):  # type: ignore[no-untyped-def]
+        decodes.append(args[3])
+        return real(data, *args)
 
-    monkeypatch.setattr(wire, "decode", counting)
+    monkeypatch.setattr(wire, "decode_as", counting)
     async with (
         Bus(fake_net.session(), mission=M, me=0) as a,
         Bus(fake_net.session(), mission=M, me=1) as b,
