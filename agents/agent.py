@@ -358,7 +358,7 @@ class Agent:
             try:
                 self.bus.send(
                     keys.POSE,
-                    PoseBeacon(src=self.cfg.uav, position=pos, heading=heading % (2 * math.pi), speed=speed),
+                    PoseBeacon.outgoing(pos, heading % (2 * math.pi), speed),
                 )
             except ConnectionError:
                 return

@@ -69,6 +69,17 @@ class PoseBeacon(_RuntimeBody):
     def to_wire(self) -> list[Any]:
         return [self.position[0], self.position[1], self.heading, self.speed]
 
+    @staticmethod
+    def outgoing(position: tuple[float, float], heading: float, speed: float) -> Outgoing:
+        """What `PoseBeacon(src=..., position=position, heading=heading, speed=speed)` puts on the
+        wire (its `to_wire()`: the same floats), without building the model, refusing what the model
+        refuses of them (ValueError): a number that is not finite, a negative speed. Every receiver
+        validates the beacon as it validates everything it takes (`from_wire`)."""
+        x, y, h, s = float(position[0]), float(position[1]), float(heading), float(speed)
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(h) and math.isfinite(s)) or s < 0.0:
+            raise ValueError(f"pose beacon: not finite, or a negative speed: {(x, y, h, s)}")
+        return Outgoing("pose", [x, y, h, s])
+
     @classmethod
     def from_wire(cls, src: int, dst: int | None, v: Any) -> PoseBeacon:
         if not isinstance(v, list) or len(v) != 4:

@@ -131,8 +131,10 @@ class Ledger:
 
     def team_stopped(self) -> bool:
         """Local termination: every agent still in the mission stopped on the team's decision."""
+        if not self.local:  # (the monitor asks every 0.05 s: no sets made for the paper's rule)
+            return False
         gone = set(self.lost) | set(self.crashed) | set(self.down)
-        return self.local and all(k in self.team_stops for k in self.started - gone) and bool(self.started)
+        return all(k in self.team_stops for k in self.started - gone) and bool(self.started)
 
     @property
     def grid(self) -> tuple[int, int]:
@@ -334,7 +336,8 @@ class Ledger:
         s = self.setup
         ev = Evaluator(s.scene.truth.targets, s.grid, self.evaluator_stop)
         crossed: float | None = None
-        for t, _, what, args in sorted(self.timeline, key=lambda e: (e[0], e[1])):
+        # by (t, arrival): the arrival index is unique, so the rest of an entry is never compared
+        for t, _, what, args in sorted(self.timeline):
             if what == "sense":
                 ev.on_sense(*args)
                 if crossed is None and self.crossed(ev):
