@@ -206,10 +206,16 @@ class Profile(BaseModel):
 
 def _rule_is_noop(r: Rule) -> bool:
     lossless = r.loss is None or (r.loss.p == 0 if isinstance(r.loss, Bernoulli) else r.loss.loss_rate == 0)
+    return lossless and _only_drops(r)
+
+
+def _only_drops(r: Rule) -> bool:
+    """Whether a rule can only drop a message (loss), never delay, copy, reorder or corrupt one: a
+    message it lets through gets `_PASS`, and it draws nothing for it."""
     no_delay = r.delay is None or (
         r.delay.base_ms == 0 and (r.delay.jitter_ms == 0 or r.delay.distribution == "constant")
     )
-    return lossless and no_delay and r.duplicate == 0 and r.reorder == 0 and r.corrupt == 0 and r.rate is None
+    return no_delay and r.duplicate == 0 and r.reorder == 0 and r.corrupt == 0 and r.rate is None
 
 
 def channel_matches(patterns: list[str], channel: str) -> bool:
@@ -440,6 +446,9 @@ def draw_delay(d: Delay, rng: random.Random) -> float:
     return max(ms, 0.0) / 1000.0
 
 
+_NO_COPIES = _Copies()  # what a rule without a rate limit is handed (it never touches it)
+
+
 class LinkShim:
     """The fault state of one link (channel, src -> dst): its matching rules and counters."""
 
@@ -454,6 +463,7 @@ class LinkShim:
         self.partitions = [p for p in profile.partition if channel_matches(p.channels, channel)]
         self.counters = LinkCounters()
         self._noop = not self.partitions and all(_rule_is_noop(r.rule) for r in self.rules)
+        self._only_drops = all(_only_drops(r.rule) for r in self.rules)  # (lossy-30: loss only)
         self._heal = math.inf if profile.heal_s is None else profile.heal_s
 
     def decide(self, now: float) -> Verdict:
@@ -464,6 +474,12 @@ class LinkShim:
             return _PASS
         if any(p.separates(self.src, self.dst, now) for p in self.partitions):
             return self._drop("partition")
+        if self._only_drops:  # the verdict below, without copies to make and count: one, undelayed
+            for st in self.rules:
+                reason = st.drop_reason(now, _NO_COPIES)  # (no rate limit: the copies are not touched)
+                if reason is not None:
+                    return self._drop(reason)
+            return _PASS
         copies = _Copies()
         for i, st in enumerate(self.rules):
             reason = st.drop_reason(now, copies)
