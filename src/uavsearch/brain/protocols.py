@@ -59,10 +59,14 @@ class Protocols:
     takeover: TakeoverProtocol | None
     termination: Termination | None = None
 
+    def __post_init__(self) -> None:
+        every = (self.flooding, self.negotiation, self.takeover, self.termination)
+        # fixed at composition (nothing replaces a protocol), and asked after every brain step
+        self._composed: tuple[Composed, ...] = tuple(c for c in every if c is not None)
+
     @property
     def composed(self) -> list[Composed]:
-        every = (self.flooding, self.negotiation, self.takeover, self.termination)
-        return [c for c in every if c is not None]
+        return list(self._composed)
 
     def handlers(self, planner: Planner) -> dict[type, Handler]:
         """The message table: kind -> handler (the succession kinds pass through its gate first)."""
@@ -132,24 +136,28 @@ class Protocols:
 
     # -- the composed interface, over every protocol --------------------------------------------
     def contact(self, peer: int, entered: bool, now: float) -> None:
-        for c in self.composed:
+        for c in self._composed:
             c.contact(peer, entered, now)
 
     def next_deadline(self) -> float | None:
-        times = [t for c in self.composed if (t := c.next_deadline()) is not None]
-        return min(times, default=None)
+        best = None  # `min` of the deadlines that are set (the first of equal ones, as `min` keeps)
+        for c in self._composed:
+            t = c.next_deadline()
+            if t is not None and (best is None or t < best):
+                best = t
+        return best
 
     def on_timer(self, now: float) -> list[BrainMessage]:
         out: list[BrainMessage] = []
-        for c in self.composed:
+        for c in self._composed:
             out.extend(c.on_timer(now))
         return out
 
     def retransmissions(self) -> int:
-        return sum(c.retransmissions for c in self.composed)
+        return sum(c.retransmissions for c in self._composed)
 
     def take_dirty(self) -> bool:
-        return any([c.take_dirty() for c in self.composed])  # a list: every flag is cleared
+        return any([c.take_dirty() for c in self._composed])  # a list: every flag is cleared
 
     def rebind(self) -> None:
         """The regions got a new ledger (a restart): the protocols that hold it start afresh."""

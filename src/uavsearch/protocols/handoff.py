@@ -325,9 +325,15 @@ class Handoff:
                 t.retry.refresh(now, pending=True)
 
     def next_deadline(self) -> float | None:
-        times = [t.retry.deadline for t in self.transfers.values() if t.retry.deadline is not None]
-        times.extend(deadline for _, deadline in self.open.values())
-        return min(times, default=None)
+        best = None  # `min` of the retransmissions set and the open rounds' ends (first of equals)
+        for tr in self.transfers.values():
+            t = tr.retry.deadline
+            if t is not None and (best is None or t < best):
+                best = t
+        for _, t in self.open.values():
+            if best is None or t < best:
+                best = t
+        return best
 
     def on_timer(
         self, now: float, neighbours: Collection[int]

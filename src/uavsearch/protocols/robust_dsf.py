@@ -235,10 +235,15 @@ class ReliableDsfNode:
         link.retry.refresh(now, pending=link.pending())
 
     def next_deadline(self) -> float | None:
-        times = [
-            t for link in self.links.values() for t in (link.sync_at, link.retry.deadline) if t is not None
-        ]
-        return min(times, default=None)
+        best = None  # `min` of the links' syncs and retransmissions that are set (first of equals)
+        for link in self.links.values():
+            t = link.sync_at
+            if t is not None and (best is None or t < best):
+                best = t
+            t = link.retry.deadline
+            if t is not None and (best is None or t < best):
+                best = t
+        return best
 
     def on_timer(self, neighbours: Collection[int], now: float) -> list[DsfMessage]:
         """Contact syncs and due retransmissions, one coalesced message per peer."""
