@@ -219,8 +219,12 @@ class Monitor:
         if failure:
             return failure
         idle_wall = max(cfg.min_wall_s, cfg.idle_s / cfg.speed)
-        idle = all(v for k, v in led.loiter.items() if k not in led.lost and k not in led.down)
-        if idle and now - led.last_activity > idle_wall and not led.takeover_pending():
+        # (asked every 0.05 s: the cheap condition first, the team's loiter flags only when it holds)
+        if (
+            now - led.last_activity > idle_wall
+            and all(v for k, v in led.loiter.items() if k not in led.lost and k not in led.down)
+            and not led.takeover_pending()
+        ):
             return "every UAV loiters with nothing left"
         if now - (self.wall_start or now) > cfg.mission_timeout_s:
             return f"mission timeout ({cfg.mission_timeout_s:.0f}s wall)"
