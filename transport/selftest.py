@@ -227,9 +227,7 @@ async def _wait_delivered(bus: Bus, probes: Any, channel: str, sent: int, others
         return int(c.get("arrived", 0)) + int(c.get("overflow", {}).get("intake_overflow", 0))
 
     await _wait_for(
-        lambda: (
-            arrived() >= sent and bus.pending_deliveries() == 0 and probes.queue.empty() and others_done()
-        ),
+        lambda: arrived() >= sent and bus.pending_deliveries() == 0 and probes.qsize() == 0 and others_done(),
         10.0,
         "delayed deliveries",
     )
