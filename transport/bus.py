@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import asyncio
 import threading
-from collections import Counter
-from collections.abc import Callable, Iterable
+from collections import Counter, deque
+from collections.abc import Callable, Coroutine, Iterable
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -118,50 +118,93 @@ _CLOSED = object()
 
 
 class Subscription:
-    """Messages of some channels, in a bounded queue; `async for msg in sub` or `await sub.recv()`."""
+    """Messages of some channels, in a bounded queue; `async for msg in sub` or `await sub.recv()`.
+
+    The queue is `asyncio.Queue`'s, step for step, for what a subscription does with it (bounded
+    `put_nowait` by the Bus, `get` by its readers, nobody awaiting a put or joining): a deque of
+    items and a deque of the readers' futures, the first live one woken per item put. Written out
+    because every delivered message goes through it, and the Queue spends eight calls on each."""
 
     def __init__(self, bus: Bus, channels: tuple[str, ...], maxsize: int) -> None:
         self.bus = bus
         self.channels = channels
-        self.queue: asyncio.Queue[Any] = asyncio.Queue(maxsize)
+        self.maxsize = maxsize  # 0 or less: unbounded (as asyncio.Queue)
+        self._items: deque[Any] = deque()
+        self._getters: deque[asyncio.Future[None]] = deque()
         self._zsubs: list[Any] = []
         self.closed = False
 
-    async def recv(self) -> Received:
+    def qsize(self) -> int:
+        return len(self._items)
+
+    def recv(self) -> Coroutine[Any, Any, Received]:
         """The next message; raises `ConnectionError` once the subscription or the bus is closed."""
-        if self.closed and self.queue.empty():
-            raise ConnectionError("subscription closed")
-        item = await self.queue.get()
-        if item is _CLOSED:
-            self.queue.put_nowait(_CLOSED)  # wake other waiters too
-            raise ConnectionError("subscription closed")
-        return item  # type: ignore[no-any-return]
+        return self._next(ConnectionError)
 
     def get_nowait(self) -> Received | None:
-        try:
-            item = self.queue.get_nowait()
-        except asyncio.QueueEmpty:
+        items = self._items
+        if not items:
             return None
+        item = items.popleft()
         if item is _CLOSED:
-            self.queue.put_nowait(_CLOSED)
+            self._put(_CLOSED)
             return None
         return item  # type: ignore[no-any-return]
 
     def __aiter__(self) -> Subscription:
         return self
 
-    async def __anext__(self) -> Received:
-        try:
-            return await self.recv()
-        except ConnectionError:
-            raise StopAsyncIteration from None
+    def __anext__(self) -> Coroutine[Any, Any, Received]:
+        return self._next(StopAsyncIteration)
 
-    def _offer(self, msg: Received) -> bool:
-        try:
-            self.queue.put_nowait(msg)
-            return True
-        except asyncio.QueueFull:
+    async def _next(self, closed: type[Exception]) -> Received:
+        """`recv` (`closed` is ConnectionError) or the next step of `async for` (StopAsyncIteration)."""
+        items = self._items
+        if self.closed and not items:
+            raise closed("subscription closed")
+        while not items:  # asyncio.Queue.get
+            getter = asyncio.get_running_loop().create_future()
+            self._getters.append(getter)
+            try:
+                await getter
+            except BaseException:
+                getter.cancel()  # just in case getter is not done yet
+                try:
+                    self._getters.remove(getter)
+                except ValueError:
+                    pass
+                if items and not getter.cancelled():
+                    self._wake()
+                raise
+        item = items.popleft()
+        if item is _CLOSED:
+            self._put(_CLOSED)  # wake other waiters too
+            raise closed("subscription closed")
+        return item  # type: ignore[no-any-return]
+
+    def _put(self, item: Any) -> bool:
+        """asyncio.Queue.put_nowait; False when the queue is full."""
+        items = self._items
+        if 0 < self.maxsize <= len(items):
             return False
+        items.append(item)
+        getters = self._getters
+        while getters:
+            getter = getters.popleft()
+            if not getter.done():
+                getter.set_result(None)
+                break
+        return True
+
+    def _wake(self) -> None:
+        getters = self._getters
+        while getters:
+            getter = getters.popleft()
+            if not getter.done():
+                getter.set_result(None)
+                break
+
+    _offer = _put  # a message from the Bus: False when the queue is full
 
     def close(self) -> None:
         if self.closed:
@@ -173,9 +216,9 @@ class Subscription:
             except Exception:  # session may already be closed
                 pass
         self._zsubs.clear()
-        if self.queue.full():
-            self.queue.get_nowait()
-        self.queue.put_nowait(_CLOSED)
+        if 0 < self.maxsize <= len(self._items):
+            self._items.popleft()
+        self._put(_CLOSED)
 
 
 RATE_LIMIT = (500.0, 1000.0)  # messages per second of the Bus clock, burst, per (sender, channel)
@@ -330,18 +373,10 @@ class Bus:
             raise ConnectionError("bus closed")
         seq = self._seq[channel]
         self._seq[channel] = seq + 1
-        data = wire.encode_message(
-            key=self.key,
-            mission=self.mission,
-            channel=channel,
-            src=self.me,
-            dst=dst,
-            seq=seq,
-            epoch=self.epoch,
-            t=self.clock.mission(),
-            pos=self.position(),
-            body=body,
+        env = wire.envelope_of(
+            self.mission, channel, self.me, dst, seq, self.epoch, self.clock.mission(), self.position(), body
         )
+        data = wire.encode(env, self.key)
         pub = self._publishers.get((channel, dst))
         if pub is None:
             key = keys.data_key(self.mission, channel, self.me, dst)
@@ -402,11 +437,12 @@ class Bus:
         lock = self._intake_lock
         on_loop = self._on_sample
         if getattr(self.session, "delivers_on_loop", None) is loop:
-            # a simulated network that delivers on this very loop: no thread to hop from
+            # a simulated network that delivers on this very loop: no thread to hop from, and no
+            # hand-off pending (counting one in and out again around the call would change nothing)
+            take = self._take
+
             def on_loop_sample(sample: Any) -> None:
-                with lock:
-                    self._intake_pending += 1
-                on_loop(sub, str(sample.key_expr), sample.payload.to_bytes())
+                take(sub, str(sample.key_expr), sample.payload.to_bytes())
 
             return on_loop_sample
 
@@ -446,8 +482,13 @@ class Bus:
         return route
 
     def _on_sample(self, sub: Subscription, key: str, data: bytes) -> None:
+        """A sample handed over from a Zenoh thread: one hand-off less pending, then `_take`."""
         with self._intake_lock:
             self._intake_pending -= 1
+        self._take(sub, key, data)
+
+    def _take(self, sub: Subscription, key: str, data: bytes) -> None:
+        """One received sample on the loop: routed, shimmed, and each copy accepted."""
         if sub.closed or self.closed:
             return
         route = self._route(key)
@@ -494,22 +535,19 @@ class Bus:
         if last[0] is payload and last[1] == args:
             res = last[2]  # the same bytes decoded a moment ago by another receiver of this process
         else:
-            res = wire.decode(
-                payload,
-                max_bytes=self.max_bytes,
-                mission=self.mission,
-                channel=ch,
-                src=parts.src,
-                dst=parts.dst,
-                key=self.key,
-            )
+            res = wire.decode_as(payload, *args)
             last[0], last[1], last[2] = payload, args, res
         if type(res) is wire.Rejection:
             c.rejected[res.reason] += 1
             self._reject_log(ch, res.reason, res.detail, parts.src)
             return
         assert type(res) is wire.Decoded
-        if faulted and not self.shim.in_range(ch, res.envelope.pos, self.position(), self.clock.mission()):
+        shim = self.shim
+        if (  # (no radio in the profile: always in range, and our position is not needed)
+            faulted
+            and shim.profile.radio is not None
+            and not shim.in_range(ch, res.envelope.pos, self.position(), self.clock.mission())
+        ):
             c.dropped["out_of_range"] += 1
             return
         if delay_s > 0:
@@ -533,7 +571,8 @@ class Bus:
         env = res.envelope
         clock = self.clock
         now = clock.mission()
-        if self.not_before_t is not None and env.t < self.not_before_t and keys.is_faulted(ch):
+        faulted = ch not in keys.UNFAULTED_CHANNELS  # `keys.is_faulted(ch)`
+        if self.not_before_t is not None and env.t < self.not_before_t and faulted:
             c.rejected["before_incarnation"] += 1  # sent to an earlier incarnation of this UAV
             return
         reason = self.replay.check(env.src, ch, env.epoch, env.seq, clock.wall_ns(), now)
@@ -546,7 +585,7 @@ class Bus:
         # cannot use up that UAV's budget
         # (the telemetry plane is the measuring instrument: like the shim, the limiter leaves it alone)
         limiter = self.limiter
-        if limiter is not None and keys.is_faulted(ch) and not limiter.allow((env.src, ch), now):
+        if limiter is not None and faulted and not limiter.allow((env.src, ch), now):
             c.dropped["rate_limited"] += 1
             return
         msg = Received(ch, env.src, env.dst, env.seq, env.t, env.pos, res.body, now, duplicate, env.epoch)
