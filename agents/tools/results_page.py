@@ -34,6 +34,8 @@ COMMANDS = {
     "zenoh": "uavsearch stress --runtime zenoh --profiles lossy-30,bursty --protocols paper,robust "
     "--scenes 3 --seed 9 --out out/results/zenoh",
     "swarm": "uavsearch swarm --seeds 1000 --protocols robust,paper --out out/results/swarm",
+    "termination": "uavsearch stress --runtime async --profiles ideal,lossy-30,bursty,partition,laggy,radio "
+    "--protocols robust --scenes 100 --seed 9 --termination both --out out/results/termination",
     "sensitivity": "uavsearch study sensitivity --reps 20 --seed 1 --workers 2 --out out/results/sensitivity",
     "scalability": "uavsearch study scalability --reps 20 --seed 1 --workers 2 --out out/results/scalability",
 }
@@ -218,6 +220,31 @@ def _swarm_section(doc: dict[str, Any], folder: Path, figs: Path) -> list[str]:
     ]
 
 
+def _termination_section(doc: dict[str, Any]) -> list[str]:
+    """`stress --termination both`: the cost of the team's own stopping rule against the paper's,
+    paired on the same scenes and fault streams, and how late each UAV learnt (docs/termination.md)."""
+    from ..stress import rule_cost_table, termination_table
+
+    return [
+        "## A team that ends its own mission: the local rule against the paper's oracle T_end",
+        "",
+        f"`{COMMANDS['termination']}` — {len(doc['rows'])} missions in {doc['wall_s']} s on this 2-core "
+        "machine. Every row flies twice, once under each rule, on the same scene and fault streams;",
+        "C_first, C_all and P_succ are measured up to the paper's T_end under `oracle` and up to the",
+        "team's own stop under `local`. The difference is local - oracle with the paired t-test's 95%",
+        "CI. The lag is each UAV's stop - the oracle T_end, pooled over the 100 missions of a row.",
+        "",
+        "```",
+        rule_cost_table(doc["local_rule_cost"]).strip(),
+        "",
+        termination_table(doc["summary"]).strip(),
+        "```",
+        "",
+        "Payload under both rules (`bytes`: the brain messages' msgpack bytes per mission) is in the",
+        "summary tables of `out/results/termination/summary.md`: the gossip's cost (docs/termination.md).",
+    ]
+
+
 def _zenoh_section(doc: dict[str, Any]) -> list[str]:
     rows = [
         (r["profile"], r["protocol"], r["scene_seed"], r["double_owned_max"], r["orphan_cells_end"],
@@ -361,6 +388,7 @@ def write_page(results: Path, page: Path) -> Path:
         ("fidelity", _fidelity_section, results / "fidelity.json"),
         ("zenoh", _zenoh_section, results / "zenoh" / "stress.json"),
         ("swarm", lambda d: _swarm_section(d, results / "swarm", figs), results / "swarm" / "summary.json"),
+        ("termination", _termination_section, results / "termination" / "stress.json"),
         (
             "sensitivity",
             lambda d: _study_section(d, "sensitivity"),
