@@ -131,11 +131,14 @@ class Ledger:
         return ev.coverage > self.setup.params.coverage_stop
 
     def team_stopped(self) -> bool:
-        """Local termination: every agent still in the mission stopped on the team's decision."""
+        """Local termination: every agent still in the mission stopped on the team's decision, and
+        there is one (a team whose every member is down at once, restarting or frozen, has not
+        stopped: swarm seed 94 ended at coverage 0.19 while two UAVs restarted)."""
         if not self.local:  # (the monitor asks every 0.05 s: no sets made for the paper's rule)
             return False
         gone = set(self.lost) | set(self.crashed) | set(self.down)
-        return all(k in self.team_stops for k in self.started - gone) and bool(self.started)
+        present = self.started - gone
+        return bool(present) and all(k in self.team_stops for k in present)
 
     @property
     def grid(self) -> tuple[int, int]:

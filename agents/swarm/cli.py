@@ -212,7 +212,8 @@ def _campaign(args: argparse.Namespace) -> int:
         if row["broken"]:
             failures[row["protocol"]] = failures.get(row["protocol"], 0) + 1
             say(f"seed {row['seed']} ({row['protocol']}) broke {', '.join(row['broken'])}: "
-                f"uavsearch swarm --replay {row['seed']} --protocol {row['protocol']}")  # fmt: skip
+                f"uavsearch swarm --replay {row['seed']} --protocol {row['protocol']}"
+                + (" --termination local" if row.get("termination") == "local" else ""))  # fmt: skip
         if done % 25 == 0 or done == total:
             rate = watch.wall_s() / done
             say(f"{done}/{total} seeds, failures {failures or 0}, ETA {rate * (total - done):.0f} s")

@@ -387,6 +387,28 @@ def test_the_ledger_is_driven_by_models_and_clock_readings(tmp_path: Path) -> No
     assert ledger.lost == [1] and not ledger.down
 
 
+def test_a_team_whose_every_member_is_down_has_not_stopped(tmp_path: Path) -> None:
+    """Local termination: the mission ends when every agent still in it stopped on a decision, not
+    when nobody is in it for a moment (swarm seed 94: its three UAVs down at once, two of them
+    restarting, ended the mission at coverage 0.19)."""
+    from uavsearch.agents.config import Host
+    from uavsearch.agents.monitor.base import MissionSetup
+    from uavsearch.agents.monitor.ledger import Ledger
+
+    scene = generate_scene("A", 3, SearchParams())
+    local = '{"termination": "local"}'
+    cfg = MonitorConfig(scene=tmp_path / "unused.json", agents=4, progress=False, params_json=local)
+    ledger = Ledger(MissionSetup.load(cfg, Host(scene=scene)), 0.0, rejoin_s=50.0)
+    for uav in range(4):
+        ledger.apply(uav, C.Ready(t=0.0, pid=10 + uav), 1.0)
+        ledger.apply(uav, C.Started(t=0.0), 1.0)
+        ledger.on_alive(uav, False, 2.0)
+    assert ledger.down.keys() == {0, 1, 2, 3} and not ledger.team_stopped()
+    ledger.on_alive(1, True, 3.0)
+    ledger.apply(1, C.TeamStopped(t=9.0, by=1, at=9.0, estimate=0.81), 4.0)
+    assert ledger.team_stopped()  # the one still in the mission stopped on the decision
+
+
 def test_the_journal_is_stamped_with_the_hosts_wall_clock(tmp_path: Path) -> None:
     import io
     import json

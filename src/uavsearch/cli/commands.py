@@ -64,6 +64,8 @@ def _progress(enabled: bool, label: str) -> Callable[[int, int, TrialMetrics], N
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    if args.termination != "oracle":
+        args.set = [*(args.set or []), f"termination={args.termination}"]
     try:
         design = scene_design_from_args(args)
         params = _simulate_params(args, design)
@@ -405,6 +407,13 @@ def _register_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore
         "--profile", default="ideal", help="async: fault profile name or TOML path (default ideal)"
     )
     p.add_argument("--protocol", choices=("paper", "robust"), default="paper", help="async: protocols")
+    p.add_argument(
+        "--termination",
+        choices=("oracle", "local"),
+        default="oracle",
+        help="oracle: the paper's T_end (default); async only, local: the team stops on its own gossiped "
+        "decision (the same as --set termination=local; docs/termination.md)",
+    )
     add_sweep_arguments(p, zenoh=False)
     _add_common(p)
     add_design_arguments(p)
