@@ -22,7 +22,7 @@ test: lint
 	$(BIN)/python -m pytest -q
 
 # docs/results.md: Tables 5 and 6 (all eight methods), Tables 7 and 8, the stress table, the loss sweep, the three runtimes, Zenoh missions under
-# faults, 1000 swarm seeds for both protocols and both termination rules on 600 missions (about 50 minutes on a 2-core
+# faults, 1000 swarm seeds for both protocols and both termination rules on 2000 missions (about 60 minutes on a 2-core
 # machine); agents/tools/results_page.py writes the page
 results: $(STAMP)
 	$(BIN)/uavsearch compare --panel both --scenes 50 --methods all --seed 1 --out out/results/compare --quiet
@@ -31,7 +31,7 @@ results: $(STAMP)
 	$(BIN)/uavsearch fidelity --panel A --scenes 50 --zenoh-scenes 10 --seed 1 --json out/results/fidelity.json --quiet
 	$(BIN)/uavsearch stress --runtime zenoh --profiles lossy-30,bursty --protocols paper,robust --scenes 3 --seed 9 --out out/results/zenoh --quiet
 	$(BIN)/uavsearch swarm --seeds 1000 --protocols robust,paper --out out/results/swarm --quiet
-	$(BIN)/uavsearch stress --runtime async --profiles ideal,lossy-30,bursty,partition,laggy,radio --protocols robust --scenes 100 --seed 9 --termination both --out out/results/termination --quiet
+	$(BIN)/uavsearch stress --runtime async --profiles ideal,lossy-10,lossy-30,bursty,gilbert-elliott,laggy,constant-30ms,corrupt,partition,radio --protocols robust --scenes 100 --seed 9 --termination both --out out/results/termination --quiet
 	$(BIN)/uavsearch study sensitivity --reps 20 --seed 1 --workers 2 --out out/results/sensitivity --quiet
 	$(BIN)/uavsearch study scalability --reps 20 --seed 1 --workers 2 --out out/results/scalability --quiet
 	$(BIN)/python -m uavsearch.agents.tools.results_page out/results docs/results.md

@@ -34,8 +34,9 @@ COMMANDS = {
     "zenoh": "uavsearch stress --runtime zenoh --profiles lossy-30,bursty --protocols paper,robust "
     "--scenes 3 --seed 9 --out out/results/zenoh",
     "swarm": "uavsearch swarm --seeds 1000 --protocols robust,paper --out out/results/swarm",
-    "termination": "uavsearch stress --runtime async --profiles ideal,lossy-30,bursty,partition,laggy,radio "
-    "--protocols robust --scenes 100 --seed 9 --termination both --out out/results/termination",
+    "termination": "uavsearch stress --runtime async --profiles ideal,lossy-10,lossy-30,bursty,"
+    "gilbert-elliott,laggy,constant-30ms,corrupt,partition,radio --protocols robust --scenes 100 --seed 9 "
+    "--termination both --out out/results/termination",
     "sensitivity": "uavsearch study sensitivity --reps 20 --seed 1 --workers 2 --out out/results/sensitivity",
     "scalability": "uavsearch study scalability --reps 20 --seed 1 --workers 2 --out out/results/scalability",
 }
