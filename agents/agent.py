@@ -462,7 +462,7 @@ class Agent:
 
     def _start_tasks(self, bus: Bus, tasks: asyncio.TaskGroup) -> list[asyncio.Task[None]]:
         """Subscriptions, liveliness and the tasks that run from before the start to the exit."""
-        channels = [*keys.AGENT_CHANNELS, *([keys.TEAM] if self.team_start is not None else [])]
+        channels = list(keys.AGENT_PUT_CHANNELS if self.team_start is not None else keys.AGENT_CHANNELS)
         sub = bus.subscribe(channels, maxsize=4096)
         ctl = bus.subscribe([keys.CONTROL], maxsize=64)
         alive_q = bus.watch_alive()

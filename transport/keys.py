@@ -43,6 +43,8 @@ TELEMETRY = "telemetry"
 CONTROL = "control"
 MONITOR_ID = 9999  # the ground station's (monitor's) id in key expressions: no UAV index reaches it
 AGENT_CHANNELS = (POSE, DSF, REGION_REQUEST, REGION_GRANT, FUSION, AUCTION, SUCCESSION, COVERAGE)
+#: every faulted channel an agent may put on: its brain's and its runtime's, the team's hellos among them
+AGENT_PUT_CHANNELS = (*AGENT_CHANNELS, TEAM)
 UNFAULTED_CHANNELS = TELEMETRY_PLANE_CHANNELS
 
 _MISSION = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")

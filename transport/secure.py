@@ -9,7 +9,8 @@ one node filters only the links through it, so peers that talk directly would by
 "Secure missions"). The policy, for mission M (deny by default):
 - everyone in the mission may subscribe to `uavsearch/M/**` and receive from the router;
 - `uav-k` may put `uavsearch/M/<channel>/k` and `uavsearch/M/<channel>/k/*` for each agent channel
-  and telemetry, and declare the liveliness token `uavsearch/M/alive/k`;
+  (the team's hellos, `team`, among them) and telemetry, and declare the liveliness token
+  `uavsearch/M/alive/k`;
 - `monitor` may put `uavsearch/M/control/**` and declare its own token;
 - a certificate of the CA with any other name may do nothing.
 """
@@ -184,7 +185,7 @@ def acl(mission: str, agents: int, monitor_id: int) -> dict[str, Any]:
         cn = uav_cn(k)
         own = [
             f"{root}/{ch}/{k}{tail}"
-            for ch in (*keys.AGENT_CHANNELS, *_TELEMETRY_SOURCES)
+            for ch in (*keys.AGENT_PUT_CHANNELS, *_TELEMETRY_SOURCES)
             for tail in ("", "/*")
         ]
         rules += [

@@ -119,3 +119,31 @@ async def test_secure_mission_refuses_strangers_and_wrong_identities(
     finals = [json.loads(line) for line in (lm.out / "telemetry.jsonl").read_text().splitlines()]
     held = [tuple(r) for f in finals if f["event"] == "final" for r in f["data"].get("dsf_records", [])]
     assert held and not [r for r in held if r[1] >= FORGED_SEQ0]
+
+
+def test_the_policy_lets_each_agent_put_on_every_channel_it_uses_and_only_as_itself() -> None:
+    from uavsearch.transport import keys
+    from uavsearch.transport.secure import acl
+
+    rules = {r["id"]: r for r in acl(MISSION, 4, keys.MONITOR_ID)["rules"]}
+    for k in range(4):
+        own = set(rules[f"uav-{k}-put"]["key_exprs"])
+        for ch in keys.AGENT_PUT_CHANNELS:  # the team's hellos too (a self-starting team needs them)
+            assert {f"uavsearch/{MISSION}/{ch}/{k}", f"uavsearch/{MISSION}/{ch}/{k}/*"} <= own
+        assert not [e for e in own if f"/{(k + 1) % 4}" in e.split(f"/{MISSION}", 1)[1]]
+
+
+@pytest.mark.timeout(150)
+async def test_a_secure_team_starts_and_ends_by_itself(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
+    """`--secure` under the local rule: the agents' hellos pass the router's access policy (they did
+    not: every agent waited 120 s for a team and gave up), and the team stops by itself."""
+    lm = await launch_mission(
+        tmp_path, "--agents", "4", "--panel", "A", "--seed", "2", "--speed", "50", "--no-figures",
+        "--secure", "--termination", "local", scheme="tls",
+    )  # fmt: skip
+    cleanup_launched.append(lm)
+    rc = await lm.wait(120)
+    assert rc == 0, "\n".join(lm.stderr[-30:])
+    doc = lm.metrics()
+    assert doc["end_reason"].startswith("the team stopped by itself"), doc["end_reason"]
+    assert doc["termination"]["early_stops"] == 0 and len(doc["termination"]["stops"]) == 4
