@@ -12,6 +12,9 @@ the one place that reads it, into the metrics a monitor would have measured:
   (`uavsearch.agents.monitor.results.termination`);
 - `dsf_coverage` is the share of the team's positive records each UAV ended holding (the monitor's
   `dsf_consistency` needs the records offered to each UAV, which only its telemetry shows);
+- `orphan_cells_end` and `double_owned_end` come from the regions the UAVs that finished ended with;
+  under the robust protocol the UAVs that did not finish are `losses_survived` when those own every
+  cell once (the team took their cells over), as the monitor says;
 - `N_msg` counts the agent messages the UAVs sent on the brain's channels (their Bus counters), not
   the pose beacons and hellos; payload figures need the monitor and are not given.
 
@@ -28,6 +31,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from uavsearch.cli.output import format_pairs, write_json
 from uavsearch.sim.metrics import Evaluator
 from uavsearch.sim.scenes import Scene
@@ -35,6 +40,7 @@ from uavsearch.sim.scenes import Scene
 from .config import mission_params
 from .monitor.results import stop_figures
 from .standalone import read_summaries
+from .telemetry import region_from_hex
 
 NOT_BRAIN_CHANNELS = frozenset({"pose", "team", "telemetry", "control"})
 
@@ -84,6 +90,7 @@ def collect(out: Path) -> dict[str, Any]:
         incomplete=sorted(u for u, d in summaries.items() if not d.get("final")),
         mission_time_s=max((float(d.get("t", 0.0)) for d in summaries.values()), default=0.0),
         dsf_coverage=_dsf_coverage(summaries),
+        **_ownership(summaries, scene.grid_size, params.protocol == "robust"),
         termination={
             "rule": params.termination,
             "oracle_t_end_s": oracle_t,
@@ -100,6 +107,23 @@ def _mission_file(out: Path) -> dict[str, Any]:
     except (OSError, ValueError):
         return {}
     return doc if isinstance(doc, dict) else {}
+
+
+def _ownership(summaries: dict[int, dict[str, Any]], grid: tuple[int, int], robust: bool) -> dict[str, Any]:
+    """The regions the UAVs that finished the mission ended with: `orphan_cells_end` (owned by none
+    of them), `double_owned_end` (by two or more), and, robust, `losses_survived`: the UAVs that did
+    not finish (killed for good) when the rest own every cell once (their cells were taken over)."""
+    finished = {u: d for u, d in summaries.items() if d.get("final") and d.get("region")}
+    owners = sum(
+        (region_from_hex(d["region"], grid).astype(int) for d in finished.values()), np.zeros(grid, int)
+    )
+    orphans, doubled = int((owners == 0).sum()), int((owners > 1).sum())
+    gone = sorted(set(summaries) - set(finished))
+    return {
+        "orphan_cells_end": orphans,
+        "double_owned_end": doubled,
+        "losses_survived": gone if robust and gone and not orphans and not doubled else [],
+    }
 
 
 def _dsf_coverage(summaries: dict[int, dict[str, Any]]) -> float | None:

@@ -372,6 +372,26 @@ async def test_a_team_flies_without_any_monitor(tmp_path: Path, cleanup_launched
 
 
 @pytest.mark.timeout(200)
+async def test_a_team_with_no_monitor_survives_a_uav_killed_for_good(
+    tmp_path: Path, cleanup_launched
+) -> None:  # type: ignore[no-untyped-def]
+    """Robust, no monitor, UAV 1 killed at 30 s and not restarted: the others take its cells over and
+    end the mission; the summaries show every cell owned once at the end, so the loss is survived
+    (exit 0), as the monitor would have said."""
+    lm = await launch_mission(
+        tmp_path, "--agents", "4", "--panel", "A", "--seed", "2", "--profile", "lossy-30", "--speed", "50",
+        "--no-figures", "--termination", "local", "--no-monitor", "--kill", "1@30",
+    )  # fmt: skip
+    cleanup_launched.append(lm)
+    rc = await lm.wait(170)
+    assert rc == 0, "\n".join(lm.stderr[-30:])
+    doc = lm.metrics()
+    assert doc["losses_survived"] == [1] and doc["orphan_cells_end"] == 0 and doc["double_owned_end"] == 0
+    assert doc["incomplete"] == [1] and sorted(doc["termination"]["stops"]) == ["0", "2", "3"]
+    await no_process_left(lm.processes())
+
+
+@pytest.mark.timeout(200)
 async def test_the_team_outlives_its_monitor(tmp_path: Path, cleanup_launched) -> None:  # type: ignore[no-untyped-def]
     """`--kill monitor@20` under the local rule: the team goes on, stops by itself, and the mission
     exits 0 with the merged metrics of the agents' summaries."""
