@@ -50,6 +50,13 @@ def selector_regex(sel: str) -> re.Pattern[str]:
     return re.compile("^" + "".join(out) + "$")
 
 
+class SessionClosed(ConnectionError, RuntimeError):
+    """A put or a declaration on a closed session. A ConnectionError, as the Bus's sends promise: a
+    simulated process killed while one of its tasks was already due to send (its beacon) ends that
+    task, as a real process's death ends it, instead of failing the agent with an error it never
+    had (swarm campaigns logged `agent_failed` for such kills)."""
+
+
 class _Payload:
     """A sample's payload (`to_bytes`, as Zenoh's); one is made per put, so a slotted class, not a
     frozen dataclass (whose `__init__` sets every field through `object.__setattr__`)."""
@@ -363,4 +370,4 @@ class MemorySession:
 
     def _check(self) -> None:
         if self._closed:
-            raise RuntimeError("session closed")
+            raise SessionClosed("session closed")

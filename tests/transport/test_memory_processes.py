@@ -90,3 +90,22 @@ def test_a_severed_process_is_gone_for_everyone_at_once() -> None:
     out = run_virtual(_scenario("sever"), processes=True)
     assert [m for _, m in out["b"][0]] == []
     assert [(t, up) for t, k, up in out["a"][1] if k == "alive/b"] == [(0.0, True), (1.0, False)]
+
+
+def test_a_put_on_a_closed_session_is_a_connection_error() -> None:
+    """What the Bus's sends promise (a task of a process killed while it was due to send ends, it
+    does not fail its agent with an error a real process never had)."""
+
+    async def scenario() -> None:
+        net = MemoryNetwork(loop=asyncio.get_running_loop())
+        session = net.session()
+        pub = session.declare_publisher("uavsearch/m/pose/0")
+        session.close()
+        for put in (lambda: pub.put(b"x"), lambda: session.put("uavsearch/m/pose/0", b"x")):
+            try:
+                put()
+            except ConnectionError:
+                continue
+            raise AssertionError("a put on a closed session went through")
+
+    run_virtual(scenario())
