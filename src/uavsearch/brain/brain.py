@@ -193,6 +193,7 @@ class Brain:
         pd = float(detection_probability(d, self.params))
         rec = Record(origin=self.uav, seq=self._seq, cell=cell, z=1 if z else 0, pd=pd, pf=self.params.p_fa)
         self._seq += 1
+        before = float(self.belief[cell])
         self.fuse(rec)
         self.inspected[cell] = True
         self.stats.sensed += 1
@@ -202,7 +203,7 @@ class Brain:
             self.stats.positives += 1
             if self.dsf is not None:
                 self.dsf.add_local(rec)
-        self.detection.done(cell, rec.z == 1, float(self.belief[cell]))
+        self.detection.done(cell, rec.z == 1, float(self.belief[cell]), before)
         return rec
 
     def fuse(self, rec: Record) -> bool:

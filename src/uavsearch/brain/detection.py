@@ -24,12 +24,14 @@ class Detection:
         self._confirmed: set[Cell] = set()
         self._fov_i = self._fov_j = np.zeros(0, dtype=np.int64)
         self._fov_pd = np.zeros(0)
+        self._order: np.ndarray | None = None  # detection_order="sorted": the phase's fixed order
 
     def begin(self, position: tuple[float, float], heading: float) -> None:
         """A stationary detection phase begins at this pose: its field of view (6) and P_D (14)."""
         fi, fj, fd = field_of_view(position, heading, self.params)
         self._fov_i, self._fov_j = fi, fj
         self._fov_pd = np.asarray(detection_probability(fd, self.params), dtype=float)
+        self._order = None
 
     @property
     def fov(self) -> tuple[np.ndarray, np.ndarray]:
@@ -42,23 +44,43 @@ class Detection:
         `done` reports its outcome the same action is returned again."""
         if self.sensing is not None:
             return self.sensing
-        if self._confirm:
+        deferred = self.params.confirmation == "end_of_phase"
+        if self._confirm and not deferred:
             self.sensing = Sense(self._confirm.pop(0), attempt=1)
             return self.sensing
         fi, fj = self._fov_i, self._fov_j
         cand = mask(fi, fj)
         if not cand.any():
-            return None
-        score = np.where(cand, belief[fi, fj] * self._fov_pd, -1.0)
-        k = int(np.argmax(score))
+            if self._confirm:  # end_of_phase: the repeats once C_k is empty
+                self.sensing = Sense(self._confirm.pop(0), attempt=1)
+            return self.sensing
+        if self.params.detection_order == "sorted":
+            k = self._next_sorted(belief, cand)
+        else:
+            score = np.where(cand, belief[fi, fj] * self._fov_pd, -1.0)
+            k = int(np.argmax(score))
         self.sensing = Sense((int(fi[k]), int(fj[k])), attempt=0)
         return self.sensing
 
-    def done(self, cell: Cell, positive: bool, belief_after: float) -> None:
+    def _next_sorted(self, belief: np.ndarray, cand: np.ndarray) -> int:
+        """detection_order="sorted": C_k sorted once, at the phase's first action, in non-increasing
+        p P_D (ties in field-of-view order, as the argmax); the first cell still a candidate."""
+        if self._order is None:
+            score = belief[self._fov_i, self._fov_j] * self._fov_pd
+            self._order = np.argsort(-score, kind="stable")
+        return int(self._order[np.argmax(cand[self._order])])
+
+    def done(
+        self, cell: Cell, positive: bool, belief_after: float, belief_before: float | None = None
+    ) -> None:
         """The outcome of sensing `cell` was fused: a positive whose belief reached eps_c is sensed
-        once more by this UAV (one repeat, never more)."""
+        once more by this UAV (one repeat, never more). confirmation="before": the belief before the
+        outcome was fused must have reached eps_c."""
         if self.sensing is not None and self.sensing.cell == cell:
             self.sensing = None
-        if positive and cell not in self._confirmed and belief_after >= self.params.eps_c:
+        belief = belief_after
+        if self.params.confirmation == "before" and belief_before is not None:
+            belief = belief_before
+        if positive and cell not in self._confirmed and belief >= self.params.eps_c:
             self._confirmed.add(cell)
             self._confirm.append(cell)

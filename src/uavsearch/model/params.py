@@ -77,6 +77,55 @@ class SearchParams(BaseModel):
         False,
         description="trigger (40) as chi_nbr & chi_req & (chi_dep | chi_bal) instead of the paper's product",
     )
+    # -- readings of the text where the paper is silent (docs/ablation.md, `uavsearch study ablation`);
+    # each default is today's choice (docs/choices.md), the other values the alternatives the text allows
+    detection_order: Literal["recompute", "sorted"] = Field(
+        "recompute",
+        description="detection phase (5.1): recompute: the next cell is the argmax of p P_D after each "
+        "fused outcome; sorted: C_k sorted once by p P_D when the phase starts (Theorem 2's fixed scores)",
+    )
+    sensing_schedule: Literal["interleaved", "serial"] = Field(
+        "interleaved",
+        description="lockstep only: interleaved: the UAVs take one sensing action each in turn; serial: "
+        "each UAV's whole detection phase after the previous one's ('accumulated serially across UAVs')",
+    )
+    confirmation: Literal["after", "before", "end_of_phase"] = Field(
+        "after",
+        description="one-repeat confirmation: after: a positive whose belief after fusion reaches eps_c is "
+        "sensed again at once; before: the belief before fusion must reach eps_c; end_of_phase: as after, "
+        "the repeat once the rest of C_k is sensed",
+    )
+    dsf_innovation: Literal["offered_once", "own_only", "since_session", "per_neighbour"] = Field(
+        "offered_once",
+        description="DSF innovations: offered_once: own new positives and records that arrived on a "
+        "session's last hop, each offered once; own_only: own new positives only (Algorithm 2's T(0)); "
+        "since_session: own new positives and every record received since the last session start; "
+        "per_neighbour: every held record not yet sent to or received from a current neighbour",
+    )
+    request_cells: Literal["believed_owner", "layer"] = Field(
+        "believed_owner",
+        description="request set (35): believed_owner: layer cells the requester believes a current "
+        "neighbour owns (owner maps); layer: every cell of (35), whoever owns it",
+    )
+    empty_grant: Literal["send", "omit"] = Field(
+        "send",
+        description="send: every request gets a grant, possibly empty (the requester stops asking for "
+        "what was not granted); omit: an owner with nothing to yield or return sends nothing",
+    )
+    discovery_check: Literal["sensing", "cycle"] = Field(
+        "sensing",
+        description="lockstep only: when C_first/C_all read the coverage: sensing: at the sensing action "
+        "that found the target; cycle: after the cycle's detection phase ('ground truth is checked after "
+        "each complete ... cycle')",
+    )
+    t_end_test: Literal["gt", "ge"] = Field(
+        "gt", description="lockstep only: T_end when coverage > coverage_stop (gt) or >= it (ge)"
+    )
+    t_end_check: Literal["sensing", "cycle"] = Field(
+        "sensing",
+        description="lockstep only: T_end's test after every sensing action, or after each cycle's "
+        "detection phase",
+    )
     protocol: Literal["paper", "robust"] = Field(
         "paper",
         description="paper: one-shot DSF (Algorithm 2) and grants (47)-(50), ideal delivery assumed; "

@@ -19,12 +19,25 @@ from uavsearch.protocols.messages import DsfMessage, Record
 RecordId = tuple[int, int]
 
 
+INNOVATION_RULES = ("offered_once", "own_only", "since_session", "per_neighbour")
+
+
 class DsfNode:
-    def __init__(self, uav: int, hop_budget: int) -> None:
+    """`innovation` (SearchParams.dsf_innovation) says what a session offers: offered_once (the
+    default): own new positives and last-hop arrivals, each once; own_only: own new positives only,
+    last-hop arrivals are merged and never offered; since_session: (26)'s E_k(t) minus E_k(t_{s-1}),
+    own new positives and every record received (any hop) since this node's last session start;
+    per_neighbour: to each current neighbour every
+    held record neither sent to nor received from it, so a peer met later is offered the past."""
+
+    def __init__(self, uav: int, hop_budget: int, innovation: str = "offered_once") -> None:
         if hop_budget < 1:
             raise ValueError(f"hop_budget (N_r) must be >= 1, got {hop_budget}")
+        if innovation not in INNOVATION_RULES:
+            raise ValueError(f"innovation {innovation!r}: choose one of {', '.join(INNOVATION_RULES)}")
         self.uav = uav
         self.hop_budget = hop_budget
+        self.innovation = innovation
         self.records: dict[RecordId, Record] = {}  # E_k
         self.sent_to: dict[int, set[RecordId]] = {}
         self.received_from: dict[int, set[RecordId]] = {}
@@ -42,11 +55,20 @@ class DsfNode:
 
     def triggered(self, neighbours: Iterable[int]) -> bool:
         """(28): chi_dsf = chi_nbr AND chi_det."""
+        if self.innovation == "per_neighbour":
+            return any(self._unsent(nb) for nb in neighbours)
         return bool(self.innovations) and any(True for _ in neighbours)
+
+    def _unsent(self, nb: int) -> bool:
+        known = self.sent_to.get(nb, set()) | self.received_from.get(nb, set())
+        return any(rid not in known for rid in self.records)
 
     def flush(self, neighbours: Iterable[int]) -> list[DsfMessage]:
         """Start a session: offer every innovation to every neighbour (hop 1)."""
         nbrs = sorted(set(neighbours))
+        if self.innovation == "per_neighbour":
+            self.innovations.clear()
+            return self._send(list(self.records.values()), nbrs, hop=1) if nbrs else []
         if not self.innovations or not nbrs:
             return []
         offer = list(self.innovations.values())
@@ -69,11 +91,15 @@ class DsfNode:
                 new.append(rec)
         if not new:
             return new, []
+        if self.innovation == "since_session":
+            for rec in new:  # received since the last session start: offered at the next one
+                self.innovations[rec.id] = rec
         if msg.hop < self.hop_budget:
             nbrs = sorted(set(neighbours))
             return new, self._send(new, nbrs, hop=msg.hop + 1)
-        for rec in new:  # last hop of this session: offer at the next one
-            self.innovations[rec.id] = rec
+        if self.innovation == "offered_once":
+            for rec in new:  # last hop of this session: offer at the next one
+                self.innovations[rec.id] = rec
         return new, []
 
     def _send(self, offer: list[Record], nbrs: list[int], hop: int) -> list[DsfMessage]:

@@ -53,7 +53,7 @@ class PaperFlooding(_Flooding):
 
     def __init__(self, port: Port) -> None:
         super().__init__(port)
-        self.node = DsfNode(port.uav, port.params.n_r)
+        self.node = DsfNode(port.uav, port.params.n_r, port.params.dsf_innovation)
 
     @property
     def records(self) -> Mapping[RecordId, Record]:

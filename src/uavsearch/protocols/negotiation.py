@@ -130,6 +130,8 @@ class _Negotiation(Composed):
             busy[p.sensing_cell] = True
         out = []
         for g in resolve_requests(p.uav, requests, self.regions.region, busy, p.records_by_cell):
+            if not (g.yielded or g.records or self._sends_empty()):
+                continue
             g = self._give(g, now)
             self.regions.assign(g.yielded, g.dst)
             if g.yielded:
@@ -142,6 +144,10 @@ class _Negotiation(Composed):
 
     def _fresh(self, requests: Sequence[RegionRequest]) -> Sequence[RegionRequest]:
         return requests
+
+    def _sends_empty(self) -> bool:
+        """Whether a grant that yields and returns nothing is sent (the robust rounds close on it)."""
+        return True
 
     def _give(self, grant: RegionGrant, now: float) -> RegionGrant:
         raise NotImplementedError
@@ -170,6 +176,10 @@ class PaperNegotiation(_Negotiation):
 
     def awaiting(self) -> bool:
         return bool(self.open_rounds)
+
+    def _sends_empty(self) -> bool:
+        """params.empty_grant="omit": an owner with nothing to yield or return stays silent."""
+        return self.port.params.empty_grant == "send"
 
     def _give(self, grant: RegionGrant, now: float) -> RegionGrant:
         self.regions.ledger.apply(grant.yielded, Input.YIELD)  # MINE -> NOT_MINE at once (50)

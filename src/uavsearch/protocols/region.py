@@ -242,7 +242,8 @@ def request_set(
     """(35) restricted to cells the UAV believes a current neighbour owns (Table 2's owner maps).
 
     Cells not yet inspected, belief >= eps_d, Chebyshev distance 1..a from R_k and Euclidean distance
-    <= l_max from q_k.
+    <= l_max from q_k. params.request_cells="layer": (35) as printed, without the owner restriction
+    (still none without a neighbour, chi_nbr).
     """
     nbrs = np.fromiter(neighbours, dtype=np.int64)
     if nbrs.size == 0:
@@ -252,7 +253,10 @@ def request_set(
     x = np.arange(m)[:, None] - position[0]
     y = np.arange(n)[None, :] - position[1]
     near = x * x + y * y <= params.l_max**2
-    return layer & near & ~inspected & (belief >= params.eps_d) & np.isin(owner_view, nbrs)
+    cells = layer & near & ~inspected & (belief >= params.eps_d)
+    if params.request_cells == "layer":
+        return cells
+    return cells & np.isin(owner_view, nbrs)
 
 
 def adaptation_trigger(

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from uavsearch.brain import FlyTo, RegionChanged, make_brain
+from uavsearch.brain import Brain, FlyTo, RegionChanged, make_brain
 from uavsearch.methods import MethodSpec, get_method
 from uavsearch.model.params import SearchParams
 from uavsearch.protocols.dsf import coalesce_round
@@ -87,7 +87,14 @@ class _Lockstep:
         spec = scene.mission_spec(params)
         self.brains = [make_brain(k, spec, method) for k in range(len(scene.starts))]
         self.sensor = MatchedSensor(scene, params)
-        self.ev = Evaluator(scene.truth.targets, scene.grid_size, params.coverage_stop)
+        self.ev = Evaluator(
+            scene.truth.targets,
+            scene.grid_size,
+            params.coverage_stop,
+            discovery_check=params.discovery_check,
+            t_end_test=params.t_end_test,
+            t_end_check=params.t_end_check,
+        )
         if trace is not None:
             trace.paths = [[b.position] for b in self.brains]
             trace.initial_owner = spec.initial_owner.copy()
@@ -99,6 +106,7 @@ class _Lockstep:
         while not self.ev.ended and self.cycles < MAX_CYCLES:
             self.cycles += 1
             progressed = self.detect()
+            self.ev.end_cycle()
             if self.ev.ended:
                 break
             self.update_neighbours()
@@ -113,22 +121,30 @@ class _Lockstep:
     def detect(self) -> bool:
         """1. Detection: one sensing action per UAV in turn until every candidate set is empty (or
         T_end, checked after every action). True when any UAV sensed."""
+        serial = self.params.sensing_schedule == "serial"
         progressed = False
         busy = True
         while busy and not self.ev.ended:
             busy = False
             for b in self.brains:
-                s = b.next_sense()
-                if s is None:
-                    continue
-                busy = progressed = True
-                z = self.sensor.sense(b.uav, s.cell, b.position)
-                b.observe(s.cell, z)
-                self.mission_time += self.params.tau_s
-                self.ev.on_sense(b.uav, s.cell, z)
+                while not self.ev.ended and self.sense_once(b):
+                    busy = progressed = True
+                    if not serial:
+                        break
                 if self.ev.ended:
                     break
         return progressed
+
+    def sense_once(self, b: Brain) -> bool:
+        """One sensing action of `b` (its outcome fused and evaluated); False when it has none."""
+        s = b.next_sense()
+        if s is None:
+            return False
+        z = self.sensor.sense(b.uav, s.cell, b.position)
+        b.observe(s.cell, z)
+        self.mission_time += self.params.tau_s
+        self.ev.on_sense(b.uav, s.cell, z)
+        return True
 
     def update_neighbours(self) -> None:
         """(9)-(10): every brain learns its neighbours at the current positions."""

@@ -31,11 +31,26 @@ class Evaluator:
     """Team-wide inspection union D(t), discoveries, revisits, travel and messages of one trial."""
 
     def __init__(
-        self, targets: Iterable[tuple[int, int]], grid_size: tuple[int, int], coverage_stop: float
+        self,
+        targets: Iterable[tuple[int, int]],
+        grid_size: tuple[int, int],
+        coverage_stop: float,
+        *,
+        discovery_check: str = "sensing",
+        t_end_test: str = "gt",
+        t_end_check: str = "sensing",
     ) -> None:
+        """The last three are SearchParams' readings of section 7.1 (the defaults: the choices of
+        docs/choices.md): `discovery_check="cycle"` reads C_first/C_all at `end_cycle` rather than at
+        the sensing action; `t_end_test="ge"` ends at coverage >= coverage_stop rather than >;
+        `t_end_check="cycle"` tests T_end at `end_cycle` only."""
         self.targets = frozenset(targets)
         self.grid_cells = grid_size[0] * grid_size[1]
         self.coverage_stop = coverage_stop
+        self.discovery_check = discovery_check
+        self.t_end_test = t_end_test
+        self.t_end_check = t_end_check
+        self._pending_first = self._pending_all = False
         self.inspectors: dict[tuple[int, int], set[int]] = {}
         self.discovered: set[tuple[int, int]] = set()
         self.c_first: float | None = None
@@ -60,11 +75,28 @@ class Evaluator:
         self.inspectors.setdefault(cell, set()).add(uav)
         if z and cell in self.targets and cell not in self.discovered:
             self.discovered.add(cell)
-            if self.c_first is None:
-                self.c_first = self.coverage
+            cycle = self.discovery_check == "cycle"
+            if self.c_first is None and not self._pending_first:
+                self._pending_first = cycle
+                self.c_first = None if cycle else self.coverage
             if self.discovered == self.targets:
-                self.c_all = self.coverage
-        if self.coverage > self.coverage_stop:
+                self._pending_all = cycle
+                self.c_all = None if cycle else self.coverage
+        if self.t_end_check == "sensing" and self._past_stop():
+            self.ended = True
+
+    def _past_stop(self) -> bool:
+        if self.t_end_test == "ge":
+            return self.coverage >= self.coverage_stop
+        return self.coverage > self.coverage_stop
+
+    def end_cycle(self) -> None:
+        """The cycle's detection phase is over (ground truth checked, T_end tested, as configured)."""
+        if self._pending_first:
+            self.c_first, self._pending_first = self.coverage, False
+        if self._pending_all:
+            self.c_all, self._pending_all = self.coverage, False
+        if self.t_end_check == "cycle" and self._past_stop():
             self.ended = True
 
     def on_move(self, distance: float) -> None:
@@ -83,6 +115,8 @@ class Evaluator:
         return sum(1 for s in self.inspectors.values() if len(s) >= 2) / len(self.inspectors)
 
     def result(self, scene_seed: int, **extra: object) -> TrialMetrics:
+        if self._pending_first or self._pending_all:
+            self.end_cycle()
         c_end = self.coverage
         return TrialMetrics(
             scene_seed=scene_seed,
