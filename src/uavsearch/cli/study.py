@@ -22,6 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from uavsearch.cli.ablation import add_ablation_arguments
 from uavsearch.cli.options import add_sweep_arguments, positive_float, positive_int
 from uavsearch.cli.output import Progress, check_writable, format_table, one_line, write_json
 from uavsearch.cli.report import TRIAL_FIELDS
@@ -192,6 +193,14 @@ def cmd_study(args: argparse.Namespace) -> int:
     from uavsearch.sim.studies import check_plan, plan_study, study_document, study_table_md
     from uavsearch.sim.sweep import ClusterError
 
+    if args.study == "ablation":
+        from uavsearch.cli.ablation import cmd_ablation
+
+        return cmd_ablation(args)
+    if args.alternatives or args.t7_reps != 20:
+        flag = "--alternatives" if args.alternatives else "--t7-reps"
+        return _fail(f"{flag}: only `study ablation` takes it, not `study {args.study}`")
+    args.reps = 20 if args.reps is None else args.reps
     out = f"out/studies/{args.study}" if args.out is None else args.out
     if args.runtime == "zenoh" and args.cluster:
         return _fail("--cluster: zenoh missions fly on this machine, one at a time; drop --cluster")
@@ -232,7 +241,12 @@ def cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
-HELP = """Runs the paper's Table 7 (sensitivity: eta, r, sigma, eps_d one at a time, 16 rows) or
+HELP = """`study ablation` runs every reading of the text that the core leaves to a SearchParams choice
+against today's defaults, on panels A and B (Proposed and Static Voronoi, REPS scenes each, default
+50) and Table 7's rows 5 and 8, and writes ablation.md and ablation.json under --out
+(docs/ablation.md).
+
+Otherwise, runs the paper's Table 7 (sensitivity: eta, r, sigma, eps_d one at a time, 16 rows) or
 Table 8 (scalability: team size, target count, six-target layout, the 60x60 far map; 11 rows) for
 the Proposed method, REPS repetitions per row, and writes tableN.md (ours with 95% CIs beside the
 paper's figures), trials.csv and study.json under --out.
@@ -249,15 +263,24 @@ sensor-outcome streams. Deterministic: neither --workers nor --cluster changes a
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "study",
-        help="the paper's secondary studies: Table 7 (sensitivity) and Table 8 (scalability)",
+        help="the paper's secondary studies: Table 7 (sensitivity), Table 8 (scalability); the ablation",
         description=HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Example: uavsearch study sensitivity --reps 20 --seed 1 --out out/results/sensitivity",
     )
-    p.add_argument("study", choices=tuple(STUDIES), help="sensitivity (Table 7) or scalability (Table 8)")
     p.add_argument(
-        "--reps", type=positive_int, default=20, help="repetitions per row (default 20, the paper's)"
+        "study",
+        choices=(*STUDIES, "ablation"),
+        help="sensitivity (Table 7), scalability (Table 8), or ablation (the readings of the text where the "
+        "paper is silent, paired against today's defaults: docs/ablation.md)",
     )
+    p.add_argument(
+        "--reps",
+        type=positive_int,
+        default=None,
+        help="repetitions per row (default 20, the paper's); ablation: scenes per panel (default 50)",
+    )
+    add_ablation_arguments(p)
     p.add_argument("--seed", type=int, default=1, help="first scene seed (default 1)")
     p.add_argument(
         "--runtime",
