@@ -52,6 +52,18 @@ def test_each_alternative_changes_some_trial(alt, today) -> None:
     assert changed != today, f"{alt.key} changed nothing on {SCENES}"
 
 
+def test_record_values_change_the_count_only(today) -> None:
+    """payload_record_values is a counting convention: the trials are today's but for the values."""
+    for n in (6, 5):
+        got = _trials(SearchParams(payload_record_values=n))
+        for a, b in zip(got, today, strict=True):
+            assert {k: v for k, v in a.items() if k != "payload_values"} == {
+                k: v for k, v in b.items() if k != "payload_values"
+            }
+            assert a["payload_values"] <= b["payload_values"]  # type: ignore[operator]
+        assert got != today
+
+
 def _rec(origin: int, seq: int) -> Record:
     return Record(origin=origin, seq=seq, cell=(seq, 0), z=1, pd=0.9, pf=0.03)
 
@@ -82,12 +94,14 @@ def test_plan_pairs_the_same_scenes_and_names_bad_alternatives() -> None:
         "dsf_innovation=own_only",
         "dsf_innovation=since_session",
         "dsf_innovation=per_neighbour",
+        "dsf_innovation=per_neighbour+payload_record_values=6",
         "t_end_test=ge",
     ]
     seeds = {k: [[j.scene_seed for j in g.jobs] for g in groups] for k, groups in plan.configs}
     assert all(s == seeds["default"] for s in seeds.values())
     assert seeds["default"][0] == [7, 8, 9] and seeds["default"][-1] == [7, 8]
-    assert len(plan.jobs) == 5 * (4 * 3 + 2 * 2)
+    assert len(plan.jobs) == 6 * (4 * 3 + 2 * 2)
+    assert [a.key for a in select_alternatives(["combinations"])] == [a.key for a in ALTERNATIVES if a.also]
     with pytest.raises(ValueError, match="'t_end=ge'"):
         select_alternatives(["t_end=ge"])
     with pytest.raises(ValueError, match="--reps 1"):
@@ -100,7 +114,7 @@ def test_plan_pairs_the_same_scenes_and_names_bad_alternatives() -> None:
 def test_the_command_writes_its_tables(tmp_path: Path, capsys) -> None:
     out = tmp_path / "abl"
     args = ["study", "ablation", "--reps", "2", "--t7-reps", "2", "--seed", "1", "--workers", "1"]
-    rc = main([*args, "--alternatives", "discovery_check", "--out", str(out), "--quiet"])
+    rc = main([*args, "--alternatives", "discovery_check=cycle", "--out", str(out), "--quiet"])
     assert rc == 0
     text = capsys.readouterr().out
     assert "discovery_check=cycle" in text and "default (today)" in text and "paper" in text

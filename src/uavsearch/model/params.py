@@ -118,6 +118,13 @@ class SearchParams(BaseModel):
         "that found the target; cycle: after the cycle's detection phase ('ground truth is checked after "
         "each complete ... cycle')",
     )
+    payload_record_values: int = Field(
+        7,
+        ge=5,
+        le=7,
+        description="lockstep only: values a record counts in payload_values: 7 (origin, seq, i, j, z, P_D, "
+        "P_F), 6 (Table 2's '6 n_ret'), 5 (the event tuple e = (n, m, z, P_D, P_F))",
+    )
     t_end_test: Literal["gt", "ge"] = Field(
         "gt", description="lockstep only: T_end when coverage > coverage_stop (gt) or >= it (ge)"
     )

@@ -33,20 +33,26 @@ DELTAS = ("C_first", "C_all", "success")
 
 @dataclass(frozen=True)
 class Alternative:
-    """One reading of the text: `field` set to `value` (today's default is `SearchParams`')."""
+    """One reading of the text: `field` set to `value` (today's default is `SearchParams`'), and for
+    a combination the readings `also` set with it."""
 
     field: str
     value: str
     does: str  # what the alternative changes, in one sentence
     reads: str  # the sentence(s) of the paper it reads (the text capture's spelling)
+    also: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def settings(self) -> dict[str, str]:
+        return {self.field: self.value, **dict(self.also)}
 
     @property
     def key(self) -> str:
-        return f"{self.field}={self.value}"
+        return "+".join(f"{f}={v}" for f, v in self.settings.items())
 
     @property
     def default(self) -> str:
-        return str(SearchParams.model_fields[self.field].default)
+        return "+".join(str(SearchParams.model_fields[f].default) for f in self.settings)
 
 
 ALTERNATIVES: tuple[Alternative, ...] = (
@@ -137,18 +143,45 @@ ALTERNATIVES: tuple[Alternative, ...] = (
         'motion cycle." against Sec. 7.2: "The stop threshold 0.8 ... is applied after every completed '
         'sensing action."',
     ),
+    Alternative(
+        "payload_record_values",
+        "6",
+        "a record counts 6 values in payload_values (behaviour unchanged)",
+        'Table 2: "Region negotiation O ( K G ) n req + n grant + 6 n ret values".',
+    ),
+    Alternative(
+        "payload_record_values",
+        "5",
+        "a record counts 5 values in payload_values (behaviour unchanged)",
+        'Sec. 3.2: "e = ( n , m , z , P D , P F )"; Sec. 4: "E k ( t ) = ( n , m , τ , P D , n , m ( τ ) , '
+        'P F , n , m ( τ ) )".',
+    ),
+    Alternative(
+        "dsf_innovation",
+        "per_neighbour",
+        "combination: per-neighbour innovations, a record counted as 6 values",
+        "The two sentences of dsf_innovation=per_neighbour and payload_record_values=6.",
+        also=(("payload_record_values", "6"),),
+    ),
+    Alternative(
+        "discovery_check",
+        "cycle",
+        "combination: every reading whose ΔC_all is positive on both panels at 50 scenes, together",
+        "The sentences of discovery_check=cycle, sensing_schedule=serial and t_end_check=cycle.",
+        also=(("sensing_schedule", "serial"), ("t_end_check", "cycle")),
+    ),
 )
 
 
 def select_alternatives(tokens: Sequence[str] | None) -> list[Alternative]:
-    """The alternatives named by `tokens` (keys FIELD=VALUE or bare FIELD, comma- or space-
-    separated); every one for None. An unknown name is a ValueError naming it."""
+    """The alternatives named by `tokens` (keys FIELD=VALUE, bare FIELD, or `combinations`, comma-
+    or space-separated); every one for None. An unknown name is a ValueError naming it."""
     if not tokens:
         return list(ALTERNATIVES)
     names = [t for tok in tokens for t in tok.split(",") if t]
     out: list[Alternative] = []
     for name in names:
-        hits = [a for a in ALTERNATIVES if name in (a.key, a.field)]
+        hits = [a for a in ALTERNATIVES if name in (a.key, a.field) or (name == "combinations" and a.also)]
         if not hits:
             known = ", ".join(a.key for a in ALTERNATIVES)
             raise ValueError(f"--alternatives {name!r}: not an alternative (choose among {known})")
@@ -207,7 +240,7 @@ def plan_ablation(
         raise ValueError(f"--t7-reps {t7_reps}: a paired interval needs at least 2 repetitions")
     alts = tuple(select_alternatives(names))
     configs = [("default", tuple(config_groups({}, reps, seed, t7_reps)))]
-    configs += [(a.key, tuple(config_groups({a.field: a.value}, reps, seed, t7_reps))) for a in alts]
+    configs += [(a.key, tuple(config_groups(a.settings, reps, seed, t7_reps))) for a in alts]
     return AblationPlan(reps, seed, t7_reps, alts, tuple(configs))
 
 
@@ -286,6 +319,7 @@ def ablation_document(plan: AblationPlan, results: Sequence[TrialMetrics]) -> di
                 "key": alt.key,
                 "field": alt.field,
                 "value": alt.value,
+                "settings": alt.settings,
                 "default": alt.default,
                 "does": alt.does,
                 "reads": alt.reads,

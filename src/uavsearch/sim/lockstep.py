@@ -94,6 +94,7 @@ class _Lockstep:
             discovery_check=params.discovery_check,
             t_end_test=params.t_end_test,
             t_end_check=params.t_end_check,
+            record_values=params.payload_record_values,
         )
         if trace is not None:
             trace.paths = [[b.position] for b in self.brains]

@@ -39,17 +39,20 @@ class Evaluator:
         discovery_check: str = "sensing",
         t_end_test: str = "gt",
         t_end_check: str = "sensing",
+        record_values: int = 7,
     ) -> None:
         """The last three are SearchParams' readings of section 7.1 (the defaults: the choices of
         docs/choices.md): `discovery_check="cycle"` reads C_first/C_all at `end_cycle` rather than at
         the sensing action; `t_end_test="ge"` ends at coverage >= coverage_stop rather than >;
-        `t_end_check="cycle"` tests T_end at `end_cycle` only."""
+        `t_end_check="cycle"` tests T_end at `end_cycle` only; `record_values` < 7 counts each
+        record a message carries as that many values (SearchParams.payload_record_values)."""
         self.targets = frozenset(targets)
         self.grid_cells = grid_size[0] * grid_size[1]
         self.coverage_stop = coverage_stop
         self.discovery_check = discovery_check
         self.t_end_test = t_end_test
         self.t_end_check = t_end_check
+        self.record_values = record_values
         self._pending_first = self._pending_all = False
         self.inspectors: dict[tuple[int, int], set[int]] = {}
         self.discovered: set[tuple[int, int]] = set()
@@ -105,6 +108,8 @@ class Evaluator:
     def on_message(self, msg: BrainMessage) -> None:
         self.n_msg += 1
         self.payload_values += msg.payload_values()
+        if self.record_values != 7:  # a record is 7 values on the wire (origin, seq, i, j, z, P_D, P_F)
+            self.payload_values -= (7 - self.record_values) * len(getattr(msg, "records", ()))
         self.payload_bytes += msg.payload_bytes()
         self.msg_by_kind[msg.kind] = self.msg_by_kind.get(msg.kind, 0) + 1
 
