@@ -152,3 +152,15 @@ def test_bad_arguments_are_one_line_naming_the_value(extra, named, capsys) -> No
 def test_ablation_options_are_refused_by_the_other_studies(capsys) -> None:
     assert main(["study", "sensitivity", "--alternatives", "t_end_test", "--out", ""]) == 2
     assert "--alternatives" in capsys.readouterr().err
+
+
+def test_the_agent_runtime_refuses_the_lockstep_only_readings(capsys) -> None:
+    args = ["simulate", "--runtime", "async", "--scenes", "1", "--quiet", "--set", "discovery_check=cycle"]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "discovery_check=cycle" in err and "\n" not in err
+    assert SearchParams(discovery_check="cycle", t_end_test="ge").lockstep_only() == [
+        "discovery_check=cycle",
+        "t_end_test=ge",
+    ]
+    assert SearchParams(detection_order="sorted").lockstep_only() == []  # the brain reads it everywhere

@@ -72,6 +72,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"uavsearch simulate: {one_line(exc)}", file=sys.stderr)
         return 2
+    if args.runtime == "async" and params.lockstep_only():
+        print(f"uavsearch simulate: --set {params.lockstep_only()[0]}: only the lockstep reference reads "
+              "it (the agent runtime's monitor keeps the paper's evaluation); drop --runtime async",
+              file=sys.stderr)  # fmt: skip
+        return 2
     if args.runtime == "async":
         return _simulate_async(args, design)
     if args.profile != "ideal":

@@ -22,6 +22,11 @@ def q_inverse(p: float) -> float:
     return -_STD_NORMAL.inv_cdf(p)
 
 
+LOCKSTEP_ONLY = ("sensing_schedule", "discovery_check", "t_end_test", "t_end_check", "payload_record_values")
+"""Readings of the evaluation (section 7.1) that only the lockstep reference makes; the agent
+runtime's monitor keeps their defaults."""
+
+
 class SearchParams(BaseModel):
     """Parameters of the paper's search (Table 3 defaults). Bad values are refused naming the field."""
 
@@ -171,6 +176,11 @@ class SearchParams(BaseModel):
         if self.rto_max_s < self.rto_s:
             raise ValueError(f"rto_max_s={self.rto_max_s} must be >= rto_s={self.rto_s}")
         return self
+
+    def lockstep_only(self) -> list[str]:
+        """The `LOCKSTEP_ONLY` fields set away from their defaults, as NAME=VALUE."""
+        fields = type(self).model_fields
+        return [f"{f}={getattr(self, f)}" for f in LOCKSTEP_ONLY if getattr(self, f) != fields[f].default]
 
     @cached_property
     def p_b(self) -> float:
