@@ -132,6 +132,7 @@ def test_the_command_writes_its_tables(tmp_path: Path, capsys) -> None:
     assert row["paired"]["A/proposed"]["dC_all"]["diff"] >= 0  # read later in the cycle, never earlier
     md = (out / "ablation.md").read_text()
     assert md.count("| `discovery_check=cycle` |") == 1 and "Ground truth is checked" in md
+    assert md.count("| discovery_check=cycle |") == 3  # the two tables of differences and the fit
 
 
 @pytest.mark.parametrize(

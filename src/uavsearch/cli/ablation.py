@@ -55,13 +55,23 @@ def _run(plan: Any, args: argparse.Namespace, say: Progress) -> list[TrialMetric
 
 
 def _print_tables(doc: dict[str, Any]) -> None:
-    from uavsearch.sim.ablation import OTHERS_HEADER, PROPOSED_HEADER, other_rows, proposed_rows
+    from uavsearch.sim.ablation import (
+        FIT_HEADER,
+        OTHERS_HEADER,
+        PROPOSED_HEADER,
+        fit_rows,
+        other_rows,
+        proposed_rows,
+    )
 
     print(f"Proposed, paired against today's defaults ({doc['reps']} scenes per panel, seed {doc['seed']})")
     print(format_table(PROPOSED_HEADER, proposed_rows(doc), align="<" + ">" * 6))
     print()
     print(f"Static Voronoi payload values (Δ) and C_all; Table 7 rows 5 and 8 ({doc['t7_reps']} repetitions)")
     print(format_table(OTHERS_HEADER, other_rows(doc), align="<" + ">" * 8))
+    print()
+    print("Against the paper: mean [95% CI]; ✓ where the paper's figure lies inside")
+    print(format_table(FIT_HEADER, fit_rows(doc), align="<" + ">" * 6))
 
 
 def cmd_ablation(args: argparse.Namespace) -> int:

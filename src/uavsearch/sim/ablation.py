@@ -21,7 +21,7 @@ from uavsearch.model.params import SearchParams
 from uavsearch.sim import paper
 from uavsearch.sim.designs import preset
 from uavsearch.sim.metrics import TrialMetrics, mean_sd, paired_test, wilson_interval
-from uavsearch.sim.studies import BASE_CASE
+from uavsearch.sim.studies import BASE_CASE, t_interval
 from uavsearch.sim.sweep import TrialJob, design_params
 
 PANELS = ("A", "B")
@@ -268,11 +268,12 @@ def _values(trials: Sequence[TrialMetrics], metric: str) -> list[float]:
 
 
 def group_summary(trials: Sequence[TrialMetrics]) -> dict[str, Any]:
-    """Means (and sds) of one group's trials, P_succ with its Wilson interval."""
+    """Means, sds and 95% t-intervals of one group's trials, P_succ with its Wilson interval."""
     k = sum(1 for t in trials if t.success)
-    out: dict[str, Any] = {
-        m: mean_sd(_values(trials, m)) for m in ("C_first", "C_all", "N_msg", "payload_values")
-    }
+    out: dict[str, Any] = {}
+    for m in ("C_first", "C_all", "N_msg", "payload_values"):
+        values = _values(trials, m)
+        out[m] = {**mean_sd(values), "ci95": list(t_interval(values))}
     out["P_succ"] = {"value": k / len(trials), "ci95": list(wilson_interval(k, len(trials)))}
     return out
 
@@ -447,6 +448,37 @@ def other_rows(doc: Mapping[str, Any]) -> list[tuple[str, ...]]:
     return rows
 
 
+FIT_TARGETS = (
+    ("A/proposed", "C_all"),
+    ("B/proposed", "C_all"),
+    ("B/proposed", "payload_values"),
+    ("B/static-voronoi", "payload_values"),
+    ("T7#5", "C_first"),
+    ("T7#8", "C_all"),
+)
+"""The figures issue 23 asks about (and Proposed's payload, which the Static Voronoi readings move)."""
+FIT_HEADER = ("configuration", *(f"{g} {m}" for g, m in FIT_TARGETS))
+
+
+def _fit(summary: Mapping[str, Any], metric: str, figure: float) -> str:
+    v = summary[metric]
+    lo, hi = v["ci95"]
+    digits = 0 if metric == "payload_values" else 3
+    mark = " ✓" if lo <= figure <= hi else ""
+    return f"{v['mean']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]{mark}"
+
+
+def fit_rows(doc: Mapping[str, Any]) -> list[tuple[str, ...]]:
+    """Table 3: each configuration's mean with its 95% interval for the figures in question, ✓ where
+    the paper's figure lies inside; the paper's figures first."""
+    fig = doc["paper"]
+    rows: list[tuple[str, ...]] = [("paper", *(f"{fig[g][m]:g}" for g, m in FIT_TARGETS))]
+    configs = [("default (today)", doc["default"])] + [(r["key"], r["groups"]) for r in doc["alternatives"]]
+    for key, groups in configs:
+        rows.append((key, *(_fit(groups[g], m, fig[g][m]) for g, m in FIT_TARGETS)))
+    return rows
+
+
 def _md(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
@@ -466,6 +498,11 @@ def ablation_md(doc: Mapping[str, Any]) -> str:
         "`uavsearch study sensitivity`).",
         "",
         *_md(OTHERS_HEADER, other_rows(doc)),
+        "",
+        "Against the paper: each configuration's mean with its 95% t-interval (✓: the paper's figure "
+        "lies inside).",
+        "",
+        *_md(FIT_HEADER, fit_rows(doc)),
         "",
         "| alternative | today | what it does | the paper's text it reads |",
         "|---|---|---|---|",
