@@ -22,6 +22,11 @@ def q_inverse(p: float) -> float:
     return -_STD_NORMAL.inv_cdf(p)
 
 
+LOCKSTEP_ONLY = ("sensing_schedule", "discovery_check", "t_end_test", "t_end_check", "payload_record_values")
+"""Readings of the evaluation (section 7.1) that only the lockstep reference makes; the agent
+runtime's monitor keeps their defaults."""
+
+
 class SearchParams(BaseModel):
     """Parameters of the paper's search (Table 3 defaults). Bad values are refused naming the field."""
 
@@ -77,6 +82,62 @@ class SearchParams(BaseModel):
         False,
         description="trigger (40) as chi_nbr & chi_req & (chi_dep | chi_bal) instead of the paper's product",
     )
+    # -- readings of the text where the paper is silent (docs/ablation.md, `uavsearch study ablation`);
+    # each default is today's choice (docs/choices.md), the other values the alternatives the text allows
+    detection_order: Literal["recompute", "sorted"] = Field(
+        "recompute",
+        description="detection phase (5.1): recompute: the next cell is the argmax of p P_D after each "
+        "fused outcome; sorted: C_k sorted once by p P_D when the phase starts (Theorem 2's fixed scores)",
+    )
+    sensing_schedule: Literal["interleaved", "serial"] = Field(
+        "interleaved",
+        description="lockstep only: interleaved: the UAVs take one sensing action each in turn; serial: "
+        "each UAV's whole detection phase after the previous one's ('accumulated serially across UAVs')",
+    )
+    confirmation: Literal["after", "before", "end_of_phase"] = Field(
+        "after",
+        description="one-repeat confirmation: after: a positive whose belief after fusion reaches eps_c is "
+        "sensed again at once; before: the belief before fusion must reach eps_c; end_of_phase: as after, "
+        "the repeat once the rest of C_k is sensed",
+    )
+    dsf_innovation: Literal["offered_once", "own_only", "since_session", "per_neighbour"] = Field(
+        "offered_once",
+        description="DSF innovations: offered_once: own new positives and records that arrived on a "
+        "session's last hop, each offered once; own_only: own new positives only (Algorithm 2's T(0)); "
+        "since_session: own new positives and every record received since the last session start; "
+        "per_neighbour: every held record not yet sent to or received from a current neighbour",
+    )
+    request_cells: Literal["believed_owner", "layer"] = Field(
+        "believed_owner",
+        description="request set (35): believed_owner: layer cells the requester believes a current "
+        "neighbour owns (owner maps); layer: every cell of (35), whoever owns it",
+    )
+    empty_grant: Literal["send", "omit"] = Field(
+        "send",
+        description="send: every request gets a grant, possibly empty (the requester stops asking for "
+        "what was not granted); omit: an owner with nothing to yield or return sends nothing",
+    )
+    discovery_check: Literal["sensing", "cycle"] = Field(
+        "sensing",
+        description="lockstep only: when C_first/C_all read the coverage: sensing: at the sensing action "
+        "that found the target; cycle: after the cycle's detection phase ('ground truth is checked after "
+        "each complete ... cycle')",
+    )
+    payload_record_values: int = Field(
+        7,
+        ge=5,
+        le=7,
+        description="lockstep only: values a record counts in payload_values: 7 (origin, seq, i, j, z, P_D, "
+        "P_F), 6 (Table 2's '6 n_ret'), 5 (the event tuple e = (n, m, z, P_D, P_F))",
+    )
+    t_end_test: Literal["gt", "ge"] = Field(
+        "gt", description="lockstep only: T_end when coverage > coverage_stop (gt) or >= it (ge)"
+    )
+    t_end_check: Literal["sensing", "cycle"] = Field(
+        "sensing",
+        description="lockstep only: T_end's test after every sensing action, or after each cycle's "
+        "detection phase",
+    )
     protocol: Literal["paper", "robust"] = Field(
         "paper",
         description="paper: one-shot DSF (Algorithm 2) and grants (47)-(50), ideal delivery assumed; "
@@ -115,6 +176,11 @@ class SearchParams(BaseModel):
         if self.rto_max_s < self.rto_s:
             raise ValueError(f"rto_max_s={self.rto_max_s} must be >= rto_s={self.rto_s}")
         return self
+
+    def lockstep_only(self) -> list[str]:
+        """The `LOCKSTEP_ONLY` fields set away from their defaults, as NAME=VALUE."""
+        fields = type(self).model_fields
+        return [f"{f}={getattr(self, f)}" for f in LOCKSTEP_ONLY if getattr(self, f) != fields[f].default]
 
     @cached_property
     def p_b(self) -> float:
