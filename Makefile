@@ -34,6 +34,7 @@ results: $(STAMP)
 	$(BIN)/uavsearch stress --runtime async --profiles ideal,lossy-10,lossy-30,bursty,gilbert-elliott,laggy,constant-30ms,corrupt,partition,radio --protocols robust --scenes 100 --seed 9 --termination both --out out/results/termination --quiet
 	$(BIN)/uavsearch study sensitivity --reps 20 --seed 1 --workers 2 --out out/results/sensitivity --quiet
 	$(BIN)/uavsearch study scalability --reps 20 --seed 1 --workers 2 --out out/results/scalability --quiet
+	$(BIN)/uavsearch study ablation --reps 50 --seed 1 --workers 2 --out out/results/ablation --quiet
 	$(BIN)/python -m uavsearch.agents.tools.results_page out/results docs/results.md
 
 bench: $(STAMP)

@@ -37,6 +37,7 @@ COMMANDS = {
     "termination": "uavsearch stress --runtime async --profiles ideal,lossy-10,lossy-30,bursty,"
     "gilbert-elliott,laggy,constant-30ms,corrupt,partition,radio --protocols robust --scenes 100 --seed 9 "
     "--termination both --out out/results/termination",
+    "ablation": "uavsearch study ablation --reps 50 --seed 1 --out out/results/ablation",
     "sensitivity": "uavsearch study sensitivity --reps 20 --seed 1 --workers 2 --out out/results/sensitivity",
     "scalability": "uavsearch study scalability --reps 20 --seed 1 --workers 2 --out out/results/scalability",
 }
@@ -246,6 +247,31 @@ def _termination_section(doc: dict[str, Any]) -> list[str]:
     ]
 
 
+def _ablation_section(doc: dict[str, Any]) -> list[str]:
+    """`study ablation`: where our Proposed, Static Voronoi and Table 7 rows 5 and 8 differ from the
+    paper's, against every reading of the text tested (the reading itself: docs/ablation.md)."""
+    from uavsearch.sim.ablation import ablation_md
+
+    return [
+        "## Where we differ from the paper, and why",
+        "",
+        f"`{COMMANDS['ablation']}`: every reading of the text where the paper is silent, paired against",
+        "today's defaults on the same scenes and sensor outcomes. What each one reads, and what the",
+        "figures say, is in [ablation.md](ablation.md#what-the-results-say). In short:",
+        "",
+        "- **Proposed's C_all (both panels): no tested choice accounts for the gap.** The largest is",
+        "  `discovery_check=cycle` (a sixth of it); Static Voronoi and No-DSF sit below the paper on the",
+        "  same scenes too, which points to something the region methods share (the scene generators).",
+        "- **Static Voronoi's flooded values:** `dsf_innovation=per_neighbour` with 6-value records fits",
+        "  them, but moves Proposed's payload beyond its interval; `since_session` comes closer than",
+        "  today and keeps Proposed's. No default changed.",
+        "- **Table 7 rows 5 and 8: no tested choice accounts for them**; the undefined repetition design",
+        "  (which scene is fixed) moves them far more.",
+        "",
+        ablation_md(doc).strip(),
+    ]
+
+
 def _zenoh_section(doc: dict[str, Any]) -> list[str]:
     rows = [
         (r["profile"], r["protocol"], r["scene_seed"], r["double_owned_max"], r["orphan_cells_end"],
@@ -390,6 +416,7 @@ def write_page(results: Path, page: Path) -> Path:
         ("zenoh", _zenoh_section, results / "zenoh" / "stress.json"),
         ("swarm", lambda d: _swarm_section(d, results / "swarm", figs), results / "swarm" / "summary.json"),
         ("termination", _termination_section, results / "termination" / "stress.json"),
+        ("ablation", _ablation_section, results / "ablation" / "ablation.json"),
         (
             "sensitivity",
             lambda d: _study_section(d, "sensitivity"),
