@@ -265,9 +265,11 @@ def _ablation_section(doc: dict[str, Any]) -> list[str]:
         "- **Proposed's C_all (both panels): no tested choice accounts for the gap.** The largest is",
         "  `discovery_check=cycle` (a sixth of it); Static Voronoi and No-DSF sit below the paper on the",
         "  same scenes too, which points to something the region methods share (the scene generators).",
-        "- **Static Voronoi's flooded values:** `dsf_innovation=per_neighbour` with 6-value records fits",
-        "  them, but moves Proposed's payload beyond its interval; `since_session` comes closer than",
-        "  today and keeps Proposed's. No default changed.",
+        "- **Static Voronoi's flooded values (558 against the paper's 931, a gap of +373):**",
+        "  `dsf_innovation=per_neighbour` with 6-value records accounts for them: +425 [+325, +524]",
+        "  against today on the same scenes (paired), the gap inside. It also moves Proposed's panel B",
+        "  payload beyond its interval, so it fits one row by breaking another and is not the default;",
+        "  `since_session` (+85 [+59, +110]) keeps Proposed's but stays short.",
         "- **Table 7 rows 5 and 8: no tested choice accounts for them**; the undefined repetition design",
         "  (which scene is fixed) moves them far more.",
         "",
@@ -308,7 +310,8 @@ def _zenoh_section(doc: dict[str, Any]) -> list[str]:
 # "choices" for each adaptation)
 EXPLANATIONS: dict[str, str] = {
     "proposed": "Our C_all is lower on both panels; no tested reading of the text accounts for it "
-    "([ablation.md](ablation.md#what-the-results-say), and the last section here). N_msg and payload values "
+    "([ablation.md](ablation.md#what-the-results-say), and the section 'Where we differ from the paper, "
+    "and why'). N_msg and payload values "
     "match the paper, bytes do not because msgpack packs a 7-value record into about 20 bytes where the "
     "paper counts 8 per value.",
     "static-voronoi": "It runs the Proposed code with adaptation off; it floods fewer values than the "

@@ -104,7 +104,9 @@ ALTERNATIVES: tuple[Alternative, ...] = (
         "per_neighbour",
         "a session offers each current neighbour every held record neither sent to nor received from it",
         'Sec. 2.4: "DSF communication is activated only when UAV k holds positive-event innovations that '
-        'have not yet been sent to its current neighbors."',
+        'have not yet been sent to its current neighbors."; Algorithm 2 ("neither been sent to nor '
+        'received from") and Sec. 6 ("Per-neighbor histories suppress echoes") read the same, at least as '
+        "literally as today's choice",
     ),
     Alternative(
         "request_cells",
@@ -428,11 +430,7 @@ def other_rows(doc: Mapping[str, Any]) -> list[tuple[str, ...]]:
     ]
     for r in doc["alternatives"]:
         g, p = r["groups"], r["paired"]
-        values = [
-            f"{g[f'{panel}/static-voronoi']['payload_values']['mean']:.0f} "
-            f"({p[f'{panel}/static-voronoi']['dpayload_values']['diff']:+.0f})"
-            for panel in PANELS
-        ]
+        values = [_values_cell(g, p, panel) for panel in PANELS]
         rows.append(
             (
                 r["key"],
@@ -446,6 +444,15 @@ def other_rows(doc: Mapping[str, Any]) -> list[tuple[str, ...]]:
             )  # fmt: skip
         )
     return rows
+
+
+def _values_cell(groups: Mapping[str, Any], paired: Mapping[str, Any], panel: str) -> str:
+    """Static Voronoi's payload values under an alternative: the mean, and the paired difference
+    against today's with its 95% CI."""
+    d = paired[f"{panel}/static-voronoi"]["dpayload_values"]
+    lo, hi = d["ci95"]
+    mean = groups[f"{panel}/static-voronoi"]["payload_values"]["mean"]
+    return f"{mean:.0f} ({d['diff']:+.0f} [{lo:+.0f}, {hi:+.0f}])"
 
 
 FIT_TARGETS = (

@@ -403,6 +403,9 @@ def difference_sentences(doc: Mapping[str, Any]) -> list[str]:
     return out
 
 
+ABLATED_ROWS = ("r=2", "r=8")  # Table 7's rows 5 and 8, which `uavsearch study ablation` flies
+
+
 def _suggested_cause(doc: Mapping[str, Any], r: Mapping[str, Any]) -> str:
     ref = r["paper"]
     fixed = [m for m in ("C_first", "C_all") if ref[m]["sd"] <= 0.001]
@@ -412,5 +415,11 @@ def _suggested_cause(doc: Mapping[str, Any], r: Mapping[str, Any]) -> str:
             "suggests that its scene geometry is fixed within the row, while ours varies the scene "
             "(repetition design `scenes`; `--repeat outcomes` tests the other reading); the cause has "
             "not been established beyond that."
+        )
+    if doc["table"] == 7 and r.get("key") in ABLATED_ROWS:
+        return (
+            "No reading of the text that `uavsearch study ablation` tests on this row accounts for it "
+            "(docs/ablation.md); which scene the paper's undefined fixed-design repetition holds moves it "
+            "far more."
         )
     return "The cause has not been established (not yet investigated)."
