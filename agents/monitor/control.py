@@ -232,9 +232,13 @@ class Monitor:
         if failure:
             return failure
         idle_wall = max(cfg.min_wall_s, cfg.idle_s / cfg.speed)
-        # (asked every 0.05 s: the cheap condition first, the team's loiter flags only when it holds)
+        # (asked every 0.05 s: the cheap condition first, the team's loiter flags only when it holds).
+        # Not under the local rule: the team ends its own mission, and a team that loiters there is
+        # resynchronising (a UAV with nothing left searches on, `Brain._seek`), not done: swarm seed
+        # 4028 ended at coverage 0.17 with every UAV suspended after freezes and a restart
         if (
-            now - led.last_activity > idle_wall
+            not led.local
+            and now - led.last_activity > idle_wall
             and all(v for k, v in led.loiter.items() if k not in led.lost and k not in led.down)
             and not led.takeover_pending()
         ):
