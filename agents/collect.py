@@ -26,7 +26,6 @@ final. With a monitor too, both sets of figures agree within one sensing step (t
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -38,6 +37,7 @@ from uavsearch.sim.metrics import Evaluator
 from uavsearch.sim.scenes import Scene
 
 from .config import mission_params
+from .mission_file import MissionFile, load_mission_file
 from .monitor.results import stop_figures
 from .standalone import read_summaries
 from .telemetry import region_from_hex
@@ -56,7 +56,7 @@ def collect(out: Path) -> dict[str, Any]:
         raise CollectError(f"{out}: no scene.json (is this a mission's output folder?)")
     scene = Scene.load(scene_path)
     mf = _mission_file(out)
-    params = mission_params(scene, json.dumps(mf["params"]) if isinstance(mf.get("params"), dict) else None)
+    params = mission_params(scene, None if mf is None else mf.params_json())
     summaries = read_summaries(out / "state")
     if not summaries:
         raise CollectError(f"{out}/state: no agent summaries (uav-K.summary.json)")
@@ -80,9 +80,9 @@ def collect(out: Path) -> dict[str, Any]:
     trial = ev.result(
         scene.seed,
         panel=scene.panel,
-        method=mf.get("method"),
-        profile=mf.get("profile"),
-        speed=mf.get("speed"),
+        method=None if mf is None else mf.method,
+        profile=None if mf is None else mf.profile,
+        speed=None if mf is None else mf.speed,
         protocol=params.protocol,
         runtime="zenoh",
         collected_from="summaries",
@@ -100,13 +100,16 @@ def collect(out: Path) -> dict[str, Any]:
     return trial.model_dump(mode="json")
 
 
-def _mission_file(out: Path) -> dict[str, Any]:
-    """The mission file's contents (a team that needs nobody), or {} (then the defaults)."""
+def _mission_file(out: Path) -> MissionFile | None:
+    """The mission file a team that needs nobody started from (`OUT/mission.json`), or None (then the
+    parameters' defaults)."""
+    path = out / "mission.json"
+    if not path.exists():
+        return None
     try:
-        doc = json.loads((out / "mission.json").read_text())
-    except (OSError, ValueError):
-        return {}
-    return doc if isinstance(doc, dict) else {}
+        return load_mission_file(path)
+    except ValueError as exc:
+        raise CollectError(str(exc)) from None
 
 
 def _ownership(summaries: dict[int, dict[str, Any]], grid: tuple[int, int], robust: bool) -> dict[str, Any]:

@@ -188,15 +188,11 @@ class Subscription:
         if 0 < self.maxsize <= len(items):
             return False
         items.append(item)
-        getters = self._getters
-        while getters:
-            getter = getters.popleft()
-            if not getter.done():
-                getter.set_result(None)
-                break
+        self._wake()
         return True
 
     def _wake(self) -> None:
+        """Wake the first reader still waiting (asyncio.Queue's `_wakeup_next`)."""
         getters = self._getters
         while getters:
             getter = getters.popleft()

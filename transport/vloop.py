@@ -88,6 +88,24 @@ def _fd(fileobj: Any) -> int:
     return fileobj if isinstance(fileobj, int) else int(fileobj.fileno())
 
 
+def _bare_handle(
+    handle: asyncio.Handle,
+    callback: Callable[..., object],
+    args: tuple[Any, ...],
+    loop: VirtualClockLoop,
+    context: contextvars.Context | None,
+) -> None:
+    """asyncio's `Handle.__init__` outside debug mode: the same fields, without its debug checks."""
+    h: Any = handle
+    h._context = contextvars.copy_context() if context is None else context
+    h._loop = loop
+    h._callback = callback
+    h._args = args
+    h._cancelled = False
+    h._repr = None
+    h._source_traceback = None
+
+
 class _Timer(asyncio.TimerHandle):
     """A timer of the virtual loop, kept in its heap as `(due time, order it was set in, timer)`: two
     timers due at the same time run in the order they were set (asyncio's heap of timers leaves
@@ -108,13 +126,7 @@ class _Timer(asyncio.TimerHandle):
             super().__init__(when, callback, args, loop, context)
             return
         # asyncio's `TimerHandle.__init__` without its debug checks (a traceback only in debug mode)
-        self._context = contextvars.copy_context() if context is None else context
-        self._loop = loop
-        self._callback = callback
-        self._args = args
-        self._cancelled = False
-        self._repr = None
-        self._source_traceback = None
+        _bare_handle(self, callback, args, loop, context)
         self._when = when
         self._scheduled = False
 
@@ -122,11 +134,11 @@ class _Timer(asyncio.TimerHandle):
         """asyncio's (counted as cancelled while still in the heap), with one call instead of three."""
         if self._cancelled:
             return
-        loop = self._loop
+        loop: Any = self._loop  # type: ignore[attr-defined]  # set by _bare_handle or asyncio
         if self._scheduled:
-            loop._timer_cancelled_count += 1  # type: ignore[attr-defined]
+            loop._timer_cancelled_count += 1
         self._cancelled = True
-        if loop._debug:  # type: ignore[attr-defined]
+        if loop._debug:
             self._repr = repr(self)  # type: ignore[assignment]
         self._callback = None  # type: ignore[assignment]
         self._args = None  # type: ignore[assignment]
@@ -147,13 +159,7 @@ class _Handle(asyncio.Handle):
         if loop._debug:  # type: ignore[attr-defined]
             super().__init__(callback, args, loop, context)
             return
-        self._context = contextvars.copy_context() if context is None else context
-        self._loop = loop
-        self._callback = callback
-        self._args = args
-        self._cancelled = False
-        self._repr = None
-        self._source_traceback = None
+        _bare_handle(self, callback, args, loop, context)
 
 
 class VirtualClockLoop(asyncio.SelectorEventLoop):

@@ -79,15 +79,9 @@ run() {
   trap 'down "$TB_PREFIX"' EXIT
   trap 'exit 130' INT TERM
   up "$k" "$p"
-  local listen=() i
-  for ((i = 0; i <= k; i++)); do listen+=(--listen "tcp/10.250.$i.1:$PORT"); done
-  ip netns exec "$p-r" "$PY" -m uavsearch.agents router "${listen[@]}" >"$out/router.log" 2>&1 &
-  local router=$!
-  # wait (bounded) until the router accepts connections on the monitor's link
-  local tries=0
-  until ip netns exec "$p-m" "$PY" -c "import socket,sys; socket.create_connection(('10.250.$k.1', $PORT), 0.5)" 2>/dev/null; do
-    tries=$((tries + 1)); [ $tries -gt 100 ] && die "router did not come up"; sleep 0.1
-  done
+  local i
+  start_router "$k" "$out" "$p"
+  local router=$ROUTER
   local scene="$out/scene.json"
   "$PY" -c "from uavsearch.sim.scenes import generate_scene; generate_scene('${PANEL:-A}', ${SEED:-3}).save('$scene')"
   local common=(--scene "$scene" --mode client --mission-id "$p" "$@")
@@ -109,7 +103,7 @@ run() {
   return "$rc"
 }
 
-start_router() { # K OUT PREFIX: a router on every link address, once it accepts on the last link
+start_router() { # K OUT PREFIX: a router on every link address, once it accepts on the monitor's link (bounded)
   local k=$1 out=$2 p=$3 listen=() i tries=0
   for ((i = 0; i <= k; i++)); do listen+=(--listen "tcp/10.250.$i.1:$PORT"); done
   ip netns exec "$p-r" "$PY" -m uavsearch.agents router "${listen[@]}" >"$out/router.log" 2>&1 &

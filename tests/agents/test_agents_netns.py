@@ -35,27 +35,14 @@ def _why_not() -> str | None:
     return None
 
 
-@pytest.mark.timeout(150)
-async def test_agents_on_separate_network_namespaces(tmp_path: Path) -> None:
-    reason = _why_not()
-    if reason:
-        pytest.skip(reason)
-    prefix = f"uavt{uuid.uuid4().hex[:4]}"
-    out = tmp_path / "netns"
+async def _testbed(args: list[str], env: dict[str, str]) -> tuple[int | None, str]:
+    """Run `testbed.sh ARGS` (140 s at most, then `down` its prefix, the argument after OUT, either
+    way): its exit code and its output."""
     proc = await asyncio.create_subprocess_exec(
         "bash",
         str(TESTBED),
-        "run",
-        "4",
-        str(out),
-        prefix,
-        "--",
-        "--speed",
-        "50",
-        "--profile",
-        "ideal",
-        # seed 56: every first look at a target detects it (see test_agents_mission's docstring)
-        env={**os.environ, "PYTHON": sys.executable, "SEED": "56"},
+        *args,
+        env={**os.environ, "PYTHON": sys.executable, **env},
         stdout=asyncio.subprocess.PIPE,
         stderr=asyncio.subprocess.STDOUT,
     )
@@ -65,9 +52,22 @@ async def test_agents_on_separate_network_namespaces(tmp_path: Path) -> None:
         if proc.returncode is None:
             proc.kill()
             await proc.wait()
-        subprocess.run(["bash", str(TESTBED), "down", prefix], capture_output=True)
-    log = text.decode(errors="replace")
-    assert proc.returncode == 0, log + "".join(
+        subprocess.run(["bash", str(TESTBED), "down", args[3]], capture_output=True)
+    return proc.returncode, text.decode(errors="replace")
+
+
+@pytest.mark.timeout(150)
+async def test_agents_on_separate_network_namespaces(tmp_path: Path) -> None:
+    reason = _why_not()
+    if reason:
+        pytest.skip(reason)
+    prefix = f"uavt{uuid.uuid4().hex[:4]}"
+    out = tmp_path / "netns"
+    # seed 56: every first look at a target detects it (see test_agents_mission's docstring)
+    rc, log = await _testbed(
+        ["run", "4", str(out), prefix, "--", "--speed", "50", "--profile", "ideal"], {"SEED": "56"}
+    )
+    assert rc == 0, log + "".join(
         (out / f).read_text()[-2000:] for f in ("monitor.log",) if (out / f).exists()
     )
     doc = json.loads((out / "metrics.json").read_text())
@@ -90,28 +90,13 @@ async def test_a_team_with_no_monitor_on_separate_network_namespaces(tmp_path: P
         pytest.skip(reason)
     prefix = f"uavn{uuid.uuid4().hex[:4]}"
     out = tmp_path / "team"
-    proc = await asyncio.create_subprocess_exec(
-        "bash",
-        str(TESTBED),
-        "team",
-        "4",
-        str(out),
-        prefix,
-        env={**os.environ, "PYTHON": sys.executable, "SEED": "3", "PROFILE": "lossy-30", "SPEED": "50"},
-        stdout=asyncio.subprocess.PIPE,
-        stderr=asyncio.subprocess.STDOUT,
+    rc, log = await _testbed(
+        ["team", "4", str(out), prefix], {"SEED": "3", "PROFILE": "lossy-30", "SPEED": "50"}
     )
-    try:
-        text, _ = await asyncio.wait_for(proc.communicate(), 140)
-    finally:
-        if proc.returncode is None:
-            proc.kill()
-            await proc.wait()
-        subprocess.run(["bash", str(TESTBED), "down", prefix], capture_output=True)
     logs = "".join(
         (out / f"agent{i}.log").read_text()[-800:] for i in range(4) if (out / f"agent{i}.log").exists()
     )
-    assert proc.returncode == 0, text.decode(errors="replace") + logs
+    assert rc == 0, log + logs
     doc = json.loads((out / "metrics.json").read_text())
     term = doc["termination"]
     assert doc["collected_from"] == "summaries" and len(term["stops"]) == 4, term
