@@ -204,3 +204,35 @@ def requested(brain: Any, now: float = 0.0) -> list[Any]:
 def answered(brain: Any, requests: list[Any], now: float = 0.0) -> list[Any]:
     """An owner brain's grants for a batch of requests."""
     return list(brain.answer_requests(requests, now).messages)
+
+
+# ----------------------------------------------------------------------------- a mission's search
+
+
+def detections_kept(out: Path, doc: dict[str, Any]) -> str | None:
+    """Why a Zenoh mission lost a detection, or None: every target some UAV sensed with z = 1 before
+    T_end is among the targets the monitor counted found, and at least one was found.
+
+    Whether a mission finds *every* target is not a property of the runtime: a real-time schedule
+    can fly a UAV past a target cell on a heading that leaves it outside the field of view, the
+    negatives around it lower its belief, and the team reaches 0.8 coverage first (panel A seed 12:
+    2 missions of 53; seed 56 once in a suite run on a loaded machine). So the Zenoh tests ask that
+    no detection made was lost, and the deterministic simulated runtime asks for the targets."""
+    scene = json.loads((out / "scene.json").read_text())
+    targets = {tuple(t) for t in scene["truth"]["targets"]}
+    t_end = doc.get("t_end_mission_s") or float("inf")
+    detected: set[tuple[int, int]] = set()
+    with (out / "telemetry.jsonl").open() as f:
+        for line in f:
+            if '"sense"' not in line:
+                continue
+            ev = json.loads(line)
+            d = ev.get("data", {})
+            if ev.get("event") == "sense" and d.get("z") == 1 and d["t"] <= t_end:
+                cell = tuple(d["cell"])
+                if cell in targets:
+                    detected.add(cell)  # type: ignore[arg-type]
+    found = int(doc.get("targets_found") or 0)
+    if found < len(detected) or found == 0:
+        return f"targets detected before T_end {sorted(detected)}, counted found {found} of {len(targets)}"
+    return None

@@ -10,9 +10,16 @@ Tolerances, from measurements on this machine (panel A, proposed, speed x50; see
 - C_first is steady on scenes whose first detection falls in the first detection phases: on scenes
   1, 2 and 5 the async repeats stayed within 0.04 of each other and within 0.03 of the simulator
   (scene 1: within 0.04). So per scene |C_first(sim) - C_first(zenoh)| <= 0.1.
-- C_all is compared on the mean over the three scenes, |mean difference| <= 0.2: one outlier of the
-  size measured (+0.34 on scene 5) still passes, a runtime that breaks DSF or region negotiation (C_all
-  near 0.8, targets missed) does not.
+- Matched outcomes do not make a schedule find what the simulator finds. Scene 12 flown 53 times
+  gave C_all 0.10-0.28 but twice 0.80 with a target never sensed (scenes 1 and 42, 28 times each:
+  no outlier): UAV 0 arrived next to it on a
+  heading that left it outside the field of view, the negatives around it lowered its belief, and
+  the team reached 0.8 coverage before UAV 0 came back (the paper's method, not a broken runtime).
+  One such outlier moves the three scenes' mean C_all difference by +0.23.
+- So C_all is compared on the median over the three scenes, |median difference| <= 0.1, and
+  success is asked of two scenes of three: one outlier of the size measured passes (two in one run
+  would come about once in a thousand runs at the rate measured), a runtime that breaks DSF or
+  region negotiation (C_all near 0.8 and targets missed on every scene) does not.
 """
 
 from __future__ import annotations
@@ -41,6 +48,6 @@ async def test_simulator_and_zenoh_runtime_agree_on_matched_scenes(tmp_path: Pat
         assert r["sim_success"], r  # the reference finds all targets on these scenes
         assert r["zenoh_rho_rev"] == 0.0 and r["double_owned_max"] == 0 and r["dsf_consistency"] == 1.0, r
         assert abs(r["zenoh_C_first"] - r["sim_C_first"]) <= 0.1, r
-    d_all = sum(r["zenoh_C_all"] - r["sim_C_all"] for r in rows) / len(rows)
-    assert abs(d_all) <= 0.2, rows
+    d_all = sorted(r["zenoh_C_all"] - r["sim_C_all"] for r in rows)[len(rows) // 2]
+    assert abs(d_all) <= 0.1, rows
     assert sum(bool(r["zenoh_success"]) for r in rows) >= 2, rows
