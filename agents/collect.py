@@ -18,9 +18,11 @@ the one place that reads it, into the metrics a monitor would have measured:
 - `N_msg` counts the agent messages the UAVs sent on the brain's channels (their Bus counters), not
   the pose beacons and hellos; payload figures need the monitor and are not given.
 
-An agent killed and never restarted leaves its last summary (rewritten with every stats report), so
-at most one stats period of its sensings is missing; `incomplete` names the summaries that are not
-final. With a monitor too, both sets of figures agree within one sensing step (the test bed checks).
+The sensing actions, legs and decision come from each UAV's events log (`uav-K.events.jsonl`, one
+line appended as each happens), so an agent killed and never restarted loses none of them; only its
+records, region and message counts are those of its last summary (rewritten with every stats
+report); `incomplete` names the summaries that are not final. With a monitor too, both sets of
+figures agree within one sensing step (the test bed checks).
 """
 
 from __future__ import annotations

@@ -28,15 +28,46 @@ if TYPE_CHECKING:
 
 log = structlog.get_logger("uavsearch.agent")
 
-SUMMARY_VERSION = 1
+SUMMARY_VERSION = 2
 
 
 def summary_path(state_dir: Path, uav: int) -> Path:
     return state_dir / f"uav-{uav}.summary.json"
 
 
+def events_path(state_dir: Path, uav: int) -> Path:
+    return state_dir / f"uav-{uav}.events.jsonl"
+
+
+def read_events(path: Path) -> dict[str, Any]:
+    """A UAV's events log (`Summary`): its `sensings` ([t, row, col, z, seq]), `travel` and first
+    `decision` ({t, by, at, estimate} or None). A torn last line (a write cut by a crash of the
+    machine, not of the process) and lines that are not ours are skipped."""
+    sensings: list[list[Any]] = []
+    travel = 0.0
+    decision: dict[str, Any] | None = None
+    try:
+        lines = path.read_bytes().splitlines()
+    except OSError:
+        lines = []
+    for raw in lines:
+        try:
+            line = json.loads(raw)
+            kind = line[0]
+            if kind == "s" and len(line) == 6:
+                sensings.append(line[1:])
+            elif kind == "m" and len(line) == 2:
+                travel += float(line[1])
+            elif kind == "d" and len(line) == 5 and decision is None:
+                decision = dict(zip(("t", "by", "at", "estimate"), line[1:], strict=True))
+        except (ValueError, TypeError, IndexError, KeyError):
+            continue
+    return {"sensings": sensings, "travel": travel, "decision": decision}
+
+
 def read_summaries(state_dir: Path) -> dict[int, dict[str, Any]]:
-    """The summaries in `state_dir` by UAV (a torn or foreign file is skipped: it is rewritten whole,
+    """The summaries in `state_dir` by UAV, each with its events log's `sensings`, `travel` and
+    `decision` (`read_events`) merged in (a torn or foreign summary is skipped: it is rewritten whole,
     so a torn one can only be a file that is not ours)."""
     out: dict[int, dict[str, Any]] = {}
     for p in sorted(state_dir.glob("uav-*.summary.json")):
@@ -49,7 +80,7 @@ def read_summaries(state_dir: Path) -> dict[int, dict[str, Any]]:
             and doc.get("version") == SUMMARY_VERSION
             and isinstance(doc.get("uav"), int)
         ):
-            out[doc["uav"]] = doc
+            out[doc["uav"]] = doc | read_events(events_path(state_dir, doc["uav"]))
     return out
 
 
@@ -152,38 +183,54 @@ async def linger(agent: Agent) -> None:
 
 
 class Summary:
-    """One agent's account of its mission, rewritten whole (atomically) at its start, with every
-    stats report and at its end: its sensing actions (mission time, cell, z, record seq), the distance it
-    flew, its decision, and the records and region it ended with. A restarted agent carries its
-    earlier incarnation's sensings on."""
+    """One agent's account of its mission, in two files beside its journal.
+
+    - `uav-K.events.jsonl`: every sensing action (`["s", t, row, col, z, seq]`), the distance of
+      every leg (`["m", distance]`, a negative one for the part of an aborted leg not flown) and the
+      decision (`["d", t, by, at, estimate]`), one line appended the moment it happens. A UAV killed
+      for good therefore loses none of them, and a restarted one appends to its predecessor's.
+    - `uav-K.summary.json`: what it ends with (records, region, estimate, messages sent), rewritten
+      whole (atomically) at its start, with every stats report and at its end.
+    """
 
     def __init__(self, path: Path, uav: int) -> None:
         self.path = path
         self.uav = uav
-        self.sensings: list[list[Any]] = []
-        self.travel = 0.0
-        self.decision: dict[str, Any] | None = None
+        self.decided = False
         self.incarnations = 1
         try:
             before = json.loads(path.read_text())
         except (OSError, ValueError):
-            return
+            before = None
         if isinstance(before, dict) and before.get("uav") == uav:
-            self.sensings = [list(s) for s in before.get("sensings", [])]
-            self.travel = float(before.get("travel", 0.0))
-            self.decision = before.get("decision")
             self.incarnations = int(before.get("incarnations", 1)) + 1
+        self.decided = read_events(events_path(path.parent, uav))["decision"] is not None
+        self._events: int | None = None
+        try:
+            flags = os.O_WRONLY | os.O_CREAT | os.O_APPEND
+            self._events = os.open(events_path(path.parent, uav), flags, 0o644)
+        except OSError as exc:
+            log.warning("summary_failed", uav=uav, error=str(exc))
+
+    def _append(self, line: list[Any]) -> None:
+        if self._events is None:
+            return
+        try:  # one write(2) on an O_APPEND file: whole lines, and in the file once the call returns
+            os.write(self._events, json.dumps(line, separators=(",", ":")).encode() + b"\n")
+        except OSError as exc:  # a full disk must not kill the UAV: the summary is an account of it
+            log.warning("summary_failed", uav=self.uav, error=str(exc))
 
     def note(self, event: str, data: dict[str, Any]) -> None:
         """Called with every telemetry event the agent emits (what the monitor would have seen)."""
         if event == tm.EV_SENSE:
-            self.sensings.append([data["t"], *data["cell"], data["z"], data["seq"]])
+            self._append(["s", data["t"], *data["cell"], data["z"], data["seq"]])
         elif event == tm.EV_MOVE:
-            self.travel += float(data["distance"])
+            self._append(["m", float(data["distance"])])
         elif event == tm.EV_ARRIVE and data.get("aborted"):
-            self.travel -= float(data.get("short", 0.0))
-        elif event == tm.EV_TEAM_STOP and self.decision is None:
-            self.decision = {k: data[k] for k in ("t", "by", "at", "estimate")}
+            self._append(["m", -float(data.get("short", 0.0))])
+        elif event == tm.EV_TEAM_STOP and not self.decided:
+            self.decided = True
+            self._append(["d", *(data[k] for k in ("t", "by", "at", "estimate"))])
 
     def write(self, agent: Agent, *, final: bool) -> None:
         brain = agent.brain
@@ -197,10 +244,7 @@ class Summary:
             "t": round(agent.clock.mission(), 4),
             "final": final,
             "stop_reason": agent.stop_reason,
-            "decision": self.decision,
             "estimate": None if term is None else round(term.estimate, 6),
-            "travel": round(self.travel, 6),
-            "sensings": self.sensings,
             "records": sorted([list(k) for k in brain.flooded]),
             "region": tm.region_to_hex(brain.region),
             "messages_sent": {}
@@ -211,5 +255,5 @@ class Summary:
         try:
             tmp.write_text(json.dumps(doc, separators=(",", ":")))
             os.replace(tmp, self.path)
-        except OSError as exc:  # a full disk must not kill the UAV: the summary is an account of it
+        except OSError as exc:
             log.warning("summary_failed", uav=self.uav, error=str(exc))

@@ -14,7 +14,7 @@ import pytest
 
 from uavsearch.agents.mission_file import load_mission_file
 from uavsearch.agents.simulate import SimulatedMission, simulate_mission
-from uavsearch.agents.standalone import Summary
+from uavsearch.agents.standalone import Summary, read_summaries
 from uavsearch.cli.app import main as cli_main
 from uavsearch.model.params import SearchParams
 from uavsearch.sim.scenes import generate_scene
@@ -98,10 +98,12 @@ def test_collect_names_what_is_missing_and_works_offline(
         (0, [[1.0, 0, 0, 0, 0], [3.0, *target, 1, 1]], 2.5),  # stopped at 2.5, before the crossing
         (1, [[2.0, 0, 1, 0, 0]], 9.0),
     ):
-        doc = {"version": 1, "uav": uav, "final": True, "t": 10.0, "sensings": sensings, "travel": 1.5,
-               "decision": {"t": stop, "by": uav, "at": stop, "estimate": 0.5}, "records": [[0, 1]],
+        doc = {"version": 2, "uav": uav, "final": True, "t": 10.0, "records": [[0, 1]],
                "messages_sent": {"dsf": 2, "pose": 50}}  # fmt: skip
         (state / f"uav-{uav}.summary.json").write_text(json.dumps(doc))
+        events = [["s", *s] for s in sensings] + [["m", 2.0], ["m", -0.5], ["d", stop, uav, stop, 0.5]]
+        lines = [json.dumps(e) for e in events] + ['["s", 4.0, 0, 2, 0']  # a torn last line is skipped
+        (state / f"uav-{uav}.events.jsonl").write_text("\n".join(lines))
     assert cli_main(["collect", str(tmp_path)]) == 1  # one early stop
     out = json.loads((tmp_path / "collected.json").read_text())
     term = out["termination"]
@@ -112,15 +114,22 @@ def test_collect_names_what_is_missing_and_works_offline(
 
 
 def test_a_restarted_agent_carries_its_summary_on(tmp_path: Path) -> None:
+    """The events log is appended to as things happen, so what a killed agent did is all there, and
+    its next incarnation appends to it; only the first decision counts."""
     path = tmp_path / "uav-2.summary.json"
     first = Summary(path, 2)
     first.note("sense", {"t": 1.0, "cell": [3, 4], "z": 0, "seq": 0})
     first.note("move", {"t": 1.5, "distance": 2.0})
     first.note("arrive", {"t": 2.0, "aborted": True, "short": 0.5})
-    path.write_text(json.dumps({"version": 1, "uav": 2, "sensings": first.sensings, "travel": first.travel}))
-    again = Summary(path, 2)  # the next incarnation, from its predecessor's last summary
-    assert again.incarnations == 2 and again.sensings == [[1.0, 3, 4, 0, 0]] and again.travel == 1.5
-    assert Summary(path, 1).sensings == []  # another UAV's file is not carried on
-    again.note("team_stop", {"t": 9.0, "by": 0, "at": 8.0, "estimate": 0.81})
+    first.note("team_stop", {"t": 9.0, "by": 0, "at": 8.0, "estimate": 0.81})
+    # killed here: no summary.json was ever written, and nothing it did is lost
+    path.write_text(json.dumps({"version": 2, "uav": 2}))
+    again = Summary(path, 2)  # the next incarnation
+    assert again.incarnations == 2 and again.decided
+    again.note("sense", {"t": 9.2, "cell": [3, 5], "z": 1, "seq": 1})
     again.note("team_stop", {"t": 9.5, "by": 1, "at": 7.0, "estimate": 0.82})
-    assert again.decision == {"t": 9.0, "by": 0, "at": 8.0, "estimate": 0.81}  # the one it stopped on
+    assert Summary(tmp_path / "uav-1.summary.json", 1).incarnations == 1  # another UAV's is not carried on
+    got = read_summaries(tmp_path)
+    assert sorted(got) == [2] and got[2]["sensings"] == [[1.0, 3, 4, 0, 0], [9.2, 3, 5, 1, 1]]
+    assert got[2]["travel"] == 1.5
+    assert got[2]["decision"] == {"t": 9.0, "by": 0, "at": 8.0, "estimate": 0.81}  # the one it stopped on
