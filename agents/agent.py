@@ -51,7 +51,7 @@ from uavsearch.brain import (
 )
 from uavsearch.methods import MethodSpec, get_method
 from uavsearch.model import kernels
-from uavsearch.protocols.messages import BrainMessage, RegionGrant
+from uavsearch.protocols.messages import BrainMessage, CoverageGossip, EstateShare, RegionGrant
 from uavsearch.protocols.region import ProtocolError
 from uavsearch.sim.scenes import MatchedSensor
 from uavsearch.transport import keys
@@ -232,14 +232,14 @@ class Agent:
         for m in msgs:
             ch = CHANNEL_OF_KIND[m.kind]
             try:
-                self.bus.send(ch, m, dst=m.dst)
+                self.bus.send(ch, m, dst=None if m.broadcast else m.dst)
             except ConnectionError:
                 return
             if self.host.observer is not None:
                 self.host.observer.sent(self, m)
             body = m.to_wire()
-            if isinstance(body.get("g"), bytes):  # an estate share's mask: telemetry carries plain data
-                body["g"] = body["g"].hex()
+            if m.kind in BYTES_KINDS:  # telemetry carries plain data: bytes as hex
+                body = _plain(body)
             self.tele(tm.EV_MSG_SENT, kind=m.kind, channel=ch, dst=m.dst, body=body)
 
     # -- neighbourhood ------------------------------------------------------------------------------
@@ -593,3 +593,18 @@ def run_agent(cfg: AgentConfig) -> int:
             return 130
 
     return asyncio.run(main())
+
+
+#: the kinds whose wire form holds bytes (an estate share's mask, a coverage gossip's bitmaps)
+BYTES_KINDS = frozenset({EstateShare.kind, CoverageGossip.kind})
+
+
+def _plain(v: Any) -> Any:
+    """A wire form with its bytes (an estate share's mask, a gossip's cell bitmaps) as hex strings."""
+    if isinstance(v, bytes):
+        return v.hex()
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v

@@ -58,8 +58,8 @@ TELEMETRY_PLANE_CHANNELS = frozenset({"telemetry", "control"})
 #: Kinds that may travel on the telemetry plane, and only there, so that no agent message can use the
 #: unfaulted plane to bypass the shim.
 TELEMETRY_PLANE_KINDS = frozenset({"telemetry", "control"})
-#: Brain kinds need a destination: they are addressed to one neighbour.
-_NEEDS_DST = frozenset(BRAIN_MESSAGE_KINDS)
+#: Brain kinds need a destination (they are addressed to one neighbour), except the broadcast ones.
+_NEEDS_DST = frozenset(k for k, m in BRAIN_MESSAGE_KINDS.items() if not m.broadcast)
 
 REJECT_REASONS = (
     "oversized",  # more bytes than max_bytes, refused before unpacking

@@ -137,7 +137,8 @@ class Checks:
     def handling(self, agent: Agent, msg: Received) -> None:
         uav = agent.cfg.uav
         body = msg.body
-        if (msg.src, uav, body.kind, _wire(body)) not in self._sent:
+        to = body.dst if body.broadcast else uav  # a broadcast was sent once, to EVERYONE
+        if (msg.src, to, body.kind, _wire(body)) not in self._sent:
             self.verdict.add(
                 "forged", uav=uav, src=msg.src, kind=body.kind, t=round(agent.clock.mission(), 3)
             )

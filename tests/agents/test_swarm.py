@@ -75,7 +75,7 @@ def test_forged_replayed_and_lost_records_are_caught() -> None:
     checks = Checks(2, (4, 4), heal_s=None, bound_s=10.0, dsf=True)
     a = _fake(0, np.zeros((4, 4), dtype=bool))
     checks.joined(0, a, restarted=False)
-    body = SimpleNamespace(kind="dsf", dst=0, src=1, to_wire=lambda: {"h": 1, "r": []})
+    body = SimpleNamespace(kind="dsf", dst=0, src=1, broadcast=False, to_wire=lambda: {"h": 1, "r": []})
     msg = SimpleNamespace(src=1, body=body, epoch=1, channel="dsf", seq=7)
     checks.handling(a, msg)
     assert checks.verdict.broken == ["forged"]  # nobody sent it

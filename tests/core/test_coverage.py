@@ -16,8 +16,8 @@ from uavsearch.brain import Brain
 from uavsearch.brain.protocols import gossip_problem
 from uavsearch.methods import get_method
 from uavsearch.model.params import SearchParams
-from uavsearch.protocols.coverage import CoverageLogs, Termination
-from uavsearch.protocols.messages import CoverageGossip
+from uavsearch.protocols.coverage import CoverageLogs, Termination, box_cells, box_fits, encode_box
+from uavsearch.protocols.messages import EVERYONE, CoverageGossip
 from uavsearch.protocols.notices import TeamStop
 from uavsearch.sim.scenes import generate_scene
 from uavsearch.transport.wire import Rejection, decode, encode_message
@@ -41,16 +41,30 @@ class FakePort:
         self.notices.append(notice)
 
 
-def test_a_copy_merges_only_without_a_gap_and_merging_twice_changes_nothing() -> None:
-    logs = CoverageLogs(2, 30)
-    assert logs.merge(1, 2, [7, 8]) == 0  # entries 0 and 1 are missing: not merged
-    assert logs.merge(1, 0, [3, 4]) == 2
-    assert logs.merge(1, 0, [3, 4, 5]) == 1 and logs.merge(1, 1, [4, 5]) == 0
-    assert logs.lengths() == (0, 3) and logs.count == 3
-    assert logs.append(0, 3) and not logs.append(0, 3)  # a cell enters its log once
-    assert logs.count == 3  # cell 3 was in the union already
-    assert logs.suffixes((0, 1), 10) == [(0, 0, (3,)), (1, 1, (4, 5))]
-    assert logs.suffixes((0, 0), 2) == [(0, 0, (3,)), (1, 0, (3,))]  # at most 2 entries
+def test_a_box_holds_exactly_its_cells_and_merging_twice_changes_nothing() -> None:
+    mask = np.zeros(GRID, dtype=bool)
+    assert encode_box(mask) is None
+    mask[1, 2] = mask[3, 4] = mask[3, 2] = True
+    box = encode_box(mask)
+    assert box is not None and box[:4] == (1, 2, 3, 3) and len(box[4]) == 2  # 9 bits
+    back = np.zeros(GRID, dtype=bool)
+    back[1:4, 2:5] = box_cells(box)
+    assert (back == mask).all() and box_fits(box, GRID) and not box_fits(box, (3, 6))
+    logs = CoverageLogs(2, GRID)
+    logs.merge(1, box)
+    logs.merge(1, box)
+    assert logs.count == 3 and (logs.logs[1] == mask).all() and not logs.logs[0].any()
+    assert logs.add(0, (1, 2)) and not logs.add(0, (1, 2))  # a cell enters a log once
+    assert logs.count == 3  # (1, 2) was in the union already
+
+
+def _box(*cells: tuple[int, int]) -> tuple[int, int, int, int, bytes]:
+    mask = np.zeros(GRID, dtype=bool)
+    for c in cells:
+        mask[c] = True
+    box = encode_box(mask)
+    assert box is not None
+    return box
 
 
 @dataclass
@@ -65,71 +79,78 @@ class _Raw:
 
 
 def test_a_gossip_round_trips_the_wire_and_a_bad_one_is_named() -> None:
-    msg = CoverageGossip(src=1, dst=0, lengths=(2, 1), suffixes=((0, 0, (3, 29)),), stop=(12.5, 1))
-    data = encode_message(mission="m", channel="region", src=1, dst=0, seq=1, epoch=1, body=msg)
+    msg = CoverageGossip(
+        src=1, dst=EVERYONE, batch=(4, 1, _box((0, 3), (4, 5))), full=((0, 2, _box((1, 1))),),
+        digest=(2, 4), want=(0,), stop=(12.5, 1),
+    )  # fmt: skip
+    data = encode_message(mission="m", channel="coverage", src=1, dst=None, seq=1, epoch=1, body=msg)
     out = decode(data)
     assert not isinstance(out, Rejection) and out.body == msg
     assert gossip_problem(msg, GRID, 2) is None
     assert gossip_problem(msg, GRID, 3) == "bad_coverage_gossip"  # a digest of another team
-    far = msg.model_copy(update={"suffixes": ((0, 0, (30,)),)})
+    far = msg.model_copy(update={"batch": (4, 1, (4, 5, 2, 1, b"\x03"))})
     assert gossip_problem(far, GRID, 2) == "bad_coverage_gossip"  # off the grid
-    bad = encode_message(
-        mission="m", channel="region", src=1, dst=0, seq=1, epoch=1, body=_Raw({"n": [1], "x": [[0, 0, 5]]})
-    )
-    refused = decode(bad)
-    assert isinstance(refused, Rejection) and refused.reason == "bad_body"
+    for bad_body in (
+        {"b": [4, 3, 0, 0, 2, 2, b"\x0f\x00"]},  # two bytes for four bits
+        {"b": [4, 6, 0, 0, 1, 1, b"\x01"]},  # a prev before -1
+        {"f": [[0, 1, 0, 0, 1]]},  # a box without bits
+    ):
+        raw = _Raw(bad_body)  # type: ignore[arg-type]
+        data = encode_message(mission="m", channel="coverage", src=1, dst=None, seq=1, epoch=1, body=raw)
+        refused = decode(data)
+        assert isinstance(refused, Rejection) and refused.reason == "bad_body", bad_body
 
 
 class GossipTeam(RuleBasedStateMachine):
-    """K UAVs sense cells and gossip over a network that loses, duplicates, reorders and partitions;
-    the truth is the union of what they sensed."""
+    """K UAVs sense cells and broadcast gossip over a network that loses, duplicates, reorders and
+    partitions, and restarts UAVs from their journals; the truth is the union of what they sensed."""
 
     @initialize(k=st.integers(2, 4), stop=st.sampled_from([0.3, 0.5, 0.8]))
     def setup(self, k: int, stop: float) -> None:
-        params = SearchParams(
+        self.params = SearchParams(
             grid_size=GRID, n_targets=1, coverage_stop=stop, termination="local", gossip_s=1.0
         )
-        self.ports = [FakePort(u, k, params) for u in range(k)]
-        self.terms = [Termination(p, params.gossip_s) for p in self.ports]
+        self.ports = [FakePort(u, k, self.params) for u in range(k)]
+        self.terms = [Termination(p, self.params.gossip_s) for p in self.ports]
         self.k, self.stop, self.now = k, stop, 0.0
         self.truth = np.zeros(GRID, dtype=bool)
+        self.own = [set[tuple[int, int]]() for _ in range(k)]  # what each journal kept
         self.crossed_at: float | None = None
-        self.inflight: list[CoverageGossip] = []
+        self.inflight: list[tuple[CoverageGossip, int]] = []
         self.groups = [0] * k
-        self._regroup()
-
-    def _regroup(self) -> None:
-        for p in self.ports:
-            p.neighbours = {
-                q.uav: (0.0, 0.0)
-                for q in self.ports
-                if q is not p and self.groups[q.uav] == self.groups[p.uav]
-            }
 
     @rule(uav=st.integers(0, 3), i=st.integers(0, GRID[0] - 1), j=st.integers(0, GRID[1] - 1))
     def sense(self, uav: int, i: int, j: int) -> None:
         u = uav % self.k
         self.truth[i, j] = True
+        self.own[u].add((i, j))
         if self.crossed_at is None and self.truth.mean() > self.stop:
             self.crossed_at = self.now
         self.terms[u].sensed((i, j))
 
-    @rule(dt=st.sampled_from([0.25, 1.0, 2.5]))
-    def advance(self, dt: float) -> None:
-        self.now += dt
+    def _tick(self) -> None:
         for p, t in zip(self.ports, self.terms, strict=True):
             p.now = self.now
             deadline = t.next_deadline()
             if deadline is not None and deadline <= self.now:
-                self.inflight += t.on_timer(self.now)
+                for m in t.on_timer(self.now):  # a broadcast: one copy to each UAV of its group
+                    assert m.dst == EVERYONE
+                    self.inflight += [
+                        (m, q) for q in range(self.k) if q != p.uav and self.groups[q] == self.groups[p.uav]
+                    ]
+
+    @rule(dt=st.sampled_from([0.25, 1.0, 2.5]))
+    def advance(self, dt: float) -> None:
+        self.now += dt
+        self._tick()
 
     @rule(pick=st.integers(0, 10_000), dup=st.booleans())
     def deliver(self, pick: int, dup: bool) -> None:
         if self.inflight:
-            msg = self.inflight[pick % len(self.inflight)]
+            msg, dst = self.inflight[pick % len(self.inflight)]
             if not dup:
-                self.inflight.remove(msg)
-            self.terms[msg.dst].handle(msg, self.now)
+                self.inflight.remove((msg, dst))
+            self.terms[dst].handle(msg, self.now)
 
     @rule(pick=st.integers(0, 10_000))
     def drop(self, pick: int) -> None:
@@ -139,7 +160,15 @@ class GossipTeam(RuleBasedStateMachine):
     @rule(groups=st.lists(st.integers(0, 1), min_size=4, max_size=4))
     def partition(self, groups: list[int]) -> None:
         self.groups = groups[: self.k]
-        self._regroup()
+
+    @rule(uav=st.integers(0, 3))
+    def restart(self, uav: int) -> None:
+        """Killed and restarted: it knows only its own cells (its journal's records) again."""
+        u = uav % self.k
+        port = self.ports[u]
+        port.notices.clear()
+        self.terms[u] = Termination(port, self.params.gossip_s)
+        self.terms[u].rebuild(sorted(self.own[u]))
 
     @invariant()
     def no_estimate_exceeds_the_truth(self) -> None:
@@ -151,21 +180,22 @@ class GossipTeam(RuleBasedStateMachine):
             assert len(stops) <= 1
 
     def teardown(self) -> None:
+        """The network heals: within 12 gossip periods of ideal delivery every UAV decides if the
+        union crossed, and otherwise every estimate is the truth and nobody decided."""
         if not hasattr(self, "terms"):
             return
         self.groups = [0] * self.k
-        self._regroup()
-        for _ in range(8):  # heal: a few gossip periods of ideal delivery
-            self.inflight.clear()
+        self.inflight.clear()
+        for _ in range(12):
             self.now += 1.0
-            for p, t in zip(self.ports, self.terms, strict=True):
-                p.now = self.now
-                self.inflight += t.on_timer(self.now)
-            for msg in self.inflight:
-                self.terms[msg.dst].handle(msg, self.now)
+            self._tick()
+            while self.inflight:
+                msg, dst = self.inflight.pop(0)
+                self.terms[dst].handle(msg, self.now)
+        crossed = self.truth.mean() > self.stop
         for t in self.terms:
-            assert t.estimate == self.truth.mean()
-            assert (t.decision is not None) == (self.truth.mean() > self.stop)
+            assert (t.decision is not None) == crossed
+            assert crossed or t.estimate == self.truth.mean()
 
 
 TestGossipTeam = GossipTeam.TestCase
@@ -188,8 +218,9 @@ def test_a_brain_with_local_termination_gossips_and_stops_by_itself() -> None:
     step = brains[0].on_timer(brains[0].params.gossip_s)
     stops += [n for n in step.notices if isinstance(n, TeamStop)]
     assert step.messages and all(isinstance(m, CoverageGossip) for m in step.messages)
-    for m in step.messages:
-        stops += [n for n in brains[m.dst].handle(m, 2.0).notices if isinstance(n, TeamStop)]
+    assert len(step.messages) == 1 and step.messages[0].dst == EVERYONE  # one broadcast for all
+    for b in brains[1:]:
+        stops += [n for n in b.handle(step.messages[0], 2.0).notices if isinstance(n, TeamStop)]
     assert {s.by for s in stops} == {0} and len(stops) == len(brains)  # made once, learnt once each
 
 
@@ -243,3 +274,33 @@ def test_a_seek_ends_even_where_peers_records_marked_cells_inspected() -> None:
     sensed, how = _fly_alone(brain, cycles=3000)
     assert how == "stopped" and brain.termination is not None
     assert brain.termination.estimate > params.coverage_stop
+
+
+def test_a_lost_batch_is_wanted_and_answered_with_the_whole_copy() -> None:
+    """Under ideal delivery a UAV hears every batch and nobody answers; a batch lost leaves a gap
+    its receiver names (`want`), and the origin answers with the whole copy it holds."""
+    params = SearchParams(grid_size=GRID, n_targets=1, coverage_stop=0.9, termination="local", gossip_s=1.0)
+    a, b = (Termination(FakePort(u, 2, params), 1.0) for u in (0, 1))
+
+    def tick(t: Termination, now: float) -> CoverageGossip | None:
+        t.port.now = now  # type: ignore[attr-defined]
+        out = t.on_timer(now)
+        assert len(out) <= 1
+        return out[0] if out else None  # type: ignore[return-value]
+
+    a.sensed((0, 0))
+    lost = tick(a, 1.0)
+    assert lost is not None and lost.batch is not None and lost.batch[:2] == (1, -1)
+    a.sensed((2, 3))
+    second = tick(a, 2.0)
+    assert second is not None and second.batch is not None and second.batch[:2] == (2, 1)
+    b.handle(second, 2.1)
+    assert b.estimate == 1 / 30 and b.beyond[0] == {2: 1}  # merged, past a gap
+    ask = tick(b, 2.5)
+    assert ask is not None and ask.want == (0,) and ask.digest == (-1, -1) and ask.batch is None
+    a.handle(ask, 2.6)
+    answer = tick(a, 3.0)
+    assert answer is not None and answer.batch is None and [f[:2] for f in answer.full] == [(0, 2)]
+    b.handle(answer, 3.1)
+    assert b.estimate == 2 / 30 and b.upto[0] == 2 and not b.beyond[0]
+    assert tick(b, 3.5) is None and tick(a, 4.0) is None  # nothing left to say: silence

@@ -19,9 +19,10 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from uavsearch.methods.spec import MethodSpec, Planner
-from uavsearch.protocols.coverage import Termination
+from uavsearch.protocols.coverage import Termination, box_fits
 from uavsearch.protocols.flooding import PaperFlooding, RobustFlooding
 from uavsearch.protocols.messages import (
+    EVERYONE,
     BrainMessage,
     CoverageGossip,
     DsfMessage,
@@ -107,7 +108,7 @@ class Protocols:
         kernel)."""
         port = self.port
         team = port.team_size
-        if msg.dst != port.uav:
+        if msg.dst != (EVERYONE if msg.broadcast else port.uav):
             return "wrong_destination"
         if msg.src == port.uav or msg.src >= team:
             return "unknown_sender"
@@ -204,10 +205,11 @@ def compose(brain: BrainPort, method: MethodSpec) -> Protocols:
 
 
 def gossip_problem(msg: CoverageGossip, grid: tuple[int, int], team_size: int) -> str | None:
-    """Why a coverage gossip cannot be taken at all (its digest, logs or cells do not fit)."""
-    cells = grid[0] * grid[1]
-    if len(msg.lengths) != team_size or (msg.stop is not None and msg.stop[1] >= team_size):
+    """Why a coverage gossip cannot be taken at all (its UAVs, digest or cells do not fit)."""
+    boxes = ([] if msg.batch is None else [msg.batch[2]]) + [f[2] for f in msg.full]
+    origins = [f[0] for f in msg.full] + list(msg.want) + ([] if msg.stop is None else [msg.stop[1]])
+    if any(o >= team_size for o in origins) or (msg.digest is not None and len(msg.digest) != team_size):
         return "bad_coverage_gossip"
-    if any(u >= team_size or any(c >= cells for c in part) for u, _, part in msg.suffixes):
+    if not all(box_fits(b, grid) for b in boxes):
         return "bad_coverage_gossip"
     return None

@@ -69,7 +69,10 @@ class SearchParams(BaseModel):
         "peer's did (uavsearch.protocols.coverage)",
     )
     gossip_s: float = Field(
-        2.0, gt=0, description="local termination: mission seconds between coverage gossips to each neighbour"
+        6.0,
+        gt=0,
+        description="local termination: mission seconds between a UAV's coverage broadcasts (each "
+        "carries the cells it sensed since the last one)",
     )
     clip: float = Field(1e-6, ge=0, lt=0.5, description="beliefs are clipped to [clip, 1-clip]")
     kernel_tol: float = Field(

@@ -24,7 +24,15 @@ from abc import ABC, abstractmethod
 from typing import Any, ClassVar, Literal
 
 import msgpack
-from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, NonNegativeInt, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    NonNegativeFloat,
+    NonNegativeInt,
+    PositiveInt,
+    model_validator,
+)
 
 Cell = tuple[int, int]
 RecordId = tuple[int, int]  # (origin UAV, origin sequence)
@@ -57,9 +65,14 @@ class Record(BaseModel):
         return cls(origin=o, seq=s, cell=(i, j), z=z, pd=pd, pf=pf)
 
 
+#: The `dst` of a broadcast kind's message: every UAV that hears it (on the wire: no destination).
+EVERYONE = 65535
+
+
 class _Body(BaseModel, ABC):
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
     kind: ClassVar[str]
+    broadcast: ClassVar[bool] = False  # sent once to every UAV that hears it (dst EVERYONE)
     src: int = Field(ge=0)
     dst: int = Field(ge=0)
 
@@ -449,38 +462,88 @@ def _check_pairs(dead: tuple[tuple[int, int], ...], readmitted: tuple[tuple[int,
         raise ValueError("only a death can be re-admitted")
 
 
+#: A set of cells as a box and its bitmap: (first row, first column, height, width, bits), the bits
+#: of the box's cells in row-major order, least significant bit first, ceil(height * width / 8) bytes.
+CellBox = tuple[NonNegativeInt, NonNegativeInt, PositiveInt, PositiveInt, bytes]
+
+
+def _box(v: Any, what: str) -> CellBox:
+    if not isinstance(v, (list, tuple)) or len(v) != 5:
+        raise ValueError(f"{what} must be [row, col, height, width, bits]")
+    r, c, h, w, bits = v
+    if isinstance(bits, str):  # a JSON log of the wire form writes bytes as hex
+        bits = bytes.fromhex(bits)
+    return (r, c, h, w, bits)
+
+
 class CoverageGossip(_Body):
-    """Local termination (`uavsearch.protocols.coverage`): the sender's digest of the team's
-    inspection logs (`lengths`: how many entries of each UAV's log it holds), the entries the
-    receiver lacked by its last digest (`suffixes`: (uav, first entry index, flat cell indices)),
-    and the earliest stop decision the sender knows (`stop`: mission time, deciding UAV)."""
+    """Local termination (`uavsearch.protocols.coverage`), broadcast to every UAV that hears it
+    (`dst` is `EVERYONE`):
+
+    - `batch`: the sender's cells sensed since its last batch, (its number `seq`, the number `prev`
+      of the batch before it, -1 for none; the cells);
+    - `full`: answers to peers that lack cells, (origin, the origin's last batch they cover, every
+      cell of that origin's log the sender holds);
+    - `digest`: for each UAV, the last batch of its log up to which the sender holds every one (-1:
+      none), sent now and then and with `want`;
+    - `want`: the UAVs whose log the sender holds with a gap;
+    - `stop`: the earliest stop decision the sender knows (mission time, deciding UAV)."""
 
     kind: ClassVar[str] = "coverage"
-    lengths: tuple[NonNegativeInt, ...] = Field(min_length=1)
-    suffixes: tuple[tuple[NonNegativeInt, NonNegativeInt, tuple[NonNegativeInt, ...]], ...] = ()
+    broadcast: ClassVar[bool] = True
+    batch: tuple[NonNegativeInt, int, CellBox] | None = None
+    full: tuple[tuple[NonNegativeInt, int, CellBox], ...] = ()
+    digest: tuple[int, ...] | None = None
+    want: tuple[NonNegativeInt, ...] = ()
     stop: tuple[NonNegativeFloat, NonNegativeInt] | None = None
 
+    @model_validator(mode="after")
+    def _check(self) -> CoverageGossip:
+        boxes = ([] if self.batch is None else [self.batch[2]]) + [f[2] for f in self.full]
+        for _, _, h, w, bits in boxes:
+            if len(bits) != (h * w + 7) // 8:
+                raise ValueError(f"a {h} x {w} box needs {(h * w + 7) // 8} bytes of bits, got {len(bits)}")
+        if self.batch is not None and not -1 <= self.batch[1] < self.batch[0]:
+            raise ValueError("a batch's prev must be -1 or an earlier batch")
+        if any(u < -1 for u in (*(self.digest or ()), *(f[1] for f in self.full))):
+            raise ValueError("a batch number is -1 (none) or more")
+        return self
+
     def to_wire(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"n": list(self.lengths)}
-        if self.suffixes:
-            out["x"] = [[u, start, list(cells)] for u, start, cells in self.suffixes]
+        out: dict[str, Any] = {}
+        if self.batch is not None:
+            seq, prev, box = self.batch
+            out["b"] = [seq, seq - prev, *box]  # the step back to prev is small on the wire
+        if self.full:
+            out["f"] = [[o, upto, *box] for o, upto, box in self.full]
+        if self.digest is not None:
+            out["d"] = list(self.digest)
+        if self.want:
+            out["w"] = list(self.want)
         if self.stop is not None:
             out["s"] = [self.stop[0], self.stop[1]]
         return out
 
     @classmethod
-    def from_wire(cls, src: int, dst: int, v: dict[str, Any]) -> CoverageGossip:
-        suffixes = []
-        for x in v.get("x", ()):
-            if not isinstance(x, (list, tuple)) or len(x) != 3 or not isinstance(x[2], (list, tuple)):
-                raise ValueError("a suffix must be [uav, start, [cells]]")
-            suffixes.append((x[0], x[1], tuple(x[2])))
-        stop = v.get("s")
+    def from_wire(cls, src: int, dst: int | None, v: dict[str, Any]) -> CoverageGossip:
+        batch = None
+        if (b := v.get("b")) is not None:
+            if not isinstance(b, (list, tuple)) or len(b) != 7:
+                raise ValueError("a batch must be [seq, seq - prev, row, col, height, width, bits]")
+            batch = (b[0], b[0] - b[1], _box(b[2:], "a batch's cells"))
+        full = []
+        for f in v.get("f", ()):
+            if not isinstance(f, (list, tuple)) or len(f) != 7:
+                raise ValueError("an answer must be [origin, upto, row, col, height, width, bits]")
+            full.append((f[0], f[1], _box(f[2:], "an answer's cells")))
+        digest, stop = v.get("d"), v.get("s")
         return cls(
             src=src,
-            dst=dst,
-            lengths=tuple(v["n"]),
-            suffixes=tuple(suffixes),
+            dst=EVERYONE if dst is None else dst,
+            batch=batch,
+            full=tuple(full),
+            digest=None if digest is None else tuple(digest),
+            want=tuple(v.get("w", ())),
             stop=None if stop is None else tuple(stop),
         )
 
