@@ -304,3 +304,39 @@ def test_a_lost_batch_is_wanted_and_answered_with_the_whole_copy() -> None:
     b.handle(answer, 3.1)
     assert b.estimate == 2 / 30 and b.upto[0] == 2 and not b.beyond[0]
     assert tick(b, 3.5) is None and tick(a, 4.0) is None  # nothing left to say: silence
+
+
+def test_a_uav_restarted_after_the_decision_is_told_it_again() -> None:
+    """UAV 1 learnt the decision, then restarted from its journal, which keeps no decision: its next
+    gossip carries none, so UAV 0 tells it again (found by review: it had been told once, for good)."""
+    params = SearchParams(grid_size=GRID, n_targets=1, coverage_stop=0.5, termination="local", gossip_s=1.0)
+    ports = [FakePort(u, 2, params) for u in range(2)]
+    terms = [Termination(p, 1.0) for p in ports]
+    own = [
+        [(0, j) for j in range(6)] + [(1, j) for j in range(4)],
+        [(3, j) for j in range(6)] + [(4, 0), (4, 1)],
+    ]
+    now = 0.0
+
+    def periods(n: int) -> None:
+        nonlocal now
+        for _ in range(n):
+            now += 1.0
+            out = []
+            for p, t in zip(ports, terms, strict=True):
+                p.now = now
+                out += [(m, 1 - p.uav) for m in t.on_timer(now)]
+            for m, dst in out:
+                terms[dst].handle(m, now)
+
+    for u in range(2):
+        for cell in own[u]:
+            terms[u].sensed(cell)
+    periods(5)
+    assert all(t.decision is not None for t in terms)
+    ports[1].notices.clear()
+    terms[1] = Termination(ports[1], 1.0)
+    terms[1].rebuild(own[1])
+    periods(4)
+    assert terms[1].decision == terms[0].decision
+    assert [n for n in ports[1].notices if isinstance(n, TeamStop)]  # and it stops again

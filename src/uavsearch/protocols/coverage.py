@@ -125,13 +125,15 @@ class Termination(Composed):
 
     kinds: ClassVar[tuple[type[BrainMessage], ...]] = (CoverageGossip,)
 
-    def __init__(self, port: Port, gossip_s: float, digest_every: int = 3, max_answers: int = 2) -> None:
+    def __init__(
+        self, port: Port, gossip_s: float, digest_every: int = 3, answer_bytes: int = 24_000
+    ) -> None:
         if gossip_s <= 0:
             raise ValueError(f"gossip_s must be > 0, got {gossip_s}")
         self.port = port
         self.gossip_s = gossip_s
         self.digest_every = digest_every
-        self.max_answers = max_answers
+        self.answer_bytes = answer_bytes  # the copies one gossip answers with, at most (one at least)
         team, me = port.team_size, port.uav
         self.me = me
         self.grid = port.params.grid_size
@@ -144,6 +146,7 @@ class Termination(Composed):
         self.held_then: dict[int, tuple[int, ...]] = {}  # peer -> `upto` when its last digest came
         self.answers: set[int] = set()  # origins whose copy goes out at the next period
         self.gap_opened = False  # a gap opened since the last digest
+        self._turn = 0
         self.digest_at = -np.inf  # mission time of the last digest sent
         self.shown_stop: set[int] = set()  # peers whose gossip carried a decision
         self.told_at: float | None = None  # mission time of the last gossip with the decision
@@ -185,8 +188,10 @@ class Termination(Composed):
         if msg.stop is not None:
             self.shown_stop.add(src)
             self._learn(msg.stop)
-        elif msg.want or msg.digest is not None:
-            self._asked(src, msg.want, msg.digest)
+        else:  # it does not know (a restarted UAV forgot it): it is told again
+            self.shown_stop.discard(src)
+            if msg.want or msg.digest is not None:
+                self._asked(src, msg.want, msg.digest)
         self._check()
         return []
 
@@ -261,10 +266,17 @@ class Termination(Composed):
             batch = (seq, self.upto[me], box)
             self.upto[me] = seq
             self.fresh[:] = False
-        for origin in sorted(self.answers)[: self.max_answers]:
+        budget = self.answer_bytes  # a gossip stays well inside the wire's frame limit
+        for origin in sorted(self.answers, key=lambda o: (o - self._turn) % team):
+            if (box := encode_box(self.crdt.logs[origin])) is None:
+                self.answers.discard(origin)
+                continue
+            if full and len(box[4]) > budget:
+                break  # the rest next period
             self.answers.discard(origin)
-            if (box := encode_box(self.crdt.logs[origin])) is not None:
-                full.append((origin, self.upto[origin], box))
+            full.append((origin, self.upto[origin], box))
+            budget -= len(box[4])
+        self._turn += 1  # whose copy goes first rotates, so no origin waits behind the others
         span = self.digest_every * self.gossip_s
         due = now - self.digest_at >= span
         quiet = any(now - self.heard_at.get(p, -np.inf) >= span for p in range(team) if p != me)
