@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+VIEW_STAMP := $(VENV)/.view
 
 .PHONY: demo test bench lint results clean
 
@@ -15,10 +16,17 @@ $(STAMP): pyproject.toml examples/spiral-method/pyproject.toml
 	$(BIN)/python -m pip install --quiet -e examples/spiral-method
 	touch $(STAMP)
 
+# what only the tests need beyond that: Rerun for the view and Playwright for its browser test, and
+# Debian's chromium (installed as root where it is missing; elsewhere the browser test says why not)
+$(VIEW_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,view,browser]'
+	test -x /usr/bin/chromium || [ "$$(id -u)" != 0 ] || (apt-get install -y -q chromium >/dev/null 2>&1 || (apt-get update -q >/dev/null 2>&1 && apt-get install -y -q chromium >/dev/null 2>&1)) || true
+	touch $(VIEW_STAMP)
+
 demo: $(STAMP)
 	$(BIN)/uavsearch mission --agents 4 --panel A --seed 3 --profile radio --speed 50 --out out/demo
 
-test: lint
+test: lint $(VIEW_STAMP)
 	$(BIN)/python -m pytest -q
 
 # docs/results.md: Tables 5 and 6 (all eight methods), Tables 7 and 8, the stress table, the loss sweep, the three runtimes, Zenoh missions under

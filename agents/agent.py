@@ -56,6 +56,7 @@ from uavsearch.protocols.region import ProtocolError
 from uavsearch.sim.scenes import MatchedSensor
 from uavsearch.transport import keys
 from uavsearch.transport.bus import Bus, Received
+from uavsearch.transport.clock import process_cpu_s
 from uavsearch.transport.process import die_with_parent
 from uavsearch.transport.session import SessionSpec, close_session, open_session
 from uavsearch.transport.wire_kinds import Hello, PoseBeacon, Telemetry
@@ -383,13 +384,16 @@ class Agent:
 
     def snapshot(self) -> dict[str, Any]:
         assert self.bus is not None
-        return {
+        out = {
             "counters": self.bus.counters(),
             "brain": flat_asdict(self.brain.stats),
             "agent": flat_asdict(self.counters),
             "brain_recv": dict(self.brain_recv),
             "pos": list(self.position()),
         }
+        if self.cfg.belief_telemetry:
+            out["belief"], out["belief_shape"] = tm.belief_to_hex(self.brain.belief, self.params.clip)
+        return out
 
     # -- lifecycle ---------------------------------------------------------------------------------
     async def run(self) -> int:
@@ -516,6 +520,7 @@ class Agent:
         final = self.snapshot()
         final.update(
             rss_mb_max=peak_rss_mb() if self.host is REAL_HOST else None,  # one process runs them all
+            cpu_s=round(process_cpu_s(), 3) if self.host is REAL_HOST else None,
             region=tm.region_to_hex(self.brain.region),
             dsf_records=sorted([list(k) for k in self.brain.flooded]),
             stop_reason=self.stop_reason,

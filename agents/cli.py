@@ -32,6 +32,7 @@ from .collect import register_collect
 from .config import DEFAULT_ENDPOINT, DEFAULT_MISSION, DEFAULT_SECURE_ENDPOINT, KEY_ENV
 from .stress_cli import register as register_stress
 from .swarm.cli import register as register_swarm
+from .view.cli import register_view
 
 if TYPE_CHECKING:
     from uavsearch.transport.session import SessionSpec
@@ -200,6 +201,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
         takeover_after_s=args.takeover_after,
         kernels=args.kernels,
         nice=args.nice,
+        belief_telemetry=args.belief_telemetry,
         **team,
         **_process_config(args),
     )
@@ -245,6 +247,8 @@ def cmd_monitor(args: argparse.Namespace) -> int:
         startup_timeout_s=args.startup_timeout,
         progress=not args.quiet,
         observe=args.observe,
+        record=args.record,
+        view_url=args.view_url,
     )
     doc, rc = run_monitor(cfg)
     if args.json:
@@ -260,18 +264,39 @@ def cmd_mission(args: argparse.Namespace) -> int:
     opts = _mission_options(args)
     if opts is None:
         return 2
+    from .launcher import EXIT_SIGINT, EXIT_SIGTERM
+
+    server = None
+    if args.view:
+        from .view.serve import start_view
+
+        if args.no_monitor:
+            print("uavsearch mission: --view shows what the monitor sees: drop --no-monitor", file=sys.stderr)
+            return 2
+        server = start_view("mission")
+        if server is None:
+            return 2
+        opts.view_url = server.grpc_url
     try:
-        doc, rc = run_mission(opts)
-    except ValueError as exc:  # a bad argument or file, found before anything started
-        print(f"uavsearch mission: {exc}", file=sys.stderr)
-        return 2
-    if args.json:
-        write_json(doc, args.json)
-    if args.json != "-":
-        _print_mission(doc)
-    if doc.get("failure"):
-        print(f"uavsearch mission: FAILED: {doc['failure']}", file=sys.stderr)
-    return rc
+        try:
+            doc, rc = run_mission(opts)
+        except ValueError as exc:  # a bad argument or file, found before anything started
+            print(f"uavsearch mission: {exc}", file=sys.stderr)
+            return 2
+        if args.json:
+            write_json(doc, args.json)
+        if args.json != "-":
+            _print_mission(doc)
+        if doc.get("failure"):
+            print(f"uavsearch mission: FAILED: {doc['failure']}", file=sys.stderr)
+        if server is not None and rc not in (EXIT_SIGINT, EXIT_SIGTERM):  # interrupted: no lingering
+            from .view.serve import keep_up
+
+            keep_up(server, args.view_for)
+        return rc
+    finally:
+        if server is not None:
+            server.stop()
 
 
 def _mission_options(args: argparse.Namespace) -> MissionOptions | None:
@@ -315,7 +340,11 @@ def _mission_options(args: argparse.Namespace) -> MissionOptions | None:
         certs=args.certs,
         faults=[*(replace(f, restart=args.restart) for f in args.kill or []), *(args.freeze or [])],
         monitor=not args.no_monitor,
+        record=not args.no_record,
     )
+    if args.view_for is not None and (not args.view or args.view_for < 0):
+        print("uavsearch mission: --view-for SECONDS (>= 0) goes with --view", file=sys.stderr)
+        return None
     if (refused := _refused(args, opts)) is not None:
         print(f"uavsearch mission: {refused}", file=sys.stderr)
         return None
@@ -429,6 +458,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     _register_monitor(sub)
     _register_mission_compare(sub)
     register_collect(sub)
+    register_view(sub)
     register_watch(sub, "mission-watch")
     _register_figures(sub)
     register_stress(sub)
@@ -557,6 +587,7 @@ def _add_mission_ending(p: argparse.ArgumentParser) -> None:
         "(each agent writes OUT/state/uav-K.summary.json; the launcher merges them as `uavsearch "
         "collect OUT` does)",
     )
+    _add_view(p)
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
@@ -613,9 +644,42 @@ def _register_agent(sub: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "numba's ~60 MiB out of the agent process (default numpy; Hollinger and Hou plan paths "
         "with numba either way)",
     )
+    _add_belief_telemetry(p)
     _add_network(p)
     _add_run(p)
     p.set_defaults(func=cmd_agent)
+
+
+def _add_belief_telemetry(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--belief-telemetry",
+        action="store_true",
+        help="send this UAV's belief map (at most 32 x 32, one byte a cell) with each stats report, for "
+        "the mission's recording (uavsearch view; the launcher sets it when it records)",
+    )
+
+
+def _add_view(p: argparse.ArgumentParser) -> None:
+    """`mission --view` and its recording (`uavsearch.agents.view`, docs/view.md)."""
+    p.add_argument(
+        "--view",
+        action="store_true",
+        help="watch the mission live in the browser: starts a Rerun server on 127.0.0.1 and prints the "
+        "URL to open (needs uavsearch[view]; every mission with a monitor writes OUT/mission.rrd "
+        "when Rerun is installed; docs/view.md)",
+    )
+    p.add_argument(
+        "--no-record",
+        action="store_true",
+        help="write no OUT/mission.rrd (by default a mission with a monitor records itself when Rerun is "
+        "installed, and its agents send their belief maps with their stats reports)",
+    )
+    p.add_argument(
+        "--view-for",
+        type=float,
+        metavar="SECONDS",
+        help="with --view: keep the view up this long after the mission (default: until Ctrl-C)",
+    )
 
 
 def _add_team_start(p: argparse.ArgumentParser) -> None:
@@ -673,6 +737,10 @@ def _register_monitor(sub: argparse._SubParsersAction) -> None:  # type: ignore[
         help="the team starts by itself (agents with --mission or --self-start): send no start, "
         "only watch and measure",
     )
+    p.add_argument(
+        "--record", type=Path, metavar="FILE.rrd", help="record the mission for Rerun (uavsearch[view])"
+    )
+    p.add_argument("--view-url", metavar="URL", help="stream the recording live to this Rerun server")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     _add_network(p)
     _add_run(p)

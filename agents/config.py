@@ -122,6 +122,9 @@ class AgentConfig(ProcessConfig):
     # local termination: mission seconds a stopped UAV goes on flooding and gossiping before it
     # leaves by itself, when no monitor watches (the monitor's quiescence, by default)
     linger_s: float = 30.0
+    # the view (`uavsearch.agents.view`): each stats report carries this UAV's belief map, max-pooled
+    # to at most 32 x 32 cells and quantised on a log scale to one byte a cell (`belief_telemetry`)
+    belief_telemetry: bool = False
 
 
 @dataclass(frozen=True)

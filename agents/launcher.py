@@ -16,6 +16,7 @@ dies without writing its metrics (a signal, a crash) has its measurements rebuil
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import os
@@ -83,6 +84,8 @@ class MissionOptions:
     faults: list[Fault] = field(default_factory=list)  # --kill / --freeze (uavsearch.agents.chaos)
     design: Any = None  # a `uavsearch.sim.designs.SceneDesign` to generate scene `seed` from
     monitor: bool = True  # False (--no-monitor): a team that needs nobody flies alone (local termination)
+    record: bool = True  # the monitor writes OUT/mission.rrd when Rerun is installed (uavsearch[view])
+    view_url: str | None = None  # --view: the Rerun server the monitor streams the recording to
 
 
 def _endpoint_addr(endpoint: str) -> tuple[str, int]:
@@ -234,7 +237,14 @@ class Mission:
         self.out = out = self.opts.out or Path("out") / f"mission-{mission}"
         _make_out(out)
         shutil.rmtree(out / "state", ignore_errors=True)  # a new mission starts with no journal
-        for stale in ("metrics.json", "started.json", "chaos.json", "collected.json", "mission.json"):
+        for stale in (
+            "metrics.json",
+            "started.json",
+            "chaos.json",
+            "collected.json",
+            "mission.json",
+            "mission.rrd",
+        ):
             (out / stale).unlink(missing_ok=True)
         scene_path = self._prepare_scene(out)
         if self.record.local:
@@ -389,6 +399,18 @@ class Mission:
         self.say(f"router listening on {endpoint}")
         return router
 
+    @property
+    def recording(self) -> bool:
+        """The monitor records the mission, to OUT/mission.rrd or live to `view_url` (or both): the
+        agents then send their belief maps."""
+        return self.records_file or (self.opts.monitor and self.opts.view_url is not None)
+
+    @property
+    def records_file(self) -> bool:
+        """The monitor writes OUT/mission.rrd: it runs, `record` is on and Rerun is installed."""
+        o = self.opts
+        return o.monitor and o.record and importlib.util.find_spec("rerun") is not None
+
     def _start_monitor(self, common: list[str], out: Path, quiet: list[str]) -> subprocess.Popen[bytes]:
         o = self.opts
         args = ["monitor", *common, "--agents", str(o.agents), "--out", str(out)]
@@ -402,6 +424,10 @@ class Mission:
         ]
         if not o.figures:
             args.append("--no-figures")
+        if self.records_file:
+            args += ["--record", str(out / "mission.rrd")]
+        if o.view_url is not None:
+            args += ["--view-url", o.view_url]
         return self.spawn("monitor", [*args, *quiet])
 
     def _start_agents(self, common: list[str]) -> dict[int, subprocess.Popen[bytes]]:
@@ -420,6 +446,7 @@ class Mission:
                 # all: under contention they go first, or the instrument falls behind the team
                 "--nice",
                 str(AGENT_NICENESS),
+                *(["--belief-telemetry"] if self.recording else []),
                 *self.opts.extra_agent_args,
             ]
             for k in range(self.opts.agents)

@@ -140,6 +140,7 @@ class Team:
             drain_timeout_s=drain,
             state_dir=state_dir,
             journal_fsync=False,  # one simulated machine: a crash loses no write, fsync buys nothing
+            belief_telemetry=self.run.record is not None,
             **self.common,
         )
         return Agent(cfg, self._host(uav))
@@ -166,6 +167,7 @@ class Team:
                 # the team that ends its own mission is not stopped at the heal: it searches on
                 stop_at_s=None if run.params.get("termination") == "local" else run.heal_s,
                 hold_until_s=hold,
+                record=run.record,
                 **self.common,
             ),
             self._host(None),
@@ -248,6 +250,9 @@ class Team:
             getattr(self, f"_{what}")(loop, f)
             if self.observer is not None:
                 self.observer.faulted(f, what, self.mission_time())
+            recorder = None if self._monitor is None else self._monitor.intake.recorder
+            if recorder is not None:
+                recorder.fault(self.mission_time(), f"{what}: {f.text()}")
 
     def _kill(self, loop: VirtualClockLoop, f: ProcessFault) -> None:
         proc = self._proc(f.uav)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import asyncio
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from uavsearch.sim.scenes import Scene
@@ -58,6 +59,7 @@ class SimulatedMission:
     faults: tuple[ProcessFault, ...] = ()  # process faults, in mission seconds
     heal_s: float | None = None  # the network heals and the mission stops at this mission time
     hold_s: float = 0.0  # mission seconds after the heal before the final reports
+    record: Path | None = None  # a Rerun recording of what the simulated monitor saw (uavsearch view)
 
     def __post_init__(self) -> None:
         check_schedule(self.faults, len(self.scene.starts))

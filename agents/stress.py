@@ -136,8 +136,8 @@ def _mission_params(spec: RowSpec) -> dict[str, Any]:
     return values
 
 
-def run_row(spec: RowSpec) -> dict[str, Any]:
-    """Fly one row's mission and return the row."""
+def run_row(spec: RowSpec, record: Path | None = None) -> dict[str, Any]:
+    """Fly one row's mission and return the row; `record`: an async row's Rerun recording there."""
     from uavsearch.model.params import SearchParams
     from uavsearch.sim.scenes import design_scene, generate_scene
     from uavsearch.sim.sweep import design_params
@@ -148,7 +148,11 @@ def run_row(spec: RowSpec) -> dict[str, Any]:
         scene = generate_scene(spec.panel, spec.scene_seed, SearchParams(**known))
     else:
         scene = design_scene(spec.design, spec.scene_seed, design_params(spec.design, known))
-    doc = _run_async(spec, scene, values) if spec.runtime == "async" else _run_zenoh(spec, scene, values)
+    doc = (
+        _run_async(spec, scene, values, record)
+        if spec.runtime == "async"
+        else _run_zenoh(spec, scene, values)
+    )
     row = _spec_fields(spec)
     row["profile"] = profile_name(spec.profile)
     row["profile_source"] = spec.profile
@@ -161,12 +165,15 @@ def run_row(spec: RowSpec) -> dict[str, Any]:
     return row
 
 
-def _run_async(spec: RowSpec, scene: Any, values: dict[str, Any]) -> dict[str, Any]:
+def _run_async(
+    spec: RowSpec, scene: Any, values: dict[str, Any], record: Path | None = None
+) -> dict[str, Any]:
     from .simulate import SimulatedMission, simulate_mission
 
     run = SimulatedMission(
-        scene=scene, method=spec.method, profile=spec.profile, run_seed=spec.run_seed, params=values
-    )
+        scene=scene, method=spec.method, profile=spec.profile, run_seed=spec.run_seed, params=values,
+        record=record,
+    )  # fmt: skip
     return simulate_mission(run)
 
 
@@ -213,6 +220,7 @@ def fly_zenoh_mission(
             out=folder,
             params_json=json.dumps(params) if params else None,
             progress=False,
+            record=False,  # a measurement: no recording, no belief maps in the agents' reports
             figures=False,
             log_level=log_level,
         )

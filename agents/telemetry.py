@@ -221,6 +221,24 @@ class Error(TelemetryEvent):
     detail: str = ""
 
 
+def belief_to_hex(belief: np.ndarray, clip: float) -> tuple[str, tuple[int, int]]:
+    """A belief map for the view: max-pooled by the smallest factor that brings it to at most
+    32 x 32, then log10(b) from log10(clip) to 0 as one byte a cell; (hex, (rows, columns))."""
+    m, n = belief.shape
+    f = max(1, -(-max(m, n) // 32))
+    pad = np.full((-(-m // f) * f, -(-n // f) * f), clip)
+    pad[:m, :n] = belief
+    pooled = pad.reshape(pad.shape[0] // f, f, pad.shape[1] // f, f).max(axis=(1, 3))
+    lo = np.log10(max(clip, 1e-12))
+    q = np.clip((np.log10(np.maximum(pooled, 1e-12)) - lo) / -lo, 0.0, 1.0)
+    return (np.round(q * 255).astype(np.uint8).tobytes().hex(), (int(pooled.shape[0]), int(pooled.shape[1])))
+
+
+def belief_from_hex(text: str, shape: tuple[int, int]) -> np.ndarray:
+    """`belief_to_hex`'s bytes back as a (rows, columns) uint8 array (0: clip, 255: certain)."""
+    return np.frombuffer(bytes.fromhex(text), dtype=np.uint8)[: shape[0] * shape[1]].reshape(shape)
+
+
 class Stats(TelemetryEvent):
     """The agent's periodic counters: transport, brain, agent, brain messages received per channel."""
 
@@ -230,6 +248,8 @@ class Stats(TelemetryEvent):
     agent: dict[str, Any] = {}
     brain_recv: dict[str, int] = {}
     pos: Point | None = None
+    belief: str | None = None  # with `belief_telemetry`: `belief_to_hex` of the UAV's belief map
+    belief_shape: tuple[int, int] | None = None
 
 
 class Final(Stats):
@@ -239,6 +259,7 @@ class Final(Stats):
     region: str
     dsf_records: tuple[tuple[int, int], ...] = ()
     rss_mb_max: float | None = None
+    cpu_s: float | None = None  # the agent process's CPU time (user + system) at its final report
     stop_reason: str | None = None
 
     _region_hex = field_validator("region")(_hex)

@@ -93,6 +93,11 @@ def virtual_clock(loop: asyncio.AbstractEventLoop, speed: float = 1.0) -> Clock:
     return Clock(loop.time, lambda: round(loop.time() * 1e9), speed, no_sleep, loop.time)
 
 
+def process_cpu_s() -> float:
+    """This process's CPU seconds so far (user + system): what an agent reports it cost."""
+    return time.process_time()
+
+
 class Stopwatch:
     """Wall and CPU seconds this process spent since the stopwatch was made."""
 

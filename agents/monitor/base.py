@@ -44,6 +44,10 @@ class MonitorConfig(ProcessConfig):
     # the team starts by itself (`uavsearch.agents.standalone`): the monitor sends no `start`, it
     # waits for the agents' own `started` and counts mission time from their origin
     observe: bool = False
+    # a Rerun recording of the mission (`uavsearch.agents.view`): to this `.rrd`, and live to the
+    # view server at `view_url`; nothing when Rerun is not installed
+    record: Path | None = None
+    view_url: str | None = None
 
 
 @dataclass(frozen=True)

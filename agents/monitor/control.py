@@ -26,6 +26,7 @@ from uavsearch.transport.wire_kinds import Control
 from .. import telemetry as tm
 from ..agent import session_spec
 from ..config import REAL_HOST, Host
+from ..view.recorder import open_recorder
 from .base import MissionSetup, MonitorConfig
 from .intake import Intake
 from .ledger import Ledger
@@ -46,6 +47,8 @@ class Monitor:
         self.ledger = Ledger(self.setup, self.clock(), rejoin_s=cfg.rejoin_s)
         self.intake = Intake(cfg, host, self.ledger)
         self.k = self.setup.k
+        if cfg.record is not None or cfg.view_url is not None:
+            self.intake.recorder = open_recorder(cfg, self.setup, host)
         self.bus: Bus | None = None
         self.progress = Progress("monitor", enabled=cfg.progress, clock=self.clock)
         self.end_reason: str | None = None
@@ -126,6 +129,7 @@ class Monitor:
             close_session(session)
             if self.intake.telemetry_file is not None:
                 self.intake.telemetry_file.close()
+            self.intake.close_recorder()
 
     def _start_intake(self, bus: Bus) -> list[asyncio.Task[Any]]:
         sub = bus.subscribe([keys.TELEMETRY], everything=True, maxsize=100_000)

@@ -52,6 +52,7 @@ class Intake:
         self.ledger = ledger
         self.queues: dict[int, deque[_Queued]] = {k: deque() for k in range(ledger.k)}
         self.telemetry_file: TextIO | None = None
+        self.recorder: Any = None  # a `MissionRecorder`, told every event after the ledger
 
     def push(self, src: int, event: str, data: dict[str, Any]) -> None:
         """One received telemetry body of UAV `src`: journaled, decoded, queued and pumped."""
@@ -123,6 +124,20 @@ class Intake:
                 telemetry_event=queued.name,
                 error=f"{type(exc).__name__}: {exc}"[:200],
             )
+        if self.recorder is not None:
+            try:
+                self.recorder.event(src, queued.event)
+            except Exception as exc:  # the view must never stop the instrument: it stops instead
+                log.warning("recording_stopped", error=f"{type(exc).__name__}: {exc}"[:200])
+                self.close_recorder()
+
+    def close_recorder(self) -> None:
+        if self.recorder is not None:
+            try:
+                self.recorder.close()
+            except Exception as exc:
+                log.warning("recording_not_closed", error=f"{type(exc).__name__}: {exc}"[:200])
+            self.recorder = None
 
     async def telemetry(self, sub: Any) -> None:
         """Every telemetry body the Bus subscription delivers, pushed."""

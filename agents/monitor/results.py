@@ -179,7 +179,10 @@ def _run_fields(ledger: Ledger, cfg: MonitorConfig) -> dict[str, Any]:
     for k in range(ledger.k):
         ready, final = ledger.ready.get(k), ledger.finals.get(k)
         row = {key: getattr(ready, key) if ready else None for key in ("pid", "host", "netns", "startup_s")}
-        agents.append(row | {"uav": k, "rss_mb_max": final.rss_mb_max if final else None})
+        extra = {"uav": k, "rss_mb_max": final.rss_mb_max if final else None}
+        if final is not None and final.cpu_s is not None:  # a real process (a simulated one has none)
+            extra["cpu_s"] = final.cpu_s
+        agents.append(row | extra)
     return {
         "runtime": "zenoh",
         "method": cfg.method,

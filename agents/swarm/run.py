@@ -3,9 +3,11 @@ and its result row (what broke, the phases' figures, what the world held)."""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
+from pathlib import Path
 from typing import Any
 
 import structlog
@@ -49,9 +51,12 @@ def mission_of(world: World) -> SimulatedMission:
     )
 
 
-def fly_world(world: World) -> dict[str, Any]:
-    """Fly one world; its row: the verdict of the checks, the monitor's figures, the world's kinds."""
+def fly_world(world: World, record: Path | None = None) -> dict[str, Any]:
+    """Fly one world; its row: the verdict of the checks, the monitor's figures, the world's kinds;
+    `record`: a Rerun recording of the mission there (`uavsearch view`)."""
     run = mission_of(world)
+    if record is not None:
+        run = dataclasses.replace(run, record=record)
     scene = run.scene
     checks = Checks(
         len(scene.starts),

@@ -265,6 +265,7 @@ def _mission(k: int, out: Path, say: Progress) -> tuple[int, dict[str, Any]]:
         out=out / "missions" / f"agents-{k}",
         progress=False,
         figures=False,
+        record=False,  # a measurement: no recording, no belief maps in the agents' reports
     )
     doc, rc = run_mission(opts)
     say(f"agents sweep: {k} agents, wall {doc.get('wall_s')} s, exit {rc}")
