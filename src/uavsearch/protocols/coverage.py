@@ -153,7 +153,6 @@ class Termination(Composed):
         self.decision: Decision | None = None
         self.stop: TeamStop | None = None
         self._next = gossip_s * (1.0 + me / max(team, 1))  # periods staggered across the team
-        self.sent = 0
 
     @property
     def estimate(self) -> float:
@@ -287,7 +286,6 @@ class Termination(Composed):
             self.digest_at, self.gap_opened = now, False
         if batch is None and not full and digest is None:
             return None
-        self.sent += 1
         return CoverageGossip(src=me, dst=EVERYONE, batch=batch, full=tuple(full), digest=digest, want=want)
 
     def _tell(self, now: float) -> CoverageGossip | None:
@@ -298,7 +296,6 @@ class Termination(Composed):
         ):
             return None
         self.told_at = now
-        self.sent += 1
         return CoverageGossip(src=self.me, dst=EVERYONE, stop=self.decision)
 
     # -- a UAV with nothing left in its region ---------------------------------------------------
