@@ -55,7 +55,7 @@ from uavsearch.protocols.messages import BrainMessage, CoverageGossip, EstateSha
 from uavsearch.protocols.region import ProtocolError
 from uavsearch.sim.scenes import MatchedSensor
 from uavsearch.transport import keys
-from uavsearch.transport.bus import Bus, Received
+from uavsearch.transport.bus import Bus, Received, Subscription
 from uavsearch.transport.clock import process_cpu_s
 from uavsearch.transport.process import die_with_parent
 from uavsearch.transport.session import SessionSpec, close_session, open_session
@@ -201,6 +201,7 @@ class Agent:
         if cfg.summary and cfg.state_dir is not None:
             self.summary = Summary(summary_path(cfg.state_dir, cfg.uav), cfg.uav)
         self.monitor_alive = False  # the monitor's liveliness token is there
+        self.intake: Subscription | None = None  # the brain and pose channels, handled by `take`
 
     # -- clocks and kinematics -----------------------------------------------------------------
     def floored_span(self, mission_s: float) -> float:
@@ -261,13 +262,13 @@ class Agent:
             self.refresh_neighbours()
 
     # -- tasks ---------------------------------------------------------------------------------------
-    async def intake(self, sub: Any) -> None:
-        async for msg in sub:
-            try:
-                self.on_received(msg)
-            except Exception as exc:  # a bad message must not kill the loop
-                log.exception("intake_error", uav=self.cfg.uav)
-                self.tele(tm.EV_ERROR, what="intake", detail=f"{type(exc).__name__}: {exc}"[:300])
+    def take(self, msg: Received) -> None:
+        """One message of the agent's subscription (its handler: `Subscription.handle`)."""
+        try:
+            self.on_received(msg)
+        except Exception as exc:  # a bad message must not kill the loop
+            log.exception("intake_error", uav=self.cfg.uav)
+            self.tele(tm.EV_ERROR, what="intake", detail=f"{type(exc).__name__}: {exc}"[:300])
 
     def on_received(self, msg: Received) -> None:
         body = msg.body
@@ -461,22 +462,24 @@ class Agent:
                 daemons.append(tasks.create_task(linger(self), name="linger"))
             return await self._drain_and_report()
         finally:
+            if self.intake is not None:
+                self.intake.stop_handling()
             for t in daemons:
                 t.cancel()
 
     def _start_tasks(self, bus: Bus, tasks: asyncio.TaskGroup) -> list[asyncio.Task[None]]:
         """Subscriptions, liveliness and the tasks that run from before the start to the exit."""
         channels = list(keys.AGENT_PUT_CHANNELS if self.team_start is not None else keys.AGENT_CHANNELS)
-        sub = bus.subscribe(channels, maxsize=4096)
+        self.intake = bus.subscribe(channels, maxsize=4096)
         ctl = bus.subscribe([keys.CONTROL], maxsize=64)
         alive_q = bus.watch_alive()
         bus.declare_alive()
         hellos = (
             [] if self.team_start is None else [tasks.create_task(self.team_start.hellos(), name="hellos")]
         )
+        self.intake.handle(self.take)  # until `_live` ends (`stop_handling`), as a task until cancelled
         return [
             *hellos,
-            tasks.create_task(self.intake(sub), name="intake"),
             tasks.create_task(self.control(ctl), name="control"),
             tasks.create_task(self.liveliness(alive_q), name="liveliness"),
             tasks.create_task(self.beacon(), name="beacon"),

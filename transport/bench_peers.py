@@ -6,9 +6,10 @@ session (peer mode, multicast scouting off, explicit `tcp/127.0.0.1` endpoints, 
 The receiver holds three receivers on its session, each on its own key of the same shape:
 - `bare`: a zenoh-python subscriber callback, on Zenoh's thread — the baseline, no asyncio;
 - `afr`: `asyncio_for_robotics.zenoh.Sub`, consumed by an asyncio task (`listen_reliable`);
-- `bus`: our `Bus` (profile `ideal`, a mission key, as an agent runs it), consumed by an asyncio task
-  from `Bus.subscribe`: key parse, shim verdict, CRC + HMAC check, msgpack, header and routing
-  checks, pydantic validation of the body, replay guard, rate limiter, bounded queue.
+- `bus`: our `Bus` (profile `ideal`, a mission key, as an agent runs it), consumed as an agent
+  consumes it, by a handler (`Subscription.handle`, run on the loop where a reading task would
+  be): key parse, shim verdict, CRC + HMAC check, msgpack, header and routing checks, pydantic
+  validation of the body, replay guard, rate limiter, bounded queue.
 
 Same payloads. Every message of every receiver is a pose-beacon envelope of our wire codec with the
 mission key's tag (the most frequent message of a mission), byte-identical to `wire.encode_message`
@@ -22,7 +23,7 @@ Latency (paced): slot i every 1/rate s carries one message per receiver, a third
 the receivers' order rotating from slot to slot, so none queues behind another and each goes first
 equally often. Latency = the receiver's `time.monotonic_ns()` when the application code holds the
 message's content (`bare`: in the callback, after `payload.to_bytes()`; `afr`: in the consuming task,
-after `payload.to_bytes()`; `bus`: in the consuming task, the decoded message in hand) minus the
+after `payload.to_bytes()`; `bus`: in its handler, the decoded message in hand) minus the
 stamp the publisher wrote just before `put` (CLOCK_MONOTONIC is shared by the processes of a host).
 Throughput (unpaced): per receiver in turn, a burst of N pre-encoded messages put back to back;
 messages per second between the first and the last receipt; the best of `BURST_ROUNDS` bursts, the
@@ -68,7 +69,7 @@ _U32, _F64 = struct.Struct(">I"), struct.Struct(">d")
 DESCRIPTIONS = {
     "bare": "zenoh-python subscriber callback (Zenoh thread, no asyncio): the baseline",
     "afr": "asyncio_for_robotics.zenoh.Sub, consumed by an asyncio task (listen_reliable)",
-    "bus": "uavsearch Bus (profile ideal, mission key): codec, validation, shim, replay guard; asyncio task",
+    "bus": "uavsearch Bus (profile ideal, mission key): codec, validation, shim, replay guard; agent handler",
 }
 
 
@@ -317,8 +318,9 @@ class _Receivers:
         self.bus_sub = self.bus.subscribe([keys.POSE], maxsize=capacity)
         self.tasks = [
             asyncio.create_task(self._consume_afr(self.afr.listen_reliable(fresh=True, queue_size=0), read)),
-            asyncio.create_task(self._consume_bus()),
         ]
+        bus_log = self.logs["bus"]
+        self.bus_sub.handle(lambda msg: bus_log.record(msg.seq, time.monotonic_ns(), msg.sent_t))
 
     async def _consume_afr(self, samples: Any, read: Callable[[bytes], tuple[int, float]]) -> None:
         log = self.logs["afr"]
@@ -327,11 +329,6 @@ class _Receivers:
             now = time.monotonic_ns()
             seq, sent = read(data)
             log.record(seq, now, sent)
-
-    async def _consume_bus(self) -> None:
-        log = self.logs["bus"]
-        async for msg in self.bus_sub:
-            log.record(msg.seq, time.monotonic_ns(), msg.sent_t)
 
     async def close(self) -> dict[str, Any]:
         counters = self.bus.counters()

@@ -26,6 +26,7 @@ queue (bounded; a full queue drops and counts `queue_full`).
 from __future__ import annotations
 
 import asyncio
+import contextvars
 import threading
 from collections import Counter, deque
 from collections.abc import Callable, Coroutine, Iterable
@@ -133,6 +134,62 @@ class Subscription:
         self._getters: deque[asyncio.Future[None]] = deque()
         self._zsubs: list[Any] = []
         self.closed = False
+        # handler mode (`handle`): the reader is a plain call, run where a reading task would be
+        self._handler: Callable[[Received], None] | None = None
+        self._handler_ctx: Any = None
+        self._draining = False  # a drain is scheduled or running
+        self._inline = False  # drain at once (see `handle`)
+
+    def handle(self, handler: Callable[[Received], None]) -> None:
+        """Hand every message to `handler`, a plain call, instead of to readers of `recv` / `async
+        for`; `stop_handling` ends it (so does `close`). Where a task would run `for msg in sub:
+        handler(msg)`, this runs the same calls in the same order at the same turns of the loop:
+        the first message put while nothing is pending schedules one drain (`call_soon`, in the
+        context `handle` was called in, as a task's wake-up is scheduled in the task's), and the
+        drain takes every message queued by the time it runs, as the woken task would. It saves a
+        future, a task step and a coroutine resumption per wake-up on the receive path. `handler`
+        must not raise: an error it lets through is logged, and the next message still goes to it.
+
+        Over a network that hands samples over from its own threads (Zenoh), where no schedule is
+        there to keep, the drain runs at once, in the loop callback that delivered the message: the
+        handler holds it one turn of the loop sooner. A simulated network that delivers on the loop
+        (`delivers_on_loop`) gets the scheduled drain, so a seeded simulation keeps its schedule."""
+        if self._handler is not None or self._getters:
+            raise RuntimeError("this subscription already has a reader")
+        self._handler = handler
+        self._handler_ctx = contextvars.copy_context()
+        self._inline = getattr(self.bus.session, "delivers_on_loop", None) is None
+        if self._items:
+            self._schedule_drain()
+
+    def stop_handling(self) -> None:
+        """No more messages go to the handler (what cancelling a reading task does)."""
+        self._handler = None
+
+    def _schedule_drain(self) -> None:
+        self._draining = True
+        self.bus._running_loop().call_soon(self._drain, context=self._handler_ctx)
+
+    def _drain(self) -> None:
+        """Every message queued, to the handler (a put meanwhile joins this drain, as it would
+        join a woken task's)."""
+        items = self._items
+        try:
+            while items:
+                handler = self._handler
+                if handler is None:
+                    return
+                item = items[0]
+                if item is _CLOSED:
+                    self._handler = None
+                    return
+                items.popleft()
+                try:
+                    handler(item)
+                except Exception:  # the handler's own errors are its to report; the loop goes on
+                    log.exception("subscription_handler_failed", channels=list(self.channels))
+        finally:
+            self._draining = False
 
     def qsize(self) -> int:
         return len(self._items)
@@ -192,7 +249,17 @@ class Subscription:
         return True
 
     def _wake(self) -> None:
-        """Wake the first reader still waiting (asyncio.Queue's `_wakeup_next`)."""
+        """Wake the first reader still waiting (asyncio.Queue's `_wakeup_next`), or schedule the
+        handler's drain."""
+        if self._handler is not None:
+            if self._draining:
+                return
+            if self._inline:
+                self._draining = True
+                self._drain()
+            else:
+                self._schedule_drain()
+            return
         getters = self._getters
         while getters:
             getter = getters.popleft()

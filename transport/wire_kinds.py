@@ -85,7 +85,33 @@ class PoseBeacon(_RuntimeBody):
         if not isinstance(v, list) or len(v) != 4:
             raise ValueError("pose body must be a list of 4 numbers")
         x, y, h, s = v
+        if (  # every value of the type the wire carries, within the model's rules: the fast path
+            type(x) is float
+            and type(y) is float
+            and type(h) is float
+            and type(s) is float
+            and math.isfinite(x + y + h + s)  # NaN or an infinity anywhere (or a sum that overflows)
+            and s >= 0.0
+            and type(src) is int
+            and src >= 0
+            and (dst is None or (type(dst) is int and dst >= 0))
+        ):
+            return _built(cls, {"src": src, "dst": dst, "position": (x, y), "heading": h, "speed": s})
+        # anything else (ints, bools, strings, refusals) is the model's to judge, as it always is
         return cls(src=src, dst=dst, position=(x, y), heading=h, speed=s)
+
+
+def _built(cls: type[PoseBeacon], values: dict[str, Any]) -> PoseBeacon:
+    """The instance the model's validation makes of `values`, which are already of their fields'
+    types and within their rules (what `model_construct` does, without its per-field loop): a
+    pose beacon is the most frequent body on the receive path, and its validation was a third of
+    the decode. A property test checks it equals the validated model."""
+    o = object.__new__(cls)
+    object.__setattr__(o, "__dict__", values)
+    object.__setattr__(o, "__pydantic_fields_set__", set(values))
+    object.__setattr__(o, "__pydantic_extra__", None)
+    object.__setattr__(o, "__pydantic_private__", None)
+    return o
 
 
 class Outgoing(NamedTuple):

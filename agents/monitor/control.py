@@ -135,10 +135,8 @@ class Monitor:
         sub = bus.subscribe([keys.TELEMETRY], everything=True, maxsize=100_000)
         alive_q = bus.watch_alive()
         bus.declare_alive()  # agents stop by themselves if the monitor disappears
-        return [
-            asyncio.create_task(self.intake.telemetry(sub)),
-            asyncio.create_task(self.intake.liveliness(alive_q)),
-        ]
+        sub.handle(self.intake.take)  # until the Bus closes with the mission
+        return [asyncio.create_task(self.intake.liveliness(alive_q))]
 
     async def _mission(self) -> dict[str, Any]:
         """Ready, start, supervise, stop, drain, report, exit; the metrics document."""

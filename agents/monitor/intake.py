@@ -139,12 +139,11 @@ class Intake:
                 log.warning("recording_not_closed", error=f"{type(exc).__name__}: {exc}"[:200])
             self.recorder = None
 
-    async def telemetry(self, sub: Any) -> None:
-        """Every telemetry body the Bus subscription delivers, pushed."""
-        async for msg in sub:
-            body = msg.body
-            if isinstance(body, Telemetry):
-                self.push(msg.src, body.event, dict(body.data))
+    def take(self, msg: Any) -> None:
+        """A telemetry body of the Bus subscription, pushed (its handler: `Subscription.handle`)."""
+        body = msg.body
+        if isinstance(body, Telemetry):
+            self.push(msg.src, body.event, dict(body.data))
 
     async def liveliness(self, q: asyncio.Queue[tuple[int, bool]]) -> None:
         """Liveliness tokens appearing and vanishing, into the ledger."""

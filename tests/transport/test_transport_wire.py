@@ -275,6 +275,50 @@ def test_fast_header_check_agrees_with_the_pydantic_model(mutations):
     assert (wire.header_error(values + [None]) is None) == model_ok, fields
 
 
+pose_values = st.one_of(
+    st.floats(),
+    st.floats(-1e308, 1e308),
+    st.integers(-(2**70), 2**70),
+    st.booleans(),
+    st.none(),
+    st.text(max_size=4),
+    st.just("1.5"),
+    st.just(-0.0),
+)
+
+
+@settings(max_examples=1500, deadline=None)
+@given(
+    st.lists(pose_values, min_size=4, max_size=4),
+    st.one_of(st.integers(-2, 2**31), st.booleans()),
+    st.one_of(st.none(), st.integers(-2, 5), st.booleans()),
+)
+def test_a_pose_beacon_from_the_wire_is_the_model_validation_would_make(v, src, dst):
+    # the fast path of `PoseBeacon.from_wire` (floats within the rules: no validation call) must
+    # refuse what the model refuses and build what the model builds, field types and all
+    from pydantic import ValidationError
+
+    x, y, h, s = v
+    try:
+        want = PoseBeacon(src=src, dst=dst, position=(x, y), heading=h, speed=s)
+    except ValidationError:
+        want = None
+    try:
+        got = PoseBeacon.from_wire(src, dst, list(v))
+    except ValidationError:
+        got = None
+    if want is None:
+        assert got is None, (v, src, dst)
+        return
+    assert got is not None, (v, src, dst)
+    assert got == want and hash(got) == hash(want) and repr(got) == repr(want)
+    assert got.model_fields_set == want.model_fields_set
+    assert [type(a) for a in (*got.position, got.heading, got.speed)] == [float] * 4
+    assert got.model_dump() == want.model_dump()
+    with pytest.raises(ValidationError):
+        got.speed = 1.0  # frozen, as the model
+
+
 @settings(max_examples=200, deadline=None)
 @given(
     st.integers(0, 2**31 - 1),
