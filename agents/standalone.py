@@ -197,6 +197,7 @@ class Summary:
         self.path = path
         self.uav = uav
         self.decided = False
+        self.finalized = False  # this incarnation wrote its final summary
         self.incarnations = 1
         try:
             before = json.loads(path.read_text())
@@ -233,6 +234,11 @@ class Summary:
             self._append(["d", *(data[k] for k in ("t", "by", "at", "estimate"))])
 
     def write(self, agent: Agent, *, final: bool) -> None:
+        """Rewrite `summary.json`; once a final one is written, a later stats tick's (the stats task
+        runs on while the agent waits for `exit`) leaves it alone."""
+        if self.finalized and not final:
+            return
+        self.finalized = self.finalized or final
         brain = agent.brain
         term = brain.termination
         doc = {

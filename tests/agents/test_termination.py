@@ -133,3 +133,25 @@ def test_a_restarted_agent_carries_its_summary_on(tmp_path: Path) -> None:
     assert sorted(got) == [2] and got[2]["sensings"] == [[1.0, 3, 4, 0, 0], [9.2, 3, 5, 1, 1]]
     assert got[2]["travel"] == 1.5
     assert got[2]["decision"] == {"t": 9.0, "by": 0, "at": 8.0, "estimate": 0.81}  # the one it stopped on
+
+
+def test_a_final_summary_is_not_overwritten_by_a_later_stats_tick(tmp_path: Path) -> None:
+    """The stats task runs on while the agent waits for `exit` after its final summary: its next
+    tick must not write the summary back to non-final (`collect` would then see a UAV that never
+    finished; seen once in a --no-monitor mission)."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    brain = SimpleNamespace(termination=None, flooded={(0, 1): 1}, region=np.zeros((2, 2), dtype=bool))
+    agent = SimpleNamespace(
+        brain=brain, cfg=SimpleNamespace(mission="m"), team_start=None, stop_reason="decided",
+        clock=SimpleNamespace(mission=lambda: 5.0), bus=None,
+    )  # fmt: skip
+    path = tmp_path / "uav-0.summary.json"
+    s = Summary(path, 0)
+    s.write(agent, final=False)  # type: ignore[arg-type]
+    assert json.loads(path.read_text())["final"] is False
+    s.write(agent, final=True)  # type: ignore[arg-type]
+    s.write(agent, final=False)  # type: ignore[arg-type]  # the stats tick after it
+    assert json.loads(path.read_text())["final"] is True
