@@ -276,7 +276,9 @@ class Agent:
         self.watch.spoke(msg.src, self.clock.monotonic())
         if isinstance(body, PoseBeacon):
             self.on_beacon(msg.src, body)
-            self.brain.heard(msg.src, self.clock.mission())
+            told = self.brain.heard(msg.src, self.clock.mission())
+            if told.messages:  # it holds the sender dead: a dead notice
+                self.apply(told)
             self.robust.arm()  # its retry budgets may have been renewed
             return
         if isinstance(body, Hello):

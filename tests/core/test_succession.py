@@ -657,3 +657,24 @@ def test_an_offer_to_the_dead_is_let_go_so_a_later_rejection_cannot_reclaim_it()
     m.declare(d, e)
     quiet(m)  # safe after every step: no cell with two acting owners
     assert m.brains[a].stats.cells_reclaimed == 0
+
+
+def test_a_uav_declared_dead_while_alive_is_told_by_the_peers_that_hear_it() -> None:
+    """UAV 1 lost sight of UAV 0 (a freeze of 1 past its lease, a partition of the liveliness plane)
+    and declares it dead although 0 lives: the survivors take 0's cells and exchange their shares
+    among themselves, so nothing tells 0, which searches on in its old region (seen over Zenoh: 394
+    cells owned twice). A survivor that hears 0's beacons tells it (`Brain.heard`): 0 voids its
+    region and rejoins empty, and every cell has one acting owner again."""
+    m = SuccessionTeam()
+    m.setup(seed=3, n=4)
+    m.net.inflight += m.brains[1].declare_dead(0, m.net.now).messages
+    m.net.quiesce()
+    assert acting_owners(m.brains, m.net).max() == 2  # the window: 0 does not know
+    assert all(b.succession.dead == {0: 0} for b in m.brains[1:])
+    m.net.inflight += m.brains[2].heard(0, m.net.now).messages  # one beacon of 0, heard by 2
+    assert m.brains[2].heard(0, m.net.now).messages == ()  # at most once per retry window
+    m.net.quiesce()
+    m.safe()
+    count = sum(b.region.astype(int) for b in m.brains)
+    assert int((count == 0).sum()) == 0 and count.max() == 1
+    assert not any(b.succession.suspended for b in m.brains)

@@ -32,6 +32,8 @@ from uavsearch.protocols.messages import BrainMessage, Cell, Record, RecordId, R
 from uavsearch.protocols.notices import BrainStats, Notice, ProtocolState, Rejected, Step
 from uavsearch.protocols.region import CellLedger, Regions
 
+_NO_STEP = Step((), ())  # a step of nothing (its notices wait for the next step)
+
 
 class Brain:
     """One UAV's brain (see the module docstring)."""
@@ -146,19 +148,24 @@ class Brain:
         for peer in sorted(returned - entered):
             self.protocols.contact(peer, False, self._now)
 
-    def heard(self, peer: int, now: float) -> None:
+    def heard(self, peer: int, now: float) -> Step:
         """Robust: the host heard `peer` (a pose beacon). Once per `Backoff.bound_s()` mission
         seconds this renews the retry budgets towards it, so an item whose budget ran out while the
         peer stayed in contact is tried again: retransmissions stay bounded per such window (at
         most `retry_budget` per item), and never stop for good while the link works at all, which
-        liveness under any loss rate below 1 needs."""
+        liveness under any loss rate below 1 needs. In the same window, a peer this UAV holds dead
+        is told so (`Takeover.heard_dead`): it is alive, and acts on its old region until it knows."""
         self._tick(now)
         if not self.robust or peer == self.uav:
-            return
+            return _NO_STEP
         last = self._renewed_at.get(peer)
         if last is None or self._now - last >= self.protocols.backoff.bound_s():
             self._renewed_at[peer] = self._now
             self.protocols.contact(peer, False, self._now)
+            told = [] if self.succession is None else self.succession.heard_dead(peer)
+            if told:
+                return self._step(told)
+        return _NO_STEP
 
     def _tick(self, now: float) -> None:
         if not math.isfinite(now):

@@ -256,6 +256,19 @@ class TakeoverProtocol(Composed):
         """The host judged `peer` gone for good: a takeover round starts (nothing if it knew)."""
         return self._begin_round() if self.machine.judge_gone(peer) else []
 
+    def heard_dead(self, peer: int) -> list[BrainMessage]:
+        """The host heard `peer` (a pose beacon), which this UAV holds dead: tell it so (the dead
+        notice its own messages would get, `gate`). A UAV declared dead while it lived, by a peer
+        that lost sight of it (a freeze of that peer past its lease, a partition of the liveliness
+        plane), acts on its old region until it hears it; the survivors that hold it dead exchange
+        shares only among themselves, so without this nobody that still hears it may tell it
+        (a Zenoh mission, agent 1 frozen 15 s: it declared agent 0 dead on waking, the others took
+        agent 0's cells, and agent 0 searched on with 394 cells owned twice). The host asks at most
+        once per retry window per peer (`Brain.heard`)."""
+        if peer not in self.machine.dead or self.machine.voided:
+            return []
+        return [self.machine.dead_notice(peer)]
+
     def peer_back(self, peer: int, now: float) -> list[BrainMessage]:
         q = self.machine.peer_back(peer, now)
         return [] if q is None else [q]
