@@ -394,8 +394,10 @@ class Agent:
             "brain_recv": dict(self.brain_recv),
             "pos": list(self.position()),
         }
-        if self.cfg.belief_telemetry:
+        if self.cfg.belief_telemetry:  # the view's: the belief map, the region messages the shim dropped
             out["belief"], out["belief_shape"] = tm.belief_to_hex(self.brain.belief, self.params.clip)
+            if drops := self.bus.take_drops():
+                out["drops"] = [list(d) for d in drops]
         return out
 
     # -- lifecycle ---------------------------------------------------------------------------------

@@ -246,7 +246,8 @@ def cmd_monitor(args: argparse.Namespace) -> int:
         mission_timeout_s=args.mission_timeout,
         startup_timeout_s=args.startup_timeout,
         progress=not args.quiet,
-        observe=args.observe,
+        observe=args.observe or args.passive,
+        passive=args.passive,
         record=args.record,
         view_url=args.view_url,
     )
@@ -270,9 +271,6 @@ def cmd_mission(args: argparse.Namespace) -> int:
     if args.view:
         from .view.serve import start_view
 
-        if args.no_monitor:
-            print("uavsearch mission: --view shows what the monitor sees: drop --no-monitor", file=sys.stderr)
-            return 2
         server = start_view("mission")
         if server is None:
             return 2
@@ -654,8 +652,9 @@ def _add_belief_telemetry(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--belief-telemetry",
         action="store_true",
-        help="send this UAV's belief map (at most 32 x 32, one byte a cell) with each stats report, for "
-        "the mission's recording (uavsearch view; the launcher sets it when it records)",
+        help="send this UAV's belief map (at most 32 x 32, one byte a cell), and the region messages its "
+        "shim dropped, with each stats report, for the mission's recording (uavsearch view; the "
+        "launcher sets it when it records)",
     )
 
 
@@ -665,14 +664,15 @@ def _add_view(p: argparse.ArgumentParser) -> None:
         "--view",
         action="store_true",
         help="watch the mission live in the browser: starts a Rerun server on 127.0.0.1 and prints the "
-        "URL to open (needs uavsearch[view]; every mission with a monitor writes OUT/mission.rrd "
-        "when Rerun is installed; docs/view.md)",
+        "URL to open (needs uavsearch[view]; every mission writes OUT/mission.rrd when Rerun is "
+        "installed; docs/view.md)",
     )
     p.add_argument(
         "--no-record",
         action="store_true",
-        help="write no OUT/mission.rrd (by default a mission with a monitor records itself when Rerun is "
-        "installed, and its agents send their belief maps with their stats reports)",
+        help="write no OUT/mission.rrd (by default a mission records itself when Rerun is installed, "
+        "and its agents send their belief maps with their stats reports; with --no-monitor a passive "
+        "observer, which the team cannot see, records it)",
     )
     p.add_argument(
         "--view-for",
@@ -736,6 +736,13 @@ def _register_monitor(sub: argparse._SubParsersAction) -> None:  # type: ignore[
         action="store_true",
         help="the team starts by itself (agents with --mission or --self-start): send no start, "
         "only watch and measure",
+    )
+    p.add_argument(
+        "--passive",
+        action="store_true",
+        help="only listen, for a team with no monitor (mission --no-monitor): no liveliness token, no "
+        "command; ends when every agent sent its final report. Its metrics are what it saw, not the "
+        "mission's (those come from uavsearch collect). Implies --observe",
     )
     p.add_argument(
         "--record", type=Path, metavar="FILE.rrd", help="record the mission for Rerun (uavsearch[view])"

@@ -123,7 +123,8 @@ class AgentConfig(ProcessConfig):
     # leaves by itself, when no monitor watches (the monitor's quiescence, by default)
     linger_s: float = 30.0
     # the view (`uavsearch.agents.view`): each stats report carries this UAV's belief map, max-pooled
-    # to at most 32 x 32 cells and quantised on a log scale to one byte a cell (`belief_telemetry`)
+    # to at most 32 x 32 cells and quantised on a log scale to one byte a cell (`belief_telemetry`),
+    # and the region requests and grants its shim dropped since the last report, one by one
     belief_telemetry: bool = False
 
 

@@ -237,6 +237,7 @@ class Mission:
         self.out = out = self.opts.out or Path("out") / f"mission-{mission}"
         _make_out(out)
         shutil.rmtree(out / "state", ignore_errors=True)  # a new mission starts with no journal
+        shutil.rmtree(out / "observer", ignore_errors=True)
         for stale in (
             "metrics.json",
             "started.json",
@@ -367,6 +368,8 @@ class Mission:
         quiet = [] if self.opts.progress else ["--quiet"]
         router = self._start_router(quiet)
         monitor = self._start_monitor(common, out, quiet) if self.opts.monitor else None
+        watched = not self.opts.monitor and self.recording
+        observer = _start_observer(self, common, out, quiet) if watched else None
         agents = self._start_agents(common)
         write_json({n: p.pid for n, p in self.procs.items()}, out / "processes.json", indent=None)
         if self.opts.faults:
@@ -376,6 +379,8 @@ class Mission:
             self.chaos.start()
         self._supervise(router, monitor, agents)
         self._await_agents(agents)
+        if observer is not None:
+            _end_observer(self, observer)
 
     def _start_router(self, quiet: list[str]) -> subprocess.Popen[bytes]:
         """The router, once it listens on the endpoint (15 s at most)."""
@@ -401,15 +406,14 @@ class Mission:
 
     @property
     def recording(self) -> bool:
-        """The monitor records the mission, to OUT/mission.rrd or live to `view_url` (or both): the
-        agents then send their belief maps."""
-        return self.records_file or (self.opts.monitor and self.opts.view_url is not None)
+        """The mission is recorded, to OUT/mission.rrd or live to `view_url` (or both), by the
+        monitor or, with no monitor, by a passive observer: the agents then send their belief maps."""
+        return self.records_file or self.opts.view_url is not None
 
     @property
     def records_file(self) -> bool:
-        """The monitor writes OUT/mission.rrd: it runs, `record` is on and Rerun is installed."""
-        o = self.opts
-        return o.monitor and o.record and importlib.util.find_spec("rerun") is not None
+        """OUT/mission.rrd is written: `record` is on and Rerun is installed."""
+        return self.opts.record and importlib.util.find_spec("rerun") is not None
 
     def _start_monitor(self, common: list[str], out: Path, quiet: list[str]) -> subprocess.Popen[bytes]:
         o = self.opts
@@ -424,11 +428,7 @@ class Mission:
         ]
         if not o.figures:
             args.append("--no-figures")
-        if self.records_file:
-            args += ["--record", str(out / "mission.rrd")]
-        if o.view_url is not None:
-            args += ["--view-url", o.view_url]
-        return self.spawn("monitor", [*args, *quiet])
+        return self.spawn("monitor", [*args, *_recording_args(self, out), *quiet])
 
     def _start_agents(self, common: list[str]) -> dict[int, subprocess.Popen[bytes]]:
         if self.record.local:  # the mission file, and the network this host gives
@@ -571,3 +571,40 @@ def _on_term(signum: int, frame: Any) -> None:
 def run_mission(opts: MissionOptions) -> tuple[dict[str, Any], int]:
     """Run one mission on this host; returns (metrics document, exit code)."""
     return Mission(opts).run()
+
+
+def _recording_args(m: Mission, out: Path) -> list[str]:
+    """The monitor's (or the observer's) recording arguments: OUT/mission.rrd and the live view."""
+    o = m.opts
+    args = ["--record", str(out / "mission.rrd")] if m.records_file else []
+    return args + (["--view-url", o.view_url] if o.view_url is not None else [])
+
+
+def _start_observer(m: Mission, common: list[str], out: Path, quiet: list[str]) -> subprocess.Popen[bytes]:
+    """With no monitor: a passive observer (`monitor --passive`), which the team cannot see (no
+    liveliness token, no command), records the mission. Its own metrics go to OUT/observer; the
+    mission's come from the agents' summaries (`uavsearch collect`)."""
+    o = m.opts
+    args = ["monitor", *common, "--agents", str(o.agents), "--out", str(out / "observer"), "--passive"]
+    args += ["--mission-timeout", repr(o.mission_timeout_s)]
+    args += ["--startup-timeout", repr(o.startup_timeout_s)]
+    return m.spawn("observer", [*args, "--no-figures", *_recording_args(m, out), *quiet])
+
+
+OBSERVER_GRACE_S = 2.0  # wall: after the team exited, no telemetry can come any more
+
+
+def _end_observer(m: Mission, observer: subprocess.Popen[bytes]) -> None:
+    """The observer ends by itself once every agent's final report is in. After the team exited
+    nothing more can come (a final report lost as its agent closed its session, or an agent killed
+    for good, would keep it waiting): `OBSERVER_GRACE_S`, then SIGTERM (it closes its recording),
+    then 10 s more."""
+    try:
+        observer.wait(OBSERVER_GRACE_S)
+        return
+    except subprocess.TimeoutExpired:
+        observer.terminate()
+    try:
+        observer.wait(10.0)
+    except subprocess.TimeoutExpired:
+        m.record.notes.append("the passive observer did not stop: its recording may be cut short")

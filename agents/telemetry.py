@@ -23,6 +23,7 @@ whose `event` is the kind and `data` the model's fields; every event carries `t`
 | `msg_recv` (`MsgRecv`)       | not sent (`brain_recv` counts them)    | kind, channel, src                |
 | `error` (`Error`)            | a ProtocolError or a crash             | what, detail                      |
 | `stats` (`Stats`)            | every 0.5 s (K/16 s for K > 8 UAVs)    | counters, brain, agent, brain_recv |
+|                              | (recorded: also belief, drops)         |                                   |
 | `final` (`Final`)            | after the `report` command             | `stats`' and region, dsf_records  |
 
 A sense's seq is its record's; an aborted arrival's short is the distance not flown; a message's
@@ -250,6 +251,9 @@ class Stats(TelemetryEvent):
     pos: Point | None = None
     belief: str | None = None  # with `belief_telemetry`: `belief_to_hex` of the UAV's belief map
     belief_shape: tuple[int, int] | None = None
+    # with `belief_telemetry`: the region requests and grants its shim dropped since the last
+    # report, one by one (mission t, channel, sender, reason)
+    drops: tuple[tuple[float, str, int, str], ...] = ()
 
 
 class Final(Stats):

@@ -116,6 +116,7 @@ class _Route(NamedTuple):
 
 
 _CLOSED = object()
+_DROPS_NAMED = frozenset({keys.REGION_REQUEST, keys.REGION_GRANT})  # `Bus.take_drops`
 
 
 class Subscription:
@@ -366,6 +367,9 @@ class Bus:
         self._routes: dict[str, _Route | None] = {}
         self._subs: list[Subscription] = []
         self._timers: set[asyncio.TimerHandle] = set()
+        # the shim's drops of region requests and grants, one by one (mission t, channel, src,
+        # reason), for whoever wants to show them (`take_drops`); the latest 256
+        self._drops: deque[tuple[float, str, int, str]] = deque(maxlen=256)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._intake_lock = threading.Lock()
         self._intake_pending = 0
@@ -571,6 +575,8 @@ class Bus:
         verdict = link.decide(self.clock.mission())
         if verdict.drop is not None:
             c.dropped[verdict.drop] += 1
+            if ch in _DROPS_NAMED:
+                self._drops.append((round(self.clock.mission(), 4), ch, parts.src, verdict.drop))
             return
         for copy in verdict.copies:
             payload = data
@@ -612,6 +618,8 @@ class Bus:
             and not shim.in_range(ch, res.envelope.pos, self.position(), self.clock.mission())
         ):
             c.dropped["out_of_range"] += 1
+            if ch in _DROPS_NAMED:
+                self._drops.append((round(self.clock.mission(), 4), ch, parts.src, "out_of_range"))
             return
         if delay_s > 0:
             loop = self._running_loop()
@@ -677,6 +685,13 @@ class Bus:
         return q
 
     # ------------------------------------------------------------------ introspection
+
+    def take_drops(self) -> list[tuple[float, str, int, str]]:
+        """The region requests and grants the shim dropped since the last call, one by one: (mission
+        t, channel, sender, reason)."""
+        out = list(self._drops)
+        self._drops.clear()
+        return out
 
     def pending_deliveries(self) -> int:
         """Messages held by the shim's delays and not yet delivered."""

@@ -44,6 +44,10 @@ class MonitorConfig(ProcessConfig):
     # the team starts by itself (`uavsearch.agents.standalone`): the monitor sends no `start`, it
     # waits for the agents' own `started` and counts mission time from their origin
     observe: bool = False
+    # only listen (a team with no monitor, `mission --no-monitor`, recorded): no liveliness token and
+    # no command, so the team cannot tell it is there; it ends when every agent sent its final
+    # report (or on SIGTERM). Implies `observe`
+    passive: bool = False
     # a Rerun recording of the mission (`uavsearch.agents.view`): to this `.rrd`, and live to the
     # view server at `view_url`; nothing when Rerun is not installed
     record: Path | None = None

@@ -48,7 +48,9 @@ class Monitor:
         self.intake = Intake(cfg, host, self.ledger)
         self.k = self.setup.k
         if cfg.record is not None or cfg.view_url is not None:
-            self.intake.recorder = open_recorder(cfg, self.setup, host)
+            self.intake.recorder = rec = open_recorder(cfg, self.setup, host)
+            if rec is not None:  # the legs after T_end apart, as L_team leaves them out
+                rec.ended = lambda: self.ledger.ev.ended
         self.bus: Bus | None = None
         self.progress = Progress("monitor", enabled=cfg.progress, clock=self.clock)
         self.end_reason: str | None = None
@@ -134,7 +136,8 @@ class Monitor:
     def _start_intake(self, bus: Bus) -> list[asyncio.Task[Any]]:
         sub = bus.subscribe([keys.TELEMETRY], everything=True, maxsize=100_000)
         alive_q = bus.watch_alive()
-        bus.declare_alive()  # agents stop by themselves if the monitor disappears
+        if not self.cfg.passive:  # a passive observer leaves no trace the team could see
+            bus.declare_alive()  # agents stop by themselves if the monitor disappears
         sub.handle(self.intake.take)  # until the Bus closes with the mission
         return [asyncio.create_task(self.intake.liveliness(alive_q))]
 
@@ -142,8 +145,10 @@ class Monitor:
         """Ready, start, supervise, stop, drain, report, exit; the metrics document."""
         cfg = self.cfg
         self.progress(f"waiting for {self.k} agents on mission {cfg.mission!r}")
-        if not await (self._await_team() if cfg.observe else self._await_ready()):
+        if not await (self._await_team() if cfg.observe or cfg.passive else self._await_ready()):
             return self.finish(started=False)
+        if cfg.passive:
+            return await self._listen()
         if not cfg.observe:
             await self._start_barrier()
         self.progress(f"mission started: {self.k} agents, profile {cfg.profile}, speed x{cfg.speed:g}")
@@ -162,6 +167,28 @@ class Monitor:
         await self._collect_reports()
         self.control(tm.CMD_EXIT)
         await asyncio.sleep(0)  # let the put leave before the summary work
+        return self.finish(started=True)
+
+    async def _listen(self) -> dict[str, Any]:
+        """A passive observer's mission: watch until every agent that can still report has sent its
+        final report (or the mission timeout); nothing is sent."""
+        self._mark_start()
+        led, last_print = self.ledger, 0.0
+        while True:
+            await asyncio.sleep(0.1)
+            self.intake.pump()
+            self.intake.check_down()
+            now = self.clock()
+            if now - last_print >= 1.0:
+                last_print = now
+                self.progress(self._status())
+            if led.expected() <= set(led.finals):
+                self.end_reason = "every UAV sent its final report (a passive observer)"
+                break
+            if now - (self.wall_start or now) > self.cfg.mission_timeout_s:
+                self.end_reason = f"mission timeout ({self.cfg.mission_timeout_s:.0f}s wall)"
+                break
+        self.ledger.stop()
         return self.finish(started=True)
 
     async def _await_ready(self) -> bool:
@@ -321,7 +348,8 @@ def run_monitor(cfg: MonitorConfig) -> tuple[dict[str, Any], int]:
     try:
         doc = asyncio.run(main())
     except asyncio.CancelledError:  # SIGINT/SIGTERM before the end: the results flown so far
-        mon.end_reason = mon.end_reason or "interrupted (signal to the monitor)"
+        stopped = "stopped after the team exited (a passive observer)" if cfg.passive else ""
+        mon.end_reason = mon.end_reason or stopped or "interrupted (signal to the monitor)"
         try:
             return mon.finish(started=bool(mon.ledger.started)), 130
         except Exception:  # a half-built ledger must not hide the interruption

@@ -55,8 +55,12 @@ def _recording_of(target: Path, out: Path | None, protocol: str, termination: st
         rrd = out or target / "mission.rrd"
         if out is None and rrd.exists():
             return rrd
-        if not (target / "telemetry.jsonl").exists() or not (target / "scene.json").exists():
-            raise ValueError(f"{target}: no telemetry.jsonl and scene.json (a mission flown with a monitor?)")
+        logs = (target / "telemetry.jsonl", target / "observer" / "telemetry.jsonl")
+        if not any(p.exists() for p in logs) or not (target / "scene.json").exists():
+            raise ValueError(
+                f"{target}: no mission.rrd, and no telemetry.jsonl and scene.json to make one of (a mission "
+                "flown with --no-monitor --no-record keeps no telemetry)"
+            )
         _writable(rrd)
         n = record_telemetry(target, rrd)
         if n == 0:
@@ -136,8 +140,9 @@ def _replay_row(path: Path, row: object, rrd: Path) -> Path:
 
 
 def record_telemetry(out: Path, rrd: Path, url: str | None = None) -> int:
-    """Record the mission in `out` (its `scene.json`, `telemetry.jsonl` and, when there, `chaos.json`
-    and `mission.json`) to `rrd`; returns how many events went in."""
+    """Record the mission in `out` (its `scene.json`, `telemetry.jsonl` (or its passive observer's,
+    `observer/telemetry.jsonl`) and, when there, `chaos.json` and `mission.json`) to `rrd`; returns
+    how many events went in."""
     from uavsearch.sim.scenes import Scene
 
     from .. import telemetry as tm
@@ -153,7 +158,10 @@ def record_telemetry(out: Path, rrd: Path, url: str | None = None) -> int:
     if mission.exists():
         params_json = load_mission_file(mission).params_json()
     params = mission_params(scene, params_json)
-    lines = [ln for ln in telemetry_lines(out / "telemetry.jsonl") if ln is not None]
+    log = out / "telemetry.jsonl"
+    if not log.exists():  # a mission with no monitor: its passive observer's
+        log = out / "observer" / "telemetry.jsonl"
+    lines = [ln for ln in telemetry_lines(log) if ln is not None]
     events: list[tuple[float, int, int, tm.TelemetryEvent]] = []
     bad: Counter[str] = Counter()
     for i, ln in enumerate(lines):

@@ -7,8 +7,10 @@ Entities, on one timeline `mission` (mission seconds):
 - `/map/regions` — who owns each cell (each UAV's colour, pale), as they change;
 - `/map/inspection` — the inspection status of Fig. 8: never inspected, inspected once, by two or
   more UAVs;
-- `/map/uav<K>` — each UAV's position and heading, `/map/uav<K>/path` its trajectory and
-  `/map/uav<K>/fov` its detection disc (R_max);
+- `/map/uav<K>` — each UAV's position and heading, `/map/uav<K>/path` its trajectory (the legs
+  L_team counts), `/map/uav<K>/after_t_end` its flights after the monitor's T_end (under the
+  paper's rule L_team stops counting there; dimmer) and `/map/uav<K>/fov` its detection disc
+  (R_max);
 - `/map/found` — targets as they are found; `/map/truth` — every target, hidden in the default
   view (add it to the view to show them);
 - `/map/records` — the cells of positive DSF records as they spread (one point per record and
@@ -18,7 +20,9 @@ Entities, on one timeline `mission` (mission seconds):
   latest of every UAV;
 - `/plots/coverage/team` and `/plots/targets/found`; `/plots/messages/<channel>` — messages sent;
 - `/log/protocol` (region requests and grants, decisions, resyncs), `/log/records` (DSF records
-  sent), `/log/faults` (process faults, partitions, drops counted by the receivers).
+  sent), `/log/faults` (process faults, partitions, drops counted by the receivers); a region
+  request or grant the receiver's shim dropped is logged in `/log/protocol` one by one, at the
+  time it was dropped, named after the latest such message its sender sent it.
 
 Map images are logged at most every `frame_s` mission seconds (0.5), and at the end.
 """
@@ -26,6 +30,7 @@ Map images are logged at most every `frame_s` mission seconds (0.5), and at the 
 from __future__ import annotations
 
 import colorsys
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -85,13 +90,22 @@ class MissionRecorder:
         self.seen_by = np.zeros((k, *self.grid), dtype=bool)
         self.targets = {(int(t[0]), int(t[1])) for t in scene.truth.targets}
         self.found: set[tuple[int, int]] = set()
-        self.paths: list[list[list[float]]] = [[] for _ in range(k)]
+        self.paths: list[list[list[float]]] = [[] for _ in range(k)]  # the legs L_team counts
+        # the flights after T_end (under the paper's rule L_team stops counting there): their own
+        # strips, one per stretch, and whether the current leg is one of them
+        self.after: list[list[list[list[float]]]] = [[] for _ in range(k)]
+        self.late_leg: dict[int, bool] = {}
+        self.here: list[list[float]] = [_xy(s) for s in scene.starts]
+        # whether the monitor's T_end has passed (its ledger's, set by the monitor); never, by default
+        self.ended: Callable[[], bool] = lambda: False
         self.records: dict[tuple[int, int], tuple[int, int]] = {}  # record id -> cell (positives)
         self.holders: dict[tuple[int, int], set[int]] = {}
         self.sent: dict[str, int] = {}
         self.beliefs: dict[int, np.ndarray] = {}
         self.flying: dict[int, bool] = {}
         self.dropped: dict[tuple[int, str, str], int] = {}
+        # region messages sent, per (sender, receiver, channel): (mission t, what), to name a drop
+        self.region_sent: dict[tuple[int, int, str], list[tuple[float, str]]] = {}
         self.t = 0.0
         self._frame_at = -np.inf
         self._dirty = False
@@ -173,27 +187,43 @@ class MissionRecorder:
             self._hold(src, (src, ev.seq))
 
     def _fly(self, src: int, ev: tm.Move | tm.Arrive) -> None:
-        """A leg: the trajectory takes it in whole when the UAV sets off (as L_team counts it), and
-        its end is moved to where the UAV stopped when a flight is cut short."""
-        path = self.paths[src]
+        """A leg, as L_team counts it: the trajectory takes it in whole when the UAV sets off, and
+        its end is moved to where the UAV stopped when a flight is cut short. After T_end (the
+        ledger's, `ended`) L_team counts no more: a leg begun then goes to `/after_t_end`, and a
+        counted leg cut short then stays whole in the trajectory, as in L_team."""
+        path, late = self.paths[src], self.ended()
         if isinstance(ev, tm.Move):
             target: list[float] | None = _xy(ev.to)
-            if ev.frm is not None and (not path or path[-1] != _xy(ev.frm)):
-                path.append(_xy(ev.frm))
-            here = path[-1] if path else _xy(ev.to)
-            path.append(_xy(ev.to))
-            self.flying[src] = True
-        else:
-            target = None
-            if self.flying.get(src) and path:
-                path[-1] = _xy(ev.pos)
+            here = self.here[src] if ev.frm is None else _xy(ev.frm)
+            if late:
+                stretches = self.after[src]
+                if not stretches or stretches[-1][-1] != here:
+                    stretches.append([here])
+                stretches[-1].append(_xy(ev.to))
             else:
-                path.append(_xy(ev.pos))
+                if ev.frm is not None and (not path or path[-1] != here):
+                    path.append(here)
+                path.append(_xy(ev.to))
+            self.flying[src], self.late_leg[src] = True, late
+        else:
+            target, here = None, _xy(ev.pos)
+            if self.flying.get(src) and self.late_leg.get(src) and self.after[src]:
+                self.after[src][-1][-1] = here
+            elif self.flying.get(src) and path:
+                if not late:
+                    path[-1] = here
+            elif late:
+                self.after[src].append([here])
+            else:
+                path.append(here)
             self.flying[src] = False
-            here = path[-1]
+        self.here[src] = here
         color = self.colors[src]
         self.c.points(f"/map/uav{src}", [here], color, 0.7, labels=[f"UAV {src}"])
         self.c.strips(f"/map/uav{src}/path", [self.paths[src]], color, 0.12)
+        if self.after[src]:
+            dim = (color[0] // 2 + 64, color[1] // 2 + 64, color[2] // 2 + 64)
+            self.c.strips(f"/map/uav{src}/after_t_end", self.after[src], dim, 0.06)
         r = self.params.r_max
         ring = [[here[0] + r * np.cos(a), here[1] + r * np.sin(a)] for a in np.linspace(0, 2 * np.pi, 33)]
         self.c.strips(f"/map/uav{src}/fov", [ring], color, 0.06)
@@ -225,9 +255,9 @@ class MissionRecorder:
                 self.c.text("/log/records", f"UAV {src} -> {to}: {len(recs)} records ({ids})")
         elif ev.kind in ("region_request", "region_grant"):
             cells = body.get("c") or body.get("y") or []
-            self.c.text(
-                "/log/protocol", f"UAV {src} -> {to}: {ev.kind.replace('_', ' ')} ({len(cells)} cells)"
-            )
+            what = f"{ev.kind.replace('_', ' ')} ({len(cells)} cells)"
+            self.c.text("/log/protocol", f"UAV {src} -> {to}: {what}")
+            self.region_sent.setdefault((src, ev.dst, ev.channel), []).append((float(ev.t), what))
         elif ev.kind == "coverage" and body.get("s") is not None:
             self.c.text("/log/protocol", f"UAV {src} -> {to}: the team's stop decision {body['s']}")
 
@@ -251,6 +281,13 @@ class MissionRecorder:
         self.c.points("/map/records", xy, colors, 0.08)
 
     def _drops(self, src: int, ev: tm.Stats) -> None:
+        for t, channel, sender, reason in ev.drops:  # region messages, one by one, at their time
+            sent = [w for ts, w in self.region_sent.get((sender, src, channel), []) if ts <= t + 1e-3]
+            what = sent[-1] if sent else channel.replace("/", " ")  # the latest it can have been
+            self.c.at(t)
+            self.c.text("/log/protocol", f"UAV {sender} -> UAV {src}: {what} DROPPED by the shim ({reason})")
+        if ev.drops:
+            self.c.at(ev.t)
         for channel, counters in ev.counters.items():
             for reason, n in dict(counters.get("dropped", {})).items():
                 key = (src, channel, reason)

@@ -14,6 +14,8 @@ sensed from farther than about 5 cells, which some Zenoh schedules do.) The othe
 from __future__ import annotations
 
 import asyncio
+import importlib.util
+import json
 import os
 import signal
 from pathlib import Path
@@ -364,6 +366,13 @@ async def test_a_team_flies_without_any_monitor(tmp_path: Path, cleanup_launched
     rc = await lm.wait(170)
     assert rc == 0, "\n".join(lm.stderr[-30:])
     assert "monitor" not in lm.processes() and not (lm.out / "telemetry.jsonl").exists()
+    if importlib.util.find_spec("rerun") is not None:
+        # a passive observer recorded it: the team never saw it (no token, no command), or the
+        # agents would have waited for a report that never came instead of leaving by themselves
+        assert "observer" in lm.processes() and (lm.out / "mission.rrd").stat().st_size > 50_000
+        observed = json.loads((lm.out / "observer" / "metrics.json").read_text())
+        ends = ("every UAV sent its final report", "stopped after the team exited")
+        assert observed["end_reason"].startswith(ends), observed["end_reason"]
     doc = lm.metrics()
     term = doc["termination"]
     assert doc["collected_from"] == "summaries" and doc["end_reason"] == "the team stopped by itself"
@@ -384,7 +393,7 @@ async def test_a_team_with_no_monitor_survives_a_uav_killed_for_good(
     (exit 0), as the monitor would have said."""
     lm = await launch_mission(
         tmp_path, "--agents", "4", "--panel", "A", "--seed", "2", "--profile", "lossy-30", "--speed", "50",
-        "--no-figures", "--termination", "local", "--no-monitor", "--kill", "1@30",
+        "--no-figures", "--termination", "local", "--no-monitor", "--kill", "1@30", "--no-record",
     )  # fmt: skip
     cleanup_launched.append(lm)
     rc = await lm.wait(170)

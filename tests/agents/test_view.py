@@ -61,6 +61,18 @@ def _last_paths(rrd: Path) -> dict[str, list[list[float]]]:
     return {e: v[2] for e, v in best.items()}
 
 
+def _texts(rrd: Path, entity: str) -> list[str]:
+    """Every text logged to `entity`, read back with Rerun's own reader."""
+    from rerun.chunk import RrdReader
+
+    out: list[str] = []
+    for ch in RrdReader(str(rrd)).stream():
+        if ch.entity_path == entity:
+            for v in ch.to_record_batch().column("TextLog:text").to_pylist():
+                out += [str(x) for x in (v or [])]
+    return out
+
+
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, object]]:
     """A stress row flown in the simulation and recorded as its monitor saw it."""
@@ -86,6 +98,11 @@ def test_a_stress_row_replays_into_a_recording_and_the_row_is_unchanged(
         flown,
         row["L_team"],
     )  # telemetry rounds positions
+    # lossy-30 drops region messages: each one dropped is in the protocol log, named
+    dropped = [t for t in _texts(rrd, "/log/protocol") if "DROPPED by the shim" in t]
+    assert dropped and all(
+        re.match(r"UAV \d -> UAV \d: region (request|grant) \(\d+ cells\)", t) for t in dropped
+    )
     verify = subprocess.run(
         [str(Path(sys.executable).with_name("rerun")), "rrd", "verify", str(rrd)],
         capture_output=True, text=True, timeout=60, env={**os.environ, "CI": "1"},
@@ -99,6 +116,25 @@ def test_a_stress_row_replays_into_a_recording_and_the_row_is_unchanged(
     assert r.returncode == 0 and "(identical)" in r.stderr and (out / "again.rrd").stat().st_size > 50_000, (
         r.stderr
     )
+
+
+@pytest.mark.timeout(120)
+def test_under_the_papers_rule_the_trajectories_are_l_team_and_the_flights_after_t_end_apart(
+    tmp_path: Path,
+) -> None:
+    # under the oracle rule L_team stops at T_end: the flights after it (until the stop reached
+    # the UAV) are recorded under /after_t_end, and a leg begun before it stays whole, as L_team has it
+    from rerun.chunk import RrdReader
+
+    _rerun()
+    spec = ROW.model_copy(update={"params": {}})  # ROW under the paper's rule
+    rrd = tmp_path / "oracle.rrd"
+    row = run_row(spec, record=rrd)
+    paths = _last_paths(rrd)
+    flown = sum(float(np.linalg.norm(np.diff(np.asarray(s), axis=0), axis=1).sum()) for s in paths.values())
+    assert flown == pytest.approx(row["L_team"], rel=1e-6), (flown, row["L_team"])
+    after = {c.entity_path for c in RrdReader(str(rrd)).stream() if "after_t_end" in c.entity_path}
+    assert after, "this row flies after T_end (the stop takes time to arrive): the view must show it"
 
 
 def test_without_rerun_the_view_says_what_to_install(tmp_path: Path) -> None:
