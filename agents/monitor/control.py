@@ -145,10 +145,10 @@ class Monitor:
         """Ready, start, supervise, stop, drain, report, exit; the metrics document."""
         cfg = self.cfg
         self.progress(f"waiting for {self.k} agents on mission {cfg.mission!r}")
-        if not await (self._await_team() if cfg.observe or cfg.passive else self._await_ready()):
-            return self.finish(started=False)
-        if cfg.passive:
+        if cfg.passive:  # it waits for no `started` (one sent before it subscribed would be missed)
             return await self._listen()
+        if not await (self._await_team() if cfg.observe else self._await_ready()):
+            return self.finish(started=False)
         if not cfg.observe:
             await self._start_barrier()
         self.progress(f"mission started: {self.k} agents, profile {cfg.profile}, speed x{cfg.speed:g}")
