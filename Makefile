@@ -26,8 +26,10 @@ $(VIEW_STAMP): $(STAMP)
 demo: $(STAMP)
 	$(BIN)/uavsearch mission --agents 4 --panel A --seed 3 --profile radio --speed 50 --out out/demo
 
+# the view extras are installed here, so a view test may not skip for want of them (Chromium may:
+# it is installed only as root)
 test: lint $(VIEW_STAMP)
-	$(BIN)/python -m pytest -q
+	UAVSEARCH_VIEW_REQUIRED=1 $(BIN)/python -m pytest -q
 
 # docs/results.md: Tables 5 and 6 (all eight methods), Tables 7 and 8, the stress table, the loss sweep, the three runtimes, Zenoh missions under
 # faults, 1000 swarm seeds for both protocols and both termination rules on 2000 missions (about 60 minutes on a 2-core

@@ -28,13 +28,21 @@ CHROMIUM = "/usr/bin/chromium"
 FLAGS = ["--no-sandbox", "--enable-unsafe-swiftshader", "--use-angle=swiftshader", "--ignore-gpu-blocklist"]
 
 
+def _missing(what: str) -> None:
+    """Skip for a missing optional part, with the reason; under `make test`, which installs it
+    (UAVSEARCH_VIEW_REQUIRED=1), its absence is a failure, not a skip."""
+    if os.environ.get("UAVSEARCH_VIEW_REQUIRED"):
+        pytest.fail(f"{what}, although make test installed it (UAVSEARCH_VIEW_REQUIRED)")
+    pytest.skip(what)
+
+
 def _rerun() -> None:
     from uavsearch.agents.view.adapter import ViewUnavailable, require
 
     try:
         require()
     except ViewUnavailable as exc:
-        pytest.skip(f"{exc} (make test installs it)")
+        _missing(f"{exc} (make test installs it)")
 
 
 def _last_paths(rrd: Path) -> dict[str, list[list[float]]]:
@@ -180,7 +188,7 @@ def test_the_browser_draws_the_recorded_map(recorded: tuple[Path, dict[str, obje
     try:
         from playwright.sync_api import sync_playwright
     except ImportError:
-        pytest.skip("Playwright for Python is not installed (pip install 'uavsearch[browser]')")
+        _missing("Playwright for Python is not installed (pip install 'uavsearch[browser]')")
     from uavsearch.agents.view.adapter import ViewServer, stream_file
 
     out, _ = recorded
