@@ -10,15 +10,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Collection
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from uavsearch.transport.wire_kinds import PoseBeacon
 
 Position = tuple[float, float]
+_new_tuple = tuple.__new__
 
 
-@dataclass(frozen=True)
-class Neighbours:
+class Neighbours(NamedTuple):
     """What the brain is told: N_k with the neighbours' positions (`near`), and every peer heard at
     all (`reachable`: recently and alive, within d_com or not)."""
 
@@ -80,4 +80,4 @@ class Neighbourhood:
             pos = (b.position[0] + step * math.cos(b.heading), b.position[1] + step * math.sin(b.heading))
             if math.dist(me, pos) <= self.d_com:
                 near[k] = pos
-        return Neighbours(near, reachable)
+        return _new_tuple(Neighbours, (near, reachable))  # (`Neighbours(...)` in one C call)

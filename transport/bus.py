@@ -38,7 +38,7 @@ import zenoh
 
 from uavsearch.transport import keys, wire
 from uavsearch.transport.clock import Clock
-from uavsearch.transport.faults import IDEAL, FaultShim, LinkShim, Profile, corrupt_payload
+from uavsearch.transport.faults import IDEAL, PASS, FaultShim, LinkShim, Profile, corrupt_payload
 from uavsearch.transport.liveliness import Liveliness
 
 log = structlog.get_logger("uavsearch.transport")
@@ -50,6 +50,7 @@ Position = tuple[float, float]
 # reaches every receiver in the same bytes, and in a simulation all of them live in one process, so
 # each decodes it once (a result is immutable: a NamedTuple of a frozen envelope and a frozen body)
 _LAST_DECODE: list[Any] = [None, None, None]
+_new_tuple = wire._new_tuple
 
 
 class Received(NamedTuple):
@@ -573,6 +574,9 @@ class Bus:
             return
         ch = parts.channel
         verdict = link.decide(self.clock.mission())
+        if verdict is PASS:  # the one copy, as it is (what the loop below does with it)
+            self._accept(sub, parts, c, data, 0.0, False, True)
+            return
         if verdict.drop is not None:
             c.dropped[verdict.drop] += 1
             if ch in _DROPS_NAMED:
@@ -659,7 +663,9 @@ class Bus:
         if limiter is not None and faulted and not limiter.allow((env.src, ch), now):
             c.dropped["rate_limited"] += 1
             return
-        msg = Received(ch, env.src, env.dst, env.seq, env.t, env.pos, res.body, now, duplicate, env.epoch)
+        msg = _new_tuple(  # `Received(...)` in one C call
+            Received, (ch, env.src, env.dst, env.seq, env.t, env.pos, res.body, now, duplicate, env.epoch)
+        )
         if sub._offer(msg):
             c.delivered += 1
         else:

@@ -311,6 +311,7 @@ class Verdict:
 
 
 _PASS = Verdict(None, (Copy(0.0),))
+PASS = _PASS  # the verdict that passes a message as it is: one copy, undelayed (the Bus takes it as such)
 
 
 @dataclass

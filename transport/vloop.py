@@ -88,6 +88,10 @@ def _fd(fileobj: Any) -> int:
     return fileobj if isinstance(fileobj, int) else int(fileobj.fileno())
 
 
+_new_object = object.__new__
+_copy_context = contextvars.copy_context
+
+
 def _bare_handle(
     handle: asyncio.Handle,
     callback: Callable[..., object],
@@ -209,9 +213,18 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
             raise RuntimeError("Event loop is closed")
         if self._debug:  # type: ignore[attr-defined]
             return asyncio.SelectorEventLoop.call_soon(self, callback, *args, context=context)
-        handle = _Handle(callback, args, self, context)
-        self._ready.append(handle)  # type: ignore[attr-defined]
-        return handle
+        # `_Handle(callback, args, self, context)` with `_bare_handle` written out: two Python calls
+        # fewer on the loop's most frequent path (every wake-up and every delivery)
+        h: Any = _new_object(_Handle)
+        h._context = _copy_context() if context is None else context
+        h._loop = self
+        h._callback = callback
+        h._args = args
+        h._cancelled = False
+        h._repr = None
+        h._source_traceback = None
+        self._ready.append(h)  # type: ignore[attr-defined]
+        return h  # type: ignore[no-any-return]
 
     # -- simulated processes -----------------------------------------------------------------------
     def call_soon(
@@ -254,8 +267,19 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
         proc = self._owner(context)
         if proc is not None:
             timer = _Timer(when, self._gated, (proc, callback, args), self, context)
-        else:
+        elif self._debug:  # type: ignore[attr-defined]
             timer = _Timer(when, callback, args, self, context)
+        else:  # `_Timer(when, callback, args, self, context)` written out (every sleep sets one)
+            t: Any = _new_object(_Timer)
+            t._context = _copy_context() if context is None else context
+            t._loop = self
+            t._callback = callback
+            t._args = args
+            t._cancelled = False
+            t._repr = None
+            t._source_traceback = None
+            t._when = when
+            timer = t
         heapq.heappush(self._scheduled, (when, next(self._timer_seq), timer))  # type: ignore[attr-defined]
         timer._scheduled = True  # type: ignore[attr-defined]
         return timer

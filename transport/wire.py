@@ -108,10 +108,16 @@ class EnvelopeModel(BaseModel):
     body: Any = None
 
 
+#: `tuple.__new__`: builds a NamedTuple from a sequence of its fields in one C call (a NamedTuple's
+#: own constructor is a Python function); the receive path builds several per message
+_new_tuple = tuple.__new__
+
+
 class Envelope(NamedTuple):
     """A checked envelope: the routing header (see EnvelopeModel) and the body in wire form.
 
-    A NamedTuple in wire order, so that decoding builds it in one C call from the unpacked array.
+    A NamedTuple in wire order, so that decoding builds it in one C call from the unpacked array
+    (`_new_tuple`).
     """
 
     version: int
@@ -197,18 +203,21 @@ def envelope_of(
     kind = body.kind
     if kind not in MESSAGE_KINDS:
         raise ValueError(f"unknown message kind {kind!r}")
-    env = Envelope(
-        WIRE_VERSION,
-        mission,
-        channel,
-        src,
-        dst,
-        seq,
-        epoch,
-        float(t),
-        None if pos is None else (float(pos[0]), float(pos[1])),
-        kind,
-        body.to_wire(),
+    env = _new_tuple(
+        Envelope,
+        (
+            WIRE_VERSION,
+            mission,
+            channel,
+            src,
+            dst,
+            seq,
+            epoch,
+            float(t),
+            None if pos is None else (float(pos[0]), float(pos[1])),
+            kind,
+            body.to_wire(),
+        ),
     )
     err = header_error(env)
     if err is not None:
@@ -220,10 +229,17 @@ _I_MISSION, _I_CHANNEL, _I_SRC, _I_DST, _I_SEQ, _I_EPOCH, _I_T, _I_POS, _I_KIND 
 _U31, _U63 = 2**31, 2**63
 
 
-def _is_number(x: Any) -> bool:
-    # pydantic's strict float: a finite float, or an int (never a bool)
-    t = type(x)
-    return t is int or (t is float and math.isfinite(x))
+_isfinite = math.isfinite
+
+
+def _is_point(x: Any) -> bool:
+    """A tuple of two numbers (pydantic's strict float: a finite float, or an int, never a bool)."""
+    if type(x) is not tuple or len(x) != 2:
+        return False
+    a, b = x
+    return (type(a) is int or (type(a) is float and _isfinite(a))) and (
+        type(b) is int or (type(b) is float and _isfinite(b))
+    )
 
 
 def header_error(f: Sequence[Any]) -> str | None:
@@ -253,10 +269,11 @@ def header_error(f: Sequence[Any]) -> str | None:
     x = f[_I_EPOCH]
     if type(x) is not int or not 0 <= x < _U63:
         return "epoch"
-    if not _is_number(f[_I_T]):
+    x = f[_I_T]  # a number: pydantic's strict float (a finite float, or an int, never a bool)
+    if not (type(x) is int or (type(x) is float and _isfinite(x))):
         return "t"
     x = f[_I_POS]
-    if x is not None and (type(x) is not tuple or len(x) != 2 or not (_is_number(x[0]) and _is_number(x[1]))):
+    if x is not None and not _is_point(x):
         return "pos"
     x = f[_I_KIND]
     if type(x) is not str or not 1 <= len(x) <= 32:
@@ -290,7 +307,8 @@ def mac(key: bytes, packed: bytes) -> bytes:
 
     RFC 2104 from the two SHA-256 states after the key's pads, kept per key: `hmac.new` would hash
     the pads again for every message (a test checks the tags against `hmac.new`)."""
-    inner, outer = _pads(key)
+    pads = _MAC_PADS.get(key) if type(key) is bytes else None
+    inner, outer = pads if pads is not None else _pads(key)
     h = inner.copy()
     h.update(packed)
     o = outer.copy()
@@ -357,38 +375,27 @@ def decode_as(
     dst: int | None | object,
     key: bytes | None,
 ) -> Decoded | Rejection:
-    """`decode` with its arguments in order (the Bus's receive path: no keywords to parse)."""
-    try:
-        return _decode(data, max_bytes, mission, channel, src, dst, key)
+    """`decode` with its arguments in order (the Bus's receive path: no keywords to parse).
+
+    The pipeline: frame (size, CRC, tag) -> array -> header -> routing (vs the key expression) ->
+    kind -> body. Each step returns a `Rejection` or passes its result on; the first rejection wins."""
+    try:  # (the pipeline is written out here, not called: one call fewer per message)
+        packed = _unseal(data, max_bytes, key)
+        if isinstance(packed, Rejection):
+            return packed
+        raw = _unpack(packed)
+        if isinstance(raw, Rejection):
+            return raw
+        rejection = _header_rejection(raw)
+        if rejection is not None:
+            return rejection
+        env = _new_tuple(Envelope, raw)  # (its arity was checked by `_unpack`)
+        rejection = _routing_rejection(env, mission, channel, src, dst) or _kind_rejection(env)
+        if rejection is not None:
+            return rejection
+        return _decode_body(env)
     except Exception as exc:  # the contract is that nothing escapes
         return Rejection("malformed", f"{type(exc).__name__}: {exc}"[:200])
-
-
-def _decode(
-    data: bytes,
-    max_bytes: int,
-    mission: str | None,
-    channel: str | None,
-    src: int | None,
-    dst: int | None | object,
-    key: bytes | None = None,
-) -> Decoded | Rejection:
-    """The pipeline: frame (size, CRC, tag) -> array -> header -> routing (vs the key expression) ->
-    kind -> body. Each step returns a `Rejection` or passes its result on; the first rejection wins."""
-    packed = _unseal(data, max_bytes, key)
-    if isinstance(packed, Rejection):
-        return packed
-    raw = _unpack(packed)
-    if isinstance(raw, Rejection):
-        return raw
-    rejection = _header_rejection(raw)
-    if rejection is not None:
-        return rejection
-    env = Envelope(*raw)
-    rejection = _routing_rejection(env, mission, channel, src, dst) or _kind_rejection(env)
-    if rejection is not None:
-        return rejection
-    return _decode_body(env)
 
 
 def _unseal(data: bytes, max_bytes: int, key: bytes | None = None) -> bytes | Rejection:
@@ -484,7 +491,7 @@ def _decode_body(env: Envelope) -> Decoded | Rejection:
         return Rejection("bad_body", _first_error(exc))
     except Exception as exc:  # from_wire unpacks untrusted shapes
         return Rejection("bad_body", f"{type(exc).__name__}: {exc}"[:200])
-    return Decoded(env, body)
+    return _new_tuple(Decoded, (env, body))
 
 
 def _first_error(exc: ValidationError) -> str:

@@ -9,7 +9,7 @@ that `uavsearch.transport.wire` can carry every body through one registry.
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -17,6 +17,7 @@ _SCALARS = (str, int, float, bool, type(None))
 _LEAVES = frozenset({str, int, bool, type(None)})  # exact built-in scalar types, plain as they are
 _CONTAINERS = frozenset({dict, list, tuple})  # exact built-in containers: plain when empty
 _MAX_DEPTH = 8
+_new_tuple = tuple.__new__  # builds a NamedTuple from a sequence of its fields in one C call
 
 
 def _check_plain(v: Any, depth: int = 0) -> None:
@@ -58,6 +59,9 @@ class _RuntimeBody(BaseModel):
     dst: int | None = Field(None, ge=0)
 
 
+_B = TypeVar("_B", bound=_RuntimeBody)
+
+
 class PoseBeacon(_RuntimeBody):
     """Periodic broadcast of a UAV's planar position q and heading psi; neighbours are derived from it."""
 
@@ -78,7 +82,7 @@ class PoseBeacon(_RuntimeBody):
         x, y, h, s = float(position[0]), float(position[1]), float(heading), float(speed)
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(h) and math.isfinite(s)) or s < 0.0:
             raise ValueError(f"pose beacon: not finite, or a negative speed: {(x, y, h, s)}")
-        return Outgoing("pose", [x, y, h, s])
+        return _new_tuple(Outgoing, ("pose", [x, y, h, s]))  # `Outgoing(...)` in one C call
 
     @classmethod
     def from_wire(cls, src: int, dst: int | None, v: Any) -> PoseBeacon:
@@ -101,11 +105,11 @@ class PoseBeacon(_RuntimeBody):
         return cls(src=src, dst=dst, position=(x, y), heading=h, speed=s)
 
 
-def _built(cls: type[PoseBeacon], values: dict[str, Any]) -> PoseBeacon:
+def _built(cls: type[_B], values: dict[str, Any]) -> _B:
     """The instance the model's validation makes of `values`, which are already of their fields'
-    types and within their rules (what `model_construct` does, without its per-field loop): a
-    pose beacon is the most frequent body on the receive path, and its validation was a third of
-    the decode. A property test checks it equals the validated model."""
+    types and within their rules (what `model_construct` does, without its per-field loop): pose
+    beacons and telemetry are the most frequent bodies on the receive path, and a pose beacon's
+    validation was a third of its decode. Property tests check it equals the validated model."""
     o = object.__new__(cls)
     object.__setattr__(o, "__dict__", values)
     object.__setattr__(o, "__pydantic_fields_set__", set(values))
@@ -144,13 +148,28 @@ class Telemetry(_RuntimeBody):
     @staticmethod
     def outgoing(event: str, data: dict[str, Any]) -> Outgoing:
         """What `Telemetry(event=event, data=data)` puts on the wire, without building the model."""
-        return Outgoing("telemetry", {"e": event, "d": data})
+        return _new_tuple(Outgoing, ("telemetry", {"e": event, "d": data}))  # `Outgoing(...)`, one C call
 
     @classmethod
     def from_wire(cls, src: int, dst: int | None, v: Any) -> Telemetry:
         if not isinstance(v, dict):
             raise ValueError("telemetry body must be a map")
-        return cls(src=src, dst=dst, event=v["e"], data=v["d"])
+        event, data = v["e"], v["d"]
+        if (  # every value of the type the wire carries, within the model's rules: the fast path
+            type(event) is str
+            and 1 <= len(event) <= 64
+            and type(data) is dict
+            and type(src) is int
+            and src >= 0
+            and (dst is None or (type(dst) is int and dst >= 0))
+        ):
+            try:
+                _check_plain(data)  # the model's own rule for `data`
+            except ValueError:
+                pass  # (a key that is not a string, say): the model's to judge, as it always is
+            else:
+                return _built(cls, {"src": src, "dst": dst, "event": event, "data": data})
+        return cls(src=src, dst=dst, event=event, data=data)
 
 
 class Control(_RuntimeBody):

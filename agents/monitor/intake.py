@@ -51,6 +51,7 @@ class Intake:
         self.wall = host.clock.wall
         self.ledger = ledger
         self.queues: dict[int, deque[_Queued]] = {k: deque() for k in range(ledger.k)}
+        self._queued = 0  # events in all the queues
         self.telemetry_file: TextIO | None = None
         self.recorder: Any = None  # a `MissionRecorder`, told every event after the ledger
 
@@ -64,8 +65,15 @@ class Intake:
         decoded = tm.decode(event, data, self.ledger.bad_telemetry, src)
         if decoded is None:
             return
-        self.queues[src].append(_Queued(event, decoded, self.clock()))
-        self.pump()
+        q = self.queues[src]
+        q.append(_Queued(event, decoded, self.clock()))
+        self._queued += 1
+        if self._queued == len(q):
+            # nothing of another UAV waits (each queue left is held up by its head's cause): only this
+            # queue can move, and once it stops no other can, so `pump` would do just this
+            self._move(src, q)
+        else:
+            self.pump()
 
     def _blocked(self, src: int, ev: tm.TelemetryEvent, since: float) -> bool:
         if not isinstance(ev, tm.Region) or ev.cause.type != "adopt":
@@ -99,16 +107,24 @@ class Intake:
         while progress:
             progress = False
             for src, q in self.queues.items():
-                while q:
-                    head = q[0]
-                    if self._blocked(src, head.event, head.since):
-                        if not head.waited:
-                            head.waited = True
-                            self.ledger.causal_waits += 1
-                        break
-                    q.popleft()
-                    self._apply_safely(src, head)
+                if self._move(src, q):
                     progress = True
+
+    def _move(self, src: int, q: deque[_Queued]) -> bool:
+        """Apply `src`'s queued events up to the first one still held up by its cause; whether any was."""
+        moved = False
+        while q:
+            head = q[0]
+            if self._blocked(src, head.event, head.since):
+                if not head.waited:
+                    head.waited = True
+                    self.ledger.causal_waits += 1
+                break
+            q.popleft()
+            self._queued -= 1
+            self._apply_safely(src, head)
+            moved = True
+        return moved
 
     def _apply_safely(self, src: int, queued: _Queued) -> None:
         """`Ledger.apply`, but an event the ledger cannot take (a region bitmap of another grid, a

@@ -319,6 +319,68 @@ def test_a_pose_beacon_from_the_wire_is_the_model_validation_would_make(v, src, 
         got.speed = 1.0  # frozen, as the model
 
 
+telemetry_leaves = st.one_of(
+    st.floats(),
+    st.integers(-(2**70), 2**70),
+    st.booleans(),
+    st.none(),
+    st.text(max_size=3),
+    st.binary(max_size=2),
+)
+telemetry_keys = st.one_of(st.text(max_size=3), st.binary(max_size=2), st.integers(-2, 2))
+telemetry_data = st.recursive(
+    telemetry_leaves,
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=3),
+        st.lists(inner, max_size=3).map(tuple),
+        st.dictionaries(telemetry_keys, inner, max_size=3),
+    ),
+    max_leaves=12,
+)
+
+
+def _nested(depth: int) -> dict:
+    d: dict = {"x": 1.0}
+    for _ in range(depth):
+        d = {"n": d}
+    return d
+
+
+@settings(max_examples=1500, deadline=None)
+@given(
+    st.one_of(st.text(max_size=70), st.just("sense"), st.integers(), st.none()),
+    st.one_of(
+        st.dictionaries(telemetry_keys, telemetry_data, max_size=4),
+        st.integers(6, 10).map(_nested),  # around the depth limit
+        telemetry_data,
+    ),
+    st.one_of(st.integers(-2, 2**31), st.booleans()),
+    st.one_of(st.none(), st.integers(-2, 5), st.booleans()),
+)
+def test_a_telemetry_body_from_the_wire_is_the_model_validation_would_make(event, data, src, dst):
+    # the fast path of `Telemetry.from_wire` (plain data of the wire's own types: no validation
+    # call) must refuse what the model refuses and build what the model builds
+    from pydantic import ValidationError
+
+    try:
+        want = Telemetry(src=src, dst=dst, event=event, data=data)
+    except ValidationError:
+        want = None
+    try:
+        got = Telemetry.from_wire(src, dst, {"e": event, "d": data})
+    except ValidationError:
+        got = None
+    if want is None:
+        assert got is None, (event, data, src, dst)
+        return
+    assert got is not None, (event, data, src, dst)
+    assert got == want and repr(got) == repr(want)
+    assert got.model_fields_set == want.model_fields_set
+    assert got.model_dump() == want.model_dump()
+    with pytest.raises(ValidationError):
+        got.event = "other"  # frozen, as the model
+
+
 @settings(max_examples=200, deadline=None)
 @given(
     st.integers(0, 2**31 - 1),
