@@ -678,3 +678,71 @@ def test_a_uav_declared_dead_while_alive_is_told_by_the_peers_that_hear_it() -> 
     count = sum(b.region.astype(int) for b in m.brains)
     assert int((count == 0).sum()) == 0 and count.max() == 1
     assert not any(b.succession.suspended for b in m.brains)
+
+
+def _peer_misses_a_readmission(m: SuccessionTeam) -> None:
+    """Swarm seed 21981, in the core: UAV 1 freezes with its view of the start; UAV 0 dies in life 0,
+    gives that life up and is re-admitted by UAV 2 in life 1, while 1 sleeps; then 2 dies for good
+    and 0 takes its cells. 0 goes out of reach, and 1 comes back from its old journal, hears
+    nobody, and judges 2 and 0 gone, 0 from the life it last knew (0): a death that the rest of the
+    team resolved long ago. Alone, it takes every cell in a round of one. Left: UAV 0 (life 1)
+    out of reach with every cell, UAV 1 (life 1) with every cell too."""
+    m.setup(seed=3, n=3)
+    m.crash(1, freeze=True)  # its state now is what its journal will give back
+    m.crash(0, freeze=True)
+    m.declare(2, 1)
+    m.declare(2, 0)
+    quiet(m)  # 2 takes every cell
+    m.wake(0, restart=True)
+    m.declare(0, 1)  # 1 never answers: 0 stops asking it
+    quiet(m)  # 0: told dead, void, re-admitted by 2 in life 1
+    assert m.brains[0].succession.lives[0] == 1 and not m.brains[0].succession.suspended
+    m.net.killed.add(2)  # 2 dies for good
+    m.declare(0, 2)
+    quiet(m)  # 0 takes its cells in life 1
+    assert m.brains[0].region.all()
+    m.net.frozen.add(0)  # 0 goes out of reach while 1 comes back
+    m.wake(1, restart=True)  # from its journal of the start: it knows 0 in life 0
+    m.declare(1, 2)
+    m.declare(1, 0)
+    quiet(m)
+    one = m.brains[1].succession
+    assert one.dead == {0: 0, 2: 0} and not one.suspended  # 0 dead in a life it left long ago
+    assert m.brains[1].region.all()  # a round of one: every cell
+
+
+def test_a_returning_uav_rejoins_through_a_peer_that_missed_its_readmission() -> None:
+    """UAV 0 wakes (a freeze, as in the seed): it cannot prove it lived, voids, and asks about its
+    life 1. UAV 1 holds it dead in life 0, a life whose re-admission it never heard of, and
+    answered "done" about life 0 for ever: 0 waited for news of life 1 and stayed suspended (the
+    seed's `suspended`). Now 1 joins the later death too, and 0 rejoins empty in life 2."""
+    m = SuccessionTeam()
+    _peer_misses_a_readmission(m)
+    m.net.frozen.discard(0)
+    m.net.regroup(m.net.groups)
+    m.net.inflight += m.brains[0].peer_back(1, m.net.now).messages  # it sees 1's token again
+    m.net.inflight += m.brains[0].suspend(m.net.now, [1, 2]).messages
+    quiet(m)
+    zero = m.brains[0].succession
+    assert not zero.suspended and zero.lives[0] == 2 and m.brains[0].region.sum() == 0
+    assert m.brains[1].succession.dead == {2: 0} and m.brains[1].succession.lives[0] == 2
+    assert acting_owners(m.brains, m.net).max() == 1
+
+
+def test_a_uav_told_it_died_in_an_earlier_life_gives_up_the_cells_of_this_one() -> None:
+    """UAV 0 did not freeze but was only out of reach (a partition of the liveliness plane): it
+    searches on in life 1 with every cell, which UAV 1 took in its round of one (the window every
+    such partition leaves). When 1 hears it again, it tells 0 it is dead in life 0: a death of
+    an earlier life, once ignored as stale, so that both owned every cell for good. Now 0 takes it
+    as its death now (every round of 1's view counts 0's cells as the estate), voids and rejoins."""
+    m = SuccessionTeam()
+    _peer_misses_a_readmission(m)
+    m.net.frozen.discard(0)  # back in reach, without ever having noticed anything
+    m.net.regroup(m.net.groups)
+    assert acting_owners(m.brains, m.net).min() == 2  # the partition's window
+    m.net.inflight += m.brains[1].heard(0, m.net.now).messages  # 1 hears one beacon of 0
+    quiet(m)
+    zero = m.brains[0].succession
+    assert zero.lives[0] == 2 and not zero.suspended and m.brains[0].stats.stale_death_notices >= 1
+    count = acting_owners(m.brains, m.net)
+    assert count.max() == 1 and count.min() == 1  # every cell has one acting owner again

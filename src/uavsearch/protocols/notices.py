@@ -113,3 +113,4 @@ class BrainStats:
     takeovers: int = 0  # robust: succession rounds completed here
     cells_taken_over: int = 0  # robust: cells of dead UAVs adopted here
     cells_voided: int = 0  # robust: cells given up because this UAV had been declared dead
+    stale_death_notices: int = 0  # robust: deaths of an earlier life heard, taken as deaths of this one

@@ -79,6 +79,14 @@ it dead, so it declares itself dead (voids) and goes to wait_done. A UAV that re
 unasked (it was cut off without noticing) suspends and voids at once; until that message arrives it
 may still search its old region: the window a partition of the liveliness plane itself leaves open
 (two halves that each judge the other gone own the same cells until they hear from each other).
+
+Out-of-date lives. A peer that was down while a UAV was re-admitted may later judge it gone in the
+life it last knew, an earlier one than the UAV's (swarm seed 21981). It holds the UAV dead all the
+same: the UAV is no survivor in any round of its view, so its cells now are that round's estate.
+So a UAV told it died in an earlier life takes it as its death now (it voids and asks about its own
+life; a notice that was only late costs a void and a rejoin, never a cell owned twice), and a peer
+that holds a UAV dead in an earlier life than the one it asks about joins that later death: its
+"done" then names the life the UAV waits about, and the re-admission resolves both.
 """
 
 from __future__ import annotations
@@ -478,6 +486,16 @@ class Succession:
         the asker, or "readmitted" it; None)."""
         peer = msg.src
         dead_life = self.dead.get(peer)
+        if dead_life is not None and msg.known_dead is not None and msg.known_dead > dead_life:
+            # it knows it was declared dead in a later life than the one this UAV holds dead: this
+            # view missed its re-admission from that earlier life (this UAV was down, or declared it
+            # dead itself from an out-of-date life, swarm seed 21981). Both deaths are the same
+            # takeover here (it is no survivor in any round of this view): the later one joins the
+            # view, so that the notice names the life it waits about, and its re-admission from
+            # that life resolves both
+            self._set_life(peer, max(self.lives[peer], msg.known_dead))
+            self.add_death(peer, msg.known_dead)
+            return self.dead_notice(peer), "join"
         if dead_life is not None:
             if msg.voided is not None and msg.voided >= dead_life:
                 self.readmitted = self.readmitted | {

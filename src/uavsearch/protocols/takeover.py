@@ -101,7 +101,7 @@ class TakeoverProtocol(Composed):
         succ = self.machine
         key = key_of(msg)
         own = unresolved(key).get(succ.uav)
-        if own is not None and own >= succ.life:  # a peer holds this UAV dead
+        if own is not None:  # a peer holds this UAV dead (in an earlier life too: `_told_dead`)
             return self._told_dead(own)
         rnd = succ.round if succ.round is not None and succ.round.key == key else succ.past.get(key)
         if rnd is None:
@@ -219,10 +219,17 @@ class TakeoverProtocol(Composed):
     # -- the returning side ---------------------------------------------------------------------------
     def _told_dead(self, life: int) -> list[BrainMessage]:
         """A peer holds this UAV dead in `life` (or it cannot prove otherwise): suspend (if not yet)
-        and give the region up."""
+        and give the region up.
+
+        A death in an earlier life than this UAV's, one it was re-admitted from, is its death now:
+        the peer never heard of the re-admission (it was down then, or it judged this UAV gone from
+        an out-of-date life, swarm seed 21981), so every round of its view counts this UAV's cells
+        as the estate, and the cells it holds now are taken there. It voids, and asks about its
+        current life (the peer joins that death, `Succession.answer_resync`). A notice that was only
+        late (the peer re-admitted it since) costs a void and a rejoin, never a cell owned twice."""
         if life < self.machine.life:
-            self.port.reject("stale_death_notice", None)
-            return []
+            self.port.stats.stale_death_notices += 1
+            life = self.machine.life
         if self.machine.told_dead(life, self.port.now) is None:
             return []
         self._void(life)
