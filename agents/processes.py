@@ -55,6 +55,7 @@ class Observer(Protocol):
     def sent(self, agent: Agent, msg: BrainMessage) -> None: ...
     def faulted(self, fault: ProcessFault, what: str, now: float) -> None: ...
     def reporting(self, now: float) -> None: ...
+    def exited(self, uav: int, agent: Agent) -> None: ...
 
 
 def _no_sleep(seconds: float) -> None:
@@ -146,10 +147,20 @@ class Team:
         return Agent(cfg, self._host(uav))
 
     def _start(self, uav: int, agent: Agent) -> None:
+        run = agent.run() if self.observer is None else self._observed(uav, agent)
         if self.run.faults:
-            self.tasks[uav] = in_process(self._proc(uav), agent.run())
+            self.tasks[uav] = in_process(self._proc(uav), run)
         else:
-            self.tasks[uav] = asyncio.create_task(agent.run(), name=f"agent {uav}")
+            self.tasks[uav] = asyncio.create_task(run, name=f"agent {uav}")
+
+    async def _observed(self, uav: int, agent: Agent) -> int:
+        """`agent.run()`, and the observer told when it returns (not when it is killed): a UAV that
+        left the mission acts no more (swarm seed 21981 had a peer take the cells of one that had
+        exited, which the checks counted as a second owner)."""
+        code = await agent.run()
+        assert self.observer is not None
+        self.observer.exited(uav, agent)
+        return code
 
     def _proc(self, uav: int) -> tuple[int, int]:
         return (uav, self.incarnation[uav])

@@ -93,21 +93,24 @@ _copy_context = contextvars.copy_context
 
 
 def _bare_handle(
-    handle: asyncio.Handle,
+    handle: Any,
     callback: Callable[..., object],
     args: tuple[Any, ...],
     loop: VirtualClockLoop,
     context: contextvars.Context | None,
-) -> None:
-    """asyncio's `Handle.__init__` outside debug mode: the same fields, without its debug checks."""
+) -> Any:
+    """asyncio's `Handle.__init__` outside debug mode: the same fields, without its debug checks;
+    `handle` back (the loop's hot paths fill a bare `object.__new__` with it: one Python call per
+    handle instead of the class's `__init__` and this)."""
     h: Any = handle
-    h._context = contextvars.copy_context() if context is None else context
+    h._context = _copy_context() if context is None else context
     h._loop = loop
     h._callback = callback
     h._args = args
     h._cancelled = False
     h._repr = None
     h._source_traceback = None
+    return h
 
 
 class _Timer(asyncio.TimerHandle):
@@ -213,16 +216,7 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
             raise RuntimeError("Event loop is closed")
         if self._debug:  # type: ignore[attr-defined]
             return asyncio.SelectorEventLoop.call_soon(self, callback, *args, context=context)
-        # `_Handle(callback, args, self, context)` with `_bare_handle` written out: two Python calls
-        # fewer on the loop's most frequent path (every wake-up and every delivery)
-        h: Any = _new_object(_Handle)
-        h._context = _copy_context() if context is None else context
-        h._loop = self
-        h._callback = callback
-        h._args = args
-        h._cancelled = False
-        h._repr = None
-        h._source_traceback = None
+        h = _bare_handle(_new_object(_Handle), callback, args, self, context)  # `_Handle(...)`
         self._ready.append(h)  # type: ignore[attr-defined]
         return h  # type: ignore[no-any-return]
 
@@ -269,17 +263,9 @@ class VirtualClockLoop(asyncio.SelectorEventLoop):
             timer = _Timer(when, self._gated, (proc, callback, args), self, context)
         elif self._debug:  # type: ignore[attr-defined]
             timer = _Timer(when, callback, args, self, context)
-        else:  # `_Timer(when, callback, args, self, context)` written out (every sleep sets one)
-            t: Any = _new_object(_Timer)
-            t._context = _copy_context() if context is None else context
-            t._loop = self
-            t._callback = callback
-            t._args = args
-            t._cancelled = False
-            t._repr = None
-            t._source_traceback = None
-            t._when = when
-            timer = t
+        else:  # `_Timer(when, callback, args, self, context)`, with one Python call (every sleep sets one)
+            timer = _bare_handle(_new_object(_Timer), callback, args, self, context)
+            timer._when = when
         heapq.heappush(self._scheduled, (when, next(self._timer_seq), timer))  # type: ignore[attr-defined]
         timer._scheduled = True  # type: ignore[attr-defined]
         return timer

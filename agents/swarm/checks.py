@@ -102,9 +102,10 @@ class Checks:
         self.stopped: dict[int, float] = {}  # local termination: uav -> mission time it stopped
         self.verdict = Verdict()
         self.agents: dict[int, Agent] = {}
-        self.down: dict[int, str] = {}  # uav -> "killed" | "frozen"
+        self.down: dict[int, str] = {}  # uav -> "killed" | "frozen" | "exited"
         self.counts = np.zeros(grid, dtype=np.int16)  # acting owners per cell
         self.held: dict[int, np.ndarray] = {}  # uav -> the region counted for it (acting ones)
+        self.left: dict[int, np.ndarray] = {}  # uav -> the region it held when its run returned
         self._sent: set[tuple[int, int, str, bytes]] = set()
         self.handled: set[tuple[int, int, int, str, int]] = set()
         self.before_kill: dict[int, set[tuple[int, int]]] = {}
@@ -162,6 +163,17 @@ class Checks:
         elif what == "wake":
             self.down.pop(uav, None)
         if agent is not None:
+            self._refresh(uav, agent)
+
+    def exited(self, uav: int, agent: Agent) -> None:
+        """`agent` returned from its run: it acts no more, so its region is no second owner of a
+        cell a peer takes afterwards; the cells it held when it left still count as owned for
+        liveness (a team that ends its own mission leaves one UAV after the other)."""
+        if self.agents.get(uav) is agent:
+            held = self.held.get(uav)
+            if held is not None:
+                self.left[uav] = held.copy()
+            self.down[uav] = "exited"
             self._refresh(uav, agent)
 
     def reporting(self, now: float) -> None:
@@ -242,12 +254,17 @@ class Checks:
     def _live(self) -> list[tuple[int, Agent]]:
         return [(u, a) for u, a in sorted(self.agents.items()) if self.down.get(u) != "killed"]
 
+    def owned(self) -> np.ndarray:
+        """Owners per cell: the acting ones, and the UAVs that left the mission with what they held."""
+        return sum(self.left.values(), self.counts)
+
     def _liveness_problems(self) -> dict[str, dict[str, Any]]:
         out: dict[str, dict[str, Any]] = {}
         live = self._live()
-        if int((self.counts == 0).sum()) or int((self.counts > 1).sum()):
+        owned = self.owned()
+        if int((owned == 0).sum()) or int((self.counts > 1).sum()):
             out["orphaned"] = {
-                "cells_unowned": int((self.counts == 0).sum()),
+                "cells_unowned": int((owned == 0).sum()),
                 "cells_doubled": int((self.counts > 1).sum()),
             }
         stuck = [u for u, a in live if a.brain.suspended]

@@ -82,7 +82,8 @@ def test_a_freeze_past_the_lease_gets_the_uav_declared_dead_and_it_comes_back_em
 def test_a_killed_agent_that_stays_dead_has_its_cells_taken_over() -> None:
     doc, checks = _fly(("kill 0@6",), profile="ideal")
     assert doc["agent_exit_codes"][0] == -9 and doc["losses_survived"] == [0] and not doc["failure"]
-    assert checks.verdict.broken == [] and checks.counts.min() == 1  # every cell owned once by the rest
+    owned = checks.owned()  # (after the mission: by the UAVs that left it, with what they held)
+    assert checks.verdict.broken == [] and owned.min() == owned.max() == 1  # once each, by the rest
 
 
 @pytest.mark.timeout(120)

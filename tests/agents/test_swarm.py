@@ -71,6 +71,30 @@ def test_two_acting_owners_of_a_cell_break_safety_and_a_suspended_one_does_not()
     assert checks.verdict.broken == ["double_ownership"] and checks.verdict.double_owned_max == 2
 
 
+def test_a_uav_that_left_the_mission_owns_nothing_any_more() -> None:
+    # swarm seed 21981: a peer took the cells of a UAV whose run had returned (it exited at the
+    # end); the checks counted the one that had left as the cells' second owner
+    region = np.ones((4, 4), dtype=bool)
+    checks = Checks(2, (4, 4), heal_s=None, bound_s=10.0, dsf=True)
+    a, b = _fake(0, region.copy()), _fake(1, np.zeros((4, 4), dtype=bool))
+    checks.joined(0, a, restarted=False)
+    checks.joined(1, b, restarted=False)
+    checks.exited(0, a)
+    b.brain.region = region.copy()
+    checks.stepped(b)
+    assert checks.verdict.broken == []
+    checks.exited(1, _fake(1, region))  # an incarnation that is not the one watched changes nothing
+    assert checks.held.keys() == {1}
+    # and for liveness what it held when it left stays owned (a team that ends its own mission
+    # leaves one UAV after the other)
+    alone = Checks(2, (4, 4), heal_s=0.0, bound_s=10.0, dsf=False)
+    c, d = _fake(0, region.copy()), _fake(1, np.zeros((4, 4), dtype=bool))
+    alone.joined(0, c, restarted=False)
+    alone.joined(1, d, restarted=False)
+    alone.exited(0, c)
+    assert "orphaned" not in alone._liveness_problems()
+
+
 def test_forged_replayed_and_lost_records_are_caught() -> None:
     checks = Checks(2, (4, 4), heal_s=None, bound_s=10.0, dsf=True)
     a = _fake(0, np.zeros((4, 4), dtype=bool))

@@ -746,3 +746,23 @@ def test_a_uav_told_it_died_in_an_earlier_life_gives_up_the_cells_of_this_one() 
     assert zero.lives[0] == 2 and not zero.suspended and m.brains[0].stats.stale_death_notices >= 1
     count = acting_owners(m.brains, m.net)
     assert count.max() == 1 and count.min() == 1  # every cell has one acting owner again
+
+
+def test_a_late_death_notice_from_a_peer_that_readmitted_the_uav_is_dropped() -> None:
+    """The peers whose answers ended a UAV's last suspension hold its present life (views only
+    grow), so a notice of theirs about an earlier life can only be late (a copy delayed or
+    duplicated on the way): it is dropped, and the UAV keeps what it holds. From a peer that
+    missed the re-admission, the same notice voids (the test above)."""
+    m = SuccessionTeam()
+    _peer_misses_a_readmission(m)
+    m.net.frozen.discard(0)
+    m.net.regroup(m.net.groups)
+    m.net.inflight += m.brains[0].peer_back(1, m.net.now).messages
+    m.net.inflight += m.brains[0].suspend(m.net.now, [1, 2]).messages
+    quiet(m)  # 0 is back in life 2, re-admitted by 1
+    zero = m.brains[0]
+    assert zero.succession.machine.vouched == {1} and zero.succession.lives[0] == 2
+    late = ResyncReply(src=1, dst=0, status="done", life=1, lives=(1, 1, 0), dead=((0, 1),), readmitted=())
+    st_ = zero.handle(late, m.net.now)
+    assert not zero.succession.suspended and not st_.messages
+    assert zero.stats.rejected.get("stale_death_notice") == 1 and zero.stats.stale_death_notices == 1

@@ -102,7 +102,7 @@ class TakeoverProtocol(Composed):
         key = key_of(msg)
         own = unresolved(key).get(succ.uav)
         if own is not None:  # a peer holds this UAV dead (in an earlier life too: `_told_dead`)
-            return self._told_dead(own)
+            return self._told_dead(own, msg.src)
         rnd = succ.round if succ.round is not None and succ.round.key == key else succ.past.get(key)
         if rnd is None:
             return self._estate_of_another_view(msg)
@@ -157,7 +157,7 @@ class TakeoverProtocol(Composed):
         out: list[BrainMessage] = []
         merged = self.machine.join(msg)
         if msg.status != "alive":
-            out.extend(self._told_dead(msg.life))
+            out.extend(self._told_dead(msg.life, msg.src))
         if self.machine.on_reply(msg):
             out.extend(self._advance())
         if merged:
@@ -217,19 +217,24 @@ class TakeoverProtocol(Composed):
             port.notify(RegionChanged("takeover", dead[0][0] if dead else -1, 0, None, cells, dead))
 
     # -- the returning side ---------------------------------------------------------------------------
-    def _told_dead(self, life: int) -> list[BrainMessage]:
-        """A peer holds this UAV dead in `life` (or it cannot prove otherwise): suspend (if not yet)
-        and give the region up.
+    def _told_dead(self, life: int, teller: int | None = None) -> list[BrainMessage]:
+        """A peer (`teller`; None: this UAV itself) holds this UAV dead in `life` (or it cannot
+        prove otherwise): suspend (if not yet) and give the region up.
 
-        A death in an earlier life than this UAV's, one it was re-admitted from, is its death now:
-        the peer never heard of the re-admission (it was down then, or it judged this UAV gone from
-        an out-of-date life, swarm seed 21981), so every round of its view counts this UAV's cells
-        as the estate, and the cells it holds now are taken there. It voids, and asks about its
-        current life (the peer joins that death, `Succession.answer_resync`). A notice that was only
-        late (the peer re-admitted it since) costs a void and a rejoin, never a cell owned twice."""
-        if life < self.machine.life:
+        A death in an earlier life than this UAV's, one it was re-admitted from, is its death now
+        when the teller missed the re-admission (it was down then, or it judged this UAV gone from
+        an out-of-date life, swarm seed 21981): every round of its view counts this UAV's cells as
+        the estate, so the cells it holds now are taken there. It voids, and asks about its current
+        life (the peer joins that death, `Succession.answer_resync`). The peers whose answers ended
+        its last suspension cannot have missed it (their views hold this life, and views only
+        grow): a notice of theirs about an earlier life was only late, and is dropped."""
+        succ = self.machine
+        if life < succ.life:
+            if teller in succ.vouched:
+                self.port.reject("stale_death_notice", None)
+                return []
             self.port.stats.stale_death_notices += 1
-            life = self.machine.life
+            life = succ.life
         if self.machine.told_dead(life, self.port.now) is None:
             return []
         self._void(life)
