@@ -748,21 +748,106 @@ def test_a_uav_told_it_died_in_an_earlier_life_gives_up_the_cells_of_this_one() 
     assert count.max() == 1 and count.min() == 1  # every cell has one acting owner again
 
 
-def test_a_late_death_notice_from_a_peer_that_readmitted_the_uav_is_dropped() -> None:
-    """The peers whose answers ended a UAV's last suspension hold its present life (views only
-    grow), so a notice of theirs about an earlier life can only be late (a copy delayed or
-    duplicated on the way): it is dropped, and the UAV keeps what it holds. From a peer that
-    missed the re-admission, the same notice voids (the test above)."""
+def _quiet_except(m: SuccessionTeam, cut, steps: int = 3000) -> bool:  # type: ignore[no-untyped-def]
+    """Deliver and run timers, losing every message `cut` matches; True once quiet."""
+    for _ in range(steps):
+        drop(m, cut)
+        if m.net.inflight:
+            m.net.deliver(m.net.inflight.pop(0))
+            continue
+        times = [t for b in m.net.running() if (t := b.next_deadline()) is not None]
+        if not times:
+            return True
+        m.net.now = max(m.net.now, min(times))
+        m.net.timers()
+    return False
+
+
+def test_a_vouching_peer_can_learn_an_old_death_nobody_resolved() -> None:
+    """(An independent review, against a rule since removed.) X's life jumps 0 -> 2 (told dead in
+    life 1, a life P and U renewed but X never reached), so nobody ever declared or resolved
+    (X, 0). T, frozen since with X in life 0, comes back from its journal unable to see X (the
+    liveliness split of seed 21981), judges X gone in life 0 and passes that death to P, which had
+    re-admitted X. P and T take X's cells; T leaves. A rule that dropped notices about an earlier
+    life from the peers that had re-admitted the UAV ("only late") dropped P's for ever: X's round
+    never completed and X and P owned X's cells for good. Every such notice voids now."""
+    X, P, T, U = 0, 1, 2, 3
     m = SuccessionTeam()
-    _peer_misses_a_readmission(m)
-    m.net.frozen.discard(0)
+    m.setup(seed=3, n=4)
+    m.crash(X, freeze=True)
+    m.wake(X, restart=False)
+    pump(m, lambda x: (isinstance(x, Resync) and x.renew is None) or isinstance(x, ResyncReply))
+    m.crash(T, freeze=True)  # T's journal keeps X in life 0
+    pump(m, lambda x: isinstance(x, Resync) and x.dst in (P, U))  # P, U renew X: lives[X] = 1
+    drop(m, lambda x: True)
+    m.crash(X, freeze=True)  # X freezes again before T answers
+    for o in (P, U):
+        m.declare(o, X)  # X dead in life 1
+        m.declare(o, T)
+    quiet(m)
+    m.wake(X, restart=False)  # told dead in life 1: void, re-admitted in life 2 by P and U
+    m.declare(X, T)
+    quiet(m)
+    assert m.brains[X].succession.lives[X] == 2
+    m.crash(U, freeze=False)  # U dies: X and P divide its cells
+    m.declare(X, U)
+    m.declare(P, U)
+    quiet(m)
+    assert m.brains[X].region.sum() > 0
+    # T restarted from its journal, and cannot see X
+    m.net.frozen.discard(T)
+    old = m.brains[T]
+    b = Brain(T, old.spec, get_method("proposed"))
+    b.restore(list(old.records.values()), old.region.copy(), old.position, old.heading, old.protocol_state())
+    m.brains[T] = m.net.brains[T] = b
+    m.held[T] = set(b.records)
     m.net.regroup(m.net.groups)
-    m.net.inflight += m.brains[0].peer_back(1, m.net.now).messages
-    m.net.inflight += m.brains[0].suspend(m.net.now, [1, 2]).messages
-    quiet(m)  # 0 is back in life 2, re-admitted by 1
-    zero = m.brains[0]
-    assert zero.succession.machine.vouched == {1} and zero.succession.lives[0] == 2
-    late = ResyncReply(src=1, dst=0, status="done", life=1, lives=(1, 1, 0), dead=((0, 1),), readmitted=())
-    st_ = zero.handle(late, m.net.now)
-    assert not zero.succession.suspended and not st_.messages
-    assert zero.stats.rejected.get("stale_death_notice") == 1 and zero.stats.stale_death_notices == 1
+    split = lambda x: {x.src, x.dst} == {X, T}  # noqa: E731
+    m.net.inflight += m.brains[P].peer_back(T, m.net.now).messages
+    m.net.inflight += m.brains[T].suspend(m.net.now, [X, P, U]).messages
+    drop(m, split)
+    m.net.inflight += m.brains[T].declare_dead(X, m.net.now).messages  # in life 0
+    m.net.inflight += m.brains[T].declare_dead(U, m.net.now).messages
+    assert _quiet_except(m, split)
+    assert m.brains[P].succession.dead.get(X) == 0  # a vouching peer holds X dead in an earlier life
+    m.net.killed.add(T)  # T leaves the mission
+    m.net.regroup(m.net.groups)
+    m.declare(P, T)
+    for _ in range(3):  # P hears X's beacons and tells it, again and again
+        m.net.now += 100
+        m.net.inflight += m.brains[P].heard(X, m.net.now).messages
+        _quiet_except(m, split)
+    assert m.brains[X].stats.rejected.get("stale_death_notice", 0) == 0, "P's notices dropped as late"
+    assert acting_owners(m.brains, m.net).max() == 1, "X and P both own X's cells"
+
+
+def test_a_uav_told_dead_with_nobody_left_to_ask_rejoins_at_once() -> None:
+    """(An independent review.) X judged every peer gone; a share of P's that holds X dead arrives
+    late: X suspended and voided with nobody to ask, and never resumed (`_told_dead` from
+    `_on_estate` did not advance, while `suspend` resumes at once). Now it rejoins at once."""
+    X, P, Q = 0, 1, 2
+    m = SuccessionTeam()
+    m.setup(seed=3, n=3)
+    m.crash(X, freeze=True)
+    m.declare(P, X)
+    m.declare(Q, X)
+    quiet(m)
+    m.net.frozen.discard(X)  # back in reach without noticing (as in the seed-21981 test)
+    m.net.regroup(m.net.groups)
+    m.crash(Q, freeze=False)
+    m.net.inflight += m.brains[X].declare_dead(Q, m.net.now).messages  # X: round with P
+    for _ in range(5):  # X's share reaches P (no safety check: the partition's window)
+        i = next((i for i, x in enumerate(m.net.inflight) if isinstance(x, EstateShare) and x.src == X), None)
+        if i is not None:
+            m.net.deliver(m.net.inflight.pop(i))
+    late = [x for x in m.net.inflight if isinstance(x, EstateShare) and x.src == P and x.dst == X]
+    assert late
+    drop(m, lambda x: True)
+    m.net.killed.add(P)
+    m.net.regroup(m.net.groups)
+    m.net.inflight += m.brains[X].declare_dead(P, m.net.now).messages
+    assert _quiet_except(m, lambda x: False)
+    m.net.inflight += late  # P's answer, delayed
+    q = _quiet_except(m, lambda x: False, steps=500)
+    assert q, "never quiet"
+    assert not m.brains[X].succession.suspended, "suspended for ever with nobody to ask"

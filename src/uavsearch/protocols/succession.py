@@ -84,9 +84,7 @@ Out-of-date lives. A peer that was down while a UAV was re-admitted may later ju
 life it last knew, an earlier one than the UAV's (swarm seed 21981). It holds the UAV dead all the
 same: the UAV is no survivor in any round of its view, so its cells now are that round's estate.
 So a UAV told it died in an earlier life takes it as its death now (it voids and asks about its own
-life), unless the teller is one of the peers whose answers ended its last suspension: their views
-hold its present life, and views only grow, so a notice of theirs about an earlier life was only
-late (it is dropped, `stale_death_notice`, as every such notice used to be). A peer
+life; a notice that was only late costs a void and a rejoin, never a cell owned twice). A peer
 that holds a UAV dead in an earlier life than the one it asks about joins that later death: its
 "done" then names the life the UAV waits about, and the re-admission resolves both.
 """
@@ -279,8 +277,6 @@ class Succession:
         self.asked: set[int] = set()  # peers whose answer is awaited
         self.replies: dict[int, ResyncReply] = {}
         self.resync_retry: Retry | None = None
-        # who answered the end of its last suspension (their views hold this life; not journalled)
-        self.vouched: frozenset[int] = frozenset()
         self.dirty = False
 
     def __setattr__(self, name: str, value: Any) -> None:
@@ -643,7 +639,6 @@ class Succession:
             self._set_life(self.uav, (self.known_dead or 0) + 1 if voided else self.life + 1)
             self.known_dead = None
             self.resync_retry = None
-            self.vouched = frozenset(self.asked)
             self.asked = set()
             self.replies = {}
         return effect

@@ -102,7 +102,7 @@ class TakeoverProtocol(Composed):
         key = key_of(msg)
         own = unresolved(key).get(succ.uav)
         if own is not None:  # a peer holds this UAV dead (in an earlier life too: `_told_dead`)
-            return self._told_dead(own, msg.src)
+            return self._told_dead(own)
         rnd = succ.round if succ.round is not None and succ.round.key == key else succ.past.get(key)
         if rnd is None:
             return self._estate_of_another_view(msg)
@@ -157,7 +157,7 @@ class TakeoverProtocol(Composed):
         out: list[BrainMessage] = []
         merged = self.machine.join(msg)
         if msg.status != "alive":
-            out.extend(self._told_dead(msg.life, msg.src))
+            out.extend(self._told_dead(msg.life))
         if self.machine.on_reply(msg):
             out.extend(self._advance())
         if merged:
@@ -217,29 +217,29 @@ class TakeoverProtocol(Composed):
             port.notify(RegionChanged("takeover", dead[0][0] if dead else -1, 0, None, cells, dead))
 
     # -- the returning side ---------------------------------------------------------------------------
-    def _told_dead(self, life: int, teller: int | None = None) -> list[BrainMessage]:
-        """A peer (`teller`; None: this UAV itself) holds this UAV dead in `life` (or it cannot
-        prove otherwise): suspend (if not yet) and give the region up.
+    def _told_dead(self, life: int) -> list[BrainMessage]:
+        """A peer holds this UAV dead in `life` (or it cannot prove otherwise): suspend (if not yet)
+        and give the region up; with nobody left to ask, it rejoins at once.
 
-        A death in an earlier life than this UAV's, one it was re-admitted from, is its death now
-        when the teller missed the re-admission (it was down then, or it judged this UAV gone from
-        an out-of-date life, swarm seed 21981): every round of its view counts this UAV's cells as
-        the estate, so the cells it holds now are taken there. It voids, and asks about its current
-        life (the peer joins that death, `Succession.answer_resync`). The peers whose answers ended
-        its last suspension cannot have missed it (their views hold this life, and views only
-        grow): a notice of theirs about an earlier life was only late, and is dropped."""
+        A death in an earlier life than this UAV's, one it was re-admitted from, is its death now:
+        the peer never heard of the re-admission (it was down then, or it judged this UAV gone from
+        an out-of-date life, swarm seed 21981), so every round of its view counts this UAV's cells
+        as the estate, and the cells it holds now are taken there. It voids, and asks about its
+        current life (the peer joins that death, `Succession.answer_resync`). A notice that was only
+        late costs a void and a rejoin, never a cell owned twice. (Dropping such notices from the
+        peers that had re-admitted it was unsafe: such a peer may since have learnt of an earlier
+        death nobody resolved, and then both owned its cells for good; an independent review.)"""
         succ = self.machine
         if life < succ.life:
-            if teller in succ.vouched:
-                self.port.reject("stale_death_notice", None)
-                return []
             self.port.stats.stale_death_notices += 1
             life = succ.life
-        if self.machine.told_dead(life, self.port.now) is None:
+        if succ.told_dead(life, self.port.now) is None:
             return []
         self._void(life)
-        self.machine.abandon()
-        return list(self.machine.questions())
+        succ.abandon()
+        # every peer it could ask may be gone (judged so before the notice came): nobody's answer is
+        # then awaited, and it rejoins now instead of waiting for ever (found by the same review)
+        return list(succ.questions()) + self._advance()
 
     def _void(self, life: int) -> None:
         cells = self.negotiation.void() if self.negotiation is not None else self.regions.void()
