@@ -211,7 +211,7 @@ def _rule_is_noop(r: Rule) -> bool:
 
 def _only_drops(r: Rule) -> bool:
     """Whether a rule can only drop a message (loss), never delay, copy, reorder or corrupt one: a
-    message it lets through gets `_PASS`, and it draws nothing for it."""
+    message it lets through gets `PASS`, and it draws nothing for it."""
     no_delay = r.delay is None or (
         r.delay.base_ms == 0 and (r.delay.jitter_ms == 0 or r.delay.distribution == "constant")
     )
@@ -310,8 +310,7 @@ class Verdict:
     copies: tuple[Copy, ...] = ()
 
 
-_PASS = Verdict(None, (Copy(0.0),))
-PASS = _PASS  # the verdict that passes a message as it is: one copy, undelayed (the Bus takes it as such)
+PASS = Verdict(None, (Copy(0.0),))  # one copy, undelayed: the message as it is
 
 
 @dataclass
@@ -472,7 +471,7 @@ class LinkShim:
         c = self.counters
         c.messages += 1
         if self._noop or now >= self._heal:
-            return _PASS
+            return PASS
         if any(p.separates(self.src, self.dst, now) for p in self.partitions):
             return self._drop("partition")
         if self._only_drops:  # the verdict below, without copies to make and count: one, undelayed
@@ -480,7 +479,7 @@ class LinkShim:
                 reason = st.drop_reason(now, _NO_COPIES)  # (no rate limit: the copies are not touched)
                 if reason is not None:
                     return self._drop(reason)
-            return _PASS
+            return PASS
         copies = _Copies()
         for i, st in enumerate(self.rules):
             reason = st.drop_reason(now, copies)
