@@ -12,10 +12,10 @@ import math
 from collections.abc import Collection
 from typing import NamedTuple
 
-from uavsearch.transport.wire_kinds import PoseBeacon
+from uavsearch.transport.wire_kinds import PoseBeacon, new_tuple
 
 Position = tuple[float, float]
-_new_tuple = tuple.__new__
+_new_tuple = new_tuple
 
 
 class Neighbours(NamedTuple):

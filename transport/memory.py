@@ -89,7 +89,9 @@ class MemoryNetwork:
         self._subs: dict[int, tuple[re.Pattern[str], Callable[[Any], Any], int]] = {}
         self._alive_subs: dict[int, tuple[re.Pattern[str], Callable[[Any], Any], int]] = {}
         self._tokens: dict[int, tuple[str, int]] = {}
-        self._routes: dict[tuple[str, bool, int | None], list[Callable[[Any], Any]]] = {}
+        # matched subscribers per put: (key, alive, not_to) -> callbacks, or in processes mode
+        # ("proc", key, alive) -> (callback, session id); cleared when a subscriber comes or goes
+        self._routes: dict[tuple[Any, ...], list[Any]] = {}
         self._loop = loop
         self._processes = processes and loop is not None
         self._proc_of: dict[int, Any] = {}  # session id -> its simulated process (processes=True)
@@ -190,12 +192,18 @@ class MemoryNetwork:
         self, key: str, data: bytes, alive: bool, kind: Any, only: Any = None, not_to: int | None = None
     ) -> None:
         """One delivery per target, in the target's process; none to a process that is cut off."""
-        table = self._alive_subs if alive else self._subs
         sample = MemorySample(key, _Payload(bytes(data)), kind)
         assert self._loop is not None
-        for rx, cb, sid in list(table.values()):
-            proc = self._proc_of.get(sid)
-            if proc in self._cut or (only is not None and proc != only) or sid == not_to or not rx.match(key):
+        route = ("proc", key, alive)
+        targets = self._routes.get(route)
+        if targets is None:  # the subscribers whose expression matches, in their declaration order
+            table = self._alive_subs if alive else self._subs
+            targets = [(cb, sid) for rx, cb, sid in table.values() if rx.match(key)]
+            self._routes[route] = targets
+        cut, proc_of = self._cut, self._proc_of
+        for cb, sid in targets:
+            proc = proc_of.get(sid)
+            if proc in cut or (only is not None and proc != only) or sid == not_to:
                 continue
             self._loop.call_soon(self._dispatch, ([cb], sample), context=self._context(proc))
 

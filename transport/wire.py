@@ -44,7 +44,7 @@ import msgpack
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from uavsearch.protocols.messages import BRAIN_MESSAGE_KINDS
-from uavsearch.transport.wire_kinds import RUNTIME_MESSAGE_KINDS
+from uavsearch.transport.wire_kinds import RUNTIME_MESSAGE_KINDS, new_tuple
 
 WIRE_VERSION = 1
 DEFAULT_MAX_BYTES = 64 * 1024
@@ -108,9 +108,7 @@ class EnvelopeModel(BaseModel):
     body: Any = None
 
 
-#: `tuple.__new__`: builds a NamedTuple from a sequence of its fields in one C call (a NamedTuple's
-#: own constructor is a Python function); the receive path builds several per message
-_new_tuple = tuple.__new__
+_new_tuple = new_tuple
 
 
 class Envelope(NamedTuple):

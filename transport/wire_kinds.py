@@ -17,7 +17,10 @@ _SCALARS = (str, int, float, bool, type(None))
 _LEAVES = frozenset({str, int, bool, type(None)})  # exact built-in scalar types, plain as they are
 _CONTAINERS = frozenset({dict, list, tuple})  # exact built-in containers: plain when empty
 _MAX_DEPTH = 8
-_new_tuple = tuple.__new__  # builds a NamedTuple from a sequence of its fields in one C call
+#: `tuple.__new__`: builds a NamedTuple from a sequence of its fields in one C call (a NamedTuple's
+#: own constructor is a Python function); the send and receive paths build several per message
+new_tuple = tuple.__new__
+_new_tuple = new_tuple
 
 
 def _check_plain(v: Any, depth: int = 0) -> None:

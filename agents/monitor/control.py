@@ -55,6 +55,8 @@ class Monitor:
         self.progress = Progress("monitor", enabled=cfg.progress, clock=self.clock)
         self.end_reason: str | None = None
         self.wall_start: float | None = None  # the host's monotonic clock at the mission start
+        # the host's monotonic clock when it read the start's wall time (the agents' mission 0)
+        self.start_mono: float | None = None
         self.on_report: Callable[[], None] | None = None  # told when the final reports are asked for
         self.on_start: Callable[[], None] | None = None  # told when the mission starts
 
@@ -62,6 +64,19 @@ class Monitor:
     def control(self, command: str, dst: int | None = None, **args: Any) -> None:
         assert self.bus is not None
         self.bus.send_control(Control(src=tm.MONITOR_ID, dst=dst, command=command, args=args), dst=dst)
+
+    def mission_now(self) -> float:
+        """The team's mission time now, for a restarted agent to start its clock at.
+
+        From this host's clock since the start's wall time was read (the agents' clocks start from
+        it), never earlier than the latest telemetry applied. The ledger's time alone is that of the
+        last event any UAV sent, and the team can be quiet for seconds: swarm seed 1711 (paper) told
+        a UAV restarted at 20.0 s to start at 15.5 s, so it refused only envelopes stamped before
+        15.2 s, and took an outsider's replay of one its first life had handled at 15.3 s."""
+        led = self.ledger.mission_t
+        if self.start_mono is None:  # a team that started by itself: it keeps its own time
+            return led
+        return max(led, (self.clock() - self.start_mono) * self.cfg.speed)
 
     def _mark_start(self) -> None:
         """Wall clock of the mission (and of the progress lines) from now on."""
@@ -220,6 +235,7 @@ class Monitor:
         led = self.ledger
         t_start = self.clock()
         wall = self.host.clock.wall()  # every resend names the same start: the agents' clocks agree
+        self.start_mono = self.clock()
         while len(led.started) < self.k and self.clock() - t_start < 10.0 and not led.failure():
             self.control(tm.CMD_START, wall=wall)
             await self._until(lambda: len(led.started) == self.k, 0.5)
@@ -232,7 +248,7 @@ class Monitor:
             self.intake.pump()
             self.intake.check_down()
             for uav in self.ledger.rejoining:  # a restarted agent joins the running mission at its time
-                self.control(tm.CMD_START, dst=uav, mission_t=self.ledger.mission_t)
+                self.control(tm.CMD_START, dst=uav, mission_t=self.mission_now())
             now = self.clock()
             if now - last_print >= 1.0:
                 last_print = now
@@ -301,7 +317,7 @@ class Monitor:
         self.intake.check_down()
         # an agent restarted after the stop joins the stopped mission: started, then stopped
         for uav in list(self.ledger.rejoining):
-            self.control(tm.CMD_START, dst=uav, mission_t=self.ledger.mission_t)
+            self.control(tm.CMD_START, dst=uav, mission_t=self.mission_now())
             self.control(tm.CMD_STOP, dst=uav, reason=self.end_reason)
 
     async def _settle(self) -> None:

@@ -111,3 +111,29 @@ def test_an_agent_cut_off_when_the_mission_stopped_still_ends_with_it(
     assert "agent 1 lost" in str(doc["end_reason"])
     assert doc["agents_not_exited"] == [] and "hung" not in checks.verdict.broken
     assert doc["agent_exit_codes"][2] in (0, 4)  # 4: it never got `report` (it had missed it)
+
+
+@pytest.mark.timeout(120)
+def test_a_restarted_agent_starts_its_clock_at_the_teams_mission_time(monkeypatch) -> None:
+    """Swarm seed 1711 (paper): UAV 0, killed at 16.2 s and restarted 3.7 s later, joins while the
+    team has been quiet for seconds. Its clock must start at the team's time (the monitor's clock),
+    not at the last telemetry the monitor applied (15.5 s): with the later, its Bus refused only
+    envelopes stamped before 15.2 s and took an outsider's replay of one its first life had handled."""
+    from uavsearch.agents.swarm import run as swarm_run
+    from uavsearch.agents.swarm.world import draw_world
+
+    gaps: list[float] = []
+
+    class Watch(Checks):
+        def stepped(self, agent) -> None:  # type: ignore[no-untyped-def]
+            super().stepped(agent)
+            peer = self.agents.get(3)
+            if agent.cfg.uav == 0 and agent.restored and peer is not None and peer.started.is_set():
+                gaps.append(abs(agent.clock.mission() - peer.clock.mission()))
+
+    monkeypatch.setattr(swarm_run, "Checks", Watch)
+    quiet()
+    row = swarm_run.fly_world(draw_world(1711, "paper", "oracle"))
+    assert gaps, "the restarted UAV 0 never stepped"
+    assert max(gaps) < 0.5, f"the restarted agent's clock is {max(gaps):.2f} s off the team's"
+    assert "replayed" not in row["broken"]

@@ -109,3 +109,35 @@ def test_a_put_on_a_closed_session_is_a_connection_error() -> None:
             raise AssertionError("a put on a closed session went through")
 
     run_virtual(scenario())
+
+
+async def _late_subscriber() -> list[list[str]]:
+    """Puts to one key while a second subscriber of another process comes and goes."""
+    net = MemoryNetwork(loop=asyncio.get_running_loop(), processes=True)
+    nodes: dict[str, Node] = {}
+    in_process("a", _in("a", net, nodes))
+    await asyncio.sleep(0.5)
+    nodes["a"].session.put("data/x", b"1")  # routed (and the route remembered) with no one else there
+    await asyncio.sleep(0.5)
+    in_process("b", _in("b", net, nodes))
+    await asyncio.sleep(0.5)
+    nodes["a"].session.put("data/x", b"2")
+    await asyncio.sleep(0.5)
+    extra: list[str] = []
+    handle = nodes["b"].session.declare_subscriber(
+        "data/x", lambda s: extra.append(s.payload.to_bytes().decode())
+    )
+    nodes["a"].session.put("data/x", b"3")
+    await asyncio.sleep(0.5)
+    handle.undeclare()
+    nodes["a"].session.put("data/x", b"4")
+    await asyncio.sleep(0.5)
+    return [[m for _, m in nodes["b"].got], extra]
+
+
+def test_a_subscriber_that_comes_or_goes_after_a_key_was_routed_is_heard_or_left_out():
+    """The network remembers each key's matching subscribers; one declared or undeclared later
+    must change that (a restarted agent subscribes again on keys that were routed before it)."""
+    got, extra = run_virtual(_late_subscriber())
+    assert got == ["2", "3", "4"]
+    assert extra == ["3"]

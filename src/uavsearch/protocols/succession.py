@@ -59,8 +59,11 @@ on them ends with its life: when it comes back it must void its region before it
 again, and a UAV that knows it is dead takes no part in rounds and adopts nothing until it is
 re-admitted. A cell whose takeover never completes stays unowned: never doubly owned.
 
-Resync (returning side). A suspended UAV senses nothing, plans nothing, yields nothing and adopts
-nothing; it asks every peer not judged gone (`Resync`), in the phases of `Phase`, moved only by
+Resync (returning side). A suspended UAV senses nothing, plans nothing and yields nothing. While it
+asks or renews (ask, renew) it still completes the takeover rounds it takes part in and adopts its
+part of their estates: it holds its region of this life until told otherwise. Once it knows it is
+dead (wait_done, rejoin: voided) it adopts nothing. It asks every peer not judged gone (`Resync`),
+in the phases of `Phase`, moved only by
 `TRANSITIONS` ((phase, signal) -> (effect, next phase); a pair that is not there is refused on
 purpose, `REFUSED`):
 - ask: all "alive": renew (below). Any "dead"/"done" (it was declared dead in life L): it voids its
