@@ -50,42 +50,18 @@ Position = tuple[float, float]
 # reaches every receiver in the same bytes, and in a simulation all of them live in one process, so
 # each decodes it once (a result is immutable: a NamedTuple of a frozen envelope and a frozen body)
 _LAST_DECODE: list[Any] = [None, None, None]
-# the last sample a Zenoh thread decoded ahead of the loop (`_predecode`): (bytes, args, result)
-_PREDECODED: list[Any] = [None]
 _new_tuple = wire._new_tuple
 
 
 def _decode_once(payload: bytes, args: tuple[Any, ...]) -> wire.Decoded | wire.Rejection:
-    """`wire.decode_as(payload, *args)`, or its result when these very bytes were decoded already:
-    by another receiver of this process a moment ago, or ahead of the loop on a Zenoh thread."""
+    """`wire.decode_as(payload, *args)`, or its result when another receiver of this process
+    decoded these very bytes a moment ago (`_LAST_DECODE`)."""
     last = _LAST_DECODE
     if last[0] is payload and last[1] == args:
         return last[2]  # type: ignore[no-any-return]
-    pre = _PREDECODED[0]
-    if pre is not None and pre[0] is payload and pre[1] == args:
-        res = pre[2]
-    else:
-        res = wire.decode_as(payload, *args)
+    res = wire.decode_as(payload, *args)
     last[0], last[1], last[2] = payload, args, res
-    return res  # type: ignore[no-any-return]
-
-
-def _predecode(bus: Bus, key: str, data: bytes) -> None:
-    """On the Zenoh thread, once the bus's loop has been woken for this sample: decode it while the
-    loop wakes up, so that `_accept` finds the result (`_decode_once`) instead of decoding.
-
-    Only the pure part moves: `wire.decode_as` of the bytes as they arrived, with the arguments
-    `_accept` will pass. The key's route, the shim, the radio gate, the replay guard, the limiter
-    and every counter stay on the loop, in their order; a copy that the shim corrupted, a key
-    seen for the first time (no route yet) or a sample overtaken by the next one is decoded on
-    the loop as before. The slot is replaced in one reference store, so the loop never reads a
-    half-written one."""
-    route = bus._routes.get(key)
-    if route is None or route.parts.src == bus.me:
-        return
-    parts = route.parts
-    args = (bus.max_bytes, bus.mission, parts.channel, parts.src, parts.dst, bus.key)
-    _PREDECODED[0] = (data, args, wire.decode_as(data, *args))
+    return res
 
 
 class Received(NamedTuple):
@@ -562,8 +538,6 @@ class Bus:
             except RuntimeError:  # loop closed during shutdown
                 with lock:
                     self._intake_pending -= 1
-                return
-            _predecode(self, key, data)
 
         return on_sample
 

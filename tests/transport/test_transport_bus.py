@@ -4,7 +4,6 @@ close."""
 from __future__ import annotations
 
 import asyncio
-import threading
 import time
 from collections.abc import Callable
 
@@ -157,34 +156,6 @@ async def test_corruption_exercises_the_decoder_and_never_raises(fake_net):
         assert c()["rejected"] == {"checksum": n}  # every flip is caught, none poisons replay state
         a.send(keys.DSF, dsf(0, 1), dst=1)
         await async_wait_until(lambda: c().get("arrived", 0) == n + 1)
-
-
-async def test_a_delivery_thread_decodes_ahead_of_the_loop_and_the_loop_decodes_no_second_time(
-    fake_net, monkeypatch
-):
-    """`Bus._predecode`: a sample from a delivery thread (as Zenoh's) is decoded on that thread while
-    the loop wakes up, and the loop takes the result instead of decoding again. (A copy the shim
-    corrupts is a new payload and is decoded on the loop: `test_corruption_exercises_the_decoder...`
-    refuses every one while the slot holds the clean bytes' result.)"""
-    threads: list[bool] = []  # per decode: on the loop's thread?
-    real = wire.decode_as
-    loop_thread = threading.get_ident()
-
-    def spy(*args):
-        threads.append(threading.get_ident() == loop_thread)
-        return real(*args)
-
-    monkeypatch.setattr(wire, "decode_as", spy)
-    async with Bus(fake_net.session(), mission=M, me=0) as a, Bus(fake_net.session(), mission=M, me=1) as b:
-        sub = b.subscribe([keys.DSF])
-        n = 40
-        for i in range(n):  # one at a time: none overtakes another in the slot
-            a.send(keys.DSF, dsf(0, 1), dst=1)
-            got = await recv_n(sub, 1)
-            assert got[0].seq == i and got[0].body == dsf(0, 1)
-    on_loop = sum(threads)
-    assert len(threads) - on_loop >= n - 1  # the first sample of a key comes before its route
-    assert on_loop <= 3, f"{on_loop} of {n} samples decoded again on the loop"
 
 
 async def test_duplicates_are_counted_and_refused_by_the_replay_guard(fake_net):
