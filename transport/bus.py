@@ -53,17 +53,6 @@ _LAST_DECODE: list[Any] = [None, None, None]
 _new_tuple = wire._new_tuple
 
 
-def _decode_once(payload: bytes, args: tuple[Any, ...]) -> wire.Decoded | wire.Rejection:
-    """`wire.decode_as(payload, *args)`, or its result when another receiver of this process
-    decoded these very bytes a moment ago (`_LAST_DECODE`)."""
-    last = _LAST_DECODE
-    if last[0] is payload and last[1] == args:
-        return last[2]  # type: ignore[no-any-return]
-    res = wire.decode_as(payload, *args)
-    last[0], last[1], last[2] = payload, args, res
-    return res
-
-
 class Received(NamedTuple):
     """A message as the agent sees it: routing header, validated body, arrival mission time.
 
@@ -615,7 +604,12 @@ class Bus:
         """One copy of a sample: decoded, radio-range gated, delivered now or after its delay."""
         ch = parts.channel
         args = (self.max_bytes, self.mission, ch, parts.src, parts.dst, self.key)
-        res = _decode_once(payload, args)
+        last = _LAST_DECODE
+        if last[0] is payload and last[1] == args:
+            res = last[2]  # the same bytes decoded a moment ago by another receiver of this process
+        else:
+            res = wire.decode_as(payload, *args)
+            last[0], last[1], last[2] = payload, args, res
         if type(res) is wire.Rejection:
             c.rejected[res.reason] += 1
             self._reject_log(ch, res.reason, res.detail, parts.src)
