@@ -27,6 +27,7 @@ attacked mission must equal the unattacked one.
 from __future__ import annotations
 
 import asyncio
+import gc
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -77,9 +78,30 @@ class SimulatedMission:
         return base.model_copy(update=update)
 
 
+_heap_frozen = False
+
+
+def freeze_heap_once() -> None:
+    """Before this process's first simulated mission: collect, then move every object alive into
+    the permanent generation (`gc.freeze`), once.
+
+    What is alive then is the process's set-up: the imported modules (numba's, pydantic's, Zenoh's,
+    numpy's), compiled kernels, caches. A mission allocates many short-lived containers, and
+    without this every full collection they trigger walks that whole heap again: about one per
+    three panel A missions, the largest single cost after the messages themselves (measured in
+    docs/benchmarks.md). Frozen objects are never collected; they live as long as the process
+    anyway. Nothing a mission does depends on when collections run: results are the same."""
+    global _heap_frozen
+    if not _heap_frozen:
+        _heap_frozen = True
+        gc.collect()
+        gc.freeze()
+
+
 def simulate_mission(run: SimulatedMission, observer: Observer | None = None) -> dict[str, Any]:
     """Simulate one mission; the monitor's metrics document plus `cpu_s` and `sim_wall_s`. An
     `observer` (a campaign's checkers, `uavsearch.agents.swarm.checks`) is told of every step."""
+    freeze_heap_once()
     watch = Stopwatch()
     doc = run_virtual(_mission(run, observer), processes=bool(run.faults))
     doc["runtime"] = "async"

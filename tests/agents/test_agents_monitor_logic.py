@@ -493,3 +493,24 @@ def test_a_robust_team_is_unsettled_while_a_takeover_or_a_return_is_under_way(tm
     paper.ledger.ready[1] = C.Ready(t=0.0)
     paper.ledger.on_alive(1, False, 0.0)
     assert paper.ledger.unsettled() is None  # the paper's protocol has no succession to wait for
+
+
+def test_a_restarted_agent_is_told_the_teams_time_from_the_monitors_clock(tmp_path: Path) -> None:
+    """`Monitor.mission_now`: the mission time a restarted agent starts its clock at. From the
+    monitor's clock since it read the start's wall time, times the speed, when the team has been
+    quiet; the ledger's time when its telemetry is later; the ledger's alone for a team that
+    started by itself (no start barrier)."""
+    scene = generate_scene("A", 3, SearchParams())
+    path = tmp_path / "scene.json"
+    scene.save(path)
+    mon = Monitor(MonitorConfig(scene=path, agents=4, progress=False, speed=50.0))
+    now = [100.0]
+    mon.clock = lambda: now[0]
+    assert mon.mission_now() == mon.ledger.mission_t == 0.0  # no barrier: the ledger's time
+    mon.ledger.mission_t = 12.0
+    assert mon.mission_now() == 12.0
+    mon.start_mono = 100.0  # the barrier read the start's wall time at monotonic 100 s
+    now[0] = 101.0  # one wall second later: 50 mission seconds at speed 50, the ledger quiet at 12
+    assert mon.mission_now() == 50.0
+    mon.ledger.mission_t = 50.5  # telemetry stamped later than the monitor's estimate
+    assert mon.mission_now() == 50.5

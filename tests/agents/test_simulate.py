@@ -4,10 +4,12 @@ and faulted by the same shim."""
 
 from __future__ import annotations
 
+import gc
 import time
 
 import pytest
 
+from uavsearch.agents import simulate
 from uavsearch.agents.simulate import SimulatedMission, simulate_mission
 from uavsearch.sim.scenes import generate_scene
 
@@ -93,3 +95,15 @@ def test_an_outsiders_forgeries_change_nothing_in_a_simulated_mission(
         assert hit["messages"][ch]["rejected_by"].get(reason, 0) > 0, hit["messages"][ch]
         assert not calm["messages"][ch]["rejected_by"]
     assert hit["messages"]["pose"]["delivered"] == calm["messages"]["pose"]["delivered"]
+
+
+def test_the_simulation_freezes_the_set_up_heap_once_per_process() -> None:
+    """`freeze_heap_once`: the objects alive at the first mission go to the permanent generation
+    (full collections during missions then skip them), and later missions freeze nothing more
+    (what they allocate stays collectable)."""
+    simulate.freeze_heap_once()
+    frozen = gc.get_freeze_count()
+    assert frozen > 0
+    _junk = [[i] for i in range(1000)]  # new container objects, alive now
+    simulate.freeze_heap_once()
+    assert gc.get_freeze_count() == frozen
