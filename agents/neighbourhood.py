@@ -15,7 +15,6 @@ from typing import NamedTuple
 from uavsearch.transport.wire_kinds import PoseBeacon, new_tuple
 
 Position = tuple[float, float]
-_new_tuple = new_tuple
 
 
 class Neighbours(NamedTuple):
@@ -80,4 +79,4 @@ class Neighbourhood:
             pos = (b.position[0] + step * math.cos(b.heading), b.position[1] + step * math.sin(b.heading))
             if math.dist(me, pos) <= self.d_com:
                 near[k] = pos
-        return _new_tuple(Neighbours, (near, reachable))  # (`Neighbours(...)` in one C call)
+        return new_tuple(Neighbours, (near, reachable))  # (`Neighbours(...)` in one C call)

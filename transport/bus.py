@@ -40,6 +40,7 @@ from uavsearch.transport import keys, wire
 from uavsearch.transport.clock import Clock
 from uavsearch.transport.faults import IDEAL, PASS, FaultShim, LinkShim, Profile, corrupt_payload
 from uavsearch.transport.liveliness import Liveliness
+from uavsearch.transport.wire_kinds import new_tuple
 
 log = structlog.get_logger("uavsearch.transport")
 
@@ -50,7 +51,6 @@ Position = tuple[float, float]
 # reaches every receiver in the same bytes, and in a simulation all of them live in one process, so
 # each decodes it once (a result is immutable: a NamedTuple of a frozen envelope and a frozen body)
 _LAST_DECODE: list[Any] = [None, None, None]
-_new_tuple = wire._new_tuple
 
 
 class Received(NamedTuple):
@@ -663,7 +663,7 @@ class Bus:
         if limiter is not None and faulted and not limiter.allow((env.src, ch), now):
             c.dropped["rate_limited"] += 1
             return
-        msg = _new_tuple(  # `Received(...)` in one C call
+        msg = new_tuple(  # `Received(...)` in one C call
             Received, (ch, env.src, env.dst, env.seq, env.t, env.pos, res.body, now, duplicate, env.epoch)
         )
         if sub._offer(msg):

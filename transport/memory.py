@@ -89,9 +89,10 @@ class MemoryNetwork:
         self._subs: dict[int, tuple[re.Pattern[str], Callable[[Any], Any], int]] = {}
         self._alive_subs: dict[int, tuple[re.Pattern[str], Callable[[Any], Any], int]] = {}
         self._tokens: dict[int, tuple[str, int]] = {}
-        # matched subscribers per put: (key, alive, not_to) -> callbacks, or in processes mode
-        # ("proc", key, alive) -> (callback, session id); cleared when a subscriber comes or goes
-        self._routes: dict[tuple[Any, ...], list[Any]] = {}
+        # matched subscribers per put, cleared when a subscriber comes or goes:
+        # (key, alive, not_to) -> callbacks; in processes mode (key, alive) -> (callback, session id)
+        self._routes: dict[tuple[str, bool, int | None], list[Callable[[Any], Any]]] = {}
+        self._proc_routes: dict[tuple[str, bool], list[tuple[Callable[[Any], Any], int]]] = {}
         self._loop = loop
         self._processes = processes and loop is not None
         self._proc_of: dict[int, Any] = {}  # session id -> its simulated process (processes=True)
@@ -165,6 +166,7 @@ class MemoryNetwork:
     def _changed(self) -> None:
         """A subscriber came or went: forget the cached routes (caller holds the lock)."""
         self._routes.clear()
+        self._proc_routes.clear()
 
     def _put(
         self,
@@ -194,12 +196,11 @@ class MemoryNetwork:
         """One delivery per target, in the target's process; none to a process that is cut off."""
         sample = MemorySample(key, _Payload(bytes(data)), kind)
         assert self._loop is not None
-        route = ("proc", key, alive)
-        targets = self._routes.get(route)
+        targets = self._proc_routes.get((key, alive))
         if targets is None:  # the subscribers whose expression matches, in their declaration order
             table = self._alive_subs if alive else self._subs
             targets = [(cb, sid) for rx, cb, sid in table.values() if rx.match(key)]
-            self._routes[route] = targets
+            self._proc_routes[(key, alive)] = targets
         cut, proc_of = self._cut, self._proc_of
         for cb, sid in targets:
             proc = proc_of.get(sid)

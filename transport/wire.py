@@ -108,14 +108,11 @@ class EnvelopeModel(BaseModel):
     body: Any = None
 
 
-_new_tuple = new_tuple
-
-
 class Envelope(NamedTuple):
     """A checked envelope: the routing header (see EnvelopeModel) and the body in wire form.
 
     A NamedTuple in wire order, so that decoding builds it in one C call from the unpacked array
-    (`_new_tuple`).
+    (`new_tuple`).
     """
 
     version: int
@@ -201,7 +198,7 @@ def envelope_of(
     kind = body.kind
     if kind not in MESSAGE_KINDS:
         raise ValueError(f"unknown message kind {kind!r}")
-    env = _new_tuple(
+    env = new_tuple(
         Envelope,
         (
             WIRE_VERSION,
@@ -387,7 +384,7 @@ def decode_as(
         rejection = _header_rejection(raw)
         if rejection is not None:
             return rejection
-        env = _new_tuple(Envelope, raw)  # (its arity was checked by `_unpack`)
+        env = new_tuple(Envelope, raw)  # (its arity was checked by `_unpack`)
         rejection = _routing_rejection(env, mission, channel, src, dst) or _kind_rejection(env)
         if rejection is not None:
             return rejection
@@ -489,7 +486,7 @@ def _decode_body(env: Envelope) -> Decoded | Rejection:
         return Rejection("bad_body", _first_error(exc))
     except Exception as exc:  # from_wire unpacks untrusted shapes
         return Rejection("bad_body", f"{type(exc).__name__}: {exc}"[:200])
-    return _new_tuple(Decoded, (env, body))
+    return new_tuple(Decoded, (env, body))
 
 
 def _first_error(exc: ValidationError) -> str:

@@ -20,7 +20,6 @@ _MAX_DEPTH = 8
 #: `tuple.__new__`: builds a NamedTuple from a sequence of its fields in one C call (a NamedTuple's
 #: own constructor is a Python function); the send and receive paths build several per message
 new_tuple = tuple.__new__
-_new_tuple = new_tuple
 
 
 def _check_plain(v: Any, depth: int = 0) -> None:
@@ -85,7 +84,7 @@ class PoseBeacon(_RuntimeBody):
         x, y, h, s = float(position[0]), float(position[1]), float(heading), float(speed)
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(h) and math.isfinite(s)) or s < 0.0:
             raise ValueError(f"pose beacon: not finite, or a negative speed: {(x, y, h, s)}")
-        return _new_tuple(Outgoing, ("pose", [x, y, h, s]))  # `Outgoing(...)` in one C call
+        return new_tuple(Outgoing, ("pose", [x, y, h, s]))  # `Outgoing(...)` in one C call
 
     @classmethod
     def from_wire(cls, src: int, dst: int | None, v: Any) -> PoseBeacon:
@@ -151,7 +150,7 @@ class Telemetry(_RuntimeBody):
     @staticmethod
     def outgoing(event: str, data: dict[str, Any]) -> Outgoing:
         """What `Telemetry(event=event, data=data)` puts on the wire, without building the model."""
-        return _new_tuple(Outgoing, ("telemetry", {"e": event, "d": data}))  # `Outgoing(...)`, one C call
+        return new_tuple(Outgoing, ("telemetry", {"e": event, "d": data}))  # `Outgoing(...)`, one C call
 
     @classmethod
     def from_wire(cls, src: int, dst: int | None, v: Any) -> Telemetry:
