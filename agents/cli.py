@@ -17,12 +17,13 @@ from typing import TYPE_CHECKING, Any
 from uavsearch.cli.options import (
     SCENE_FIELDS,
     add_set_argument,
+    non_negative_int,
     positive_float,
     positive_int,
     set_values,
     usage_error,
 )
-from uavsearch.cli.output import Progress, dumps, one_line, write_json
+from uavsearch.cli.output import Progress, check_writable, dumps, one_line, write_json
 from uavsearch.methods import method_names
 from uavsearch.transport.logs import configure_logging
 from uavsearch.transport.options import add_network_arguments, session_spec_from_args
@@ -405,7 +406,12 @@ def cmd_watch(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     from .tools.compare import compare_runtimes, format_rows, summary
 
-    seeds = _seed_list(args.seeds)
+    seeds = args.seeds  # (a list: `_seed_list` is the option's type)
+    try:
+        check_writable(args.out, args.json)  # before the missions, not after
+    except ValueError as exc:
+        print(f"uavsearch mission-compare: {exc}", file=sys.stderr)
+        return 2
     rows = compare_runtimes(
         args.panel,
         seeds,
@@ -432,10 +438,17 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _seed_list(text: str) -> list[int]:
+    """An argparse type: scene seeds as `0-9` or `1,4,7` (ranges inclusive), each >= 0."""
     out: list[int] = []
     for part in text.split(","):
-        a, sep, b = part.partition("-")
-        out.extend(range(int(a), int(b) + 1) if sep else [int(a)])
+        a, sep, b = part.strip().partition("-")
+        try:
+            lo, hi = int(a), int(b if sep else a)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: {part!r} is not a seed or a range A-B") from None
+        if hi < lo:
+            raise argparse.ArgumentTypeError(f"{text!r}: the range {part!r} is empty")
+        out.extend(range(lo, hi + 1))
     return out
 
 
@@ -512,7 +525,7 @@ def _register_mission(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     )
     p.add_argument("--agents", type=int, default=4, help="number of agent processes K (panel scenes have 4)")
     p.add_argument("--panel", choices=("A", "B"), default="A", help="scene panel (default A)")
-    p.add_argument("--seed", type=int, help="scene seed (default 3)")
+    p.add_argument("--seed", type=non_negative_int, help="scene seed (default 3)")
     p.add_argument("--scene", type=Path, metavar="FILE", help="scene JSON file instead of --panel/--seed")
     from uavsearch.cli.commands import add_design_arguments
 
@@ -762,7 +775,9 @@ def _register_mission_compare(sub: argparse._SubParsersAction) -> None:  # type:
         "with --profile; prints C_first/C_all/success/N_msg of both and the mission's distributed facts.",
     )
     p.add_argument("--panel", choices=("A", "B"), default="A")
-    p.add_argument("--seeds", default="0-9", help="scene seeds, e.g. 0-9 or 1,4,7 (default 0-9)")
+    p.add_argument(
+        "--seeds", type=_seed_list, default="0-9", help="scene seeds, e.g. 0-9 or 1,4,7 (default 0-9)"
+    )
     p.add_argument("--method", choices=method_names(), default="proposed")
     p.add_argument("--profile", default="ideal")
     p.add_argument("--speed", type=positive_float, default=50.0)
@@ -782,7 +797,7 @@ def _register_fidelity(sub: argparse._SubParsersAction) -> None:  # type: ignore
         "per_scene {runtime: [{C_first, C_all, success}]}, summary [...]}.",
     )
     p.add_argument("--panel", choices=("A", "B"), default="A")
-    p.add_argument("--seed", type=int, default=1, help="first scene seed (default 1)")
+    p.add_argument("--seed", type=non_negative_int, default=1, help="first scene seed (default 1)")
     p.add_argument("--scenes", type=int, default=50, help="lockstep and async scenes (default 50)")
     p.add_argument(
         "--zenoh-scenes", type=int, default=10, help="Zenoh missions, the first scenes (default 10)"
@@ -801,6 +816,11 @@ def cmd_fidelity(args: argparse.Namespace) -> int:
 
     if args.scenes < 1 or not 0 <= args.zenoh_scenes <= args.scenes:
         print("uavsearch fidelity: need --scenes >= 1 and 0 <= --zenoh-scenes <= --scenes", file=sys.stderr)
+        return 2
+    try:
+        check_writable(None, args.json)  # before the missions, not after
+    except ValueError as exc:
+        print(f"uavsearch fidelity: {exc}", file=sys.stderr)
         return 2
     say = Progress("fidelity", enabled=not args.quiet)
     say(f"{args.scenes} scenes x 3 simulated runtimes, then {args.zenoh_scenes} Zenoh missions")
@@ -828,7 +848,7 @@ def _register_figures(sub: argparse._SubParsersAction) -> None:  # type: ignore[
         "--out out/fig",
     )
     p.add_argument("--panel", choices=("A", "B"), default="A")
-    p.add_argument("--seed", type=int, default=3, help="scene seed (default 3)")
+    p.add_argument("--seed", type=non_negative_int, default=3, help="scene seed (default 3)")
     p.add_argument("--scene", type=Path, metavar="FILE", help="a scene JSON instead of --panel/--seed")
     p.add_argument(
         "--methods",
@@ -870,7 +890,7 @@ def _register_support_figures(p: argparse.ArgumentParser) -> None:
     )
     s.add_argument("dir", nargs="?", type=Path, help="a mission's --out folder or a trial folder")
     s.add_argument("--panel", choices=("A", "B"), default="A", help="without DIR: the panel (default A)")
-    s.add_argument("--seed", type=int, default=3, help="without DIR: the scene seed (default 3)")
+    s.add_argument("--seed", type=non_negative_int, default=3, help="without DIR: the scene seed (default 3)")
     s.add_argument("--scene", type=Path, metavar="FILE", help="without DIR: a scene JSON instead")
     s.add_argument(
         "--method", choices=method_names(), default="proposed", help="without DIR (default proposed)"
@@ -895,7 +915,7 @@ def _register_support_figures(p: argparse.ArgumentParser) -> None:
         f.add_argument(
             "--panel", choices=("A", "B"), default="A", help="A: boundary-crossing scenes (default)"
         )
-        f.add_argument("--seed", type=int, default=3, help="scene seed (default 3)")
+        f.add_argument("--seed", type=non_negative_int, default=3, help="scene seed (default 3)")
         f.add_argument(
             "--out", type=Path, default=Path(f"out/figures/{name}"), help=f"default out/figures/{name}"
         )

@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from uavsearch.cli.options import add_sweep_arguments, positive_float, positive_int
-from uavsearch.cli.output import Progress, write_json
+from uavsearch.cli.options import add_sweep_arguments, non_negative_int, positive_float, positive_int
+from uavsearch.cli.output import Progress, check_writable, write_json
 from uavsearch.methods import method_names
 
 PROTOCOLS = ("paper", "robust")
@@ -49,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--scenes", type=positive_int, default=10, help="scenes per (profile, protocol) (default 10)"
     )
-    p.add_argument("--seed", type=int, default=9, help="first scene seed (default 9)")
+    p.add_argument("--seed", type=non_negative_int, default=9, help="first scene seed (default 9)")
     p.add_argument("--panel", choices=("A", "B"), default="A")
     p.add_argument("--method", choices=method_names(), default="proposed")
     p.add_argument(
@@ -104,7 +104,8 @@ def cmd_stress(args: argparse.Namespace) -> int:
                 params={"termination": "local"} if rule == "local" else None,
             )
         ]
-    except ValueError as exc:  # bad profile, protocol or count: say which
+        check_writable(args.out, args.json)  # before the missions fly, not after
+    except ValueError as exc:  # bad profile, protocol, count or output path: say which
         print(f"uavsearch stress: {exc}", file=sys.stderr)
         return 2
     say = Progress("stress", enabled=not args.quiet)

@@ -306,6 +306,9 @@ def cmd_certs(args: argparse.Namespace) -> int:
     if args.agents < 1:
         print(f"uavsearch certs: --agents {args.agents}: must be at least 1", file=sys.stderr)
         return 2
+    if args.days < 1:
+        print(f"uavsearch certs: --days {args.days}: must be at least 1", file=sys.stderr)
+        return 2
     try:
         hosts = ("127.0.0.1", "localhost", *args.router_host)
         certs = make_certs(args.out, args.agents, days=args.days, router_hosts=tuple(dict.fromkeys(hosts)))

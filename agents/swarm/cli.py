@@ -11,7 +11,7 @@ from typing import IO, Any, TextIO
 from pydantic import ValidationError
 
 from uavsearch.cli.options import add_sweep_arguments, non_negative_int, positive_int
-from uavsearch.cli.output import Progress, write_json
+from uavsearch.cli.output import Progress, check_writable, write_json
 
 HELP = """Seeded campaigns of whole worlds flown in the deterministic simulation of the agent runtime.
 
@@ -54,7 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     what.add_argument("--world", type=Path, metavar="FILE", help="fly a world saved as JSON")
     p.add_argument(
-        "--from", dest="start", type=non_negative_int, default=0, help="the first seed (default 0)"
+        "--from", dest="start", type=non_negative_int, default=None, help="the first seed (default 0)"
     )
     p.add_argument(
         "--protocols",
@@ -65,16 +65,18 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--protocol",
         choices=("robust", "paper"),
-        default="robust",
-        help="the protocol of --replay, --minimize, or a campaign without --protocols (default robust)",
+        default=None,
+        help="the protocol of --replay, --minimize, or a campaign without --protocols (default robust; "
+        "a --world FILE carries its own)",
     )
     p.add_argument(
         "--termination",
         choices=("oracle", "local"),
-        default="oracle",
-        help="oracle (default): the monitor stops every mission at the heal; local: the team searches on "
-        "and ends its own mission, and the checks add early_stop (a decision before the team-wide "
-        "union crossed coverage_stop) and never_stopped (a live UAV still searching at the end)",
+        default=None,
+        help="oracle (default; a --world FILE carries its own): the monitor stops every mission at the "
+        "heal; local: the team searches on and ends its own mission, and the checks add early_stop (a "
+        "decision before the team-wide union crossed coverage_stop) and never_stopped (a live UAV "
+        "still searching at the end)",
     )
     add_sweep_arguments(p)
     p.add_argument("--out", type=Path, default=None, help="folder for rows, summary and plots")
@@ -95,6 +97,12 @@ def cmd_swarm(args: argparse.Namespace) -> int:
     try:
         if args.out is not None and args.out.exists() and not args.out.is_dir():
             raise ValueError(f"--out {args.out}: exists and is not a folder")
+        _refuse_unused_options(args)
+        args.protocol = args.protocol or "robust"
+        args.termination = args.termination or "oracle"
+        if args.replay is None and args.minimize is None and args.world is None:
+            args.protocols = _protocols(args.protocols or args.protocol)
+        check_writable(args.out, args.json)  # before the seeds fly, not after (and after every refusal)
         if args.replay is not None:
             return _replay(args)
         if args.minimize is not None:
@@ -104,6 +112,47 @@ def cmd_swarm(args: argparse.Namespace) -> int:
         return _campaign(args)
     except ValueError as exc:
         return _fail(str(exc))
+
+
+def _protocols(text: str) -> list[str]:
+    protocols = list(dict.fromkeys(p.strip() for p in text.split(",") if p.strip()))
+    if not protocols or any(p not in ("robust", "paper") for p in protocols):
+        raise ValueError(f"--protocols {text!r}: choose robust, paper or both")
+    return protocols
+
+
+def _refuse_unused_options(args: argparse.Namespace) -> None:
+    """An option the chosen action would ignore is refused, naming it: a user who meant
+    `--replay 1711 --protocols paper` is told to write `--protocol paper` instead of getting the
+    robust replay. A campaign's options (--protocols, --from, --workers, --cluster) go with --seeds;
+    a saved world names its own protocol and termination rule; --minimize writes no --json document,
+    and --replay and --world keep nothing in --out (their row goes to --json)."""
+    single = next(
+        (f"--{name} {value}" for name, value in (("replay", args.replay), ("minimize", args.minimize),
+                                                  ("world", args.world)) if value is not None),
+        None,
+    )  # fmt: skip
+    if single is None:
+        if args.protocols is not None and args.protocol is not None:
+            raise ValueError(f"--protocol {args.protocol} beside --protocols {args.protocols!r}: give one")
+        return
+    if args.protocols is not None:
+        how = "it names its own" if args.world is not None else "use --protocol robust or --protocol paper"
+        raise ValueError(
+            f"--protocols {args.protocols!r} is for a campaign; {single} flies one protocol: {how}"
+        )
+    campaign = (("from", args.start), ("workers", args.workers), ("cluster", args.cluster))
+    for name, value in campaign:
+        if value is not None:
+            raise ValueError(f"--{name} {value} is for a campaign; {single} flies that seed or world alone")
+    for name in ("protocol", "termination"):
+        value = getattr(args, name)
+        if args.world is not None and value is not None:
+            raise ValueError(f"--{name} {value}: {single} flies the {name} the saved world names")
+    if args.minimize is not None and args.json is not None:
+        raise ValueError(f"--json {args.json}: {single} prints its result (--out keeps the world)")
+    if args.minimize is None and args.out is not None:
+        raise ValueError(f"--out {args.out}: {single} keeps nothing there (--json PATH writes its row)")
 
 
 def _text_out(args: argparse.Namespace) -> TextIO:
@@ -194,12 +243,9 @@ def _campaign(args: argparse.Namespace) -> int:
 
     from .campaign import ROW_KEEP, plan, run_campaign, summarize, write_outputs
 
-    text = args.protocols if args.protocols is not None else args.protocol
-    protocols = list(dict.fromkeys(p.strip() for p in text.split(",") if p.strip()))
-    bad = [p for p in protocols if p not in ("robust", "paper")]
-    if bad or not protocols:
-        raise ValueError(f"--protocols {text!r}: choose robust, paper or both")
-    items = plan(args.seeds or 100, args.start, protocols, args.termination)
+    protocols: list[str] = args.protocols  # (checked by `cmd_swarm`)
+    start = args.start or 0
+    items = plan(args.seeds or 100, start, protocols, args.termination)
     say = Progress("swarm", enabled=not args.quiet)
     watch = Stopwatch()
     failures: dict[str, int] = {}
@@ -225,9 +271,9 @@ def _campaign(args: argparse.Namespace) -> int:
     finally:
         if flown is not None:
             flown.close()
-    doc = {
+    doc: dict[str, Any] = {
         "seeds": args.seeds or 100,
-        "from": args.start,
+        "from": start,
         "protocols": protocols,
         "wall_s": round(watch.wall_s(), 1),
         "summary": summarize(rows),

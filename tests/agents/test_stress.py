@@ -66,6 +66,30 @@ def test_cli_refuses_a_bad_profile_by_name() -> None:
     assert r.returncode == 2 and "nope" in r.stderr
 
 
+def test_unwritable_outputs_are_refused_before_any_mission(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The rows are written when every mission has flown: a bad --out or --json found only then
+    loses the whole run."""
+    from uavsearch.agents import stress
+    from uavsearch.cli.app import main
+
+    def fly(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a mission flew before the outputs were checked")
+
+    monkeypatch.setattr(stress, "run_rows", fly)
+    (tmp_path / "afile").write_text("", encoding="utf-8")
+    base = ["stress", "--runtime", "async", "--profiles", "ideal", "--scenes", "1", "--quiet"]
+    cases = [
+        (["--out", str(tmp_path / "afile" / "sub")], "sub: cannot write there"),
+        (["--json", str(tmp_path / "afile" / "x.json")], "x.json: cannot write in"),
+    ]
+    for argv, said in cases:
+        assert main([*base, *argv]) == 2, argv
+        err = capsys.readouterr().err
+        assert said in err and len(err.strip().splitlines()) == 1, err
+
+
 def test_a_row_that_breaks_safety_exits_1_in_the_run_and_the_replay(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -210,15 +210,42 @@ def test_bad_files_and_seeds_are_named_before_anything_flies(
     cases = [
         (["--world", str(tmp_path / "bad.json")], "bad.json: not a saved world"),
         (["--seeds", "3", "--out", str(tmp_path / "afile")], "afile: exists and is not a folder"),
+        (["--seeds", "3", "--out", str(tmp_path / "afile" / "sub")], "sub: cannot write there"),
+        (["--seeds", "3", "--json", str(tmp_path / "afile" / "x.json")], "x.json: cannot write in"),
+        (["--seeds", "2", "--protocols", "sturdy", "--out", str(tmp_path / "made")], "'sturdy'"),
     ]
     for argv, said in cases:
         assert main(["swarm", *argv]) == 2
         err = capsys.readouterr().err
         assert said in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "made").exists()  # a refused campaign makes no folder
     for argv in (["--replay", "-1"], ["--seeds", "1", "--from", "-1"]):
         with pytest.raises(SystemExit) as ex:
             main(["swarm", *argv])
         assert ex.value.code == 2 and "must be >= 0" in capsys.readouterr().err
+
+
+def test_a_campaigns_options_on_one_seed_are_refused_not_ignored(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`--replay 1711 --protocols paper` used to fly the robust replay without a word."""
+    cases = [
+        (["--replay", "1711", "--protocols", "paper"], "use --protocol robust or --protocol paper"),
+        (["--minimize", "3", "--protocols", "robust,paper"], "--minimize 3 flies one protocol"),
+        (["--replay", "3", "--from", "5"], "--from 5 is for a campaign"),
+        (["--world", "w.json", "--protocol", "paper"], "flies the protocol the saved world names"),
+        (["--world", "w.json", "--termination", "local"], "flies the termination the saved world names"),
+        (["--world", "w.json", "--protocols", "paper"], "flies one protocol: it names its own"),
+        (["--replay", "3", "--workers", "2"], "--workers 2 is for a campaign"),
+        (["--minimize", "3", "--json", "x.json"], "--minimize 3 prints its result"),
+        (["--replay", "3", "--out", str(tmp_path / "somewhere")], "--replay 3 keeps nothing there"),
+        (["--seeds", "2", "--protocol", "paper", "--protocols", "robust"], "give one"),
+    ]
+    for argv, said in cases:
+        assert main(["swarm", *argv]) == 2, argv
+        err = capsys.readouterr().err
+        assert said in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "somewhere").exists()  # refused before any folder was made
 
 
 def test_json_on_stdout_is_the_document_alone(capsys: pytest.CaptureFixture[str]) -> None:

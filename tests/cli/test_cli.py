@@ -68,6 +68,24 @@ def test_scene_command_refuses_an_unwritable_output_in_one_line(tmp_path: Path, 
     assert "cannot write it" in err and len(err.strip().splitlines()) == 1
 
 
+def test_a_path_error_of_any_command_is_one_line_and_exit_2(monkeypatch: pytest.MonkeyPatch, capsys) -> None:
+    """An OSError naming a file, from wherever in a command it comes, is reported as one line."""
+    import argparse
+
+    from uavsearch.cli import app
+
+    def cmd(args: argparse.Namespace) -> int:
+        raise FileNotFoundError(2, "No such file or directory", "/nowhere/rows.json")
+
+    parser = argparse.ArgumentParser(prog="uavsearch")
+    parser.add_argument("command")
+    parser.set_defaults(func=cmd)
+    monkeypatch.setattr(app, "build_parser", lambda: parser)
+    assert app.main(["thing"]) == 2
+    err = capsys.readouterr().err
+    assert err == "uavsearch thing: /nowhere/rows.json: No such file or directory\n", err
+
+
 @pytest.mark.processes
 def test_bad_parameter_names_the_field() -> None:
     r = subprocess.run(
@@ -99,3 +117,47 @@ def test_a_case_fixes_the_scene_and_refuses_other_design_options(tmp_path: Path,
     assert "drop --agents" in capsys.readouterr().err and not out.exists()
     assert main(["scene", "--seed", "1", "--case", "table8:K=6", "-o", str(out)]) == 0
     assert len(Scene.load(out).starts) == 6
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate"],
+        ["compare"],
+        ["scene", "--panel", "A", "-o", "-"],
+        ["study", "ablation"],
+        ["stress"],
+        ["mission", "--agents", "2"],
+    ],
+)
+def test_a_negative_seed_is_refused_by_every_command(argv: list[str], capsys) -> None:
+    """It used to reach numpy (a traceback in compare, "expected non-negative integer" elsewhere,
+    a row that failed in stress after the missions were set up)."""
+    with pytest.raises(SystemExit) as ex:
+        main([*argv, "--seed", "-1"])
+    err = capsys.readouterr().err
+    assert ex.value.code == 2 and "argument --seed: -1 must be >= 0" in err, err
+
+
+@pytest.mark.parametrize(
+    ("argv", "said"),
+    [
+        (["mission-compare", "--seeds", "abc"], "argument --seeds: 'abc': 'abc' is not a seed"),
+        (["mission-compare", "--seeds", "5-2"], "the range '5-2' is empty"),
+    ],
+)
+def test_bad_values_of_other_commands_are_named(argv: list[str], said: str, capsys) -> None:
+    """`mission-compare --seeds abc` was a traceback."""
+    with pytest.raises(SystemExit) as ex:
+        main(argv)
+    err = capsys.readouterr().err
+    assert ex.value.code == 2 and said in err, err
+
+
+@pytest.mark.parametrize(
+    "command", [["simulate", "--scenes", "1"], ["fidelity", "--scenes", "1", "--zenoh-scenes", "0"]]
+)
+def test_an_unwritable_json_is_refused_before_the_work(command: list[str], capsys) -> None:
+    assert main([*command, "--json", "/proc/nope/doc.json"]) == 2
+    err = capsys.readouterr().err
+    assert "--json /proc/nope/doc.json: cannot write in" in err and len(err.strip().splitlines()) == 1, err

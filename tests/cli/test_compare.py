@@ -34,6 +34,18 @@ def test_unwritable_outputs_are_refused_before_any_trial(capsys) -> None:
     assert "--json" in capsys.readouterr().err
 
 
+def test_a_json_path_in_a_folder_not_made_yet_is_taken(tmp_path) -> None:
+    """`write_json` makes the folders of a --json path, so the check before the work makes them too
+    rather than refusing the path (it used to refuse it: `swarm --json out/new/doc.json`)."""
+    from uavsearch.cli.output import check_writable
+
+    check_writable(None, str(tmp_path / "new" / "deeper" / "doc.json"))
+    assert (tmp_path / "new" / "deeper").is_dir()
+    (tmp_path / "afile").write_text("", encoding="utf-8")
+    with pytest.raises(ValueError, match="afile"):
+        check_writable(None, str(tmp_path / "afile" / "doc.json"))
+
+
 def test_bad_methods_exit_2_naming_the_value(capsys) -> None:
     assert main(["compare", "--methods", "proposd", "--scenes", "1", "--out", ""]) == 2
     assert "'proposd'" in capsys.readouterr().err

@@ -127,3 +127,55 @@ def test_simulate_flies_a_design_and_refuses_a_bad_one(capsys) -> None:
     assert "--grid" in capsys.readouterr().err
     assert main(["simulate", "--case", "table8:K=7", "--scenes", "1"]) == 2
     assert "table8:K=7" in capsys.readouterr().err
+
+
+NAPPER = """
+import os, sys, time
+from uavsearch.sim.sweep import map_ordered
+
+def nap(x):
+    time.sleep(x)
+    return os.getpid()
+
+def seen(done, total, i, pid):
+    print(pid, flush=True)
+
+if __name__ == "__main__":
+    map_ordered(nap, [0.2] * 200, workers=2, progress=seen)
+    print("finished", flush=True)
+"""
+
+
+def test_sigterm_ends_a_sweep_and_its_workers(tmp_path) -> None:
+    """SIGTERM used to end the parent at once and leave its spawned workers blocked forever; two in a
+    row must end it as one does."""
+    import os
+    import signal
+    import subprocess
+
+    from tests.helpers import pid_alive, wait_until
+
+    script = tmp_path / "napper.py"
+    script.write_text(NAPPER, encoding="utf-8")
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    children: list[int] = []
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()  # a result: the workers are up (bounded by the test's timeout)
+        assert first.strip().isdigit(), first
+        with open(f"/proc/{proc.pid}/task/{proc.pid}/children") as f:
+            children = [int(c) for c in f.read().split()]
+        assert len(children) >= 2, children  # the two workers (and the resource tracker)
+        proc.send_signal(signal.SIGTERM)
+        time.sleep(0.05)  # an impatient second one, while the pool shuts down (it hung the unwinding)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == sweep.EXIT_SIGTERM
+        assert "finished" not in proc.stdout.read()  # it stopped; it did not run the other items
+        wait_until(lambda: not any(pid_alive(c) for c in children), 15, 0.05, "no worker left")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        for c in children:  # (only on a failure: the processes this test started)
+            if pid_alive(c):
+                os.kill(c, signal.SIGKILL)

@@ -60,3 +60,6 @@ def test_certs_command(tmp_path: Path, capsys) -> None:
     assert "uav-1" in capsys.readouterr().out
     assert (tmp_path / "c" / "zenoh" / "router.json5").is_file()
     assert main(["certs", "--agents", "0", "--out", str(tmp_path / "e")]) == 2
+    # the certificate library's own message named no option, and the folder was left behind
+    assert main(["certs", "--agents", "2", "--out", str(tmp_path / "d"), "--days", "-1"]) == 2
+    assert "--days -1: must be at least 1" in capsys.readouterr().err and not (tmp_path / "d").exists()

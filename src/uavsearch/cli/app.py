@@ -46,6 +46,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # a path the command cannot make, read or write: one line, not a traceback
+        if exc.filename is None:
+            raise
+        print(f"uavsearch {args.command}: {exc.filename}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     return int(rc or 0)
 
 

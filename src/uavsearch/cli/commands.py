@@ -14,11 +14,12 @@ from typing import TYPE_CHECKING, Any
 from uavsearch.cli.options import (
     add_set_argument,
     add_sweep_arguments,
+    non_negative_int,
     params_from_args,
     positive_int,
     set_values,
 )
-from uavsearch.cli.output import Progress, format_table, one_line, write_json
+from uavsearch.cli.output import Progress, check_writable, format_table, one_line, write_json
 from uavsearch.methods import method_names
 from uavsearch.model.params import SearchParams
 
@@ -39,7 +40,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         default=20,
         help="number of scenes (trial i uses scene seed SEED+i; default 20)",
     )
-    p.add_argument("--seed", type=int, default=11, help="first scene seed (default 11)")
+    p.add_argument("--seed", type=non_negative_int, default=11, help="first scene seed (default 11)")
     add_set_argument(p)
     p.add_argument(
         "--early-balance",
@@ -69,6 +70,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     try:
         design = scene_design_from_args(args)
         params = _simulate_params(args, design)
+        check_writable(None, args.json)  # before the trials, not after
     except ValueError as exc:
         print(f"uavsearch simulate: {one_line(exc)}", file=sys.stderr)
         return 2
@@ -432,7 +434,7 @@ def _register_others(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         description="Generate panel scene SEED (the scene of trial i of `simulate --seed S` is S+i).",
     )
     p.add_argument("--panel", choices=("A", "B"), default="A")
-    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("--seed", type=non_negative_int, required=True)
     p.add_argument("-o", "--output", required=True, help="output path ('-' for stdout)")
     add_set_argument(p, help="override a SearchParams field (repeatable)")
     add_design_arguments(p)

@@ -16,7 +16,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from uavsearch.cli.options import add_set_argument, add_sweep_arguments, params_from_args, positive_int
+from uavsearch.cli.options import (
+    add_set_argument,
+    add_sweep_arguments,
+    non_negative_int,
+    params_from_args,
+    positive_int,
+)
 from uavsearch.cli.output import Progress, check_writable, format_table, write_json
 from uavsearch.cli.report import TRIAL_FIELDS
 from uavsearch.methods import get_method, method_names, paper_methods
@@ -337,7 +343,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--panel", choices=("A", "B", "both"), default="A", help="A, B or both (default A)")
     p.add_argument("--scenes", type=positive_int, default=20, help="scenes per panel (default 20)")
-    p.add_argument("--seed", type=int, default=11, help="first scene seed (default 11)")
+    p.add_argument("--seed", type=non_negative_int, default=11, help="first scene seed (default 11)")
     p.add_argument(
         "--methods",
         nargs="+",

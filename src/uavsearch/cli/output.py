@@ -167,7 +167,7 @@ def one_line(exc: BaseException) -> str:
     return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
 
 
-def check_writable(out: str | None, json_path: str | None) -> None:
+def check_writable(out: str | Path | None, json_path: str | None) -> None:
     """Refuse an --out folder or a --json file that cannot be written (ValueError naming it), so that a
     command checks them before hours of trials, not after."""
     if out:
@@ -180,5 +180,11 @@ def check_writable(out: str | None, json_path: str | None) -> None:
             raise ValueError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
     if json_path and json_path != "-":
         parent = Path(json_path).resolve().parent
-        if not parent.is_dir() or not os.access(parent, os.W_OK):
+        try:
+            parent.mkdir(parents=True, exist_ok=True)  # as `write_json` would, but before the work
+        except OSError as exc:
+            why = exc.strerror or exc
+            raise ValueError(f"--json {json_path}: cannot write in {parent} ({why})") from None
+        target = Path(json_path)
+        if not os.access(target if target.exists() else parent, os.W_OK):  # a file of ours may be writable
             raise ValueError(f"--json {json_path}: cannot write in {parent}")

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from uavsearch.cli.ablation import add_ablation_arguments
-from uavsearch.cli.options import add_sweep_arguments, positive_float, positive_int
+from uavsearch.cli.options import add_sweep_arguments, non_negative_int, positive_float, positive_int
 from uavsearch.cli.output import Progress, check_writable, format_table, one_line, write_json
 from uavsearch.cli.report import TRIAL_FIELDS
 from uavsearch.sim.metrics import TrialMetrics
@@ -281,7 +281,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="repetitions per row (default 20, the paper's); ablation: scenes per panel (default 50)",
     )
     add_ablation_arguments(p)
-    p.add_argument("--seed", type=int, default=1, help="first scene seed (default 1)")
+    p.add_argument("--seed", type=non_negative_int, default=1, help="first scene seed (default 1)")
     p.add_argument(
         "--runtime",
         choices=RUNTIMES,

@@ -14,8 +14,11 @@ back in job order.
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Callable, Iterable, Mapping, Sequence
+import signal
+import threading
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -138,11 +141,44 @@ def map_ordered(
         for i, item in enumerate(todo):
             finished(i, [fn(item)])
         return out
-    with ProcessPoolExecutor(min(workers, len(chunks)), mp_context=get_context("spawn"),
-                             initializer=initializer) as pool:  # fmt: skip
-        futures = {pool.submit(_run_chunk, fn, chunk): start for start, chunk in chunks}
-        _collect(futures, as_completed(futures), finished, cancel=lambda: [f.cancel() for f in futures])
+    with _sigterm_stops_the_pool(), ProcessPoolExecutor(min(workers, len(chunks)),
+                             mp_context=get_context("spawn"), initializer=initializer) as pool:  # fmt: skip
+        try:
+            futures = {pool.submit(_run_chunk, fn, chunk): start for start, chunk in chunks}
+            _collect(futures, as_completed(futures), finished, cancel=lambda: [f.cancel() for f in futures])
+        except BaseException:  # (also while submitting: then `_collect` has not started)
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
     return out
+
+
+EXIT_SIGTERM = 143  # 128 + SIGTERM, as the mission launcher exits
+
+
+@contextlib.contextmanager
+def _sigterm_stops_the_pool() -> Iterator[None]:
+    """While worker processes run: SIGTERM unwinds like Ctrl-C (the items not started are cancelled,
+    the running ones end, the workers exit), then the process exits with 143; further SIGTERMs are
+    ignored while it unwinds (one that interrupted the pool's shutdown left it hung). By default SIGTERM
+    ended this process at once and left its spawned workers blocked forever on their task queue
+    (each holds the queue's write end, so none sees it close). A handler someone else installed is
+    left alone, as is a pool started off the main thread (signals reach only the main thread)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    if signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
+        yield
+        return
+
+    def stop(signum: int, frame: object) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second one must not interrupt the unwinding
+        raise SystemExit(EXIT_SIGTERM)
+
+    signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _run_chunk(
