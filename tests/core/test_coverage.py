@@ -340,3 +340,26 @@ def test_a_uav_restarted_after_the_decision_is_told_it_again() -> None:
     periods(4)
     assert terms[1].decision == terms[0].decision
     assert [n for n in ports[1].notices if isinstance(n, TeamStop)]  # and it stops again
+
+
+def test_two_incarnations_in_one_gossip_period_never_send_one_batch_number() -> None:
+    """Found by `GossipTeam` on a fresh clone (no example database). UAV 0, restarted twice within
+    one gossip period, sent its whole copy twice under batch number 16: first with cell (0, 0), then
+    with (0, 0) and (0, 1). UAV 1 held "every batch of UAV 0 up to 16" from the first; the second was
+    lost at the heal, and no digest showed UAV 1 lacking anything, so its estimate stayed 1/30."""
+    team = GossipTeam()
+    team.setup(k=2, stop=0.3)
+    for _ in range(30):
+        team.advance(dt=0.25)
+    for dt in (2.5, 1.0, 2.5):
+        team.advance(dt=dt)
+    team.restart(uav=0)
+    team.advance(dt=0.25)
+    team.sense(uav=0, i=0, j=0)
+    team.advance(dt=2.5)
+    team.deliver(pick=214, dup=False)
+    team.restart(uav=0)
+    team.sense(uav=0, i=0, j=1)
+    team.advance(dt=0.25)
+    team.no_estimate_exceeds_the_truth()
+    team.teardown()  # every estimate is the truth (2 of 30 cells) within 12 periods of the heal

@@ -17,10 +17,11 @@ anti-entropy (Demers et al.) only where a UAV lacks something. Every `gossip_s` 
 broadcasts one `CoverageGossip`, and only when it has something to say:
 
 - its *batch*: the cells it sensed since its last batch, as a box and its bitmap (`CellBox`), with
-  the batch's number (the gossip period it closes, so a restarted UAV numbers on past its
-  predecessor) and the number of the batch before it. A receiver holds an origin's log *up to*
-  batch b when it holds every batch up to b; a batch whose predecessor it lacks is merged all the
-  same (its cells are true) but leaves a *gap*;
+  the batch's number (the gossip period it goes out in; a restarted UAV sends its first in the
+  period after its first timer's, so no two incarnations send one number) and the number of the
+  batch before it. A receiver holds an origin's log *up to* batch b when it holds every batch up
+  to b; a batch whose predecessor it lacks is merged all the same (its cells are true) but leaves
+  a *gap*;
 - `want`, the UAVs whose log it holds with a gap, with its `digest` (up to which batch it holds
   every log). Any UAV that holds more of such a log answers at its next period with the whole
   copy it holds (`full`), unless it heard another UAV answer with as much first;
@@ -142,6 +143,7 @@ class Termination(Composed):
         self.beyond: list[dict[int, int]] = [{} for _ in range(team)]  # per origin: batch -> prev, past a gap
         self.fresh = np.zeros(self.grid, dtype=bool)  # own cells sensed since the last batch
         self.restored = False  # rebuilt from the journal: the whole own copy goes out first
+        self._renumbered = False  # (restored) its batch numbers start past its predecessors' (`_renumber`)
         self.heard_at: dict[int, float] = {}  # peer -> mission time of its last gossip heard
         self.held_then: dict[int, tuple[int, ...]] = {}  # peer -> `upto` when its last digest came
         self.answers: set[int] = set()  # origins whose copy goes out at the next period
@@ -242,6 +244,9 @@ class Termination(Composed):
     def on_timer(self, now: float) -> list[BrainMessage]:
         if now < self._next:
             return []
+        if self.restored and self.decision is None and not self._renumbered:
+            self._renumber(now)
+            return []
         self._next = now + self.gossip_s
         msg = self.gossip(now)
         return [] if msg is None else [msg]
@@ -313,6 +318,18 @@ class Termination(Composed):
         return (int(i[k]), int(j[k]))
 
     # -- a restarted UAV ------------------------------------------------------------------------
+    def _renumber(self, now: float) -> None:
+        """A restarted UAV's first timer (`now`, at or after its restart): its predecessors numbered
+        their batches by the gossip periods they sent them in, none later than this one. Its own first
+        batch goes out in the next period, numbered past them, and every later one in a period of
+        its own: no two incarnations send one batch number. (The first batch went out at once, and in
+        the restart's period it took the predecessor's last number, with other cells: a peer that
+        held that number for the first copy never asked for the second, whose gossip a loss took.)"""
+        period = int(now // self.gossip_s)
+        self.upto[self.me] = max(self.upto[self.me], period)
+        self._next = (period + 1 + self.me / max(len(self.upto), 1)) * self.gossip_s
+        self._renumbered = True
+
     def rebuild(self, own_cells: Iterable[Cell]) -> None:
         """Its own log from the cells of its journalled records; the whole of it goes out first."""
         for cell in own_cells:
