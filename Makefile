@@ -27,9 +27,11 @@ demo: $(STAMP)
 	$(BIN)/uavsearch mission --agents 4 --panel A --seed 3 --profile radio --speed 50 --out out/demo
 
 # the view extras are installed here, so a view test may not skip for want of them (Chromium may:
-# it is installed only as root)
+# it is installed only as root). pytest-xdist shares the suite between one worker per core (at most
+# 4): every test that flies real Zenoh runs on one of them, in order, and the others take the rest
+# (conftest.py); `pytest` alone runs it all in this process
 test: lint $(VIEW_STAMP)
-	UAVSEARCH_VIEW_REQUIRED=1 $(BIN)/python -m pytest -q
+	UAVSEARCH_VIEW_REQUIRED=1 $(BIN)/python -m pytest -q -n auto --maxprocesses 4 --dist loadgroup
 
 # docs/results.md: Tables 5 and 6 (all eight methods), Tables 7 and 8, the stress table, the loss sweep, the three runtimes, Zenoh missions under
 # faults, 1000 swarm seeds for both protocols and both termination rules on 2000 missions (about 60 minutes on a 2-core

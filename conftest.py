@@ -1,0 +1,58 @@
+"""How `make test` shares the suite between pytest-xdist workers (`-n auto --dist loadgroup`).
+
+Tests that fly real Zenoh sessions or processes run on wall-clock time: leases, heartbeats and
+mission speeds are real seconds, so two of them at once on a small machine would starve each
+other. They all go into one group, `zenoh`, which one worker runs in order, as the serial suite
+did. Every other test (the deterministic core, the simulator, the CLI in process) runs on
+whichever worker is free, one module at a time, so that a module's fixtures are built once.
+Without xdist (`pytest` alone, or `-n 0`) nothing here has any effect.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+# the modules whose tests fly real Zenoh sessions or processes (the rest of a listed module goes
+# with them: its tests share fixtures and helpers)
+WALL_CLOCK_MODULES = frozenset(
+    {
+        "tests/agents/test_agent_cost.py",
+        "tests/agents/test_agent_lifetimes.py",
+        "tests/agents/test_agents_attack.py",
+        "tests/agents/test_agents_chaos_router.py",
+        "tests/agents/test_agents_cli.py",
+        "tests/agents/test_agents_mission.py",
+        "tests/agents/test_agents_netns.py",
+        "tests/agents/test_agents_secure.py",
+        "tests/agents/test_agents_sync_vs_async.py",
+        "tests/agents/test_view.py",
+        "tests/cli/test_bench.py",
+        "tests/testing/test_plugin.py",
+        "tests/transport/test_transport_backends.py",
+        "tests/transport/test_transport_secure.py",
+        "tests/transport/test_transport_stats.py",
+        "tests/transport/test_transport_zenoh.py",
+        "examples/spiral-method/tests/test_spiral_method.py",
+    }
+)
+# fixtures that open Zenoh sessions or launch processes, wherever a test asks for them
+WALL_CLOCK_FIXTURES = frozenset({"cleanup_launched", "uavsearch_zenoh_team"})
+
+
+def wall_clock(item: pytest.Item) -> bool:
+    module = item.nodeid.split("::", 1)[0]
+    if module in WALL_CLOCK_MODULES:
+        return True
+    fixtures = set(getattr(item, "fixturenames", ()))
+    if fixtures & WALL_CLOCK_FIXTURES:
+        return True
+    callspec = getattr(item, "callspec", None)  # the memory|zenoh backend switch
+    return callspec is not None and callspec.params.get("backend") == "zenoh"
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if not config.pluginmanager.hasplugin("xdist"):
+        return
+    for item in items:
+        group = "zenoh" if wall_clock(item) else item.nodeid.split("::", 1)[0]
+        item.add_marker(pytest.mark.xdist_group(group))
