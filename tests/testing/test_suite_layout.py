@@ -1,0 +1,58 @@
+"""The root conftest.py keeps every test that flies real Zenoh on one pytest-xdist worker: a new
+such module must be listed there, and a listed module must exist."""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[2]
+TEST_TREES = (ROOT / "tests", ROOT / "examples" / "spiral-method" / "tests")
+# what a test module writes when it flies real Zenoh sessions or processes itself (the in-memory
+# backend switch of tests/transport/conftest.py is judged per test, by its parameter)
+REAL_ZENOH = re.compile(
+    r"launch_mission\(|open_session\(|ZenohBackend|run_peers\(|uavsearch_zenoh_team|zenoh\.open\("
+)
+
+
+def _layout() -> Any:
+    spec = importlib.util.spec_from_file_location("suite_layout", ROOT / "conftest.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_every_module_that_flies_real_zenoh_is_on_the_wall_clock_worker() -> None:
+    layout = _layout()
+    flying = {
+        p.relative_to(ROOT).as_posix()
+        for tree in TEST_TREES
+        for p in tree.rglob("test_*.py")
+        if p != Path(__file__).resolve() and REAL_ZENOH.search(p.read_text(encoding="utf-8"))
+    }
+    assert flying, "the pattern finds no test module at all: it no longer matches how tests fly Zenoh"
+    missing = sorted(flying - layout.WALL_CLOCK_MODULES)
+    assert not missing, f"add to WALL_CLOCK_MODULES in conftest.py: {missing}"
+
+
+def test_every_listed_module_exists() -> None:
+    stale = sorted(m for m in _layout().WALL_CLOCK_MODULES if not (ROOT / m).is_file())
+    assert not stale, f"WALL_CLOCK_MODULES names modules that are gone: {stale}"
+
+
+def test_the_rule_takes_listed_modules_zenoh_fixtures_and_the_zenoh_backend() -> None:
+    wall_clock = _layout().wall_clock
+
+    def item(nodeid: str, fixtures: tuple[str, ...] = (), **params: str) -> Any:
+        callspec = SimpleNamespace(params=params) if params else None
+        return SimpleNamespace(nodeid=nodeid, fixturenames=fixtures, callspec=callspec)
+
+    assert wall_clock(item("tests/agents/test_agents_mission.py::test_x"))
+    assert wall_clock(item("tests/core/test_x.py::test_y", ("tmp_path", "uavsearch_zenoh_team")))
+    assert wall_clock(item("tests/transport/test_transport_bus.py::test_z[zenoh]", backend="zenoh"))
+    assert not wall_clock(item("tests/transport/test_transport_bus.py::test_z[memory]", backend="memory"))
+    assert not wall_clock(item("tests/core/test_model.py::test_w", ("tmp_path",)))
