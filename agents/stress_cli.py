@@ -73,9 +73,16 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--out", type=Path, default=None, help="folder for rows.jsonl, summary.md and plots")
     p.add_argument("--json", metavar="PATH", help="write the rows and summary as JSON ('-' for stdout)")
-    p.add_argument("--replay", type=Path, metavar="ROW.json", help="re-run one async row and compare")
+    p.add_argument(
+        "--replay",
+        type=Path,
+        metavar="ROW.json",
+        help="re-run one async row and compare; the row names everything, so no other option but --quiet",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
-    p.set_defaults(func=cmd_stress)
+    # what --replay would ignore: every option but itself and --quiet, at its default
+    ignored = {k: v for k, v in vars(p.parse_args([])).items() if k not in ("replay", "quiet")}
+    p.set_defaults(func=cmd_stress, replay_ignores=ignored)
 
 
 def cmd_stress(args: argparse.Namespace) -> int:
@@ -84,7 +91,7 @@ def cmd_stress(args: argparse.Namespace) -> int:
 
     configure_logging("error")
     if args.replay is not None:
-        return _replay(args.replay)
+        return _replay(args.replay) if _alone_with_replay(args) else 2
     from . import stress
 
     rules = ("oracle", "local") if args.termination == "both" else (args.termination,)
@@ -243,6 +250,23 @@ def _write(doc: dict[str, Any], args: argparse.Namespace, table: str) -> None:
         print(
             f"\n{len(doc['rows'])} missions in {doc['wall_s']} s" + (f"; out: {args.out}" if args.out else "")
         )
+
+
+def _alone_with_replay(args: argparse.Namespace) -> bool:
+    """No option the replay would ignore was given beside --replay (an option counts as given when
+    its value is not its default); otherwise the first one is named on stderr."""
+    for name, default in args.replay_ignores.items():
+        value = getattr(args, name)
+        if value != default:
+            given = f"--{name.replace('_', '-')}" + ("" if isinstance(value, bool) else f" {value}")
+            print(
+                f"uavsearch stress: {given} beside --replay {args.replay}: the row replays as it was "
+                "recorded (its runtime, profile, protocol, scene and seeds) and prints the result; "
+                "drop the option",
+                file=sys.stderr,
+            )
+            return False
+    return True
 
 
 def _replay(path: Path) -> int:

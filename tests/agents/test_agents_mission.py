@@ -17,6 +17,7 @@ import asyncio
 import importlib.util
 import json
 import os
+import re
 import signal
 from pathlib import Path
 
@@ -24,6 +25,7 @@ import pytest
 
 from tests.helpers import async_wait_until, detections_kept, launch_mission, no_process_left
 from uavsearch.agents.collect import collect
+from uavsearch.agents.mission_record import started_wall
 from uavsearch.agents.monitor import MonitorConfig
 from uavsearch.agents.monitor.replay import rebuild_from_telemetry
 from uavsearch.agents.standalone import read_summaries
@@ -317,7 +319,15 @@ async def test_a_monitor_killed_by_chaos_leaves_its_measurements(tmp_path: Path,
     rc = await lm.wait(120)
     assert rc == 1  # an abnormal end
     doc = lm.metrics()
-    assert doc["failure"] == doc["end_reason"] and "at mission t=20" in doc["failure"]
+    assert doc["failure"] == doc["end_reason"]
+    # the death's time is the kill's, which the chaos thread makes on wall time at mission t=20: a few
+    # tens of ms late on a loaded machine, a mission second or more at speed 50 (21.2 s was seen)
+    kill = json.loads((lm.out / "chaos.json").read_text())[0]
+    started = started_wall(lm.out)
+    assert started is not None
+    t_kill = (kill["wall_time"] - started) * 50
+    said = re.search(r"the monitor killed by SIGKILL at mission t=([0-9.]+)s", doc["failure"])
+    assert said is not None and abs(float(said.group(1)) - t_kill) <= 0.051 and t_kill >= 19.95, (doc, t_kill)
     assert doc["rebuilt_from_telemetry"] is True and doc["sensing_actions"] > 0 and doc["C_end"] > 0
     assert [f["who"] for f in doc["chaos"]] == ["monitor"]
     assert lm.saw(r"measurements were rebuilt from")

@@ -104,3 +104,31 @@ def test_a_row_that_breaks_safety_exits_1_in_the_run_and_the_replay(
     assert "broke safety: 4 cells" in capsys.readouterr().err
     monkeypatch.setattr(stress, "replay", lambda r: ({**r, "double_owned_max": 0}, []))
     assert stress_cli._replay(tmp_path / "row.json") == 0
+
+
+def test_an_option_the_replay_would_ignore_is_refused_by_name(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`stress --replay ROW.json --profiles bursty` replayed the row's own profile and said nothing
+    of the option: every option but --quiet is refused beside --replay, before anything flies."""
+    from uavsearch.agents import stress_cli
+    from uavsearch.cli.app import main
+
+    def replay(path: Path) -> int:
+        raise AssertionError("the row replayed with an option it ignores")
+
+    monkeypatch.setattr(stress_cli, "_replay", replay)
+    row = str(tmp_path / "row.json")
+    cases = [
+        (["--profiles", "bursty"], "--profiles bursty beside --replay"),
+        (["--seed", "3"], "--seed 3 beside"),
+        (["--runtime", "zenoh"], "--runtime zenoh beside"),
+        (["--json", "-"], "--json - beside"),
+        (["--termination", "local"], "--termination local beside"),
+    ]
+    for argv, said in cases:
+        assert main(["stress", "--replay", row, *argv]) == 2, argv
+        err = capsys.readouterr().err
+        assert said in err and len(err.strip().splitlines()) == 1, err
+    monkeypatch.setattr(stress_cli, "_replay", lambda path: 0)
+    assert main(["stress", "--replay", row, "--quiet"]) == 0

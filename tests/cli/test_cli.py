@@ -161,3 +161,20 @@ def test_an_unwritable_json_is_refused_before_the_work(command: list[str], capsy
     assert main([*command, "--json", "/proc/nope/doc.json"]) == 2
     err = capsys.readouterr().err
     assert "--json /proc/nope/doc.json: cannot write in" in err and len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        ["--profile", "lossy-30"],
+        ["--protocol", "robust"],
+        ["--runtime", "async", "--set", "t_end_check=cycle"],
+    ],
+)
+def test_a_refused_simulate_makes_no_json_folder(options: list[str], tmp_path: Path, capsys) -> None:
+    """The --json folder was made before the runtime's refusals, and stayed behind, empty."""
+    target = tmp_path / "new" / "doc.json"
+    assert main(["simulate", "--scenes", "1", *options, "--json", str(target)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("uavsearch simulate: ") and len(err.strip().splitlines()) == 1, err
+    assert not target.parent.exists()

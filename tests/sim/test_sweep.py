@@ -179,3 +179,64 @@ def test_sigterm_ends_a_sweep_and_its_workers(tmp_path) -> None:
         for c in children:  # (only on a failure: the processes this test started)
             if pid_alive(c):
                 os.kill(c, signal.SIGKILL)
+
+
+SLOW_ITEMS = """
+import time
+from uavsearch.sim.sweep import map_ordered
+
+def slow(x):
+    t = time.monotonic()
+    while time.monotonic() - t < 3.0:
+        time.sleep(0.01)
+    return x
+
+if __name__ == "__main__":
+    print("start", flush=True)
+    map_ordered(slow, list(range(8)), workers=2)
+    print("finished", flush=True)
+"""
+
+
+def test_two_ctrl_c_end_a_sweep_and_its_workers(tmp_path) -> None:
+    """A second Ctrl-C 50 ms after the first could interrupt the pool's shutdown while it joined its
+    manager thread, and the process then hung for good with a worker alive (2 of 14 runs of this
+    sequence on the code before the fix; 0 of 26 after it: a race, so this test catches the old
+    code only sometimes). Ctrl-C reaches the whole process group, as a terminal sends it."""
+    import os
+    import signal
+    import subprocess
+
+    from tests.helpers import pid_alive, wait_until
+
+    script = tmp_path / "slow.py"
+    script.write_text(SLOW_ITEMS, encoding="utf-8")
+    proc = subprocess.Popen(
+        [sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+    children: list[int] = []
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().strip() == "start"
+        wait_until(lambda: len(_children(proc.pid)) >= 3, 60, 0.05, "two workers and the tracker")
+        children = _children(proc.pid)
+        time.sleep(0.5)  # the workers are inside their first items
+        os.killpg(proc.pid, signal.SIGINT)
+        time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=30) == -signal.SIGINT  # KeyboardInterrupt, as Python ends on Ctrl-C
+        assert "finished" not in proc.stdout.read()
+        wait_until(lambda: not any(pid_alive(c) for c in children), 15, 0.05, "no worker left")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+        for c in children:  # (only on a failure: the processes this test started)
+            if pid_alive(c):
+                os.kill(c, signal.SIGKILL)
+
+
+def _children(pid: int) -> list[int]:
+    with open(f"/proc/{pid}/task/{pid}/children") as f:
+        return [int(c) for c in f.read().split()]

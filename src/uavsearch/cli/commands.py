@@ -70,26 +70,36 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     try:
         design = scene_design_from_args(args)
         params = _simulate_params(args, design)
-        check_writable(None, args.json)  # before the trials, not after
+        refusal = _runtime_refusal(args, params)
+        if refusal is None:
+            check_writable(None, args.json)  # before the trials, not after (and after every refusal)
     except ValueError as exc:
-        print(f"uavsearch simulate: {one_line(exc)}", file=sys.stderr)
-        return 2
-    if args.runtime == "async" and params.lockstep_only():
-        print(f"uavsearch simulate: --set {params.lockstep_only()[0]}: only the lockstep reference reads "
-              "it (the agent runtime's monitor keeps the paper's evaluation); drop --runtime async",
-              file=sys.stderr)  # fmt: skip
+        refusal = one_line(exc)
+    if refusal is not None:
+        print(f"uavsearch simulate: {refusal}", file=sys.stderr)
         return 2
     if args.runtime == "async":
         return _simulate_async(args, design)
-    if args.profile != "ideal":
-        print("uavsearch simulate: the lockstep reference has ideal delivery; use --runtime async for "
-              f"--profile {args.profile}", file=sys.stderr)  # fmt: skip
-        return 2
-    if args.protocol != "paper" or params.protocol != "paper":
-        print("uavsearch simulate: the lockstep reference runs the paper's protocol (ideal delivery); "
-              "use --runtime async for --protocol robust", file=sys.stderr)  # fmt: skip
-        return 2
     return _simulate_lockstep(args, params, design)
+
+
+def _runtime_refusal(args: argparse.Namespace, params: SearchParams) -> str | None:
+    """Why the chosen runtime cannot fly these options, or None."""
+    if args.runtime == "async":
+        if params.lockstep_only():
+            return (
+                f"--set {params.lockstep_only()[0]}: only the lockstep reference reads it (the agent "
+                "runtime's monitor keeps the paper's evaluation); drop --runtime async"
+            )
+        return None
+    if args.profile != "ideal":
+        return f"the lockstep reference has ideal delivery; use --runtime async for --profile {args.profile}"
+    if args.protocol != "paper" or params.protocol != "paper":
+        return (
+            "the lockstep reference runs the paper's protocol (ideal delivery); use --runtime async "
+            "for --protocol robust"
+        )
+    return None
 
 
 def _simulate_params(args: argparse.Namespace, design: Any) -> SearchParams:

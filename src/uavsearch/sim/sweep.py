@@ -141,12 +141,13 @@ def map_ordered(
         for i, item in enumerate(todo):
             finished(i, [fn(item)])
         return out
-    with _sigterm_stops_the_pool(), ProcessPoolExecutor(min(workers, len(chunks)),
+    with _signals_for_the_pool() as unwinding, ProcessPoolExecutor(min(workers, len(chunks)),
                              mp_context=get_context("spawn"), initializer=initializer) as pool:  # fmt: skip
         try:
             futures = {pool.submit(_run_chunk, fn, chunk): start for start, chunk in chunks}
             _collect(futures, as_completed(futures), finished, cancel=lambda: [f.cancel() for f in futures])
         except BaseException:  # (also while submitting: then `_collect` has not started)
+            unwinding()
             pool.shutdown(wait=True, cancel_futures=True)
             raise
     return out
@@ -156,29 +157,42 @@ EXIT_SIGTERM = 143  # 128 + SIGTERM, as the mission launcher exits
 
 
 @contextlib.contextmanager
-def _sigterm_stops_the_pool() -> Iterator[None]:
+def _signals_for_the_pool() -> Iterator[Callable[[], None]]:
     """While worker processes run: SIGTERM unwinds like Ctrl-C (the items not started are cancelled,
-    the running ones end, the workers exit), then the process exits with 143; further SIGTERMs are
-    ignored while it unwinds (one that interrupted the pool's shutdown left it hung). By default SIGTERM
+    the running ones end, the workers exit), then the process exits with 143. By default SIGTERM
     ended this process at once and left its spawned workers blocked forever on their task queue
-    (each holds the queue's write end, so none sees it close). A handler someone else installed is
-    left alone, as is a pool started off the main thread (signals reach only the main thread)."""
+    (each holds the queue's write end, so none sees it close).
+
+    Yields `unwinding`, called when the pool starts to shut down on an error, Ctrl-C or SIGTERM: from
+    then until the pool is gone, further SIGINTs and SIGTERMs are ignored. A second Ctrl-C 50 ms
+    after the first interrupted the shutdown's join and left the process hung for good with one
+    worker alive; the workers, in this process group, still get every Ctrl-C and end their items.
+
+    A SIGTERM handler someone else installed is left alone, as is a pool started off the main
+    thread (signals reach only the main thread, and only it may set handlers)."""
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield lambda: None
         return
-    if signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
-        yield
-        return
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    ours = [signal.SIGINT] if saved[signal.SIGINT] is not None else []  # None: not set from Python
+    if saved[signal.SIGTERM] is signal.SIG_DFL:  # (someone else's SIGTERM handler is not ours to touch)
+        ours.append(signal.SIGTERM)
+
+    def unwinding() -> None:
+        for sig in ours:
+            signal.signal(sig, signal.SIG_IGN)
 
     def stop(signum: int, frame: object) -> None:
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second one must not interrupt the unwinding
+        unwinding()
         raise SystemExit(EXIT_SIGTERM)
 
-    signal.signal(signal.SIGTERM, stop)
+    if signal.SIGTERM in ours:
+        signal.signal(signal.SIGTERM, stop)
     try:
-        yield
+        yield unwinding
     finally:
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        for sig in ours:
+            signal.signal(sig, saved[sig])
 
 
 def _run_chunk(
