@@ -13,14 +13,12 @@ from __future__ import annotations
 import pytest
 
 # the modules whose tests fly real Zenoh sessions or processes (the rest of a listed module goes
-# with them: its tests share fixtures and helpers)
+# with them: its tests share fixtures and helpers); tests/testing/test_suite_layout.py finds the
+# usual ways of flying Zenoh in every test module and fails for one missing here
 WALL_CLOCK_MODULES = frozenset(
     {
-        "tests/agents/test_agent_cost.py",
-        "tests/agents/test_agent_lifetimes.py",
         "tests/agents/test_agents_attack.py",
         "tests/agents/test_agents_chaos_router.py",
-        "tests/agents/test_agents_cli.py",
         "tests/agents/test_agents_mission.py",
         "tests/agents/test_agents_netns.py",
         "tests/agents/test_agents_secure.py",
@@ -28,9 +26,6 @@ WALL_CLOCK_MODULES = frozenset(
         "tests/agents/test_view.py",
         "tests/cli/test_bench.py",
         "tests/testing/test_plugin.py",
-        "tests/transport/test_transport_backends.py",
-        "tests/transport/test_transport_secure.py",
-        "tests/transport/test_transport_stats.py",
         "tests/transport/test_transport_zenoh.py",
         "examples/spiral-method/tests/test_spiral_method.py",
     }

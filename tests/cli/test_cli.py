@@ -168,7 +168,10 @@ def test_an_unwritable_json_is_refused_before_the_work(command: list[str], capsy
     [
         ["--profile", "lossy-30"],
         ["--protocol", "robust"],
+        ["--termination", "local"],
         ["--runtime", "async", "--set", "t_end_check=cycle"],
+        ["--runtime", "async", "--protocol", "paper", "--set", "protocol=robust"],
+        ["--runtime", "async", "--profile", "nope"],
     ],
 )
 def test_a_refused_simulate_makes_no_json_folder(options: list[str], tmp_path: Path, capsys) -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import operator
+import signal
 import sys
 import time
 
@@ -38,6 +39,9 @@ def test_workers_return_the_serial_results_in_job_order() -> None:
     assert _dumps(parallel) == _dumps(serial)
     assert [t.scene_seed for t in parallel] == [5, 6, 7, 5, 6, 7]
     assert [d for d, _ in seen] == list(range(1, 7)) and sorted(i for _, i in seen) == list(range(6))
+    # the pool's own Ctrl-C and SIGTERM handlers are gone with it
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
     # and the serial sweep is the lockstep reference run
     assert _dumps(serial[:3]) == _dumps(run_experiment("proposed", "A", 3, 5, p))
 

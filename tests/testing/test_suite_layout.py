@@ -11,10 +11,13 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[2]
 TEST_TREES = (ROOT / "tests", ROOT / "examples" / "spiral-method" / "tests")
-# what a test module writes when it flies real Zenoh sessions or processes itself (the in-memory
-# backend switch of tests/transport/conftest.py is judged per test, by its parameter)
+# what a test module writes when it flies real Zenoh sessions or processes itself: a launched
+# mission, a session, the bench's peers, the plugin's team, the runtimes compared, the netns test
+# bed (the in-memory backend switch of tests/transport/conftest.py is judged per test, by its
+# parameter). A heuristic: a new way of flying Zenoh in a test belongs here too.
 REAL_ZENOH = re.compile(
     r"launch_mission\(|open_session\(|ZenohBackend|run_peers\(|uavsearch_zenoh_team|zenoh\.open\("
+    r"|compare_runtimes\b|compare_three\b|testbed\.sh|main\(\[\"bench\""
 )
 
 
@@ -37,6 +40,9 @@ def test_every_module_that_flies_real_zenoh_is_on_the_wall_clock_worker() -> Non
     assert flying, "the pattern finds no test module at all: it no longer matches how tests fly Zenoh"
     missing = sorted(flying - layout.WALL_CLOCK_MODULES)
     assert not missing, f"add to WALL_CLOCK_MODULES in conftest.py: {missing}"
+    # and nothing else waits in the wall-clock worker's queue
+    extra = sorted(layout.WALL_CLOCK_MODULES - flying)
+    assert not extra, f"listed, but fly no Zenoh this test sees (drop them, or teach REAL_ZENOH): {extra}"
 
 
 def test_every_listed_module_exists() -> None:

@@ -84,13 +84,18 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _runtime_refusal(args: argparse.Namespace, params: SearchParams) -> str | None:
-    """Why the chosen runtime cannot fly these options, or None."""
+    """Why the chosen runtime cannot fly these options, or None (a bad --profile raises ValueError)."""
     if args.runtime == "async":
         if params.lockstep_only():
             return (
                 f"--set {params.lockstep_only()[0]}: only the lockstep reference reads it (the agent "
                 "runtime's monitor keeps the paper's evaluation); drop --runtime async"
             )
+        if _set_protocol(args) not in (None, args.protocol):
+            return "--set protocol disagrees with --protocol; give one"
+        from uavsearch.transport.faults import load_profile
+
+        load_profile(args.profile)  # its own ValueError names it
         return None
     if args.profile != "ideal":
         return f"the lockstep reference has ideal delivery; use --runtime async for --profile {args.profile}"
@@ -99,7 +104,15 @@ def _runtime_refusal(args: argparse.Namespace, params: SearchParams) -> str | No
             "the lockstep reference runs the paper's protocol (ideal delivery); use --runtime async "
             "for --protocol robust"
         )
-    return None
+    from uavsearch.sim.lockstep import lockstep_refusal
+
+    return lockstep_refusal(params)
+
+
+def _set_protocol(args: argparse.Namespace) -> str | None:
+    """The protocol --set names away from its default, if it does."""
+    protocol: str | None = params_from_args(args).model_dump(exclude_defaults=True).get("protocol")
+    return protocol
 
 
 def _simulate_params(args: argparse.Namespace, design: Any) -> SearchParams:
@@ -165,9 +178,7 @@ def _simulate_async(args: argparse.Namespace, design: Any) -> int:
 
     configure_logging("error")
     overrides = params_from_args(args).model_dump(exclude_defaults=True)
-    if overrides.pop("protocol", args.protocol) != args.protocol:
-        print("uavsearch simulate: --set protocol disagrees with --protocol; give one", file=sys.stderr)
-        return 2
+    overrides.pop("protocol", None)  # (one that disagrees with --protocol was refused before)
     say = Progress(f"{args.method} async", enabled=not args.quiet)
     try:
         specs = plan_rows(

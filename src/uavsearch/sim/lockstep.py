@@ -47,6 +47,25 @@ def neighbour_sets(
     return out
 
 
+def lockstep_refusal(params: SearchParams) -> str | None:
+    """Why the lockstep reference cannot run `params`, or None (a command asks before it flies)."""
+    if params.protocol != "paper":
+        # the lockstep cycle is the paper's ideal-delivery setting: nothing is lost, so nothing is
+        # retransmitted or acknowledged; the robust protocols run in the agent runtime
+        return (
+            f"protocol={params.protocol!r}: the lockstep reference runs the paper's protocol; "
+            "use `simulate --runtime async` (or `stress`) for the robust one"
+        )
+    if params.termination != "oracle":
+        # the paper's trials end at T_end, which the lockstep cycle reads from the team-wide union
+        return (
+            f"termination={params.termination!r}: the lockstep reference ends trials at the paper's "
+            "T_end; use `simulate --runtime async`, `stress --termination local` or `mission "
+            "--termination local` for a team that stops by itself"
+        )
+    return None
+
+
 def run_trial(
     scene: Scene,
     method: MethodSpec | str,
@@ -56,20 +75,9 @@ def run_trial(
 ) -> TrialMetrics:
     """One matched trial of `method` on `scene`; fills `trace` when given."""
     params = params or SearchParams(grid_size=scene.grid_size, n_uavs=len(scene.starts))
-    if params.protocol != "paper":
-        # the lockstep cycle is the paper's ideal-delivery setting: nothing is lost, so nothing is
-        # retransmitted or acknowledged; the robust protocols run in the agent runtime
-        raise ValueError(
-            f"protocol={params.protocol!r}: the lockstep reference runs the paper's protocol; "
-            "use `simulate --runtime async` (or `stress`) for the robust one"
-        )
-    if params.termination != "oracle":
-        # the paper's trials end at T_end, which the lockstep cycle reads from the team-wide union
-        raise ValueError(
-            f"termination={params.termination!r}: the lockstep reference ends trials at the paper's "
-            "T_end; use `simulate --runtime async`, `stress --termination local` or `mission "
-            "--termination local` for a team that stops by itself"
-        )
+    refusal = lockstep_refusal(params)
+    if refusal is not None:
+        raise ValueError(refusal)
     method = get_method(method) if isinstance(method, str) else method
     sim = _Lockstep(scene, method, params, trace)
     sim.run()

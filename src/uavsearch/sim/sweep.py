@@ -163,10 +163,11 @@ def _signals_for_the_pool() -> Iterator[Callable[[], None]]:
     ended this process at once and left its spawned workers blocked forever on their task queue
     (each holds the queue's write end, so none sees it close).
 
-    Yields `unwinding`, called when the pool starts to shut down on an error, Ctrl-C or SIGTERM: from
-    then until the pool is gone, further SIGINTs and SIGTERMs are ignored. A second Ctrl-C 50 ms
-    after the first interrupted the shutdown's join and left the process hung for good with one
-    worker alive; the workers, in this process group, still get every Ctrl-C and end their items.
+    Yields `unwinding`, called when the pool starts to shut down on an error, and by the handlers of
+    Ctrl-C and SIGTERM as they raise: from then until the pool is gone, further SIGINTs and SIGTERMs
+    are ignored. A second Ctrl-C 50 ms after the first interrupted the shutdown's join and left the
+    process hung for good with one worker alive; the workers, in this process group, still get
+    every Ctrl-C and end their items.
 
     A SIGTERM handler someone else installed is left alone, as is a pool started off the main
     thread (signals reach only the main thread, and only it may set handlers)."""
@@ -186,13 +187,25 @@ def _signals_for_the_pool() -> Iterator[Callable[[], None]]:
         unwinding()
         raise SystemExit(EXIT_SIGTERM)
 
+    def interrupt(signum: int, frame: object) -> None:  # Python's Ctrl-C, ignoring the next ones
+        unwinding()
+        raise KeyboardInterrupt
+
     if signal.SIGTERM in ours:
         signal.signal(signal.SIGTERM, stop)
+    if saved[signal.SIGINT] is signal.default_int_handler:
+        signal.signal(signal.SIGINT, interrupt)
     try:
         yield unwinding
     finally:
-        for sig in ours:
-            signal.signal(sig, saved[sig])
+        # blocked while they are put back: one arriving in between would find half of them restored
+        # (and `stop` could ignore both again); it is delivered to its own handler once both are back
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, ours)
+        try:
+            for sig in ours:
+                signal.signal(sig, saved[sig])
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
 def _run_chunk(
