@@ -9,6 +9,7 @@ import operator
 import signal
 import sys
 import time
+from typing import Any
 
 import pytest
 
@@ -153,7 +154,6 @@ if __name__ == "__main__":
 def test_sigterm_ends_a_sweep_and_its_workers(tmp_path) -> None:
     """SIGTERM used to end the parent at once and leave its spawned workers blocked forever; two in a
     row must end it as one does."""
-    import os
     import signal
     import subprocess
 
@@ -167,8 +167,7 @@ def test_sigterm_ends_a_sweep_and_its_workers(tmp_path) -> None:
         assert proc.stdout is not None
         first = proc.stdout.readline()  # a result: the workers are up (bounded by the test's timeout)
         assert first.strip().isdigit(), first
-        with open(f"/proc/{proc.pid}/task/{proc.pid}/children") as f:
-            children = [int(c) for c in f.read().split()]
+        children = _children(proc.pid)
         assert len(children) >= 2, children  # the two workers (and the resource tracker)
         proc.send_signal(signal.SIGTERM)
         time.sleep(0.05)  # an impatient second one, while the pool shuts down (it hung the unwinding)
@@ -177,12 +176,7 @@ def test_sigterm_ends_a_sweep_and_its_workers(tmp_path) -> None:
         assert "finished" not in proc.stdout.read()  # it stopped; it did not run the other items
         wait_until(lambda: not any(pid_alive(c) for c in children), 15, 0.05, "no worker left")
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
-        for c in children:  # (only on a failure: the processes this test started)
-            if pid_alive(c):
-                os.kill(c, signal.SIGKILL)
+        _end_what_is_left(proc, children)
 
 
 SLOW_ITEMS = """
@@ -233,14 +227,24 @@ def test_two_ctrl_c_end_a_sweep_and_its_workers(tmp_path) -> None:
         assert "finished" not in proc.stdout.read()
         wait_until(lambda: not any(pid_alive(c) for c in children), 15, 0.05, "no worker left")
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
-        for c in children:  # (only on a failure: the processes this test started)
-            if pid_alive(c):
-                os.kill(c, signal.SIGKILL)
+        _end_what_is_left(proc, children)
 
 
 def _children(pid: int) -> list[int]:
     with open(f"/proc/{pid}/task/{pid}/children") as f:
         return [int(c) for c in f.read().split()]
+
+
+def _end_what_is_left(proc: Any, children: list[int]) -> None:
+    """Only on a failure: end the processes the test started, by pid."""
+    import os
+    import signal
+
+    from tests.helpers import pid_alive
+
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait(timeout=10)
+    for c in children:
+        if pid_alive(c):
+            os.kill(c, signal.SIGKILL)
