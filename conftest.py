@@ -5,10 +5,22 @@ mission speeds are real seconds, so two of them at once on a small machine would
 other. They all go into one group, `zenoh`, which one worker runs in order, as the serial suite
 did. Every other test (the deterministic core, the simulator, the CLI in process) runs on
 whichever worker is free, one module at a time, so that a module's fixtures are built once.
+
+Two markers keep the CPU for the few tests that measure it. A test marked `timing` asserts a
+wall-clock latency, or a fidelity that CPU starvation moves (a speed-50 mission against the
+simulator); one marked `all_cores` runs a process pool (or a CLI command that starts one) that keeps
+both cores busy. Under xdist a `timing` test never runs while an `all_cores` test runs on another
+worker: each holds a lock file shared by the workers (exclusive for `timing`, shared for
+`all_cores`) for as long as it runs. Every other pair of tests may overlap.
+
 Without xdist (`pytest` alone, or `-n 0`) nothing here has any effect.
 """
 
 from __future__ import annotations
+
+import fcntl
+import os
+from collections.abc import Iterator
 
 import pytest
 
@@ -51,3 +63,25 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         group = "zenoh" if wall_clock(item) else item.nodeid.split("::", 1)[0]
         item.add_marker(pytest.mark.xdist_group(group))
+
+
+def cores_lock_mode(item: pytest.Item) -> int | None:
+    """The lock a test holds while it runs under xdist (None: none)."""
+    if item.get_closest_marker("timing") is not None:
+        return fcntl.LOCK_EX
+    if item.get_closest_marker("all_cores") is not None:
+        return fcntl.LOCK_SH
+    return None
+
+
+@pytest.fixture(autouse=True)
+def _cores_apart(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    mode = cores_lock_mode(request.node)
+    if mode is None or "PYTEST_XDIST_WORKER" not in os.environ:
+        yield
+        return
+    # every worker's base temp is a child of the run's own: the lock is the run's, not the machine's
+    path = tmp_path_factory.getbasetemp().parent / "cores.lock"
+    with open(path, "a") as f:
+        fcntl.flock(f, mode)  # released when the file closes
+        yield

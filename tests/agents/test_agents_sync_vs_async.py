@@ -38,6 +38,7 @@ from uavsearch.agents.tools.compare import compare_runtimes
 SEEDS = [1, 12, 42]
 
 
+@pytest.mark.timing
 @pytest.mark.timeout(150)
 async def test_simulator_and_zenoh_runtime_agree_on_matched_scenes(tmp_path: Path) -> None:
     rows = await asyncio.to_thread(

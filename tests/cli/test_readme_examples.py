@@ -16,6 +16,7 @@ import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -147,8 +148,17 @@ def _written_paths(args: list[str]) -> list[str]:
     return [args[i + 1] for i, a in enumerate(args[:-1]) if a in ("-o", "--out")]
 
 
+# the commands that run their trials on a process pool of every core by default (`--workers`)
+POOLED = frozenset({"simulate", "compare", "figures", "stress", "study", "swarm"})
+
+
+def _param(e: Example) -> Any:
+    marks = [pytest.mark.all_cores] if e.args[1] in POOLED else []
+    return pytest.param(e, marks=marks, id=f"{e.page}:{' '.join(e.args[1:4])}")
+
+
 @pytest.mark.processes
-@pytest.mark.parametrize("example", _to_run(), ids=lambda e: f"{e.page}:{' '.join(e.args[1:4])}")
+@pytest.mark.parametrize("example", [_param(e) for e in _to_run()])
 def test_command_runs(example: Example, tmp_path: Path) -> None:
     r = subprocess.run(
         [sys.executable, "-m", "uavsearch.cli", *example.args[1:]],

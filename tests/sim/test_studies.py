@@ -104,6 +104,7 @@ def test_the_aggregation_and_the_rows_beyond_ci() -> None:
     assert "sd of 0.000" in sentences[0]  # the paper's fixed-geometry hint is named, not a cause
 
 
+@pytest.mark.all_cores
 @pytest.mark.processes
 def test_serial_equals_parallel() -> None:
     from uavsearch.cli.study import run_plan
@@ -112,6 +113,7 @@ def test_serial_equals_parallel() -> None:
     assert run_plan(plan, workers=1) == run_plan(plan, workers=2)
 
 
+@pytest.mark.all_cores
 @pytest.mark.processes
 def test_a_tiny_study_writes_its_files(tmp_path: Path, capsys) -> None:
     out = tmp_path / "t7"

@@ -29,6 +29,7 @@ def _dumps(trials: list) -> list[dict]:
     return [t.model_dump() for t in trials]
 
 
+@pytest.mark.all_cores
 def test_workers_return_the_serial_results_in_job_order() -> None:
     p = SearchParams()
     jobs = [TrialJob(m, "A", s, p) for m in METHODS for s in (5, 6, 7)]

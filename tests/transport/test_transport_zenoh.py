@@ -196,6 +196,7 @@ def test_router_command_routes_clients_and_stops_on_sigterm():
     assert rc == 0
 
 
+@pytest.mark.timing
 def test_selftest_ideal_delivers_everything_once_in_order():
     r = run_selftest("ideal", 1500, rate=2000, timeout=60)
     assert r["sent"] == r["received"] == 1500
@@ -224,6 +225,7 @@ def test_selftest_gilbert_elliott_done_when(tmp_path):
     assert r["elapsed_s"] < 60
 
 
+@pytest.mark.timing
 def test_selftest_constant_delay_done_when(tmp_path):
     f = tmp_path / "d30.toml"
     f.write_text('name = "d30"\n[[rule]]\nchannels = ["*"]\ndelay = { base_ms = 30, jitter_ms = 0 }\n')
