@@ -3,7 +3,8 @@ measured in the same run, on the same loopback Zenoh, with the same payloads.
 
 Set-up. Two spawned processes joined by a pipe: a publisher and a receiver, each with its own Zenoh
 session (peer mode, multicast scouting off, explicit `tcp/127.0.0.1` endpoints, `SessionSpec`).
-The receiver holds three receivers on its session, each on its own key of the same shape:
+The receiver holds three receivers on its session, each on its own key of the same shape and each
+subscribed with the same selector, the Bus's for pose broadcasts (`.../pose/*`, see `path_selector`):
 - `bare`: a zenoh-python subscriber callback, on Zenoh's thread — the baseline, no asyncio;
 - `afr`: `asyncio_for_robotics.zenoh.Sub`, consumed by an asyncio task (`listen_reliable`);
 - `bus`: our `Bus` (profile `ideal`, a mission key, as an agent runs it), consumed as an agent
@@ -75,8 +76,22 @@ DESCRIPTIONS = {
 
 def path_key(path: str) -> str:
     """Each receiver's key: the Bus's is the real pose broadcast key; the other two have the same shape."""
-    mission = MISSION if path == "bus" else f"{MISSION}-{path}"
-    return f"uavsearch/{mission}/pose/{SRC}"
+    return f"uavsearch/{_mission_of(path)}/pose/{SRC}"
+
+
+def path_selector(path: str) -> str:
+    """What `bare` and `afr` subscribe to: the selector the Bus declares for pose broadcasts
+    (`keys.broadcast_selector`, every sender's key), on their own mission. A receiver of a team's
+    beacons cannot name one sender's key; and Zenoh itself delivers a sample to a wildcard
+    subscriber about 14 us later than to an exact one here (measured), which is not a receive
+    path's cost."""
+    from uavsearch.transport import keys
+
+    return keys.broadcast_selector(_mission_of(path), "pose")
+
+
+def _mission_of(path: str) -> str:
+    return MISSION if path == "bus" else f"{MISSION}-{path}"
 
 
 def _find_once(data: bytes, pattern: bytes) -> int:
@@ -303,8 +318,8 @@ class _Receivers:
             seq, sent = read(data)
             bare_log.record(seq, now, sent)
 
-        self.bare = session.declare_subscriber(path_key("bare"), on_bare)
-        self.afr = Sub(path_key("afr"), session, scope=None)
+        self.bare = session.declare_subscriber(path_selector("bare"), on_bare)
+        self.afr = Sub(path_selector("afr"), session, scope=None)
         # the limiter runs (its cost is part of the path) with a bound the bursts never reach
         self.bus = Bus(
             session,

@@ -46,6 +46,19 @@ def test_a_json_path_in_a_folder_not_made_yet_is_taken(tmp_path) -> None:
         check_writable(None, str(tmp_path / "afile" / "doc.json"))
 
 
+def test_a_refused_json_path_leaves_no_out_folder(tmp_path) -> None:
+    """--out good and --json bad used to make the --out folder, then refuse: both are judged first."""
+    from uavsearch.cli.output import check_writable
+
+    (tmp_path / "afile").write_text("", encoding="utf-8")
+    with pytest.raises(ValueError, match="--json .*afile"):
+        check_writable(str(tmp_path / "out"), str(tmp_path / "afile" / "doc.json"))
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(ValueError, match="--out .*afile"):
+        check_writable(str(tmp_path / "afile" / "o"), str(tmp_path / "new" / "doc.json"))
+    assert not (tmp_path / "new").exists()
+
+
 def test_bad_methods_exit_2_naming_the_value(capsys) -> None:
     assert main(["compare", "--methods", "proposd", "--scenes", "1", "--out", ""]) == 2
     assert "'proposd'" in capsys.readouterr().err

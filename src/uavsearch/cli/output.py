@@ -169,7 +169,13 @@ def one_line(exc: BaseException) -> str:
 
 def check_writable(out: str | Path | None, json_path: str | None) -> None:
     """Refuse an --out folder or a --json file that cannot be written (ValueError naming it), so that a
-    command checks them before hours of trials, not after."""
+    command checks them before hours of trials, not after. Both are judged before either folder is
+    made, so that a refusal of one leaves no empty folder of the other behind."""
+    json_file = Path(json_path) if json_path and json_path != "-" else None
+    if out:
+        _refuse_unmakeable("--out", Path(out), Path(out))
+    if json_file is not None:
+        _refuse_unmakeable("--json", json_file, json_file.resolve().parent)
     if out:
         try:
             Path(out).mkdir(parents=True, exist_ok=True)
@@ -178,13 +184,24 @@ def check_writable(out: str | Path | None, json_path: str | None) -> None:
             probe.unlink()
         except OSError as exc:
             raise ValueError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
-    if json_path and json_path != "-":
-        parent = Path(json_path).resolve().parent
+    if json_file is not None:
+        parent = json_file.resolve().parent
         try:
             parent.mkdir(parents=True, exist_ok=True)  # as `write_json` would, but before the work
         except OSError as exc:
             why = exc.strerror or exc
             raise ValueError(f"--json {json_path}: cannot write in {parent} ({why})") from None
-        target = Path(json_path)
-        if not os.access(target if target.exists() else parent, os.W_OK):  # a file of ours may be writable
+        if not os.access(json_file if json_file.exists() else parent, os.W_OK):  # a file of ours may be
             raise ValueError(f"--json {json_path}: cannot write in {parent}")
+
+
+def _refuse_unmakeable(option: str, given: Path, folder: Path) -> None:
+    """ValueError when `folder` cannot be made or written: an existing part of it is a file, or its
+    deepest existing folder refuses this user (nothing is created here)."""
+    existing = folder.absolute()
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ValueError(f"{option} {given}: {existing} is not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ValueError(f"{option} {given}: cannot write in {existing}")
