@@ -23,7 +23,7 @@ from uavsearch.cli.options import (
     set_values,
     usage_error,
 )
-from uavsearch.cli.output import Progress, check_writable, dumps, one_line, write_json
+from uavsearch.cli.output import Progress, dumps, one_line, refused_output, write_json
 from uavsearch.methods import method_names
 from uavsearch.transport.logs import configure_logging
 from uavsearch.transport.options import add_network_arguments, session_spec_from_args
@@ -407,10 +407,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .tools.compare import compare_runtimes, format_rows, summary
 
     seeds = args.seeds  # (a list: `_seed_list` is the option's type)
-    try:
-        check_writable(args.out, args.json)  # before the missions, not after
-    except ValueError as exc:
-        print(f"uavsearch mission-compare: {exc}", file=sys.stderr)
+    if refused_output("mission-compare", args.out, args.json):  # before the work, not after
         return 2
     rows = compare_runtimes(
         args.panel,
@@ -817,10 +814,7 @@ def cmd_fidelity(args: argparse.Namespace) -> int:
     if args.scenes < 1 or not 0 <= args.zenoh_scenes <= args.scenes:
         print("uavsearch fidelity: need --scenes >= 1 and 0 <= --zenoh-scenes <= --scenes", file=sys.stderr)
         return 2
-    try:
-        check_writable(None, args.json)  # before the missions, not after
-    except ValueError as exc:
-        print(f"uavsearch fidelity: {exc}", file=sys.stderr)
+    if refused_output("fidelity", None, args.json):  # before the work, not after
         return 2
     say = Progress("fidelity", enabled=not args.quiet)
     say(f"{args.scenes} scenes x 3 simulated runtimes, then {args.zenoh_scenes} Zenoh missions")

@@ -29,8 +29,18 @@ def _dumps(trials: list) -> list[dict]:
     return [t.model_dump() for t in trials]
 
 
+@pytest.fixture
+def python_ctrl_c() -> Any:
+    """SIGINT as Python sets it up when started from a terminal, whatever this run inherited (a
+    background job of a non-interactive shell starts with Ctrl-C ignored, and a sweep leaves an
+    ignored SIGINT ignored); the run's own disposition afterwards."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
 @pytest.mark.all_cores
-def test_workers_return_the_serial_results_in_job_order() -> None:
+def test_workers_return_the_serial_results_in_job_order(python_ctrl_c: None) -> None:
     p = SearchParams()
     jobs = [TrialJob(m, "A", s, p) for m in METHODS for s in (5, 6, 7)]
     seen: list[tuple[int, int]] = []
@@ -181,8 +191,13 @@ def test_sigterm_ends_a_sweep_and_its_workers(tmp_path) -> None:
 
 
 SLOW_ITEMS = """
+import signal
 import time
 from uavsearch.sim.sweep import map_ordered
+
+# Python's Ctrl-C, as from a terminal (a background job of a non-interactive shell, which may be
+# running this suite, starts its children with SIGINT ignored)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 def slow(x):
     t = time.monotonic()

@@ -23,7 +23,7 @@ from uavsearch.cli.options import (
     params_from_args,
     positive_int,
 )
-from uavsearch.cli.output import Progress, check_writable, format_table, write_json
+from uavsearch.cli.output import Progress, format_table, refused_output, write_json
 from uavsearch.cli.report import TRIAL_FIELDS
 from uavsearch.methods import get_method, method_names, paper_methods
 from uavsearch.model.params import SearchParams
@@ -296,10 +296,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         why = "the lockstep reference ends trials at the paper's T_end (termination=oracle)"
         print(f"uavsearch compare: {why}; a team that stops by itself flies in stress", file=sys.stderr)
         return 2
-    try:
-        check_writable(args.out, args.json)
-    except ValueError as exc:
-        print(f"uavsearch compare: {exc}", file=sys.stderr)
+    if refused_output("compare", args.out, args.json):  # before the work, not after
         return 2
     panels = ["A", "B"] if args.panel == "both" else [args.panel]
     say = Progress("compare", enabled=not args.quiet)

@@ -173,9 +173,10 @@ def check_writable(out: str | Path | None, json_path: str | None) -> None:
     made, so that a refusal of one leaves no empty folder of the other behind."""
     json_file = Path(json_path) if json_path and json_path != "-" else None
     if out:
-        _refuse_unmakeable("--out", Path(out), Path(out))
+        _refuse_unmakeable(f"--out {out}: cannot write there", Path(out))
     if json_file is not None:
-        _refuse_unmakeable("--json", json_file, json_file.resolve().parent)
+        parent = json_file.resolve().parent
+        _refuse_unmakeable(f"--json {json_path}: cannot write in {parent}", parent)
     if out:
         try:
             Path(out).mkdir(parents=True, exist_ok=True)
@@ -195,13 +196,24 @@ def check_writable(out: str | Path | None, json_path: str | None) -> None:
             raise ValueError(f"--json {json_path}: cannot write in {parent}")
 
 
-def _refuse_unmakeable(option: str, given: Path, folder: Path) -> None:
-    """ValueError when `folder` cannot be made or written: an existing part of it is a file, or its
-    deepest existing folder refuses this user (nothing is created here)."""
+def refused_output(command: str, out: str | Path | None, json_path: str | None) -> bool:
+    """`check_writable`, with its refusal printed on stderr as `uavsearch COMMAND: ...`; True when
+    refused (the command then exits 2)."""
+    try:
+        check_writable(out, json_path)
+    except ValueError as exc:
+        print(f"uavsearch {command}: {exc}", file=sys.stderr)
+        return True
+    return False
+
+
+def _refuse_unmakeable(refusal: str, folder: Path) -> None:
+    """ValueError(`refusal` and why) when `folder` cannot be made or written: an existing part of
+    it is a file, or its deepest existing folder refuses this user (nothing is created here)."""
     existing = folder.absolute()
     while not existing.exists() and existing != existing.parent:
         existing = existing.parent
     if not existing.is_dir():
-        raise ValueError(f"{option} {given}: {existing} is not a folder")
+        raise ValueError(f"{refusal} ({existing} is not a folder)")
     if not os.access(existing, os.W_OK | os.X_OK):
-        raise ValueError(f"{option} {given}: cannot write in {existing}")
+        raise ValueError(f"{refusal} (permission denied in {existing})")
