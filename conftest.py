@@ -19,8 +19,8 @@ Without xdist (`pytest` alone, or `-n 0`) nothing here has any effect.
 from __future__ import annotations
 
 import fcntl
-import os
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -74,14 +74,24 @@ def cores_lock_mode(item: pytest.Item) -> int | None:
     return None
 
 
-@pytest.fixture(autouse=True)
-def _cores_apart(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
-    mode = cores_lock_mode(request.node)
-    if mode is None or "PYTEST_XDIST_WORKER" not in os.environ:
+def cores_lock_path(config: pytest.Config) -> Path | None:
+    """The run's lock file, in the controller's base temp that every worker's own is in (xdist gives
+    each worker `<base>/popen-gwN`); None outside an xdist worker (a nested pytest inherits
+    PYTEST_XDIST_WORKER, not `workerinput`)."""
+    if not hasattr(config, "workerinput") or not config.option.basetemp:
+        return None
+    return Path(config.option.basetemp).parent / "cores.lock"
+
+
+@pytest.hookimpl(tryfirst=True, hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
+    # outside pytest-timeout's own wrapper: the wait for the lock is not counted against the
+    # test's timeout (the holder's own timeout bounds it, and a dead holder's lock is released)
+    mode = cores_lock_mode(item)
+    path = cores_lock_path(item.config) if mode is not None else None
+    if path is None:
         yield
         return
-    # every worker's base temp is a child of the run's own: the lock is the run's, not the machine's
-    path = tmp_path_factory.getbasetemp().parent / "cores.lock"
     with open(path, "a") as f:
         fcntl.flock(f, mode)  # released when the file closes
         yield

@@ -4,7 +4,8 @@ measured in the same run, on the same loopback Zenoh, with the same payloads.
 Set-up. Two spawned processes joined by a pipe: a publisher and a receiver, each with its own Zenoh
 session (peer mode, multicast scouting off, explicit `tcp/127.0.0.1` endpoints, `SessionSpec`).
 The receiver holds three receivers on its session, each on its own key of the same shape and each
-subscribed with the same selector, the Bus's for pose broadcasts (`.../pose/*`, see `path_selector`):
+subscribed with a selector of the same shape, the Bus's for pose broadcasts (`.../pose/*`, see
+`path_selector`):
 - `bare`: a zenoh-python subscriber callback, on Zenoh's thread — the baseline, no asyncio;
 - `afr`: `asyncio_for_robotics.zenoh.Sub`, consumed by an asyncio task (`listen_reliable`);
 - `bus`: our `Bus` (profile `ideal`, a mission key, as an agent runs it), consumed as an agent

@@ -59,6 +59,24 @@ def test_a_refused_json_path_leaves_no_out_folder(tmp_path) -> None:
     assert not (tmp_path / "new").exists()
 
 
+def test_an_out_folder_made_for_a_json_refused_late_is_taken_back(tmp_path, monkeypatch) -> None:
+    """What the pre-check cannot foresee (a full disk, a quota) refuses --json after --out was made:
+    the folder this call made goes again; one that was there before stays."""
+    from uavsearch.cli import output
+
+    def full(json_path: str | None, _file: object) -> None:
+        raise ValueError(f"--json {json_path}: cannot write in it (No space left on device)")
+
+    monkeypatch.setattr(output, "_check_json_target", full)
+    with pytest.raises(ValueError, match="No space"):
+        output.check_writable(str(tmp_path / "out"), str(tmp_path / "doc.json"))
+    assert not (tmp_path / "out").exists()
+    (tmp_path / "kept").mkdir()
+    with pytest.raises(ValueError, match="No space"):
+        output.check_writable(str(tmp_path / "kept"), str(tmp_path / "doc.json"))
+    assert (tmp_path / "kept").is_dir()
+
+
 def test_bad_methods_exit_2_naming_the_value(capsys) -> None:
     assert main(["compare", "--methods", "proposd", "--scenes", "1", "--out", ""]) == 2
     assert "'proposd'" in capsys.readouterr().err

@@ -149,7 +149,7 @@ def _written_paths(args: list[str]) -> list[str]:
 
 
 # the commands that run their trials on a process pool of every core by default (`--workers`)
-POOLED = frozenset({"simulate", "compare", "figures", "stress", "study", "swarm"})
+POOLED = frozenset({"simulate", "compare", "stress", "study", "swarm"})
 
 
 def _param(e: Example) -> Any:

@@ -113,7 +113,6 @@ def test_serial_equals_parallel() -> None:
     assert run_plan(plan, workers=1) == run_plan(plan, workers=2)
 
 
-@pytest.mark.all_cores
 @pytest.mark.processes
 def test_a_tiny_study_writes_its_files(tmp_path: Path, capsys) -> None:
     out = tmp_path / "t7"

@@ -9,6 +9,7 @@ import operator
 import signal
 import sys
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import pytest
@@ -30,7 +31,7 @@ def _dumps(trials: list) -> list[dict]:
 
 
 @pytest.fixture
-def python_ctrl_c() -> Any:
+def python_ctrl_c() -> Iterator[None]:
     """SIGINT as Python sets it up when started from a terminal, whatever this run inherited (a
     background job of a non-interactive shell starts with Ctrl-C ignored, and a sweep leaves an
     ignored SIGINT ignored); the run's own disposition afterwards."""
@@ -58,6 +59,7 @@ def test_workers_return_the_serial_results_in_job_order(python_ctrl_c: None) -> 
     assert _dumps(serial[:3]) == _dumps(run_experiment("proposed", "A", 3, 5, p))
 
 
+@pytest.mark.all_cores
 def test_a_failing_item_raises_here() -> None:
     with pytest.raises(ValueError, match="'x'"):
         map_ordered(int, ["1", "x", "3"], workers=2)

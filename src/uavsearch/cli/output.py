@@ -11,6 +11,7 @@ may use it.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -177,6 +178,7 @@ def check_writable(out: str | Path | None, json_path: str | None) -> None:
     if json_file is not None:
         parent = json_file.resolve().parent
         _refuse_unmakeable(f"--json {json_path}: cannot write in {parent}", parent)
+    made = None if not out or os.path.exists(out) else Path(out).absolute()
     if out:
         try:
             Path(out).mkdir(parents=True, exist_ok=True)
@@ -186,14 +188,24 @@ def check_writable(out: str | Path | None, json_path: str | None) -> None:
         except OSError as exc:
             raise ValueError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
     if json_file is not None:
-        parent = json_file.resolve().parent
         try:
-            parent.mkdir(parents=True, exist_ok=True)  # as `write_json` would, but before the work
-        except OSError as exc:
-            why = exc.strerror or exc
-            raise ValueError(f"--json {json_path}: cannot write in {parent} ({why})") from None
-        if not os.access(json_file if json_file.exists() else parent, os.W_OK):  # a file of ours may be
-            raise ValueError(f"--json {json_path}: cannot write in {parent}")
+            _check_json_target(json_path, json_file)
+        except ValueError:
+            if made is not None:  # (what the pre-check could not foresee: a full disk, a quota)
+                with contextlib.suppress(OSError):
+                    made.rmdir()  # the folder this call made, if it is still empty
+            raise
+
+
+def _check_json_target(json_path: str | None, json_file: Path) -> None:
+    parent = json_file.resolve().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)  # as `write_json` would, but before the work
+    except OSError as exc:
+        why = exc.strerror or exc
+        raise ValueError(f"--json {json_path}: cannot write in {parent} ({why})") from None
+    if not os.access(json_file if json_file.exists() else parent, os.W_OK):  # a file of ours may be
+        raise ValueError(f"--json {json_path}: cannot write in {parent}")
 
 
 def refused_output(command: str, out: str | Path | None, json_path: str | None) -> bool:
@@ -211,9 +223,10 @@ def _refuse_unmakeable(refusal: str, folder: Path) -> None:
     """ValueError(`refusal` and why) when `folder` cannot be made or written: an existing part of
     it is a file, or its deepest existing folder refuses this user (nothing is created here)."""
     existing = folder.absolute()
-    while not existing.exists() and existing != existing.parent:
+    # (`os.path` answers False where `Path.exists` raises: a folder this user may not search)
+    while not os.path.exists(existing) and existing != existing.parent:
         existing = existing.parent
-    if not existing.is_dir():
+    if not os.path.isdir(existing):
         raise ValueError(f"{refusal} ({existing} is not a folder)")
     if not os.access(existing, os.W_OK | os.X_OK):
         raise ValueError(f"{refusal} (permission denied in {existing})")
