@@ -18,7 +18,8 @@ from .checks import INVARIANTS, LIVENESS, SAFETY
 from .run import fly_seed
 
 ROW_KEEP = ("seed", "protocol", "scene", "uavs", "kinds", "faults", "max_down", "heal_s", "bound_s",
-            "loss_max", "partition_s", "broken", "counts", "converged_s", "cpu_s", "digest")  # fmt: skip
+            "loss_max", "partition_s", "broken", "counts", "converged_s", "reconverged_max_s", "cpu_s",
+            "digest")  # fmt: skip
 
 
 def plan(
@@ -100,6 +101,9 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "most_down_at_once": max((r["max_down"] for r in rows), default=0),
         "k_minus_one_down_seeds": sum(1 for r in rows if r["max_down"] >= r["uavs"] - 1 > 0),
         "converged_s": _quantiles(converged),
+        "reconverged_max_s": _quantiles(
+            [float(r["reconverged_max_s"]) for r in rows if r.get("reconverged_max_s") is not None]
+        ),
         "bound_s": max((r["bound_s"] for r in rows), default=None),
         "cpu_s": _quantiles([float(r["cpu_s"]) for r in rows if r["cpu_s"] is not None]),
         "failing_seeds": [r["seed"] for r in broken],
@@ -132,6 +136,10 @@ def summary_table(summary: dict[str, Any]) -> str:
         ("seeds with concurrent process faults", lambda s: s["concurrent_fault_seeds"]),
         ("seeds with K-1 UAVs down at once", lambda s: s["k_minus_one_down_seeds"]),
         ("convergence after the heal p50 / p99 / max (s)", lambda s: _qtext(s["converged_s"])),
+        (
+            "longest re-convergence after a new record p50 / p99 / max (s)",
+            lambda s: _qtext(s.get("reconverged_max_s") or {"n": 0}),
+        ),  # fmt: skip
         ("liveness bound (s)", lambda s: s["bound_s"]),
         ("CPU per seed mean / max (s)", lambda s: f"{s['cpu_s']['mean']} / {s['cpu_s']['max']}"),
     ]

@@ -20,7 +20,10 @@ or gone for good) until the final reports are asked for, at most `bound_s` later
 - `dsf_incomplete`: every live agent holds every positive record that any live agent it is connected
   to holds (a DSF method; connected: a path of neighbours within d_com, the communication graph of
   the paper's section 4 on which DSF floods; after the stop nobody moves, so the graph is fixed).
-Each is judged at the report time, and the convergence time is when all three last became true.
+Each is judged at the report time. The convergence time is when all three first held together from
+the phase's start on; a team that searches on after the heal makes new records later, and each
+leaves the team short of it until it has flooded: the longest such episode (`reconverged_max_s`)
+is bounded too. Either one longer than `bound_s` is an `orphaned` finding with its `late_s`.
 - `never_stopped` (local termination): every live agent has stopped on a decision. Under the local
   rule the team searches on after the heal, so the phase starts at the later of the heal and the
   last stop;
@@ -60,6 +63,7 @@ class Verdict:
     examples: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
     double_owned_max: int = 0
     converged_s: float | None = None  # mission seconds from the heal to convergence
+    reconverged_max_s: float | None = None  # the longest later episode short of it (new records)
     judged_at_s: float | None = None
 
     @property
@@ -79,6 +83,7 @@ class Verdict:
             "examples": self.examples,
             "double_owned_max": self.double_owned_max,
             "converged_s": self.converged_s,
+            "reconverged_max_s": self.reconverged_max_s,
             "judged_at_s": self.judged_at_s,
         }
 
@@ -109,8 +114,8 @@ class Checks:
         self._sent: set[tuple[int, int, str, bytes]] = set()
         self.handled: set[tuple[int, int, int, str, int]] = set()
         self.before_kill: dict[int, set[tuple[int, int]]] = {}
-        self._converged = False
-        self._converged_at: float | None = None
+        # after the heal: (mission time, converged) at every change of the liveness conditions
+        self._history: list[tuple[float, bool]] = []
 
     def ended(self, doc: dict[str, Any]) -> None:
         """The mission is over: the agents that did not exit (the monitor's document says which)."""
@@ -185,13 +190,20 @@ class Checks:
         problems = self._liveness_problems()
         for invariant, detail in problems.items():
             v.add(invariant, **detail)
-        if not problems and self._converged_at is not None:
-            # a team that ends its own mission searches on after the heal: its phase starts at the
-            # later of the heal and its last stop (before that new records keep flooding)
-            start = max([self.heal_s, *self.stopped.values()])
-            v.converged_s = round(max(0.0, self._converged_at - start), 3)
-        if not problems and v.converged_s is not None and v.converged_s > self.bound_s:
+        if problems:
+            return
+        # a team that ends its own mission searches on after the heal: its phase starts at the
+        # later of the heal and its last stop
+        start = max([self.heal_s, *self.stopped.values()])
+        first, longest = convergence(self._history, start, now)
+        if first is None:
+            return
+        v.converged_s = round(first - start, 3)
+        v.reconverged_max_s = round(longest, 3)
+        if v.converged_s > self.bound_s:
             v.add("orphaned", late_s=v.converged_s, bound_s=self.bound_s)
+        if v.reconverged_max_s > self.bound_s:
+            v.add("orphaned", late_s=v.reconverged_max_s, bound_s=self.bound_s, after="a new record")
 
     # -- safety: acting owners ------------------------------------------------------------------------
     def acting(self, uav: int, agent: Agent) -> bool:
@@ -288,9 +300,39 @@ class Checks:
         if self.heal_s is None or now < self.heal_s:
             return
         converged = not self._liveness_problems()
-        if converged and not self._converged:
-            self._converged_at = now
-        self._converged = converged
+        if not self._history or self._history[-1][1] != converged:
+            self._history.append((now, converged))
+
+
+def convergence(history: list[tuple[float, bool]], start: float, end: float) -> tuple[float | None, float]:
+    """From the changes of the liveness conditions (mission time, all hold), ordered in time: when
+    they first held from `start` on (None: never), and the longest time they then stopped holding
+    before holding again (an episode still open at `end` lasts until `end`)."""
+    held = False  # (before the first step after the heal nothing has been checked)
+    first: float | None = None
+    since: float | None = None
+    longest = 0.0
+    for t, ok in history:
+        if t <= start:
+            held = ok
+            continue
+        if first is None:
+            if held:
+                first = start
+            elif ok:
+                first, held = t, True
+                continue
+        if first is None:
+            continue
+        if not ok and since is None:
+            since = t
+        elif ok and since is not None:
+            longest, since = max(longest, t - since), None
+    if first is None and held:
+        first = start
+    if since is not None:
+        longest = max(longest, end - since)
+    return first, longest
 
 
 def _wire(msg: Any) -> bytes:

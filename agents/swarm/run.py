@@ -92,6 +92,7 @@ def fly_world(world: World, record: Path | None = None) -> dict[str, Any]:
         "counts": {k: v for k, v in verdict.counts.items() if v},
         "examples": verdict.examples,
         "converged_s": verdict.converged_s,
+        "reconverged_max_s": verdict.reconverged_max_s,
         "safety_double_max": verdict.double_owned_max,
         "cpu_s": doc.get("cpu_s"),
         "digest": digest(doc),

@@ -294,3 +294,32 @@ def test_a_mission_that_raises_is_its_seeds_finding_not_the_campaigns_end(
     row = run.fly_world(draw_world(446))
     assert row["broken"] == ["crashed"] and "SimulationStalled" in row["examples"]["crashed"][0]["error"]
     assert summarize([row])["robust"]["by_invariant"]["crashed"] == 1
+
+
+def test_convergence_is_the_first_time_liveness_held_and_later_floods_are_bounded_apart() -> None:
+    """Seed 51629 (network faults only) converged at the heal, then at heal + 57.47 s two new records
+    left two UAVs short of them for 0.08 s: its convergence was reported as 57.55 s (the last time
+    it converged), 91% of the bound, and a mission searching longer after its heal would have been
+    called late. Convergence is the first time; the later episodes are measured on their own."""
+    from uavsearch.agents.swarm.checks import convergence
+
+    heal = 74.449
+    history = [(74.5, True), (131.92, False), (132.0, True)]
+    first, longest = convergence(history, heal, 140.0)
+    assert first == 74.5 and abs(longest - 0.08) < 1e-9
+    assert convergence([(10.0, False), (12.0, True)], 5.0, 20.0) == (12.0, 0.0)
+    # held already at the phase's start (a team's last stop after the heal): 0 s from the start
+    assert convergence([(10.0, True), (30.0, False), (31.0, True)], 20.0, 40.0) == (20.0, 1.0)
+    # an episode still open when the reports are asked for lasts until then
+    assert convergence([(10.0, True), (15.0, False)], 5.0, 25.0) == (10.0, 10.0)
+    assert convergence([(10.0, False)], 5.0, 25.0) == (None, 0.0)
+    assert convergence([], 5.0, 25.0) == (None, 0.0)
+
+
+def test_seed_51629_converges_at_its_heal() -> None:
+    from uavsearch.agents.swarm.run import fly_seed
+
+    row = fly_seed(51629)
+    assert not row["broken"], row["broken"]
+    assert row["converged_s"] is not None and row["converged_s"] < 1.0, row["converged_s"]
+    assert row["reconverged_max_s"] is not None and row["reconverged_max_s"] < 1.0
