@@ -132,3 +132,12 @@ def test_paired_test_is_the_paired_t_test() -> None:
 def test_compare_refuses_a_team_that_stops_by_itself(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["compare", "--scenes", "1", "--set", "termination=local", "--out", ""]) == 2
     assert "ends trials at the paper's T_end" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["compare", "mission-compare", "fidelity"])
+def test_an_unwritable_json_is_refused_in_one_line_before_any_work(command, tmp_path, capsys) -> None:
+    (tmp_path / "afile").write_text("", encoding="utf-8")
+    bad = str(tmp_path / "afile" / "x.json")
+    assert main([command, "--json", bad, *(["--out", ""] if command == "compare" else [])]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"uavsearch {command}: --json {bad}: cannot write in"), err
