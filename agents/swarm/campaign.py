@@ -138,8 +138,8 @@ def summary_table(summary: dict[str, Any]) -> str:
         ("convergence after the heal p50 / p99 / max (s)", lambda s: _qtext(s["converged_s"])),
         (
             "longest re-convergence after a new record p50 / p99 / max (s)",
-            lambda s: _qtext(s.get("reconverged_max_s") or {"n": 0}),
-        ),  # fmt: skip
+            lambda s: _qtext(s.get("reconverged_max_s") or {"n": 0}),  # (absent in older summaries)
+        ),
         ("liveness bound (s)", lambda s: s["bound_s"]),
         ("CPU per seed mean / max (s)", lambda s: f"{s['cpu_s']['mean']} / {s['cpu_s']['max']}"),
     ]

@@ -308,28 +308,24 @@ def convergence(history: list[tuple[float, bool]], start: float, end: float) -> 
     """From the changes of the liveness conditions (mission time, all hold), ordered in time: when
     they first held from `start` on (None: never), and the longest time they then stopped holding
     before holding again (an episode still open at `end` lasts until `end`)."""
-    held = False  # (before the first step after the heal nothing has been checked)
-    first: float | None = None
-    since: float | None = None
-    longest = 0.0
+    held = False  # the state at `start` (before the first step after the heal nothing was checked)
+    later = []
     for t, ok in history:
         if t <= start:
             held = ok
-            continue
-        if first is None:
-            if held:
-                first = start
-            elif ok:
-                first, held = t, True
-                continue
-        if first is None:
+        else:
+            later.append((t, ok))
+    first = start if held else next((t for t, ok in later if ok), None)
+    if first is None:
+        return None, 0.0
+    longest, since = 0.0, None
+    for t, ok in later:
+        if t <= first:
             continue
         if not ok and since is None:
             since = t
         elif ok and since is not None:
             longest, since = max(longest, t - since), None
-    if first is None and held:
-        first = start
     if since is not None:
         longest = max(longest, end - since)
     return first, longest

@@ -64,7 +64,7 @@ def test_an_out_folder_made_for_a_json_refused_late_is_taken_back(tmp_path, monk
     the folder this call made goes again; one that was there before stays."""
     from uavsearch.cli import output
 
-    def full(json_path: str | None, _file: object) -> None:
+    def full(json_path: str | None, *_where: object) -> None:
         raise ValueError(f"--json {json_path}: cannot write in it (No space left on device)")
 
     monkeypatch.setattr(output, "_check_json_target", full)

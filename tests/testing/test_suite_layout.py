@@ -27,6 +27,12 @@ REAL_ZENOH = re.compile(
 )
 
 
+def _test_modules() -> list[Path]:
+    """Every test module of the suite but this one (whose own sources quote the patterns)."""
+    me = Path(__file__).resolve()
+    return [p for tree in TEST_TREES for p in sorted(tree.rglob("test_*.py")) if p != me]
+
+
 def _layout() -> Any:
     spec = importlib.util.spec_from_file_location("suite_layout", ROOT / "conftest.py")
     assert spec is not None and spec.loader is not None
@@ -39,9 +45,8 @@ def test_every_module_that_flies_real_zenoh_is_on_the_wall_clock_worker() -> Non
     layout = _layout()
     flying = {
         p.relative_to(ROOT).as_posix()
-        for tree in TEST_TREES
-        for p in tree.rglob("test_*.py")
-        if p != Path(__file__).resolve() and REAL_ZENOH.search(p.read_text(encoding="utf-8"))
+        for p in _test_modules()
+        if REAL_ZENOH.search(p.read_text(encoding="utf-8"))
     }
     assert flying, "the pattern finds no test module at all: it no longer matches how tests fly Zenoh"
     missing = sorted(flying - layout.WALL_CLOCK_MODULES)
@@ -104,16 +109,15 @@ REFUSED_BEFORE_ANY_POOL = {
 
 def test_every_test_that_runs_a_pool_is_marked_all_cores() -> None:
     pooled, unmarked = 0, []
-    for tree in TEST_TREES:
-        for path in tree.rglob("test_*.py"):
-            for fn in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-                if not isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef) or fn.name[:4] != "test":
-                    continue
-                if _runs_a_pool(fn):
-                    pooled += 1
-                    name = f"{path.relative_to(ROOT)}::{fn.name}"
-                    if "all_cores" not in _marks(fn) and name not in REFUSED_BEFORE_ANY_POOL:
-                        unmarked.append(name)
+    for path in _test_modules():
+        for fn in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef) or fn.name[:4] != "test":
+                continue
+            if _runs_a_pool(fn):
+                pooled += 1
+                name = f"{path.relative_to(ROOT)}::{fn.name}"
+                if "all_cores" not in _marks(fn) and name not in REFUSED_BEFORE_ANY_POOL:
+                    unmarked.append(name)
     assert pooled, "the rule finds no test that runs a pool: it no longer matches how tests run pools"
     assert not unmarked, f"these run a process pool but are not marked all_cores: {unmarked}"
 

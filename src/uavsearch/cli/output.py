@@ -189,7 +189,7 @@ def check_writable(out: str | Path | None, json_path: str | None) -> None:
             raise ValueError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
     if json_file is not None:
         try:
-            _check_json_target(json_path, json_file)
+            _check_json_target(json_path, json_file, parent)
         except ValueError:
             if made is not None:  # (what the pre-check could not foresee: a full disk, a quota)
                 with contextlib.suppress(OSError):
@@ -197,8 +197,7 @@ def check_writable(out: str | Path | None, json_path: str | None) -> None:
             raise
 
 
-def _check_json_target(json_path: str | None, json_file: Path) -> None:
-    parent = json_file.resolve().parent
+def _check_json_target(json_path: str | None, json_file: Path, parent: Path) -> None:
     try:
         parent.mkdir(parents=True, exist_ok=True)  # as `write_json` would, but before the work
     except OSError as exc:
