@@ -6,12 +6,15 @@ other. They all go into one group, `zenoh`, which one worker runs in order, as t
 did. Every other test (the deterministic core, the simulator, the CLI in process) runs on
 whichever worker is free, one module at a time, so that a module's fixtures are built once.
 
-Two markers keep the CPU for the few tests that measure it. A test marked `timing` asserts a
-wall-clock latency, or a fidelity that CPU starvation moves (a speed-50 mission against the
-simulator); one marked `all_cores` runs a process pool (or a CLI command that starts one) that keeps
-both cores busy. Under xdist a `timing` test never runs while an `all_cores` test runs on another
-worker: each holds a lock file shared by the workers (exclusive for `timing`, shared for
-`all_cores`) for as long as it runs. Every other pair of tests may overlap.
+A test marked `timing` asserts a wall-clock latency, or a fidelity that CPU starvation moves (a
+speed-50 mission against the simulator), so it runs with the machine to itself: under xdist no other
+test runs on another worker while it runs. Every test holds a lock file shared by the workers for
+as long as it runs, exclusive for a `timing` test and shared for any other. A waiting `timing`
+test gets the lock when the tests running now end: between two tests a worker reports and sets
+up, which leaves the lock free long enough (tests/testing/test_suite_layout.py checks it).
+Keeping only the process-pool tests away, as the suite first did, was not enough: a CI run's
+fidelity test still had two of its three scenes at +0.15 of C_all over the simulator, where the
+idle machine gives +0.00 in the median.
 
 Without xdist (`pytest` alone, or `-n 0`) nothing here has any effect.
 """
@@ -65,13 +68,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         item.add_marker(pytest.mark.xdist_group(group))
 
 
-def cores_lock_mode(item: pytest.Item) -> int | None:
-    """The lock a test holds while it runs under xdist (None: none)."""
-    if item.get_closest_marker("timing") is not None:
-        return fcntl.LOCK_EX
-    if item.get_closest_marker("all_cores") is not None:
-        return fcntl.LOCK_SH
-    return None
+def cores_lock_mode(item: pytest.Item) -> int:
+    """The lock a test holds while it runs under xdist."""
+    return fcntl.LOCK_EX if item.get_closest_marker("timing") is not None else fcntl.LOCK_SH
 
 
 def cores_lock_path(config: pytest.Config) -> Path | None:
@@ -87,11 +86,10 @@ def cores_lock_path(config: pytest.Config) -> Path | None:
 def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
     # outside pytest-timeout's own wrapper: the wait for the lock is not counted against the
     # test's timeout (the holder's own timeout bounds it, and a dead holder's lock is released)
-    mode = cores_lock_mode(item)
-    path = cores_lock_path(item.config) if mode is not None else None
+    path = cores_lock_path(item.config)
     if path is None:
         yield
         return
     with open(path, "a") as f:
-        fcntl.flock(f, mode)  # released when the file closes
+        fcntl.flock(f, cores_lock_mode(item))  # released when the file closes
         yield

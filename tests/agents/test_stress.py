@@ -20,7 +20,6 @@ def test_row_seeds_do_not_depend_on_position_or_company() -> None:
     assert big[0].run_seed == run_seed(9, "lossy-30", 9) != run_seed(9, "bursty", 9)
 
 
-@pytest.mark.all_cores
 @pytest.mark.processes
 def test_a_subset_run_and_a_replay_reproduce_the_rows() -> None:
     specs = plan_rows(runtime="async", profiles=["lossy-30", "bursty"], protocols=["paper"], scenes=2, seed=4)

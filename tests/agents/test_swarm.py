@@ -171,7 +171,6 @@ def test_the_corpus_holds_found_failures_of_both_protocols() -> None:
 
 
 # -- fresh seeds --------------------------------------------------------------------------------------
-@pytest.mark.all_cores
 @pytest.mark.processes
 @pytest.mark.timeout(400)
 def test_a_fresh_campaign_breaks_nothing() -> None:

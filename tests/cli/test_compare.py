@@ -82,7 +82,6 @@ def test_bad_methods_exit_2_naming_the_value(capsys) -> None:
     assert "'proposd'" in capsys.readouterr().err
 
 
-@pytest.mark.all_cores
 @pytest.mark.processes
 def test_parallel_results_equal_serial() -> None:
     p = SearchParams()

@@ -148,13 +148,8 @@ def _written_paths(args: list[str]) -> list[str]:
     return [args[i + 1] for i, a in enumerate(args[:-1]) if a in ("-o", "--out")]
 
 
-# the commands that run their trials on a process pool of every core by default (`--workers`)
-POOLED = frozenset({"simulate", "compare", "stress", "study", "swarm"})
-
-
 def _param(e: Example) -> Any:
-    marks = [pytest.mark.all_cores] if e.args[1] in POOLED else []
-    return pytest.param(e, marks=marks, id=f"{e.page}:{' '.join(e.args[1:4])}")
+    return pytest.param(e, id=f"{e.page}:{' '.join(e.args[1:4])}")
 
 
 @pytest.mark.processes

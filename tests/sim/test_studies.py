@@ -104,7 +104,6 @@ def test_the_aggregation_and_the_rows_beyond_ci() -> None:
     assert "sd of 0.000" in sentences[0]  # the paper's fixed-geometry hint is named, not a cause
 
 
-@pytest.mark.all_cores
 @pytest.mark.processes
 def test_serial_equals_parallel() -> None:
     from uavsearch.cli.study import run_plan

@@ -40,7 +40,6 @@ def python_ctrl_c() -> Iterator[None]:
     signal.signal(signal.SIGINT, old)
 
 
-@pytest.mark.all_cores
 def test_workers_return_the_serial_results_in_job_order(python_ctrl_c: None) -> None:
     p = SearchParams()
     jobs = [TrialJob(m, "A", s, p) for m in METHODS for s in (5, 6, 7)]
@@ -59,7 +58,6 @@ def test_workers_return_the_serial_results_in_job_order(python_ctrl_c: None) -> 
     assert _dumps(serial[:3]) == _dumps(run_experiment("proposed", "A", 3, 5, p))
 
 
-@pytest.mark.all_cores
 def test_a_failing_item_raises_here() -> None:
     with pytest.raises(ValueError, match="'x'"):
         map_ordered(int, ["1", "x", "3"], workers=2)

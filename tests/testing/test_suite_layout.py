@@ -3,7 +3,6 @@ such module must be listed there, and a listed module must exist."""
 
 from __future__ import annotations
 
-import ast
 import importlib.util
 import json
 import re
@@ -75,90 +74,40 @@ def test_the_rule_takes_listed_modules_zenoh_fixtures_and_the_zenoh_backend() ->
     assert not wall_clock(item("tests/core/test_model.py::test_w", ("tmp_path",)))
 
 
-def _runs_a_pool(fn: ast.AST) -> bool:
-    """Whether a test function starts a process pool of more than one worker itself, as tests
-    here write it: a `workers=` argument other than 1 (None is every core, unless it goes to a
-    `cluster=`, Dask's), or a `"--workers"` option whose value is not "1". A heuristic: a CLI
-    command run in process with its default `--workers` is not seen (the README commands are
-    marked by `test_readme_examples.POOLED`), nor a pool in a child script."""
-    for node in ast.walk(fn):
-        if isinstance(node, ast.Call):
-            named = {kw.arg: kw.value for kw in node.keywords}
-            w = named.get("workers")
-            if w is not None and not (isinstance(w, ast.Constant) and w.value == 1):
-                if not (isinstance(w, ast.Constant) and w.value is None and "cluster" in named):
-                    return True
-        if isinstance(node, ast.List):
-            items = [e.value if isinstance(e, ast.Constant) else None for e in node.elts]
-            for i, x in enumerate(items[:-1]):
-                if x == "--workers" and items[i + 1] != "1":
-                    return True
-    return False
-
-
-def _marks(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> set[str]:
-    return {ast.unparse(d).split("(")[0].removeprefix("pytest.mark.") for d in fn.decorator_list}
-
-
-# tests whose `--workers 2` is refused before any pool starts (what they check)
-REFUSED_BEFORE_ANY_POOL = {
-    "tests/agents/test_swarm.py::test_a_campaigns_options_on_one_seed_are_refused_not_ignored",
-    "tests/sim/test_sweep.py::test_a_cluster_nobody_answers_is_one_line_and_exit_2",
-}
-
-
-def test_every_test_that_runs_a_pool_is_marked_all_cores() -> None:
-    pooled, unmarked = 0, []
-    for path in _test_modules():
-        for fn in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-            if not isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef) or fn.name[:4] != "test":
-                continue
-            if _runs_a_pool(fn):
-                pooled += 1
-                name = f"{path.relative_to(ROOT)}::{fn.name}"
-                if "all_cores" not in _marks(fn) and name not in REFUSED_BEFORE_ANY_POOL:
-                    unmarked.append(name)
-    assert pooled, "the rule finds no test that runs a pool: it no longer matches how tests run pools"
-    assert not unmarked, f"these run a process pool but are not marked all_cores: {unmarked}"
-
-
-def test_the_pool_rule_sees_the_usual_spellings() -> None:
-    def runs(src: str) -> bool:
-        return _runs_a_pool(ast.parse(src))
-
-    assert runs("run_rows(specs, workers=2)") and runs("map_ordered(f, xs, workers=n)")
-    assert runs('main(["compare", "--workers", "2"])') and runs('main(["x", "--workers", str(k)])')
-    assert runs("run_jobs(jobs, workers=None)")
-    assert not runs("run_jobs(jobs, workers=1)") and not runs('main(["stress", "--workers", "1"])')
-    assert not runs("run_comparison(a, workers=None, cluster=address)")
-    assert not runs("LocalCluster(n_workers=2)")
-
-
 @pytest.mark.processes
 @pytest.mark.timeout(120)
-def test_a_timing_test_never_runs_beside_an_all_cores_one(tmp_path: Path) -> None:
-    """Two workers, one module each: the `all_cores` test and the `timing` test would start together;
-    the lock makes one wait for the other. Each records when it ran."""
+def test_a_timing_test_runs_alone_and_waits_only_for_the_tests_running_now(tmp_path: Path) -> None:
+    """Two workers, one module each: five ordinary tests of 0.4 s and one `timing` test of 1 s would
+    start together. Each records when it ran. The lock keeps the timing test apart from every
+    ordinary one, and lets it in when the ordinary test running then ends, not after the module."""
     (tmp_path / "conftest.py").write_text((ROOT / "conftest.py").read_text())
-    (tmp_path / "pytest.ini").write_text("[pytest]\nmarkers =\n    timing: t\n    all_cores: a\n")
-    for name, mark in (("test_a.py", "all_cores"), ("test_b.py", "timing")):
-        (tmp_path / name).write_text(
-            "import json, os, time\nimport pytest\n\n"
-            f"@pytest.mark.{mark}\ndef test_it(tmp_path_factory):\n"
-            "    t0 = time.monotonic(); time.sleep(1.0)\n"
-            f"    (tmp_path_factory.getbasetemp().parent.parent / '{mark}.json').write_text(\n"
-            "        json.dumps([t0, time.monotonic(), os.environ['PYTEST_XDIST_WORKER']]))\n"
-        )
+    (tmp_path / "pytest.ini").write_text("[pytest]\nmarkers =\n    timing: t\n")
+    record = (
+        "def record(tmp_path_factory, name, seconds):\n"
+        "    t0 = time.monotonic(); time.sleep(seconds)\n"
+        "    (tmp_path_factory.getbasetemp().parent.parent / f'{name}.json').write_text(\n"
+        "        json.dumps([t0, time.monotonic(), os.environ['PYTEST_XDIST_WORKER']]))\n\n"
+    )
+    head = "import json, os, time\nimport pytest\n\n" + record
+    ordinary = "".join(
+        f"def test_{i}(tmp_path_factory):\n    record(tmp_path_factory, 'a{i}', 0.4)\n\n" for i in range(5)
+    )
+    (tmp_path / "test_a.py").write_text(head + ordinary)
+    (tmp_path / "test_b.py").write_text(
+        head + "@pytest.mark.timing\ndef test_t(tmp_path_factory):\n    record(tmp_path_factory, 't', 1.0)\n"
+    )
     r = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-n", "2", "--dist", "loadgroup", "-p", "no:randomly",
+        [sys.executable, "-m", "pytest", "-q", "-n", "2", "--dist", "loadfile", "-p", "no:randomly",
          "--basetemp", str(tmp_path / "bt"), "-p", "no:cacheprovider"],
         cwd=tmp_path, capture_output=True, text=True, timeout=100,
     )  # fmt: skip
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    (a0, a1, wa), (b0, b1, wb) = (
-        json.loads((tmp_path / f"{m}.json").read_text()) for m in ("all_cores", "timing")
-    )
-    assert wa != wb, f"both ran on {wa}: this run tested nothing"  # (two modules, two idle workers)
-    assert a1 <= b0 or b1 <= a0, f"they overlapped: all_cores {a0:.2f}-{a1:.2f}, timing {b0:.2f}-{b1:.2f}"
-    # and the second waited for the first rather than starting a second later by chance
-    assert abs(max(a0, b0) - min(a1, b1)) < 0.5, (a0, a1, b0, b1)
+    ran = {n: json.loads((tmp_path / f"{n}.json").read_text()) for n in ("t", *(f"a{i}" for i in range(5)))}
+    t0, t1, wt = ran.pop("t")
+    assert wt not in {w for _, _, w in ran.values()}, f"all ran on {wt}: this run tested nothing"
+    for name, (a0, a1, _) in ran.items():
+        assert a1 <= t0 or t1 <= a0, f"{name} overlapped: {a0:.2f}-{a1:.2f}, timing {t0:.2f}-{t1:.2f}"
+    # it waited for the one ordinary test running then, not for the module
+    before = sorted(a1 for a0, a1, _ in ran.values() if a1 <= t0)
+    assert len(before) < len(ran), f"the timing test waited for all {len(ran)} ordinary tests"
+    assert not before or t0 - before[-1] < 0.3, (t0, before)
