@@ -9,12 +9,18 @@ whichever worker is free, one module at a time, so that a module's fixtures are 
 A test marked `timing` asserts a wall-clock latency, or a fidelity that CPU starvation moves (a
 speed-50 mission against the simulator), so it runs with the machine to itself: under xdist no other
 test runs on another worker while it runs. Every test holds a lock file shared by the workers for
-as long as it runs, exclusive for a `timing` test and shared for any other. A waiting `timing`
-test gets the lock when the tests running now end: between two tests a worker reports and sets
-up, which leaves the lock free long enough (tests/testing/test_suite_layout.py checks it).
-Keeping only the process-pool tests away, as the suite first did, was not enough: a CI run's
-fidelity test still had two of its three scenes at +0.15 of C_all over the simulator, where the
-idle machine gives +0.00 in the median.
+as long as it runs (its fixtures' set-up and teardown included), exclusive for a `timing` test and
+shared for any other. On the way in every test passes a second file, a gate, which a `timing` test
+keeps shut from the moment it asks: a waiting `timing` test waits for the tests running then, not
+for every test another worker could start before it (flock(2) gives a waiting exclusive lock no
+priority over a new shared one). Keeping only the process-pool tests away, as the suite first did,
+was not enough: a CI run's fidelity test still had two of its three scenes at +0.15 of C_all over
+the simulator, where the idle machine gives +0.00 in the median.
+
+The wait is bounded: twice the longest timeout of the run (the ini's or a test's own). A test that
+waited that long fails, naming the lock (a test on another worker held it past every timeout: look
+there), and its worker takes no lock for the rest of the run, so one stuck test never stalls the
+other worker's queue for good. The wait is not counted against the waiting test's own timeout.
 
 Without xdist (`pytest` alone, or `-n 0`) nothing here has any effect.
 """
@@ -22,8 +28,10 @@ Without xdist (`pytest` alone, or `-n 0`) nothing here has any effect.
 from __future__ import annotations
 
 import fcntl
-from collections.abc import Iterator
+import time
+from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -66,6 +74,23 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         group = "zenoh" if wall_clock(item) else item.nodeid.split("::", 1)[0]
         item.add_marker(pytest.mark.xdist_group(group))
+    config.stash[LOCK_WAIT] = 2.0 * longest_timeout(config, items)
+
+
+LOCK_WAIT = pytest.StashKey[float]()  # seconds a test may wait for the run's lock
+LOCK_GIVEN_UP = pytest.StashKey[bool]()  # this worker waited LOCK_WAIT once: it locks no more
+POLL_S = 0.02
+
+
+def longest_timeout(config: pytest.Config, items: Iterable[pytest.Item]) -> float:
+    """The longest time any collected test may run: the ini's `timeout` or a test's own marker (0:
+    none; with no timeout at all, 10 minutes, the suite's own limit)."""
+    try:
+        ini = float(config.getini("timeout") or 0)
+    except ValueError:  # no pytest-timeout
+        ini = 0.0
+    own = [float(m.args[0]) for it in items for m in it.iter_markers("timeout") if m.args]
+    return max([ini, *own]) or 600.0
 
 
 def cores_lock_mode(item: pytest.Item) -> int:
@@ -76,10 +101,24 @@ def cores_lock_mode(item: pytest.Item) -> int:
 def cores_lock_path(config: pytest.Config) -> Path | None:
     """The run's lock file, in the controller's base temp that every worker's own is in (xdist gives
     each worker `<base>/popen-gwN`); None outside an xdist worker (a nested pytest inherits
-    PYTEST_XDIST_WORKER, not `workerinput`)."""
+    PYTEST_XDIST_WORKER, not `workerinput`), and once this worker has given up waiting. The gate
+    is beside it."""
     if not hasattr(config, "workerinput") or not config.option.basetemp:
         return None
+    if config.stash.get(LOCK_GIVEN_UP, False):
+        return None
     return Path(config.option.basetemp).parent / "cores.lock"
+
+
+def _take(f: Any, mode: int, deadline: float) -> bool:
+    while True:
+        try:
+            fcntl.flock(f, mode | fcntl.LOCK_NB)
+            return True
+        except BlockingIOError:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(POLL_S)
 
 
 @pytest.hookimpl(tryfirst=True, hookwrapper=True)
@@ -90,6 +129,17 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
     if path is None:
         yield
         return
-    with open(path, "a") as f:
-        fcntl.flock(f, cores_lock_mode(item))  # released when the file closes
-        yield
+    mode, wait = cores_lock_mode(item), item.config.stash.get(LOCK_WAIT, 600.0)
+    with open(path.with_suffix(".gate"), "a") as gate, open(path, "a") as lock:
+        deadline = time.monotonic() + wait
+        if _take(gate, mode, deadline) and _take(lock, mode, deadline):
+            if mode == fcntl.LOCK_SH:
+                fcntl.flock(gate, fcntl.LOCK_UN)  # an ordinary test only passes the gate
+        else:
+            item.config.stash[LOCK_GIVEN_UP] = True
+            message = (
+                f"waited {wait:g} s for {path} (twice the run's longest timeout): a test on another "
+                "worker held it all that time; this worker takes no lock for the rest of the run"
+            )
+            item.runtest = lambda: pytest.fail(message, pytrace=False)  # type: ignore[method-assign]
+        yield  # both released when the files close

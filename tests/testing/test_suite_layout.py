@@ -74,40 +74,92 @@ def test_the_rule_takes_listed_modules_zenoh_fixtures_and_the_zenoh_backend() ->
     assert not wall_clock(item("tests/core/test_model.py::test_w", ("tmp_path",)))
 
 
-@pytest.mark.processes
-@pytest.mark.timeout(120)
-def test_a_timing_test_runs_alone_and_waits_only_for_the_tests_running_now(tmp_path: Path) -> None:
-    """Two workers, one module each: five ordinary tests of 0.4 s and one `timing` test of 1 s would
-    start together. Each records when it ran. The lock keeps the timing test apart from every
-    ordinary one, and lets it in when the ordinary test running then ends, not after the module."""
+RECORD = """import json, os, time
+import pytest
+
+
+def record(tmp_path_factory, name, seconds):
+    t0 = time.monotonic()
+    time.sleep(seconds)
+    out = tmp_path_factory.getbasetemp().parent.parent / f"{name}.json"
+    out.write_text(json.dumps([t0, time.monotonic(), os.environ["PYTEST_XDIST_WORKER"]]))
+
+
+"""
+
+
+def _sub_run(tmp_path: Path, ini: str, modules: dict[str, list[tuple[str, str, float]]]) -> Any:
+    """Run pytest -n 2 (one module per worker) in `tmp_path` under the suite's conftest.py; each
+    module is a list of (name, decorator, seconds) tests that record when they ran."""
     (tmp_path / "conftest.py").write_text((ROOT / "conftest.py").read_text())
-    (tmp_path / "pytest.ini").write_text("[pytest]\nmarkers =\n    timing: t\n")
-    record = (
-        "def record(tmp_path_factory, name, seconds):\n"
-        "    t0 = time.monotonic(); time.sleep(seconds)\n"
-        "    (tmp_path_factory.getbasetemp().parent.parent / f'{name}.json').write_text(\n"
-        "        json.dumps([t0, time.monotonic(), os.environ['PYTEST_XDIST_WORKER']]))\n\n"
-    )
-    head = "import json, os, time\nimport pytest\n\n" + record
-    ordinary = "".join(
-        f"def test_{i}(tmp_path_factory):\n    record(tmp_path_factory, 'a{i}', 0.4)\n\n" for i in range(5)
-    )
-    (tmp_path / "test_a.py").write_text(head + ordinary)
-    (tmp_path / "test_b.py").write_text(
-        head + "@pytest.mark.timing\ndef test_t(tmp_path_factory):\n    record(tmp_path_factory, 't', 1.0)\n"
-    )
+    (tmp_path / "pytest.ini").write_text(f"[pytest]\nmarkers =\n    timing: t\n{ini}")
+    for module, tests in modules.items():
+        body = "".join(
+            f"{deco}\ndef test_{name}(tmp_path_factory):\n    record(tmp_path_factory, {name!r}, {sec})\n\n"
+            for name, deco, sec in tests
+        )
+        (tmp_path / f"test_{module}.py").write_text(RECORD + body)
     r = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-n", "2", "--dist", "loadfile", "-p", "no:randomly",
+        [sys.executable, "-m", "pytest", "-q", "-rf", "-n", "2", "--dist", "loadfile", "-p", "no:randomly",
          "--basetemp", str(tmp_path / "bt"), "-p", "no:cacheprovider"],
         cwd=tmp_path, capture_output=True, text=True, timeout=100,
     )  # fmt: skip
+    ran = {p.stem: json.loads(p.read_text()) for p in tmp_path.glob("*.json")}
+    return r, ran
+
+
+def _overlap(x: list[Any], y: list[Any]) -> bool:
+    return x[0] < y[1] and y[0] < x[1]
+
+
+@pytest.mark.processes
+@pytest.mark.timeout(120)
+def test_a_timing_test_runs_alone_and_waits_only_for_the_tests_running_then(tmp_path: Path) -> None:
+    """One worker runs six ordinary tests of 0.4 s; the other one ordinary test of 0.6 s (`w`), then
+    a `timing` one of 0.8 s (`t`), which asks for the lock as `w` ends. Ordinary tests overlap;
+    none overlaps `t`; `t` waits for the ordinary test running when it asks, and no ordinary test
+    starts between its asking and its start."""
+    r, ran = _sub_run(
+        tmp_path,
+        "",
+        {
+            "a": [(f"a{i}", "", 0.4) for i in range(6)],
+            "b": [("w", "", 0.6), ("t", "@pytest.mark.timing", 0.8)],
+        },
+    )
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    ran = {n: json.loads((tmp_path / f"{n}.json").read_text()) for n in ("t", *(f"a{i}" for i in range(5)))}
-    t0, t1, wt = ran.pop("t")
-    assert wt not in {w for _, _, w in ran.values()}, f"all ran on {wt}: this run tested nothing"
-    for name, (a0, a1, _) in ran.items():
-        assert a1 <= t0 or t1 <= a0, f"{name} overlapped: {a0:.2f}-{a1:.2f}, timing {t0:.2f}-{t1:.2f}"
-    # it waited for the one ordinary test running then, not for the module
-    before = sorted(a1 for a0, a1, _ in ran.values() if a1 <= t0)
-    assert len(before) < len(ran), f"the timing test waited for all {len(ran)} ordinary tests"
-    assert not before or t0 - before[-1] < 0.3, (t0, before)
+    w, t = ran.pop("w"), ran.pop("t")
+    assert len(ran) == 6 and t[2] not in {x[2] for x in ran.values()}, f"one worker ran it all: {ran}"
+    assert any(_overlap(w, a) for a in ran.values()), f"no two ordinary tests overlapped: {w} {ran}"
+    for name, a in ran.items():
+        assert not _overlap(a, t), f"{name} {a[:2]} overlapped the timing test {t[:2]}"
+    asked = w[1]
+    jumped = [n for n, a in ran.items() if asked + 0.1 < a[0] < t[0]]
+    assert not jumped, (
+        f"{jumped} started after the timing test asked ({asked:.2f}) and before it ({t[0]:.2f})"
+    )
+    assert t[0] - asked < 0.4 + 0.3, f"it waited {t[0] - asked:.2f} s, more than one ordinary test"
+
+
+@pytest.mark.processes
+@pytest.mark.timeout(120)
+def test_a_wait_past_twice_the_longest_timeout_fails_naming_the_lock(tmp_path: Path) -> None:
+    """Timeouts of 1 s, so a test waits at most 2 s. The timing test holds the lock for 4 s with
+    no timeout of its own (as one stuck where its timeout cannot reach it would): the ordinary test
+    that asks for the lock then fails after 2 s, naming it, and the ordinary tests after it run
+    beside the timing test without the lock rather than wait in turn."""
+    r, ran = _sub_run(
+        tmp_path,
+        "timeout = 1\n",
+        {
+            "a": [("a0", "", 0.5), *((f"a{i}", "", 0.1) for i in range(1, 5))],
+            "b": [("t", "@pytest.mark.timing\n@pytest.mark.timeout(0)", 4.0)],
+        },
+    )
+    assert r.returncode == 1, r.stdout[-2000:] + r.stderr[-2000:]
+    assert "waited 2 s for" in r.stdout and "cores.lock" in r.stdout, r.stdout[-2000:]
+    t = ran.pop("t")
+    failed = [f"a{i}" for i in range(5) if f"a{i}" not in ran]
+    assert len(failed) == 1, (failed, r.stdout[-2000:])
+    after = [ran[f"a{i}"] for i in range(int(failed[0][1:]) + 1, 5)]
+    assert after and all(_overlap(a, t) for a in after), (t, after)
