@@ -198,7 +198,7 @@ class Checks:
         first, longest = convergence(self._history, start, now)
         if first is None:
             return
-        v.converged_s = round(first - start, 3)
+        v.converged_s = round(max(0.0, first - start), 3)
         v.reconverged_max_s = round(longest, 3)
         if v.converged_s > self.bound_s:
             v.add("orphaned", late_s=v.converged_s, bound_s=self.bound_s)
@@ -305,23 +305,27 @@ class Checks:
 
 
 def convergence(history: list[tuple[float, bool]], start: float, end: float) -> tuple[float | None, float]:
-    """From the changes of the liveness conditions (mission time, all hold), ordered in time: when
-    they first held from `start` on (None: never), and the longest time they then stopped holding
-    before holding again (an episode still open at `end` lasts until `end`)."""
-    held = False  # the state at `start` (before the first step after the heal nothing was checked)
-    later = []
-    for t, ok in history:
-        if t <= start:
-            held = ok
-        else:
-            later.append((t, ok))
-    first = start if held else next((t for t, ok in later if ok), None)
-    if first is None:
-        return None, 0.0
+    """From the changes of the liveness conditions (mission time, all hold), in the order they
+    happened: when they first held from `start` on (None: never), and the longest time they then
+    stopped holding before holding again (an episode still open at `end` lasts until `end`).
+
+    Order, not time, says which change came after which: each change is stamped by the clock of
+    the agent whose step made it, and two incarnations' mission clocks differ in their last bits
+    (origins set at different moments), so a later change can carry a time 1e-14 s earlier."""
+    n, held = 0, False  # the state at `start` (before the first step after the heal nothing was checked)
+    while n < len(history) and history[n][0] <= start:
+        held = history[n][1]
+        n += 1
+    later = history[n:]
+    if held:
+        first, rest = start, later
+    else:
+        j = next((j for j, (_, ok) in enumerate(later) if ok), None)
+        if j is None:
+            return None, 0.0
+        first, rest = later[j][0], later[j + 1 :]
     longest, since = 0.0, None
-    for t, ok in later:
-        if t <= first:
-            continue
+    for t, ok in rest:
         if not ok and since is None:
             since = t
         elif ok and since is not None:

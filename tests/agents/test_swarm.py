@@ -315,6 +315,24 @@ def test_convergence_is_the_first_time_liveness_held_and_later_floods_are_bounde
     assert convergence([], 5.0, 25.0) == (None, 0.0)
 
 
+def test_convergence_follows_the_order_of_the_changes_not_their_last_bits() -> None:
+    """Seeds 1546, 1482, 1570, 2512, 2533, 5026, 5524 and 8482 of the 10,000-seed robust campaign of
+    2026-12-25 reported a re-convergence of 63.4 s, at the bound, with nothing wrong: the step after
+    the heal left a record one hop short and the next step (another UAV's, a restarted one's clock)
+    had it, stamped 1e-14 s earlier. Comparing times, the check skipped that change as not after
+    the first convergence, and the episode it had opened stayed open until the reports. Seed 5524's
+    history as the checks kept it:"""
+    from uavsearch.agents.swarm.checks import convergence
+
+    heal, report = 34.741, 98.241
+    history = [(34.79999999999982, False), (34.79999999999981, True)]
+    first, longest = convergence(history, heal, report)
+    assert first == 34.79999999999981 and longest == 0.0
+    # a real episode still counts, whatever the last bits of its stamps
+    history += [(50.00000000000002, False), (50.0, False), (52.5, True)]
+    assert convergence(history, heal, report)[1] == 52.5 - 50.00000000000002
+
+
 def test_seed_51629_converges_at_its_heal() -> None:
     from uavsearch.agents.swarm.run import fly_seed
 
