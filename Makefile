@@ -34,7 +34,7 @@ test: lint $(VIEW_STAMP)
 	UAVSEARCH_VIEW_REQUIRED=1 $(BIN)/python -m pytest -q -n auto --maxprocesses 4 --dist loadgroup
 
 # docs/results.md: Tables 5 and 6 (all eight methods), Tables 7 and 8, the stress table, the loss sweep, the three runtimes, Zenoh missions under
-# faults, 1000 swarm seeds for both protocols and both termination rules on 2000 missions (about 60 minutes on a 2-core
+# faults, 1000 swarm seeds for both protocols and both termination rules on 2000 missions (34 to about 60 minutes on a 2-core
 # machine); agents/tools/results_page.py writes the page
 results: $(STAMP)
 	$(BIN)/uavsearch compare --panel both --scenes 50 --methods all --seed 1 --out out/results/compare --quiet
