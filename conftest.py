@@ -129,7 +129,7 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
     if path is None:
         yield
         return
-    mode, wait = cores_lock_mode(item), item.config.stash.get(LOCK_WAIT, 600.0)
+    mode, wait = cores_lock_mode(item), item.config.stash[LOCK_WAIT]  # (set at collection)
     with open(path.with_suffix(".gate"), "a") as gate, open(path, "a") as lock:
         deadline = time.monotonic() + wait
         if _take(gate, mode, deadline) and _take(lock, mode, deadline):
