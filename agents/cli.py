@@ -266,7 +266,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
     opts = _mission_options(args)
     if opts is None:
         return 2
-    from .launcher import EXIT_SIGINT, EXIT_SIGTERM
+    from uavsearch.sim.exits import EXIT_SIGINT, EXIT_SIGTERM
 
     server = None
     if args.view:

@@ -33,6 +33,7 @@ from typing import Any
 
 from uavsearch.cli.output import Progress, one_line, write_json
 from uavsearch.model.params import SearchParams
+from uavsearch.sim.exits import EXIT_FAILED, EXIT_OK, EXIT_SIGINT, EXIT_SIGTERM  # `uavsearch mission`'s
 from uavsearch.sim.scenes import Scene, generate_scene
 from uavsearch.transport.clock import Clock
 from uavsearch.transport.process import PARENT_ENV
@@ -40,13 +41,6 @@ from uavsearch.transport.process import PARENT_ENV
 from .chaos import Chaos, Fault, check_faults
 from .config import DEFAULT_ENDPOINT, KEY_ENV
 from .mission_record import MissionRecord, describe_exit, started_wall
-
-# exit codes of `uavsearch mission` (README, "Exit codes")
-EXIT_OK = 0  # the mission ended (T_end, or every UAV done) and nothing failed
-EXIT_FAILED = 1  # it ended abnormally: an agent or the monitor lost, a time-out; metrics.json says why
-EXIT_USAGE = 2  # a bad argument or file: nothing was started
-EXIT_SIGINT = 130  # Ctrl-C (128 + SIGINT)
-EXIT_SIGTERM = 143  # SIGTERM (128 + SIGTERM)
 
 AGENT_NICENESS = 5  # the agents' scheduling niceness (os.nice) on the launcher's host
 

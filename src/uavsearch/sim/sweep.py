@@ -26,6 +26,7 @@ from typing import Any, TypeVar
 
 from uavsearch.model.params import SearchParams
 from uavsearch.sim.designs import SceneDesign
+from uavsearch.sim.exits import EXIT_SIGTERM  # as an interrupted mission exits
 from uavsearch.sim.lockstep import run_trial
 from uavsearch.sim.metrics import TrialMetrics
 from uavsearch.sim.scenes import Scene, design_scene, generate_scene
@@ -151,9 +152,6 @@ def map_ordered(
             pool.shutdown(wait=True, cancel_futures=True)
             raise
     return out
-
-
-EXIT_SIGTERM = 143  # 128 + SIGTERM, as the mission launcher exits
 
 
 @contextlib.contextmanager
