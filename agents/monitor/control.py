@@ -223,7 +223,13 @@ class Monitor:
         """A team that starts by itself: until every agent said it started (or one failed, or the
         start-up timeout, after which the mission goes on if any agent started)."""
         cfg, led = self.cfg, self.ledger
-        everyone = lambda: len(led.started) == self.k or led.failure() is not None  # noqa: E731
+
+        def everyone() -> bool:  # every agent started, or gone before this monitor heard it start
+            if len(led.started) == self.k or led.failure() is not None:
+                return True
+            gone = led.ever_alive - led.alive
+            return bool(led.started) and all(u in led.started or u in gone for u in range(self.k))
+
         await self._until(everyone, cfg.startup_timeout_s)
         if led.started and not led.failure():
             return True

@@ -103,6 +103,9 @@ class Ledger:
     # local termination: each agent's stop on the team's decision (the oracle T_end is only measured)
     team_stops: dict[int, tm.TeamStopped] = field(default_factory=dict)
     origin_wall: float | None = None  # a team that started by itself: its time origin (time of day)
+    # agents known to be in the mission by what they did, their `ready` and `started` having gone
+    # out before this monitor listened (a team that starts by itself announces them once)
+    starts_inferred: set[int] = field(default_factory=set)
 
     def __post_init__(self, now: float) -> None:
         s = self.setup
@@ -150,6 +153,12 @@ class Ledger:
         t = event.t
         self.mission_t = max(self.mission_t, t)
         self.applied_t[src] = max(self.applied_t.get(src, -math.inf), t)
+        if src not in self.started and type(event) in _IN_MISSION:
+            # its `started` went out before this monitor listened: only a started agent does this.
+            # Without it a team that starts by itself would wait for that agent's start, and its
+            # token vanishing (killed) would not make it gone: the team never "stopped"
+            self.started.add(src)
+            self.starts_inferred.add(src)
         back = self.returning.get(src)
         if back is not None and t > back and isinstance(event, (tm.Sense, tm.Region)):
             del self.returning[src]  # back and acting without a resync (the paper protocol)
@@ -161,7 +170,8 @@ class Ledger:
     # -- the handlers ------------------------------------------------------------------------------------
     def on_ready(self, src: int, ev: tm.Ready, now: float) -> None:
         before = self.ready.get(src)
-        if src in self.started and before is not None and ev.pid != before.pid:
+        # (no `ready` before, yet started: this monitor missed the first incarnation's announcement)
+        if src in self.started and (before is None or ev.pid != before.pid):
             # a new incarnation of an agent already in the mission: it carries on from its journal
             self.restarts += 1
             self.rejoining[src] = int(ev.pid or 0)
@@ -304,7 +314,7 @@ class Ledger:
                 self.returning[uav] = self.mission_t  # it acts once its later telemetry says so
             return
         self.alive.discard(uav)
-        if uav in self.ready and uav not in self.finals and uav not in self.lost:
+        if (uav in self.ready or uav in self.started) and uav not in self.finals and uav not in self.lost:
             if uav in self.started and self.rejoin_s > 0:
                 self.down.setdefault(uav, now)  # lost unless it comes back in time
             else:
@@ -416,6 +426,12 @@ class Ledger:
         """The agents whose final report can still come: neither lost nor crashed."""
         return set(range(self.k)) - set(self.lost) - set(self.crashed)
 
+
+#: What only an agent in the mission sends (after its `started`): its sensing, flights, regions,
+#: loitering, team stop and periodic stats.
+_IN_MISSION: frozenset[type[tm.TelemetryEvent]] = frozenset(
+    {tm.Sense, tm.Move, tm.Arrive, tm.Region, tm.Loiter, tm.TeamStopped, tm.Stats}
+)
 
 _HANDLERS: dict[type[tm.TelemetryEvent], Handler] = {
     tm.Ready: Ledger.on_ready,

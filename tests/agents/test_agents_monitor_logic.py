@@ -409,6 +409,92 @@ def test_a_team_whose_every_member_is_down_has_not_stopped(tmp_path: Path) -> No
     assert ledger.team_stopped()  # the one still in the mission stopped on the decision
 
 
+def _local_ledger(tmp_path: Path):  # type: ignore[no-untyped-def]
+    from uavsearch.agents.config import Host
+    from uavsearch.agents.monitor.base import MissionSetup
+    from uavsearch.agents.monitor.ledger import Ledger
+
+    scene = generate_scene("A", 3, SearchParams())
+    local = '{"termination": "local", "protocol": "robust"}'
+    cfg = MonitorConfig(scene=tmp_path / "unused.json", agents=4, progress=False, params_json=local)
+    return Ledger(MissionSetup.load(cfg, Host(scene=scene)), 0.0, rejoin_s=50.0)
+
+
+def test_a_monitor_that_missed_the_teams_ready_still_sees_a_killed_agent_go(tmp_path: Path) -> None:
+    """A team that starts by itself announces `ready` once; a monitor that came up a moment later
+    (a loaded host: `mission --kill 1@8 --freeze 2@20:14`, local rule, hung in two runs of three)
+    has every `started` but no `ready`. The killed agent's token vanishing must still make it
+    gone, or the team, stopped on its decision, never "stopped" and the mission runs to its
+    timeout."""
+    ledger = _local_ledger(tmp_path)
+    for uav in range(4):
+        ledger.on_alive(uav, True, 0.5)
+        ledger.apply(uav, C.Started(t=0.0), 1.0)
+    ledger.on_alive(1, False, 2.0)  # killed
+    assert ledger.down.keys() == {1}
+    for uav in (0, 2, 3):
+        ledger.apply(uav, C.TeamStopped(t=400.0, by=0, at=400.0, estimate=0.8), 9.0)
+    assert ledger.team_stopped()
+    ledger.check_down(60.0)
+    assert ledger.lost == [1] and ledger.failure() is None  # robust: survived
+
+
+def test_a_monitor_that_missed_every_start_knows_the_team_by_what_it_does(tmp_path: Path) -> None:
+    """The same monitor later still (it missed `started` too): an agent that senses, flies or
+    reports its region is in the mission; the monitor does not wait the start-up timeout for
+    starts that went out before it listened, and it counts them (`starts_inferred`)."""
+    ledger = _local_ledger(tmp_path)
+    for uav in range(4):
+        ledger.on_alive(uav, True, 0.5)
+    ledger.apply(0, C.Ready(t=0.0, pid=10), 1.0)
+    assert not ledger.started  # ready is not started
+    ledger.apply(0, C.Sense(t=1.8, cell=(16, 24), z=0, seq=6), 1.0)
+    ledger.apply(3, C.Stats(t=25.0), 1.0)
+    ledger.apply(2, C.Move(t=4.2, to=(5.0, 5.0), distance=3.0), 1.0)
+    assert ledger.started == ledger.starts_inferred == {0, 2, 3}
+    ledger.on_alive(1, False, 2.0)  # gone before the monitor heard from it: nothing to wait for
+    assert 1 not in ledger.down and 1 not in ledger.lost and 1 not in ledger.started
+    ledger.on_alive(2, False, 3.0)  # killed, then restarted from its journal: a new incarnation
+    assert ledger.down.keys() == {2}
+    ledger.apply(2, C.Ready(t=0.0, pid=2001), 4.0)
+    assert ledger.restarts == 1 and ledger.rejoining == {2: 2001} and not ledger.down
+
+
+def test_a_self_started_team_is_watched_once_every_agent_started_or_is_gone(tmp_path: Path) -> None:
+    """`Monitor._await_team` ends when every agent started or had its token vanish before the
+    monitor heard it start (not after the start-up timeout, 120 wall s), and not before."""
+    import asyncio
+    import dataclasses
+
+    scene = generate_scene("A", 3, SearchParams())
+    path = tmp_path / "scene.json"
+    scene.save(path)
+    mon = Monitor(MonitorConfig(scene=path, agents=4, progress=False, params_json='{"termination": "local"}'))
+    led = mon.ledger
+    for uav in range(4):
+        led.on_alive(uav, True, 0.0)
+    led.apply(0, C.Started(t=0.0), 0.0)
+    led.apply(2, C.Sense(t=0.3, cell=(1, 1), z=0, seq=1), 0.0)
+    led.apply(3, C.Started(t=0.0), 0.0)
+
+    async def waits(timeout: float) -> bool:
+        mon.cfg = dataclasses.replace(mon.cfg, startup_timeout_s=timeout)
+        return await asyncio.wait_for(mon._await_team(), 10)
+
+    assert asyncio.run(waits(0.2)) is True  # the timeout passed: UAV 1 is neither started nor gone
+    led.on_alive(1, False, 1.0)
+    t0 = asyncio.run(_timed(waits(30.0)))
+    assert t0 < 1.0, f"waited {t0:.2f} s for an agent gone before it was heard starting"
+
+
+async def _timed(coro) -> float:  # type: ignore[no-untyped-def]
+    import time
+
+    t0 = time.monotonic()
+    await coro
+    return time.monotonic() - t0
+
+
 def test_the_journal_is_stamped_with_the_hosts_wall_clock(tmp_path: Path) -> None:
     import io
     import json
