@@ -851,3 +851,43 @@ def test_a_uav_told_dead_with_nobody_left_to_ask_rejoins_at_once() -> None:
     q = _quiet_except(m, lambda x: False, steps=500)
     assert q, "never quiet"
     assert not m.brains[X].succession.suspended, "suspended for ever with nobody to ask"
+
+
+def test_a_peer_judged_gone_then_readmitted_by_its_late_question_is_judged_again() -> None:
+    """Swarm seed 12592, in the core. UAV 1 dies in life 0 and the team takes its cells; it wakes,
+    voids, asks to rejoin, and is killed for good while that question is on its way. The survivors
+    judge it gone (dead in life 0 already: nothing new); then the question arrives and re-admits it
+    in life 1. It must leave `gone`, so that the host judges it again and it dies in life 1; kept
+    there, it was alive in every view and a survivor of every later round: the takeover of UAV 3,
+    killed next, waited for its share for ever (556 cells without an owner, UAV 3 suspended)."""
+    m = SuccessionTeam()
+    m.setup(seed=3, n=4)
+    m.crash(1, freeze=True)
+    for o in (0, 2, 3):
+        m.declare(o, 1)
+    quiet(m)  # the takeover of life 0
+    m.wake(1, restart=False)
+
+    def rejoin(x: BrainMessage) -> bool:
+        return isinstance(x, Resync) and x.src == 1 and x.voided is not None
+
+    pump(m, lambda x: not rejoin(x))  # void, wait for "done"; the rejoin questions stay in flight
+    assert any(rejoin(x) for x in m.net.inflight) and m.brains[1].succession.suspended
+    m.crash(1, freeze=False)  # killed for good
+    for o in (0, 2, 3):
+        m.declare(o, 1)  # judged gone: already dead in life 0
+    pump(m, rejoin)  # the late questions re-admit it in life 1
+    for o in (0, 2, 3):
+        succ = m.brains[o].succession
+        assert succ.lives[1] == 1 and 1 not in succ.dead and 1 not in succ.gone
+        m.declare(o, 1)  # the host judges it again (its token missing, silent): dead in life 1
+        assert succ.dead == {1: 1}
+    quiet(m)
+    m.crash(3, freeze=False)
+    for o in (0, 2):
+        m.declare(o, 3)
+    quiet(m)
+    live = [m.brains[0], m.brains[2]]
+    assert not any(b.succession.suspended for b in live)
+    count = sum(b.region.astype(int) for b in live)
+    assert int((count == 0).sum()) == 0 and count.max() == 1

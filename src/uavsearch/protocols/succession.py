@@ -83,6 +83,16 @@ unasked (it was cut off without noticing) suspends and voids at once; until that
 may still search its old region: the window a partition of the liveliness plane itself leaves open
 (two halves that each judge the other gone own the same cells until they hear from each other).
 
+Judged gone, then re-admitted. The host judges a peer gone once (`judge_gone`); its question sent
+just before it died may arrive later and re-admit or renew it, here or at a peer whose view is then
+merged. A peer the view no longer holds dead leaves `gone` (its question counted as its word), so
+the host judges it again and declares it dead in its new life once its token has been missing and
+it silent for the takeover timeout again. Kept in `gone`, it would never be judged again yet be a
+survivor of every later round, whose share never comes: no round would complete again (swarm seed
+12592: UAV 1 asked to rejoin just before it was killed, the survivors re-admitted it when the
+question came, and the takeover of UAV 3, killed later, waited for UAV 1 for ever, 556 cells
+without an owner). One that lives after all keeps being heard and is not judged again.
+
 Out-of-date lives. A peer that was down while a UAV was re-admitted may later judge it gone in the
 life it last knew, an earlier one than the UAV's (swarm seed 21981). It holds the UAV dead all the
 same: the UAV is no survivor in any round of its view, so its cells now are that round's estate.
@@ -465,6 +475,7 @@ class Succession:
         changed = tuple(lives) != self.lives or deaths != self.deaths or readmitted != self.readmitted
         if changed:
             self.lives, self.deaths, self.readmitted = tuple(lives), deaths, readmitted
+            self.gone -= {p for p in self.gone if p not in self.dead}  # judged again (module doc)
         return changed
 
     def complete(self, rnd: Round, shape: tuple[int, int]) -> Takeover:
@@ -505,12 +516,14 @@ class Succession:
                     (u, life) for u, life in self.deaths if u == peer and life <= msg.voided
                 }
                 self._set_life(peer, max(self.lives[peer], msg.voided + 1))
+                self.gone.discard(peer)  # if judged gone, judged again: its question is its word
                 return self._reply(peer, "alive", self.lives[peer]), "readmitted"
             return self.dead_notice(peer), None  # a renewal of a life someone holds dead fails here
         life = self.lives[peer]
         bump = max(x for x in (msg.voided, msg.renew, -1) if x is not None)
         if bump >= life:  # it gave its life up, or renews it: that life can no longer be declared dead
             self._set_life(peer, bump + 1)
+            self.gone.discard(peer)  # (as above)
             return self._reply(peer, "alive", bump + 1), None
         if msg.known_dead is not None and msg.known_dead == life:
             return self._reply(peer, "dead", life), "join"
