@@ -44,7 +44,9 @@ class Monitor:
         self.host = host
         self.clock = host.clock.monotonic  # the monitor reads time only through its host's clock
         self.setup = MissionSetup.load(cfg, host)
-        self.ledger = Ledger(self.setup, self.clock(), rejoin_s=cfg.rejoin_s)
+        self.ledger = Ledger(
+            self.setup, self.clock(), rejoin_s=cfg.rejoin_s, observing=cfg.observe or cfg.passive
+        )
         self.intake = Intake(cfg, host, self.ledger)
         self.k = self.setup.k
         if cfg.record is not None or cfg.view_url is not None:

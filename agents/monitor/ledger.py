@@ -50,6 +50,9 @@ class Ledger:
     setup: MissionSetup
     now: InitVar[float]
     rejoin_s: float = 20.0
+    # the monitor watches a team that starts by itself (`MonitorConfig.observe`): nobody resends
+    # its `started`, so one that went out before the monitor listened is inferred (`apply`)
+    observing: bool = False
     # the evaluation layer: the only place besides the sensors that reads the truth
     ev: Evaluator = field(init=False)
     # regions in causal order, the paths flown
@@ -153,10 +156,11 @@ class Ledger:
         t = event.t
         self.mission_t = max(self.mission_t, t)
         self.applied_t[src] = max(self.applied_t.get(src, -math.inf), t)
-        if src not in self.started and type(event) in _IN_MISSION:
-            # its `started` went out before this monitor listened: only a started agent does this.
-            # Without it a team that starts by itself would wait for that agent's start, and its
-            # token vanishing (killed) would not make it gone: the team never "stopped"
+        if self.observing and src not in self.started and type(event) in _IN_MISSION:
+            # its `started` went out before this monitor listened: only a started agent does this
+            # (not so under the oracle rule, where an agent not yet started may yield a cell: there
+            # the start barrier asks until each confirms). Without it the monitor would wait for
+            # that agent's start, and its token vanishing would not make it gone
             self.started.add(src)
             self.starts_inferred.add(src)
         back = self.returning.get(src)

@@ -417,7 +417,7 @@ def _local_ledger(tmp_path: Path):  # type: ignore[no-untyped-def]
     scene = generate_scene("A", 3, SearchParams())
     local = '{"termination": "local", "protocol": "robust"}'
     cfg = MonitorConfig(scene=tmp_path / "unused.json", agents=4, progress=False, params_json=local)
-    return Ledger(MissionSetup.load(cfg, Host(scene=scene)), 0.0, rejoin_s=50.0)
+    return Ledger(MissionSetup.load(cfg, Host(scene=scene)), 0.0, rejoin_s=50.0, observing=True)
 
 
 def test_a_monitor_that_missed_the_teams_ready_still_sees_a_killed_agent_go(tmp_path: Path) -> None:
@@ -452,6 +452,10 @@ def test_a_monitor_that_missed_every_start_knows_the_team_by_what_it_does(tmp_pa
     ledger.apply(3, C.Stats(t=25.0), 1.0)
     ledger.apply(2, C.Move(t=4.2, to=(5.0, 5.0), distance=3.0), 1.0)
     assert ledger.started == ledger.starts_inferred == {0, 2, 3}
+    oracle = _local_ledger(tmp_path)
+    oracle.observing = False  # the oracle rule's monitor starts the team; its barrier asks each
+    oracle.apply(1, C.Sense(t=1.8, cell=(16, 24), z=0, seq=6), 1.0)
+    assert not oracle.started
     ledger.on_alive(1, False, 2.0)  # gone before the monitor heard from it: nothing to wait for
     assert 1 not in ledger.down and 1 not in ledger.lost and 1 not in ledger.started
     ledger.on_alive(2, False, 3.0)  # killed, then restarted from its journal: a new incarnation
@@ -469,7 +473,8 @@ def test_a_self_started_team_is_watched_once_every_agent_started_or_is_gone(tmp_
     scene = generate_scene("A", 3, SearchParams())
     path = tmp_path / "scene.json"
     scene.save(path)
-    mon = Monitor(MonitorConfig(scene=path, agents=4, progress=False, params_json='{"termination": "local"}'))
+    local = '{"termination": "local"}'
+    mon = Monitor(MonitorConfig(scene=path, agents=4, progress=False, params_json=local, observe=True))
     led = mon.ledger
     for uav in range(4):
         led.on_alive(uav, True, 0.0)
