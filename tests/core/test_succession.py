@@ -853,14 +853,12 @@ def test_a_uav_told_dead_with_nobody_left_to_ask_rejoins_at_once() -> None:
     assert not m.brains[X].succession.suspended, "suspended for ever with nobody to ask"
 
 
-def test_a_peer_judged_gone_then_readmitted_by_its_late_question_is_judged_again() -> None:
-    """Swarm seed 12592, in the core. UAV 1 dies in life 0 and the team takes its cells; it wakes,
-    voids, asks to rejoin, and is killed for good while that question is on its way. The survivors
-    judge it gone (dead in life 0 already: nothing new); then the question arrives and re-admits it
-    in life 1. It must leave `gone`, so that the host judges it again and it dies in life 1; kept
-    there, it was alive in every view and a survivor of every later round: the takeover of UAV 3,
-    killed next, waited for its share for ever (556 cells without an owner, UAV 3 suspended)."""
-    m = SuccessionTeam()
+def _late_rejoin(m: SuccessionTeam, only_to: int | None) -> None:
+    """Swarm seed 12592, in the core, up to the re-admission: UAV 1 dies in life 0 and the team takes
+    its cells; it wakes, voids, asks to rejoin, and is killed for good while those questions are
+    on their way; the survivors judge it gone (dead in life 0 already: nothing new). Then the
+    questions arrive (only the one to `only_to`, when given; the others learn it by merging its
+    view) and re-admit it in life 1."""
     m.setup(seed=3, n=4)
     m.crash(1, freeze=True)
     for o in (0, 2, 3):
@@ -876,10 +874,22 @@ def test_a_peer_judged_gone_then_readmitted_by_its_late_question_is_judged_again
     m.crash(1, freeze=False)  # killed for good
     for o in (0, 2, 3):
         m.declare(o, 1)  # judged gone: already dead in life 0
-    pump(m, rejoin)  # the late questions re-admit it in life 1
+    if only_to is not None:
+        drop(m, lambda x: rejoin(x) and x.dst != only_to)
+    pump(m, lambda x: True)  # the late questions, and the shares of the views they changed
+
+
+@pytest.mark.parametrize("only_to", [None, 0])
+def test_a_peer_judged_gone_then_readmitted_by_its_late_question_is_judged_again(only_to: int | None) -> None:
+    """(`_late_rejoin`.) The re-admitted UAV 1 must leave `gone`, wherever the question arrived and
+    wherever the view was merged, so that each host judges it again and it dies in life 1. Kept
+    there, it was alive in every view and a survivor of every later round: the takeover of UAV 3,
+    killed next, waited for its share for ever (556 cells without an owner, UAV 3 suspended)."""
+    m = SuccessionTeam()
+    _late_rejoin(m, only_to)
     for o in (0, 2, 3):
         succ = m.brains[o].succession
-        assert succ.lives[1] == 1 and 1 not in succ.dead and 1 not in succ.gone
+        assert succ.lives[1] == 1 and 1 not in succ.dead and 1 not in succ.gone, (o, succ.gone)
         m.declare(o, 1)  # the host judges it again (its token missing, silent): dead in life 1
         assert succ.dead == {1: 1}
     quiet(m)

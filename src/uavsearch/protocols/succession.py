@@ -86,12 +86,13 @@ may still search its old region: the window a partition of the liveliness plane 
 Judged gone, then re-admitted. The host judges a peer gone once (`judge_gone`); its question sent
 just before it died may arrive later and re-admit or renew it, here or at a peer whose view is then
 merged. A peer the view no longer holds dead leaves `gone` (its question counted as its word), so
-the host judges it again and declares it dead in its new life once its token has been missing and
-it silent for the takeover timeout again. Kept in `gone`, it would never be judged again yet be a
-survivor of every later round, whose share never comes: no round would complete again (swarm seed
-12592: UAV 1 asked to rejoin just before it was killed, the survivors re-admitted it when the
-question came, and the takeover of UAV 3, killed later, waited for UAV 1 for ever, 556 cells
-without an owner). One that lives after all keeps being heard and is not judged again.
+the host judges it again and declares it dead in its new life: the takeover timeout after the
+question where it arrived, at the host's next look where the view was merged. Kept in `gone`, it
+would never be judged again yet be a survivor of every later round, whose share never comes: no
+round would complete again (swarm seed 12592: UAV 1 asked to rejoin just before it was killed, the
+survivors re-admitted it when the question came, and the takeover of UAV 3, killed later, waited
+for UAV 1 for ever, 556 cells without an owner). One that lives after all keeps being heard and is
+not judged again (unless the host cannot hear it: then it voids and rejoins until it can).
 
 Out-of-date lives. A peer that was down while a UAV was re-admitted may later judge it gone in the
 life it last knew, an earlier one than the UAV's (swarm seed 21981). It holds the UAV dead all the
@@ -523,7 +524,6 @@ class Succession:
         bump = max(x for x in (msg.voided, msg.renew, -1) if x is not None)
         if bump >= life:  # it gave its life up, or renews it: that life can no longer be declared dead
             self._set_life(peer, bump + 1)
-            self.gone.discard(peer)  # (as above)
             return self._reply(peer, "alive", bump + 1), None
         if msg.known_dead is not None and msg.known_dead == life:
             return self._reply(peer, "dead", life), "join"
