@@ -227,10 +227,9 @@ class Monitor:
         cfg, led = self.cfg, self.ledger
 
         def everyone() -> bool:  # every agent started, or gone before this monitor heard it start
-            if len(led.started) == self.k or led.failure() is not None:
-                return True
             gone = led.ever_alive - led.alive
-            return bool(led.started) and all(u in led.started or u in gone for u in range(self.k))
+            started = bool(led.started) and all(u in led.started or u in gone for u in range(self.k))
+            return started or led.failure() is not None
 
         await self._until(everyone, cfg.startup_timeout_s)
         if led.started and not led.failure():
