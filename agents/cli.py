@@ -232,6 +232,7 @@ def _apply_mission_file(args: argparse.Namespace) -> dict[str, Any]:
         "start_at": mf.start_at,
         "quorum": mf.quorum,
         "assemble_deadline_s": mf.assemble_deadline_s,
+        "await_monitor_s": mf.await_monitor_s,
     }
 
 
@@ -246,6 +247,7 @@ def cmd_monitor(args: argparse.Namespace) -> int:
         figures=not args.no_figures,
         mission_timeout_s=args.mission_timeout,
         startup_timeout_s=args.startup_timeout,
+        rejoin_s=args.rejoin_s,
         progress=not args.quiet,
         observe=args.observe or args.passive,
         passive=args.passive,
@@ -334,6 +336,7 @@ def _mission_options(args: argparse.Namespace) -> MissionOptions | None:
         progress=not args.quiet,
         figures=not args.no_figures,
         mission_timeout_s=args.mission_timeout,
+        rejoin_s=args.rejoin_s,
         log_level=args.log_level,
         secure=args.secure,
         certs=args.certs,
@@ -571,6 +574,14 @@ def _add_mission_ending(p: argparse.ArgumentParser) -> None:
         default=600.0,
         help="wall seconds before the monitor gives up (default 600)",
     )
+    p.add_argument(
+        "--rejoin-s",
+        type=positive_float,
+        default=20.0,
+        metavar="S",
+        help="wall seconds an agent whose liveliness token vanished has to come back (restarted from "
+        "its journal) before the monitor counts it lost (default 20)",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument(
         "--protocol",
@@ -740,6 +751,14 @@ def _register_monitor(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     )
     p.add_argument(
         "--startup-timeout", type=positive_float, default=120.0, help="wall seconds to wait for every agent"
+    )
+    p.add_argument(
+        "--rejoin-s",
+        type=positive_float,
+        default=20.0,
+        metavar="S",
+        help="wall seconds an agent whose liveliness token vanished has to come back (restarted from "
+        "its journal) before the monitor counts it lost (default 20)",
     )
     p.add_argument(
         "--observe",

@@ -20,6 +20,9 @@ DEFAULT_MISSION = "m1"
 
 
 KEY_ENV = "UAVSEARCH_MISSION_KEY"  # the launcher hands the mission key to its children in this variable
+# the monitor writes it to its `out` once its subscriptions are declared: `uavsearch mission` starts
+# a team that starts by itself only after it, so that the monitor sees the mission from its start
+LISTENING_FILE = "listening.json"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -115,6 +118,9 @@ class AgentConfig(ProcessConfig):
     assemble_margin_s: float = 1.0  # wall seconds from ready to the origin this UAV proposes
     assemble_deadline_s: float = 60.0  # wall seconds from ready after which a quorum may start
     quorum: int | None = None  # members (this one counted) that may start at the deadline; None: a majority
+    # wall seconds to wait, before saying it is ready, for a monitor's liveliness token (the mission
+    # file's `await_monitor_s`): a watched team starts only once its monitor hears it; 0: no wait
+    await_monitor_s: float = 0.0
     hello_period_s: float = 0.25  # wall seconds between hellos before the start
     hello_running_s: float = 1.0  # after it (a late or restarted UAV joins on them)
     # write `uav-K.summary.json` beside the journal (needs state_dir): what `uavsearch collect` merges

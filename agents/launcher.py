@@ -39,10 +39,11 @@ from uavsearch.transport.clock import Clock
 from uavsearch.transport.process import PARENT_ENV
 
 from .chaos import Chaos, Fault, check_faults
-from .config import DEFAULT_ENDPOINT, KEY_ENV
+from .config import DEFAULT_ENDPOINT, KEY_ENV, LISTENING_FILE
 from .mission_record import MissionRecord, describe_exit, started_wall
 
 AGENT_NICENESS = 5  # the agents' scheduling niceness (os.nice) on the launcher's host
+AWAIT_MONITOR_S = 30.0  # wall: longest a self-starting team waits for its watcher to listen
 
 
 class Terminated(Exception):
@@ -71,6 +72,7 @@ class MissionOptions:
     figures: bool = True
     mission_timeout_s: float = 600.0
     startup_timeout_s: float = 120.0
+    rejoin_s: float = 20.0  # wall: the monitor's wait for an agent whose token vanished (MonitorConfig)
     log_level: str = "warning"
     extra_agent_args: list[str] = field(default_factory=list)
     secure: bool = False  # mutual TLS and the access policy (uavsearch.transport.secure)
@@ -114,7 +116,11 @@ def validate(opts: MissionOptions) -> None:
 
     if opts.agents < 1:
         raise ValueError(f"--agents {opts.agents}: must be at least 1")
-    for name, v in (("--speed", opts.speed), ("--mission-timeout", opts.mission_timeout_s)):
+    for name, v in (
+        ("--speed", opts.speed),
+        ("--mission-timeout", opts.mission_timeout_s),
+        ("--rejoin-s", opts.rejoin_s),
+    ):
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise ValueError(f"{name} {v}: must be a positive finite number")
     try:
@@ -235,6 +241,7 @@ class Mission:
         for stale in (
             "metrics.json",
             "started.json",
+            LISTENING_FILE,
             "chaos.json",
             "collected.json",
             "mission.json",
@@ -316,6 +323,8 @@ class Mission:
             profile=o.profile,
             speed=o.speed,
             params=json.loads(o.params_json) if o.params_json else {},
+            # watched: each UAV is ready only once the monitor listens (it would miss the start)
+            await_monitor_s=AWAIT_MONITOR_S if o.monitor else 0.0,
         )
         write_mission_file(out / "mission.json", mf)
 
@@ -364,6 +373,8 @@ class Mission:
         monitor = self._start_monitor(common, out, quiet) if self.opts.monitor else None
         watched = not self.opts.monitor and self.recording
         observer = _start_observer(self, common, out, quiet) if watched else None
+        if observer is not None:  # the team cannot see it (no token): started once it listens
+            _await_listening(self, observer, out / "observer")
         agents = self._start_agents(common)
         write_json({n: p.pid for n, p in self.procs.items()}, out / "processes.json", indent=None)
         if self.opts.faults:
@@ -419,6 +430,8 @@ class Mission:
             repr(o.mission_timeout_s),
             "--startup-timeout",
             repr(o.startup_timeout_s),
+            "--rejoin-s",
+            repr(o.rejoin_s),
         ]
         if not o.figures:
             args.append("--no-figures")
@@ -459,7 +472,8 @@ class Mission:
         monitor: subprocess.Popen[bytes] | None,
         agents: dict[int, subprocess.Popen[bytes]],
     ) -> None:
-        """Until the monitor exits. A failed agent leaves the monitor 30 s to end the mission, except
+        """Until the monitor exits. A failed agent leaves the monitor `rejoin_s` + 10 s to end the
+        mission (it waits `rejoin_s` for the agent to come back before it counts it lost), except
         under the robust protocol (the team goes on without it). The router's death ends a secure
         mission; in peer mode the peers go on without it."""
         grace_until: float | None = None
@@ -474,7 +488,7 @@ class Mission:
             if self.rc_monitor is not None:
                 return
             if self._note_failed_agents(agents) and not self._robust():
-                grace_until = self.clock.monotonic() + 30.0
+                grace_until = self.clock.monotonic() + self.opts.rejoin_s + 10.0
             if not router_gone and router.poll() is not None:
                 self._router_died(router.returncode)
                 router_gone = True
@@ -583,6 +597,23 @@ def _start_observer(m: Mission, common: list[str], out: Path, quiet: list[str]) 
     args += ["--mission-timeout", repr(o.mission_timeout_s)]
     args += ["--startup-timeout", repr(o.startup_timeout_s)]
     return m.spawn("observer", [*args, "--no-figures", *_recording_args(m, out), *quiet])
+
+
+def _await_listening(m: Mission, proc: subprocess.Popen[bytes], where: Path) -> None:
+    """Until the passive observer has declared its subscriptions (its `listening.json` in `where`):
+    a team that starts by itself announces `ready` and `started` once and senses from its first
+    second, and the team cannot wait for an observer it cannot see (a monitor it waits for itself:
+    the mission file's `await_monitor_s`). One that exits or takes longer than `AWAIT_MONITOR_S`
+    does not hold the team back."""
+    deadline = m.clock.monotonic() + AWAIT_MONITOR_S
+    while not (where / LISTENING_FILE).exists():
+        if proc.poll() is not None:
+            m.say(f"the observer exited with code {proc.returncode} before listening: the team starts")
+            return
+        if m.clock.monotonic() > deadline:
+            m.say(f"the observer did not listen within {AWAIT_MONITOR_S:g} s: the team starts anyway")
+            return
+        m.clock.sleep(0.05)
 
 
 OBSERVER_GRACE_S = 2.0  # wall: after the team exited, no telemetry can come any more

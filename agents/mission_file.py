@@ -10,8 +10,15 @@ in it: each host gives its own endpoints on the command line. The mission key is
 ```json
 {"format": "uavsearch-mission/1", "mission": "m1", "scene": "scene.json", "method": "proposed",
  "profile": "lossy-30", "speed": 50, "params": {"protocol": "robust", "termination": "local"},
- "start_at": null, "quorum": null, "assemble_deadline_s": 60}
+ "start_at": null, "quorum": null, "assemble_deadline_s": 60, "await_monitor_s": 0}
 ```
+
+`await_monitor_s` (default 0): a mission watched by a monitor (`uavsearch mission` writes 30 when
+it starts one). Each UAV waits up to that long, before it says it is ready and proposes an origin,
+for the monitor's liveliness token, so that the monitor hears the team from its first second
+(one that came up after the team started missed its first sensing actions, and with them the
+coverage it measures and its verdicts on the stops). A UAV that hears the team running, or comes
+back from its journal, does not wait.
 """
 
 from __future__ import annotations
@@ -42,6 +49,11 @@ class MissionFile(BaseModel):
     start_at: float | None = Field(None, description="time of day (s) the mission starts at; None: assembled")
     quorum: int | None = Field(None, ge=1)
     assemble_deadline_s: float = Field(60.0, gt=0)
+    await_monitor_s: float = Field(
+        0.0,
+        ge=0,
+        description="wall s each UAV waits, before it is ready, for a monitor to listen; 0: none",
+    )
 
     @field_validator("params")
     @classmethod

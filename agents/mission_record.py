@@ -21,6 +21,11 @@ from uavsearch.transport.clock import Clock
 if TYPE_CHECKING:
     from .launcher import MissionOptions
 
+# what the sensing actions make: filled in from the agents' summaries when the monitor missed some
+SENSED_FIELDS = (
+    "C_first", "C_all", "success", "rho_rev", "C_end", "L_team", "sensing_actions", "targets_found",
+)  # fmt: skip
+
 
 def describe_exit(rc: int) -> str:
     if rc < 0:
@@ -29,6 +34,28 @@ def describe_exit(rc: int) -> str:
         except ValueError:
             return f"killed by signal {-rc}"
     return f"exited with code {rc}"
+
+
+def fill_from_summaries(doc: dict[str, Any], out: Path) -> None:
+    """The monitor missed some sensing actions (`termination.unseen_senses`): the figures those
+    make, coverage, T_end and the stop verdicts, are taken from the agents' summaries, which
+    hold every one (`uavsearch collect`, also written to `collected.json`); the rest (ownership,
+    DSF, traffic) stay the monitor's."""
+    from .collect import CollectError, collect
+
+    try:
+        team = collect(out)
+    except CollectError as exc:
+        doc.setdefault("notes", []).append(f"the agents' summaries could not fill them in: {exc}")
+        return
+    write_json(team, out / "collected.json")
+    unseen = doc["termination"]["unseen_senses"]
+    for key in SENSED_FIELDS:
+        doc[key] = team[key]
+    doc["termination"] = {**team["termination"], "unseen_senses": unseen, "from": "summaries"}
+    doc.setdefault("notes", []).append(
+        f"{', '.join(SENSED_FIELDS)} and `termination` are the agents' summaries' (collected.json)"
+    )
 
 
 def started_wall(out: Path) -> float | None:
@@ -68,6 +95,10 @@ class MissionRecord:
             doc, monitor_death = self._team_doc(out, gone), ""
         else:
             doc, monitor_death = self._monitor_doc(mission, out)
+            if self.local and (doc.get("termination") or {}).get("unseen_senses"):
+                fill_from_summaries(doc, out)
+        if self.local:
+            self._judge_stops(doc)
         abnormal = abnormal or monitor_death
         doc.setdefault("runtime", "zenoh")
         doc["mission"] = mission
@@ -114,11 +145,19 @@ class MissionRecord:
             doc["notes"] = [f"{monitor_death}; the team went on and ended its mission by itself"]
         term = doc["termination"]
         doc["end_reason"] = "the team stopped by itself" if term["stops"] else "no UAV stopped on a decision"
+        return doc
+
+    @staticmethod
+    def _judge_stops(doc: dict[str, Any]) -> None:
+        """Under the local rule, with or without a monitor: a UAV that stopped before the oracle
+        T_end, or one in the mission at its end that never stopped on a decision, is a `failure`."""
+        term = doc.get("termination") or {}
+        if doc.get("failure") or "early_stops" not in term:
+            return
         if term["early_stops"]:
             doc["failure"] = f"{term['early_stops']} UAVs stopped before the oracle T_end"
         elif term["never_stopped"]:
             doc["failure"] = f"UAVs {term['never_stopped']} never stopped on a decision"
-        return doc
 
     def _failed_agents(self, doc: dict[str, Any]) -> None:
         """`failed_agents`: every agent that failed or was lost; those the team survived (the monitor's

@@ -112,6 +112,26 @@ class TeamStart:
             quorum=cfg.quorum if cfg.quorum is not None else default_quorum(team),
             fixed=cfg.start_at,
         )
+        self.proposing = asyncio.Event()  # the hellos wait for it: set once this UAV is ready
+        if cfg.await_monitor_s <= 0:
+            self.proposing.set()
+
+    async def await_monitor(self, timeout_s: float) -> None:
+        """Before it is ready (the mission file's `await_monitor_s`): until the monitor's liveliness
+        token is there, so that the monitor hears the team from its first second; not for a UAV
+        that hears the team running or came back from its journal (a monitor that died must not
+        hold it back), and `timeout_s` at most. Then it proposes an origin from now."""
+        agent, cfg = self.agent, self.agent.cfg
+        t0 = agent.clock.monotonic()
+        while not (agent.monitor_alive or self.assembly.origins or agent.restored or agent.exit.is_set()):
+            if agent.clock.monotonic() - t0 > timeout_s:
+                log.warning("no_monitor", uav=cfg.uav, waited_s=timeout_s)
+                break
+            await asyncio.sleep(cfg.hello_period_s / 2)
+        now = agent.clock.wall()
+        self.assembly.propose(now + cfg.assemble_margin_s, now + cfg.assemble_deadline_s)
+        self.proposing.set()
+        log.info("proposing", uav=cfg.uav, monitor=agent.monitor_alive, waited_s=agent.clock.monotonic() - t0)
 
     def hear(self, src: int, hello: Hello) -> None:
         self.assembly.hear(src, hello.proposals, hello.origin)
@@ -120,6 +140,7 @@ class TeamStart:
         """Send a hello every `hello_period_s` until the start, every `hello_running_s` after it."""
         agent, cfg = self.agent, self.agent.cfg
         assert agent.bus is not None
+        await self.proposing.wait()
         while True:
             a = self.assembly
             origin = a.origin if agent.started.is_set() else None
@@ -156,6 +177,8 @@ async def self_start(agent: Agent, ready: dict[str, Any]) -> bool:
     `start_timeout_s`, or the agent was told to exit first."""
     cfg, team = agent.cfg, agent.team_start
     assert team is not None
+    if not team.proposing.is_set():
+        await team.await_monitor(cfg.await_monitor_s)
     agent.tele(tm.EV_READY, **ready)
     origin = await team.wait_origin(cfg.start_timeout_s)
     if origin is None:

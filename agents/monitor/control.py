@@ -25,7 +25,7 @@ from uavsearch.transport.wire_kinds import Control
 
 from .. import telemetry as tm
 from ..agent import session_spec
-from ..config import REAL_HOST, Host
+from ..config import LISTENING_FILE, REAL_HOST, Host
 from ..view.recorder import open_recorder
 from .base import MissionSetup, MonitorConfig
 from .intake import Intake
@@ -156,6 +156,8 @@ class Monitor:
         if not self.cfg.passive:  # a passive observer leaves no trace the team could see
             bus.declare_alive()  # agents stop by themselves if the monitor disappears
         sub.handle(self.intake.take)  # until the Bus closes with the mission
+        if self.cfg.out is not None:
+            write_json({"wall_time": self.host.clock.wall()}, self.cfg.out / LISTENING_FILE, indent=None)
         return [asyncio.create_task(self.intake.liveliness(alive_q))]
 
     async def _mission(self) -> dict[str, Any]:

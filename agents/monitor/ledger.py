@@ -109,6 +109,9 @@ class Ledger:
     # agents known to be in the mission by what they did, their `ready` and `started` having gone
     # out before this monitor listened (a team that starts by itself announces them once)
     starts_inferred: set[int] = field(default_factory=set)
+    # each UAV's record seqs of the sensing actions this monitor heard of (they count from 0 with
+    # every sensing, across restarts): the gaps are the ones it missed (`unseen_senses`)
+    sense_seqs: dict[int, set[int]] = field(default_factory=dict)
 
     def __post_init__(self, now: float) -> None:
         s = self.setup
@@ -135,6 +138,12 @@ class Ledger:
 
     def crossed(self, ev: Evaluator) -> bool:
         return ev.coverage > self.setup.params.coverage_stop
+
+    def unseen_senses(self) -> dict[int, int]:
+        """Per UAV, how many of its sensing actions before its last one heard of never reached this
+        monitor (the gaps in its record seqs): a monitor that began listening after a team that
+        starts by itself misses its first ones, and its coverage, T_end and stop verdicts with them."""
+        return {k: max(s) + 1 - len(s) for k, s in sorted(self.sense_seqs.items()) if max(s) + 1 > len(s)}
 
     def team_stopped(self) -> bool:
         """Local termination: every agent still in the mission stopped on the team's decision, and
@@ -189,6 +198,7 @@ class Ledger:
             self.origin_wall = ev.origin if self.origin_wall is None else min(self.origin_wall, ev.origin)
 
     def on_sense(self, src: int, ev: tm.Sense, now: float) -> None:
+        self.sense_seqs.setdefault(src, set()).add(ev.seq)
         if ev.z:
             rid = (src, ev.seq)
             self.positives.add(rid)

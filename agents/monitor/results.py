@@ -47,7 +47,15 @@ def finish(ledger: Ledger, cfg: MonitorConfig, ending: Ending) -> dict[str, Any]
     fields = _run_fields(ledger, cfg) | ownership(ledger) | _dsf_fields(ledger) | _traffic_fields(ledger)
     fields["t_end_arrival_order_s"] = live_t_end
     if ledger.local:  # the paper's rule adds nothing: its documents (and digests) stay as they were
-        fields["termination"] = termination(ledger, causal_t_end)
+        fields["termination"] = term = termination(ledger, causal_t_end)
+        if "unseen_senses" in term:
+            n = sum(term["unseen_senses"].values())
+            fields["notes"] = [
+                f"the monitor never heard of {n} sensing actions (it began listening after the team "
+                "started, or telemetry was lost): its coverage figures, T_end and stop verdicts are "
+                "those of what it heard; `uavsearch collect` on the agents' summaries gives them whole"
+            ]
+            log.warning("unseen sensing actions", per_uav=term["unseen_senses"])
     trial = ev.result(ledger.setup.scene.seed, **fields, **_outcome_fields(ledger, ending, t_end))
     doc = trial.model_dump(mode="json")
     if cfg.out is not None:
@@ -68,11 +76,15 @@ def termination(ledger: Ledger, oracle_t: float | None) -> dict[str, Any]:
         for k, ev in ledger.team_stops.items()
     }
     gone = set(ledger.lost) | set(ledger.crashed)
-    return {
+    doc = {
         "rule": ledger.setup.params.termination,
         "oracle_t_end_s": oracle_t,
         **stop_figures(oracle_t, stops, ledger.started - gone),
     }
+    unseen = ledger.unseen_senses() if ledger.observing else {}
+    if unseen:  # (only then: the simulation's documents, and their digests, stay as they were)
+        doc["unseen_senses"] = {str(k): n for k, n in unseen.items()}
+    return doc
 
 
 def stop_figures(

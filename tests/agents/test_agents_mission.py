@@ -25,7 +25,8 @@ import pytest
 
 from tests.helpers import async_wait_until, detections_kept, launch_mission, no_process_left
 from uavsearch.agents.collect import collect
-from uavsearch.agents.mission_record import started_wall
+from uavsearch.agents.config import LISTENING_FILE
+from uavsearch.agents.mission_record import fill_from_summaries, started_wall
 from uavsearch.agents.monitor import MonitorConfig
 from uavsearch.agents.monitor.replay import rebuild_from_telemetry
 from uavsearch.agents.standalone import read_summaries
@@ -240,7 +241,7 @@ async def test_killing_one_agent_of_the_paper_protocol_ends_the_mission_naming_i
 ) -> None:  # type: ignore[no-untyped-def]
     lm = await launch_mission(
         tmp_path, "--agents", "4", "--panel", "A", "--seed", "3", "--speed", "10", "--no-figures",
-        "--protocol", "paper",
+        "--protocol", "paper", "--rejoin-s", "4",
     )  # fmt: skip
     cleanup_launched.append(lm)
     await async_wait_until(lambda: lm.saw(r"mission started"), 60, step=0.05, what="the mission start")
@@ -361,6 +362,17 @@ async def test_a_team_stops_by_itself_over_zenoh(tmp_path: Path, cleanup_launche
     )
     assert collected["termination"]["early_stops"] == 0 and len(collected["termination"]["stops"]) == 4
     assert abs(collected["termination"]["oracle_t_end_s"] - term["oracle_t_end_s"]) <= 1.0
+    # the team started only once the monitor listened, so the monitor heard every sensing action
+    # (one that came up later judged all four stops early on a loaded CI host: it never saw the
+    # union cross)
+    listening = json.loads((lm.out / LISTENING_FILE).read_text())["wall_time"]
+    origin = min(d["origin_wall"] for d in read_summaries(lm.out / "state").values())
+    assert listening < origin and "unseen_senses" not in term, (listening, origin, term)
+    # and had it not, the launcher takes what the sensing makes from the summaries
+    late = {**doc, "C_end": 0.5, "termination": {**term, "early_stops": 4, "unseen_senses": {"0": 40}}}
+    fill_from_summaries(late, lm.out)
+    assert late["C_end"] == collected["C_end"] and late["termination"]["early_stops"] == 0
+    assert late["termination"]["unseen_senses"] == {"0": 40} and late["termination"]["from"] == "summaries"
 
 
 @pytest.mark.timeout(200)

@@ -492,6 +492,27 @@ def test_a_self_started_team_is_watched_once_every_agent_started_or_is_gone(tmp_
     assert t0 < 1.0, f"waited {t0:.2f} s for an agent gone before it was heard starting"
 
 
+def test_a_monitor_that_missed_sensing_actions_says_how_many(tmp_path: Path) -> None:
+    """A monitor that began listening after a self-started team's first sensing actions (a loaded
+    CI host: the secure local-rule mission's monitor heard from t = 10 s on, so its union never
+    crossed and it judged all four stops early) counts them by the gaps in each UAV's record seqs,
+    and its termination section says so. The simulation's (not observing) adds nothing."""
+    from uavsearch.agents.monitor.results import termination
+
+    ledger = _local_ledger(tmp_path)
+    quiet = _local_ledger(tmp_path)
+    quiet.observing = False
+    for led in (ledger, quiet):
+        for uav in range(4):
+            led.apply(uav, C.Started(t=0.0), 1.0)
+        for seq in (3, 4, 6):  # 0, 1, 2 went out before it listened; 5 was lost
+            led.apply(0, C.Sense(t=10.0 + seq, cell=(seq, 1), z=0, seq=seq), 2.0)
+        led.apply(1, C.Sense(t=11.0, cell=(9, 9), z=0, seq=0), 2.0)
+    assert ledger.unseen_senses() == {0: 4}
+    assert termination(ledger, None)["unseen_senses"] == {"0": 4}
+    assert "unseen_senses" not in termination(quiet, None)
+
+
 async def _timed(coro) -> float:  # type: ignore[no-untyped-def]
     import time
 

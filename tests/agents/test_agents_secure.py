@@ -147,3 +147,4 @@ async def test_a_secure_team_starts_and_ends_by_itself(tmp_path: Path, cleanup_l
     doc = lm.metrics()
     assert doc["end_reason"].startswith("the team stopped by itself"), doc["end_reason"]
     assert doc["termination"]["early_stops"] == 0 and len(doc["termination"]["stops"]) == 4
+    assert "unseen_senses" not in doc["termination"]  # it listened before the team started

@@ -61,6 +61,7 @@ def _mission_dir(tmp_path: Path, **fields: object) -> Path:
         ({"speed": 0}, "speed"),
         ({"quorum": 9}, "quorum 9: the team has 4 UAVs"),
         ({"colour": "red"}, "colour"),
+        ({"await_monitor_s": -1}, "await_monitor_s"),
     ],
 )
 def test_a_bad_mission_file_is_refused_naming_its_field(
@@ -74,6 +75,57 @@ def test_a_bad_mission_file_is_refused_naming_its_field(
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert r.returncode == 2 and named.split(":")[0] in r.stderr, r.stderr
+
+
+def _team_start(**state: object):  # type: ignore[no-untyped-def]
+    """A `TeamStart` of UAV 0 of 4 on a stub agent whose clocks are real and whose state is `state`."""
+    import asyncio
+    import time
+    from types import SimpleNamespace
+
+    from uavsearch.agents.standalone import TeamStart
+
+    cfg = SimpleNamespace(
+        uav=0, assemble_margin_s=1.0, assemble_deadline_s=60.0, quorum=None, start_at=None,
+        await_monitor_s=5.0, hello_period_s=0.02,
+    )  # fmt: skip
+    clock = SimpleNamespace(wall=time.time, monotonic=time.monotonic)
+    agent = SimpleNamespace(
+        cfg=cfg, scene=SimpleNamespace(starts=[None] * 4), clock=clock, monitor_alive=False,
+        restored=0, exit=asyncio.Event(),
+    )  # fmt: skip
+    agent.__dict__.update(state)
+    return agent, TeamStart(agent)  # type: ignore[arg-type]
+
+
+@pytest.mark.timeout(30)
+async def test_a_watched_uav_is_ready_once_its_monitor_listens_and_no_later() -> None:
+    """`await_monitor_s`: no hello and no proposal before the monitor's token is there (a monitor
+    that came up after the team started judged all four stops early on a loaded CI host); then a
+    proposal from that moment. A UAV that hears the team running, or came back from its journal,
+    does not wait; one whose monitor never comes waits `await_monitor_s` at most."""
+    import asyncio
+    import time
+
+    agent, team = _team_start()
+    before = team.assembly.proposal
+    waiting = asyncio.create_task(team.await_monitor(5.0))
+    await asyncio.sleep(0.2)
+    assert not waiting.done() and not team.proposing.is_set()
+    agent.monitor_alive = True
+    await asyncio.wait_for(waiting, 2.0)
+    assert team.proposing.is_set() and team.assembly.proposal >= before + 0.2
+    for state in ({"restored": 3}, {}):
+        agent, team = _team_start(**state)
+        if not state:
+            team.assembly.hear(1, [(1, 5.0)], 5.0)  # a hello of a UAV already in the mission
+        t0 = time.monotonic()
+        await asyncio.wait_for(team.await_monitor(5.0), 2.0)
+        assert time.monotonic() - t0 < 0.5 and team.proposing.is_set()
+    agent, team = _team_start()
+    t0 = time.monotonic()
+    await asyncio.wait_for(team.await_monitor(0.3), 2.0)
+    assert 0.3 <= time.monotonic() - t0 < 1.5 and team.proposing.is_set()
 
 
 def test_a_good_mission_file_defaults_to_the_teams_own_rule(tmp_path: Path) -> None:

@@ -63,6 +63,21 @@ def test_a_late_or_restarted_uav_joins_the_running_mission_on_its_origin() -> No
     assert late.decide(0.0) == 12.0  # not its own later proposal: the mission's origin
 
 
+def test_a_uav_that_waited_for_its_monitor_proposes_anew_until_it_decided() -> None:
+    """`propose` (the agent waited for its monitor before it was ready): the new proposal is the
+    one the team hears and starts on, and the deadline moves with it; after the decision it is
+    refused, the decision being sticky."""
+    a, b = _team([10.0, 11.0], deadline=20.0)
+    a.propose(30.0, deadline=80.0)
+    assert a.proposals[0] == a.proposal == 30.0 and a.deadline == 80.0
+    b.hear(0, list(a.proposals.items()), None)
+    a.hear(1, list(b.proposals.items()), None)
+    assert a.decide(0.0) == b.decide(0.0) == 30.0
+    with pytest.raises(ValueError, match="is decided"):
+        a.propose(40.0, deadline=90.0)
+    assert a.decide(0.0) == 30.0
+
+
 def test_a_quorum_starts_only_after_the_deadline_and_not_before_now() -> None:
     a = Assembly(team=4, me=0, proposal=10.0, deadline=100.0, quorum=3)
     a.hear(1, [(1, 20.0)], None)

@@ -73,6 +73,14 @@ class Assembly:
         if origin is not None:
             self.origins[src] = origin
 
+    def propose(self, proposal: float, deadline: float) -> None:
+        """This UAV's proposal and deadline made anew: it was not ready when it made them (it waited
+        for its monitor to listen). Only before the decision, which is sticky."""
+        if self.origin is not None:
+            raise ValueError(f"the origin {self.origin} is decided: a new proposal cannot change it")
+        self.proposal = self.proposals[self.me] = proposal
+        self.deadline = deadline
+
     def decide(self, now: float) -> float | None:
         """The origin this UAV starts on, or None while it waits (sticky once decided)."""
         if self.origin is None:
