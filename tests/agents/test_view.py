@@ -198,7 +198,7 @@ def test_the_browser_draws_the_recorded_map(recorded: tuple[Path, dict[str, obje
         stream_file(out / "row.rrd", server.grpc_url)
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=FLAGS)
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page = browser.new_page(viewport={"width": 800, "height": 500})
 
             def route(r):  # type: ignore[no-untyped-def]
                 url = r.request.url

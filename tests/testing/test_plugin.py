@@ -6,6 +6,7 @@ it started, and its marker and option select the slow tests."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import textwrap
@@ -181,7 +182,8 @@ def test_the_marker_and_the_option_select_zenoh_tests(tmp_path: Path) -> None:
 
     def pytest_run(*args: str) -> str:
         cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *args]
-        r = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+        env = {k: v for k, v in os.environ.items() if k != "PYTEST_ADDOPTS"}  # (the outer run's -v)
+        r = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=120, env=env)
         return r.stdout + r.stderr
 
     assert "1 passed, 1 deselected" in pytest_run("-m", "not uavsearch_zenoh", "test_user.py")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import msgpack
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -255,9 +257,13 @@ header_values = st.one_of(
     st.just(2**63),
 )
 VALID_HEADER = [1, "m1", "dsf", 1, 2, 3, 4, 5.0, (1.0, 2.0), "dsf"]
+# examples of each fast-path-against-the-model test: 400 in `make test` (1500 took 30 s of a suite
+# over its 10 minutes); UAVSEARCH_WIRE_EXAMPLES=5000 for the long run after a change to `wire.py`,
+# `wire_kinds.py` or the models
+AGREEMENT = int(os.environ.get("UAVSEARCH_WIRE_EXAMPLES", "400"))
 
 
-@settings(max_examples=1500, deadline=None)
+@settings(max_examples=AGREEMENT, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 9), header_values), min_size=1, max_size=2))
 def test_fast_header_check_agrees_with_the_pydantic_model(mutations):
     # a valid header with one or two fields replaced, so that each field's rule is exercised alone
@@ -287,7 +293,7 @@ pose_values = st.one_of(
 )
 
 
-@settings(max_examples=1500, deadline=None)
+@settings(max_examples=AGREEMENT, deadline=None)
 @given(
     st.lists(pose_values, min_size=4, max_size=4),
     st.one_of(st.integers(-2, 2**31), st.booleans()),
@@ -346,7 +352,7 @@ def _nested(depth: int) -> dict:
     return d
 
 
-@settings(max_examples=1500, deadline=None)
+@settings(max_examples=AGREEMENT, deadline=None)
 @given(
     st.one_of(st.text(max_size=70), st.just("sense"), st.integers(), st.none()),
     st.one_of(
@@ -508,7 +514,7 @@ def _outcome(check, v):
     return None
 
 
-@settings(max_examples=1500, deadline=None)
+@settings(max_examples=AGREEMENT, deadline=None)
 @given(plain_values)
 def test_fast_plain_check_agrees_with_the_one_call_per_value_rules(v):
     from uavsearch.transport.wire_kinds import _check_plain
