@@ -574,14 +574,7 @@ def _add_mission_ending(p: argparse.ArgumentParser) -> None:
         default=600.0,
         help="wall seconds before the monitor gives up (default 600)",
     )
-    p.add_argument(
-        "--rejoin-s",
-        type=positive_float,
-        default=20.0,
-        metavar="S",
-        help="wall seconds an agent whose liveliness token vanished has to come back (restarted from "
-        "its journal) before the monitor counts it lost (default 20)",
-    )
+    _add_rejoin(p)
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument(
         "--protocol",
@@ -703,6 +696,18 @@ def _add_view(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_rejoin(p: argparse.ArgumentParser) -> None:
+    """`--rejoin-s` of the monitor (and of `mission`, which hands it to its monitor)."""
+    p.add_argument(
+        "--rejoin-s",
+        type=positive_float,
+        default=20.0,
+        metavar="S",
+        help="wall seconds an agent whose liveliness token vanished has to come back (restarted from "
+        "its journal) before the monitor counts it lost (default 20)",
+    )
+
+
 def _add_team_start(p: argparse.ArgumentParser) -> None:
     """An agent that starts with its team by itself (`uavsearch.agents.standalone`)."""
     p.add_argument(
@@ -752,14 +757,7 @@ def _register_monitor(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument(
         "--startup-timeout", type=positive_float, default=120.0, help="wall seconds to wait for every agent"
     )
-    p.add_argument(
-        "--rejoin-s",
-        type=positive_float,
-        default=20.0,
-        metavar="S",
-        help="wall seconds an agent whose liveliness token vanished has to come back (restarted from "
-        "its journal) before the monitor counts it lost (default 20)",
-    )
+    _add_rejoin(p)
     p.add_argument(
         "--observe",
         action="store_true",
