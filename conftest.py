@@ -17,6 +17,9 @@ priority over a new shared one). Keeping only the process-pool tests away, as th
 was not enough: a CI run's fidelity test still had two of its three scenes at +0.15 of C_all over
 the simulator, where the idle machine gives +0.00 in the median.
 
+The `zenoh` group runs its `timing` tests first: each waits for the test running on the other
+worker when it asks, and early in the run that is a short one, not a minute's campaign.
+
 The wait is bounded: twice the longest timeout of the run (the ini's or a test's own). A test that
 waited that long fails, naming the lock (a test on another worker held it past every timeout: look
 there), and its worker takes no lock for the rest of the run, so one stuck test never stalls the
@@ -71,6 +74,10 @@ def wall_clock(item: pytest.Item) -> bool:
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     if not config.pluginmanager.hasplugin("xdist"):
         return
+    # the `zenoh` group's `timing` tests first (a stable sort: the rest keep their order). Each
+    # waits for the tests running on the other worker, then has the machine to itself: at the
+    # start those are short ones; later it could be a minute's campaign, this worker idle all along
+    items.sort(key=lambda it: not (it.get_closest_marker("timing") is not None and wall_clock(it)))
     for item in items:
         group = "zenoh" if wall_clock(item) else item.nodeid.split("::", 1)[0]
         item.add_marker(pytest.mark.xdist_group(group))

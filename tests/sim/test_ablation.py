@@ -22,9 +22,9 @@ SCENES = (("A", 1), ("A", 2), ("B", 3))
 METHODS = ("proposed", "static-voronoi")
 
 
-def _trials(params: SearchParams) -> list[dict[str, object]]:
+def _trials(params: SearchParams, scenes: tuple[tuple[str, int], ...] = SCENES) -> list[dict[str, object]]:
     out = []
-    for panel, seed in SCENES:
+    for panel, seed in scenes:
         scene = generate_scene(panel, seed, SearchParams())
         for m in METHODS:
             out.append(run_trial(scene, m, params).model_dump())
@@ -41,7 +41,7 @@ def test_every_new_field_at_its_default_is_todays_trial(today) -> None:
     explicit = {f: SearchParams.model_fields[f].default for f in NEW_FIELDS}
     assert _trials(SearchParams(**explicit)) == today  # every field, every metric, every count
     for f, v in explicit.items():  # and one at a time
-        assert _trials(SearchParams(**{f: v}))[:2] == today[:2], f
+        assert _trials(SearchParams(**{f: v}), SCENES[:1]) == today[: len(METHODS)], f
 
 
 @pytest.mark.timeout(240)
