@@ -77,7 +77,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     # the `zenoh` group's `timing` tests first (a stable sort: the rest keep their order). Each
     # waits for the tests running on the other worker, then has the machine to itself: at the
     # start those are short ones; later it could be a minute's campaign, this worker idle all along
-    items.sort(key=lambda it: not (it.get_closest_marker("timing") is not None and wall_clock(it)))
+    if hasattr(config, "workerinput"):  # (an xdist worker: `pytest` alone keeps the file order)
+        items.sort(key=lambda it: not (it.get_closest_marker("timing") is not None and wall_clock(it)))
     for item in items:
         group = "zenoh" if wall_clock(item) else item.nodeid.split("::", 1)[0]
         item.add_marker(pytest.mark.xdist_group(group))

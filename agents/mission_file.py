@@ -18,7 +18,7 @@ it starts one). Each UAV waits up to that long, before it says it is ready and p
 for the monitor's liveliness token, so that the monitor hears the team from its first second
 (one that came up after the team started missed its first sensing actions, and with them the
 coverage it measures and its verdicts on the stops). A UAV that hears the team running, or comes
-back from its journal, does not wait.
+back from its journal, does not wait; nor does any under a fixed `start_at`.
 """
 
 from __future__ import annotations

@@ -36,11 +36,24 @@ def describe_exit(rc: int) -> str:
     return f"exited with code {rc}"
 
 
+def _doubtful(doc: dict[str, Any]) -> bool:
+    """Whether the monitor's stop verdicts may rest on telemetry it never had: it counted sensing
+    actions it did not hear (`unseen_senses`), it lost telemetry, or it judged a stop early or a UAV
+    never stopped (a UAV's last sensing actions lost leave no gap to count, and its union then
+    crosses late or never). The summaries hold every sensing action, so a stop that was really
+    early is early there too."""
+    term = doc.get("termination") or {}
+    return bool(
+        term.get("unseen_senses") or doc.get("telemetry_lost") or term.get("early_stops")
+        or term.get("never_stopped")
+    )  # fmt: skip
+
+
 def fill_from_summaries(doc: dict[str, Any], out: Path) -> None:
-    """The monitor missed some sensing actions (`termination.unseen_senses`): the figures those
-    make, coverage, T_end and the stop verdicts, are taken from the agents' summaries, which
-    hold every one (`uavsearch collect`, also written to `collected.json`); the rest (ownership,
-    DSF, traffic) stay the monitor's."""
+    """The monitor's stop verdicts are doubtful (`_doubtful`): the figures the sensing actions make
+    (`SENSED_FIELDS`) and the `termination` section, with its oracle T_end, are taken from the
+    agents' summaries, which hold every one (`uavsearch collect`, also written to
+    `collected.json`); the rest (ownership, DSF, traffic, `t_end_mission_s`) stay the monitor's."""
     from .collect import CollectError, collect
 
     try:
@@ -49,10 +62,12 @@ def fill_from_summaries(doc: dict[str, Any], out: Path) -> None:
         doc.setdefault("notes", []).append(f"the agents' summaries could not fill them in: {exc}")
         return
     write_json(team, out / "collected.json")
-    unseen = doc["termination"]["unseen_senses"]
+    unseen = doc["termination"].get("unseen_senses")
     for key in SENSED_FIELDS:
         doc[key] = team[key]
-    doc["termination"] = {**team["termination"], "unseen_senses": unseen, "from": "summaries"}
+    doc["termination"] = {**team["termination"], "from": "summaries"}
+    if unseen:
+        doc["termination"]["unseen_senses"] = unseen
     doc.setdefault("notes", []).append(
         f"{', '.join(SENSED_FIELDS)} and `termination` are the agents' summaries' (collected.json)"
     )
@@ -95,7 +110,7 @@ class MissionRecord:
             doc, monitor_death = self._team_doc(out, gone), ""
         else:
             doc, monitor_death = self._monitor_doc(mission, out)
-            if self.local and (doc.get("termination") or {}).get("unseen_senses"):
+            if self.local and _doubtful(doc):
                 fill_from_summaries(doc, out)
         if self.local:
             self._judge_stops(doc)

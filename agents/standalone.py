@@ -113,7 +113,7 @@ class TeamStart:
             fixed=cfg.start_at,
         )
         self.proposing = asyncio.Event()  # the hellos wait for it: set once this UAV is ready
-        if cfg.await_monitor_s <= 0:
+        if cfg.await_monitor_s <= 0 or cfg.start_at is not None:  # a fixed start waits for nobody
             self.proposing.set()
 
     async def await_monitor(self, timeout_s: float) -> None:

@@ -26,7 +26,7 @@ import pytest
 from tests.helpers import async_wait_until, detections_kept, launch_mission, no_process_left
 from uavsearch.agents.collect import collect
 from uavsearch.agents.config import LISTENING_FILE
-from uavsearch.agents.mission_record import fill_from_summaries, started_wall
+from uavsearch.agents.mission_record import _doubtful, fill_from_summaries, started_wall
 from uavsearch.agents.monitor import MonitorConfig
 from uavsearch.agents.monitor.replay import rebuild_from_telemetry
 from uavsearch.agents.standalone import read_summaries
@@ -369,6 +369,7 @@ async def test_a_team_stops_by_itself_over_zenoh(tmp_path: Path, cleanup_launche
     origin = min(d["origin_wall"] for d in read_summaries(lm.out / "state").values())
     assert listening < origin and "unseen_senses" not in term, (listening, origin, term)
     # and had it not, the launcher takes what the sensing makes from the summaries
+    assert not _doubtful(doc) and _doubtful({**doc, "termination": {**term, "early_stops": 1}})
     late = {**doc, "C_end": 0.5, "termination": {**term, "early_stops": 4, "unseen_senses": {"0": 40}}}
     fill_from_summaries(late, lm.out)
     assert late["C_end"] == collected["C_end"] and late["termination"]["early_stops"] == 0

@@ -77,7 +77,7 @@ def test_a_bad_mission_file_is_refused_naming_its_field(
     assert r.returncode == 2 and named.split(":")[0] in r.stderr, r.stderr
 
 
-def _team_start(**state: object):  # type: ignore[no-untyped-def]
+def _team_start(start_at: float | None = None, **state: object):  # type: ignore[no-untyped-def]
     """A `TeamStart` of UAV 0 of 4 on a stub agent whose clocks are real and whose state is `state`."""
     import asyncio
     import time
@@ -86,7 +86,7 @@ def _team_start(**state: object):  # type: ignore[no-untyped-def]
     from uavsearch.agents.standalone import TeamStart
 
     cfg = SimpleNamespace(
-        uav=0, assemble_margin_s=1.0, assemble_deadline_s=60.0, quorum=None, start_at=None,
+        uav=0, assemble_margin_s=1.0, assemble_deadline_s=60.0, quorum=None, start_at=start_at,
         await_monitor_s=5.0, hello_period_s=0.02,
     )  # fmt: skip
     clock = SimpleNamespace(wall=time.time, monotonic=time.monotonic)
@@ -126,6 +126,7 @@ async def test_a_watched_uav_is_ready_once_its_monitor_listens_and_no_later() ->
     t0 = time.monotonic()
     await asyncio.wait_for(team.await_monitor(0.3), 2.0)
     assert 0.3 <= time.monotonic() - t0 < 1.5 and team.proposing.is_set()
+    assert _team_start(start_at=time.time() + 5)[1].proposing.is_set()  # a fixed start waits for none
 
 
 def test_a_good_mission_file_defaults_to_the_teams_own_rule(tmp_path: Path) -> None:
