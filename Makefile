@@ -8,12 +8,14 @@ VIEW_STAMP := $(VENV)/.view
 .PHONY: demo test bench lint results clean
 
 # the package with its test tools, then the example method of its own package (examples/spiral-method),
-# whose tests `make test` runs beside ours
+# whose tests `make test` runs beside ours; then numba's cache filled once (uavsearch.sim.warm), so
+# that the agents of a first mission do not each compile the kernels at once
 $(STAMP): pyproject.toml examples/spiral-method/pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	$(BIN)/python -m pip install --quiet -e examples/spiral-method
+	$(BIN)/python -m uavsearch.sim.warm
 	touch $(STAMP)
 
 # what only the tests need beyond that: Rerun for the view and Playwright for its browser test, and

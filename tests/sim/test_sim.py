@@ -174,3 +174,32 @@ def test_the_lockstep_reference_refuses_a_team_that_stops_by_itself() -> None:
     scene = generate_scene("A", 3, SearchParams())
     with pytest.raises(ValueError, match="termination='local'.*simulate --runtime async"):
         run_trial(scene, "proposed", SearchParams(termination="local"))
+
+
+@pytest.mark.timeout(180)
+def test_the_warm_up_fills_numbas_cache_with_every_kernel(tmp_path: Path) -> None:
+    """`python -m uavsearch.sim.warm` (run by make after installing) leaves a cache entry for every
+    numba kernel, so that no process of a first mission compiles one (a fresh clone's Hollinger
+    mission test took 66 s against 21 s with the cache); a new kernel its trials do not reach
+    fails here."""
+    import importlib
+    import os
+    import subprocess
+    import sys
+
+    import numba.core.registry
+
+    kernels = {
+        f"{mod.rsplit('.', 1)[1]}.{name}"
+        for mod in ("uavsearch.model.kernels_jit", "uavsearch.model.paths_jit")
+        for name, obj in vars(importlib.import_module(mod)).items()
+        if isinstance(obj, numba.core.registry.CPUDispatcher)
+    }
+    assert len(kernels) >= 5, kernels
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    r = subprocess.run(
+        [sys.executable, "-m", "uavsearch.sim.warm"], env=env, capture_output=True, text=True, timeout=170
+    )
+    assert r.returncode == 0 and "numba kernels compiled" in r.stderr, r.stderr
+    cached = {p.name.split("-")[0] for p in tmp_path.rglob("*.nbi")}
+    assert kernels <= cached, f"not compiled by the warm-up: {sorted(kernels - cached)}"
