@@ -109,8 +109,8 @@ class Ledger:
     # agents known to be in the mission by what they did, their `ready` and `started` having gone
     # out before this monitor listened (a team that starts by itself announces them once)
     starts_inferred: set[int] = field(default_factory=set)
-    # each UAV's record seqs of the sensing actions this monitor heard of (they count from 0 with
-    # every sensing, across restarts): the gaps are the ones it missed (`unseen_senses`)
+    # each UAV's record seqs of the sensing actions this monitor heard of, while observing (they
+    # count from 0 with every sensing, across restarts): the gaps are the ones it missed
     sense_seqs: dict[int, set[int]] = field(default_factory=dict)
 
     def __post_init__(self, now: float) -> None:
@@ -198,7 +198,8 @@ class Ledger:
             self.origin_wall = ev.origin if self.origin_wall is None else min(self.origin_wall, ev.origin)
 
     def on_sense(self, src: int, ev: tm.Sense, now: float) -> None:
-        self.sense_seqs.setdefault(src, set()).add(ev.seq)
+        if self.observing:  # (only a watcher of a self-started team can come up late)
+            self.sense_seqs.setdefault(src, set()).add(ev.seq)
         if ev.z:
             rid = (src, ev.seq)
             self.positives.add(rid)

@@ -81,8 +81,8 @@ def termination(ledger: Ledger, oracle_t: float | None) -> dict[str, Any]:
         "oracle_t_end_s": oracle_t,
         **stop_figures(oracle_t, stops, ledger.started - gone),
     }
-    unseen = ledger.unseen_senses() if ledger.observing else {}
-    if unseen:  # (only then: the simulation's documents, and their digests, stay as they were)
+    unseen = ledger.unseen_senses()  # (counted only while observing: the simulation's documents
+    if unseen:  # and their digests stay as they were)
         doc["unseen_senses"] = {str(k): n for k, n in unseen.items()}
     return doc
 
