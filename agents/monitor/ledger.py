@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from uavsearch.protocols.messages import BRAIN_MESSAGE_KINDS
-from uavsearch.sim.metrics import Evaluator
+from uavsearch.sim.metrics import Evaluator, message_size
 
 from .. import telemetry as tm
 from .base import MissionSetup
@@ -284,11 +284,12 @@ class Ledger:
         if model is None:
             return
         msg = model.from_wire(src, ev.dst, ev.body)  # type: ignore[attr-defined]
-        self._record(ev.t, "message", (msg,))
+        sized = (msg.kind, *message_size(msg))  # counted here and again by `causal_evaluator`
+        self._record(ev.t, "message", sized)
         if self.ev.ended:
             self.after_t_end[f"msg_{ev.kind}"] += 1
             return
-        self.ev.on_message(msg)
+        self.ev.on_sized(*sized)
 
     def _note_offer(self, dst: int, body: dict[str, Any]) -> None:
         """The records of one DSF message become pairs that `dst` could hold at the end."""
@@ -380,7 +381,7 @@ class Ledger:
             elif what == "short":
                 ev.travel -= args[0]
             else:
-                ev.on_message(*args)
+                ev.on_sized(*args)
         return ev, crossed
 
     # -- regions and failures ------------------------------------------------------------------------

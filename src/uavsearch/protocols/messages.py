@@ -579,11 +579,23 @@ BRAIN_MESSAGE_KINDS: dict[str, type[_Body]] = {
 }
 
 
+_NESTED = (list, tuple, dict)
+
+
 def _count_scalars(v: Any) -> int:
-    if isinstance(v, dict):
-        return sum(_count_scalars(x) for x in v.values())
-    if isinstance(v, (list, tuple)):
-        if not any(isinstance(x, (list, tuple, dict)) for x in v):
-            return len(v)  # a flat list (a map of Hollinger's, a flat id list): one value per item
-        return sum(_count_scalars(x) for x in v)
-    return 1
+    """The scalar values in `v`: 1 for a scalar; for a list, tuple or dict, those of its items (a
+    dict's values), an empty container counting none. Iterative (a message body nests a list per
+    record or cell: a call per level was the monitor's largest cost per message)."""
+    if not isinstance(v, _NESTED):
+        return 1
+    n = 0
+    todo = [v]
+    pop, push = todo.pop, todo.append
+    while todo:
+        c = pop()
+        for x in c.values() if type(c) is dict else c:
+            if isinstance(x, _NESTED):
+                push(x)
+            else:
+                n += 1
+    return n

@@ -27,6 +27,11 @@ class TrialMetrics(BaseModel):
     payload_bytes: int
 
 
+def message_size(msg: BrainMessage) -> tuple[int, int, int]:
+    """What the paper counts of one message: its scalar values, its records, its msgpack bytes."""
+    return msg.payload_values(), len(getattr(msg, "records", ())), msg.payload_bytes()
+
+
 class Evaluator:
     """Team-wide inspection union D(t), discoveries, revisits, travel and messages of one trial."""
 
@@ -106,12 +111,17 @@ class Evaluator:
         self.travel += distance
 
     def on_message(self, msg: BrainMessage) -> None:
+        self.on_sized(msg.kind, *message_size(msg))
+
+    def on_sized(self, kind: str, values: int, records: int, nbytes: int) -> None:
+        """`on_message` of a message of `kind` whose `message_size` is (values, records, nbytes)
+        (the monitor sizes each message once, and counts it in two evaluators)."""
         self.n_msg += 1
-        self.payload_values += msg.payload_values()
+        self.payload_values += values
         if self.record_values != 7:  # a record is 7 values on the wire (origin, seq, i, j, z, P_D, P_F)
-            self.payload_values -= (7 - self.record_values) * len(getattr(msg, "records", ()))
-        self.payload_bytes += msg.payload_bytes()
-        self.msg_by_kind[msg.kind] = self.msg_by_kind.get(msg.kind, 0) + 1
+            self.payload_values -= (7 - self.record_values) * records
+        self.payload_bytes += nbytes
+        self.msg_by_kind[kind] = self.msg_by_kind.get(kind, 0) + 1
 
     def rho_rev(self) -> float:
         """Fraction of inspected cells inspected by two or more distinct UAVs."""
