@@ -59,13 +59,15 @@ from uavsearch.transport.bus import Bus, Received, Subscription
 from uavsearch.transport.clock import process_cpu_s
 from uavsearch.transport.process import die_with_parent
 from uavsearch.transport.session import SessionSpec, close_session, open_session
-from uavsearch.transport.wire_kinds import Hello, PoseBeacon, Telemetry
+from uavsearch.transport.wire_kinds import Hello, PoseBeacon
 
 from . import telemetry as tm
+from .beacons import beacon_loop, send_pose
 from .config import REAL_HOST, AgentConfig, Host, ProcessConfig, mission_params
 from .control_plane import obey_control, ready_data, watch_liveliness
 from .journal import Journal, carry_on
 from .neighbourhood import Neighbourhood
+from .outbox import Outbox
 from .peer_watch import PeerWatch
 from .robust import RobustDriver
 from .search import SearchLoop
@@ -150,6 +152,8 @@ def _check_config(cfg: AgentConfig, team_size: int) -> None:
         raise ValueError(f"--uav {cfg.uav}: the scene has UAVs 0..{team_size - 1}")
     if cfg.speed <= 0:
         raise ValueError("--speed must be positive")
+    if not cfg.beacon_period_s > 0:
+        raise ValueError(f"beacon_period_s must be positive, got {cfg.beacon_period_s!r}")
 
 
 class Agent:
@@ -202,6 +206,8 @@ class Agent:
             self.summary = Summary(summary_path(cfg.state_dir, cfg.uav), cfg.uav)
         self.monitor_alive = False  # the monitor's liveliness token is there
         self.intake: Subscription | None = None  # the brain and pose channels, handled by `take`
+        self.outbox = Outbox(self, cfg.telemetry_batch)
+        self.pose_sent = -math.inf  # monotonic time of the last pose beacon
 
     # -- clocks and kinematics -----------------------------------------------------------------
     def floored_span(self, mission_s: float) -> float:
@@ -213,17 +219,13 @@ class Agent:
 
     # -- telemetry -------------------------------------------------------------------------------
     def tele(self, event: str, **data: Any) -> None:
-        data.setdefault("t", round(self.clock.mission(), 4))
-        if self.summary is not None:
-            self.summary.note(event, data)
-        if self.bus is None or self.bus.closed:
-            return
-        try:
-            # not validated here: its data is this agent's own plain values (the monitor's Bus
-            # validates every telemetry body it takes, and refuses and counts a bad one)
-            self.bus.send_telemetry(Telemetry.outgoing(event, data))
-        except Exception as exc:  # telemetry must never kill the UAV
-            log.warning("telemetry_failed", telemetry_event=event, error=str(exc))
+        """One telemetry event to the monitor (`uavsearch.agents.outbox`: a cycle's sense, move and
+        arrive events go as one batch)."""
+        self.outbox.put(event, data)
+
+    def flush_telemetry(self) -> None:
+        """The detection phase ended: its batch goes now."""
+        self.outbox.flush()
 
     def tele_region(self, cause: dict[str, Any]) -> None:
         self.tele(tm.EV_REGION, region=tm.region_to_hex(self.brain.region), cause=cause)
@@ -351,23 +353,13 @@ class Agent:
         self.report.set()
         self.exit.set()
 
+    def motion_changed(self) -> None:
+        """A flight started or ended: a pose beacon at once (`uavsearch.agents.beacons`)."""
+        if self.started.is_set():
+            send_pose(self)
+
     async def beacon(self) -> None:
-        assert self.bus is not None
-        while True:
-            self.check_monitor()
-            pos = self.position()
-            f = self.search.flight
-            heading = f.heading if f else self.brain.heading
-            speed = self.params.v_max if f else 0.0
-            try:
-                self.bus.send(
-                    keys.POSE,
-                    PoseBeacon.outgoing(pos, heading % (2 * math.pi), speed),
-                )
-            except ConnectionError:
-                return
-            self.refresh_neighbours()  # expire the unheard, take up the neighbours' newer positions
-            await asyncio.sleep(self.beacon_s)
+        await beacon_loop(self)
 
     async def liveliness(self, q: asyncio.Queue[tuple[int, bool]]) -> None:
         await watch_liveliness(self, q)

@@ -63,7 +63,9 @@ class AgentConfig(ProcessConfig):
     seconds where a field says so and wall seconds (of the process's monotonic clock) elsewhere."""
 
     uav: int
-    beacon_period_s: float = 0.5  # mission seconds between pose beacons
+    # mission seconds between periodic pose beacons; a flight's start and end send one at once as well
+    # (`Agent.motion_changed`), so a peer's dead reckoning is exact between them
+    beacon_period_s: float = 2.0
     # at most this many beacons reach an agent per wall second, whatever the team size: a team of K
     # beacons at least (K - 1) / budget wall seconds apart (beacons are all-to-all, K^2 deliveries)
     beacon_budget_per_s: float = 200.0
@@ -132,6 +134,10 @@ class AgentConfig(ProcessConfig):
     # to at most 32 x 32 cells and quantised on a log scale to one byte a cell (`belief_telemetry`),
     # and the region requests and grants its shim dropped since the last report, one by one
     belief_telemetry: bool = False
+    # sense, move and arrive events per `batch` telemetry message (1: each event alone); a batch also
+    # goes at the end of each detection phase and before any other event, so a search cycle (fly,
+    # arrive, sense) is one message, and the monitor hears of an event at most a cycle late
+    telemetry_batch: int = 16
 
 
 @dataclass(frozen=True)

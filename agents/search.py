@@ -1,8 +1,9 @@
 """Algorithm 3 for one UAV, driven asynchronously: sense, share, negotiate, plan, fly; or loiter.
 
 The search loop of an agent (`uavsearch.agents.agent`): detection phase (one cell per `tau_s/speed`
-s), DSF session start (`Brain.flush`), region requests (then waits for their grants, bounded), plan,
-fly (`distance/(v_max*speed)` s; a new record that changes the plan ends the flight early), arrive;
+s; the cycle's telemetry goes as one batch at its end), DSF session start (`Brain.flush`), region
+requests (then waits for their grants, bounded), plan, fly (`distance/(v_max*speed)` s, with a pose
+beacon at its start and its end; a new record that changes the plan ends the flight early), arrive;
 on Loiter it waits until the region or the neighbourhood changes or a record arrives, retrying the
 requests at a bounded rate. What it learns from the network reaches it through its host, which hands
 every brain step to `apply` and sets `wake` (region, neighbourhood or records changed: a loiter
@@ -40,6 +41,10 @@ class SearchHost(Protocol):
     def check_gap(self) -> None: ...
 
     def tele(self, event: str, **data: Any) -> None: ...
+
+    def flush_telemetry(self) -> None: ...
+
+    def motion_changed(self) -> None: ...
 
 
 class SearchCounters(Protocol):
@@ -102,7 +107,7 @@ class SearchLoop:
             rec = brain.observe(s.cell, z, self.clock.mission())
             if self.journal is not None:
                 self.journal.record(rec)
-            self.tele(
+            self.host.tele(
                 tm.EV_SENSE,
                 cell=list(s.cell),
                 z=int(z),
@@ -110,6 +115,7 @@ class SearchLoop:
                 seq=rec.seq,
                 pos=list(brain.position),
             )
+        self.host.flush_telemetry()  # the cycle so far (flight, sensing actions), before it plans
 
     async def negotiate(self) -> None:
         """Region requests of this cycle, then wait (bounded) for their grants, as the lockstep
@@ -181,6 +187,7 @@ class SearchLoop:
         frm = self.brain.position
         duration = self.cfg.flight_time_scale * act.distance / (self.params.v_max * self.cfg.speed)
         flight = self.flight = Flight(frm, act.target, self.clock.monotonic(), duration)
+        self.host.motion_changed()
         while True:
             self.learnt.clear()
             try:
@@ -202,6 +209,7 @@ class SearchLoop:
 
     def _arrived(self, position: Position, heading: float) -> None:
         self.brain.arrived(position, heading)
+        self.host.motion_changed()
         if self.journal is not None:
             self.journal.pose(position, heading)
 

@@ -9,6 +9,9 @@ whose `event` is the kind and `data` the model's fields; every event carries `t`
 | `ready` (`Ready`)            | subscriptions declared, waiting        | pid, host, position, heading, ... |
 | `started` (`Started`)        | the `start` command arrived            | t                                 |
 | `sense` (`Sense`)            | one completed sensing action           | cell, z, attempt, seq, pos        |
+| `batch`                      | a search cycle's sense, move and       | e: [[event, data], ...]; a sense's|
+|                              | arrive events (`telemetry_batch`)      | data [t, cx, cy, z, attempt, seq, |
+|                              |                                        | px, py]                           |
 | `move` (`Move`)              | a flight starts (FlyTo)                | frm, to, heading, distance        |
 | `arrive` (`Arrive`)          | a flight ends (early: aborted, short)  | pos [, aborted, short]            |
 | `loiter` (`Loiter`)          | loiter entered / left                  | loiter (bool), reason             |
@@ -26,6 +29,10 @@ whose `event` is the kind and `data` the model's fields; every event carries `t`
 |                              | (recorded: also belief, drops)         |                                   |
 | `final` (`Final`)            | after the `report` command             | `stats`' and region, dsf_records  |
 
+An agent sends its sense, move and arrive events in batches (`batch`, `AgentConfig.telemetry_batch`
+events at most): a batch goes when it is full, at the end of each detection phase, and before any
+other event of the agent, so that a UAV's telemetry keeps its order; the monitor takes each item as
+the event it stands for. So a search cycle (fly, arrive, sense) is one message.
 A sense's seq is its record's; an aborted arrival's short is the distance not flown; a message's
 body is its `to_wire()`; stats' counters are `Bus.counters()`; a final report also names
 rss_mb_max and stop_reason. A region's cause is {type, peer, nonce, tid, dead}; its type is initial,
@@ -38,6 +45,7 @@ Control commands (channel `control`, from the monitor): `start`, `stop` {reason}
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -52,6 +60,7 @@ if TYPE_CHECKING:
     from uavsearch.brain import RegionChanged
 
 log = structlog.get_logger("uavsearch.monitor")
+_isfinite = math.isfinite
 
 #: The monitor's node index on the telemetry plane (keys need an integer src; no UAV has it).
 MONITOR_ID = keys.MONITOR_ID
@@ -311,6 +320,116 @@ EV_FINAL = Final.event
 
 #: The combined kind of loiter, resync, resumed and declared_dead that logs may hold (`decode`).
 EV_STATE = "state"
+
+#: A batch of events (`batch_item`, `decode_batch`): one telemetry message for a search cycle's
+#: sensing actions and its flight (see the module docstring).
+EV_BATCH = "batch"
+#: The events an agent batches; any other event sends the batch first, then goes at once.
+BATCHED = frozenset({"sense", "move", "arrive"})
+#: The fields of a sensing action in a batch, in order (a `Sense`'s, cell and position unpacked).
+SENSE_ITEM = ("t", "cx", "cy", "z", "attempt", "seq", "px", "py")
+
+
+def batch_item(event: str, data: Mapping[str, Any]) -> list[Any]:
+    """One event of a batch: [event, data], a sensing action's data as its `SENSE_ITEM` list."""
+    if event != "sense":
+        return [event, data]
+    cell, pos = data["cell"], data.get("pos")
+    px, py = (None, None) if pos is None else pos
+    return [event, [data["t"], cell[0], cell[1], data["z"], data.get("attempt", 0), data["seq"], px, py]]
+
+
+def _fast_sense(item: Any) -> Sense | None:
+    """The `Sense` that validating a batch's sensing action makes, when every value already has the
+    type the model gives it (what an agent sends: see `batch_item`); None for anything else, which
+    is the model's to judge. The fields are set as pydantic sets them (`model_construct`'s dict),
+    without its per-field loop; a property test checks it equals the validated model."""
+    if type(item) is not list or len(item) != 8:
+        return None
+    t, cx, cy, z, attempt, seq, px, py = item
+    if not (
+        type(t) is float
+        and _isfinite(t)
+        and type(cx) is int
+        and type(cy) is int
+        and type(z) is int
+        and type(attempt) is int
+        and type(seq) is int
+    ):
+        return None
+    if px is None and py is None:
+        pos = None
+    elif type(px) is float and type(py) is float:  # (the model allows any float here: NaN too)
+        pos = (px, py)
+    else:
+        return None
+    ev = object.__new__(Sense)
+    values = {"t": t, "cell": (cx, cy), "z": z, "seq": seq, "attempt": attempt, "pos": pos}
+    object.__setattr__(ev, "__dict__", values)
+    object.__setattr__(ev, "__pydantic_fields_set__", set(values))
+    object.__setattr__(ev, "__pydantic_extra__", None)
+    object.__setattr__(ev, "__pydantic_private__", None)
+    return ev
+
+
+def _sense_fields(item: Any) -> dict[str, Any] | None:
+    """A batch's sensing action as the data of a `sense` event (None: not a list of its fields)."""
+    if type(item) is not list or len(item) != len(SENSE_ITEM):
+        return None
+    t, cx, cy, z, attempt, seq, px, py = item
+    pos = None if px is None and py is None else [px, py]
+    return {"t": t, "cell": [cx, cy], "z": z, "attempt": attempt, "seq": seq, "pos": pos}
+
+
+def decode_events(
+    event: str, data: Any, rejected: Counter[str], src: int | None = None
+) -> list[tuple[str, TelemetryEvent]]:
+    """(event, model) of one received telemetry body: the events of a `batch` (`decode_batch`), or
+    the one event (`decode`); what does not validate is counted in `rejected` and left out."""
+    if event == EV_BATCH:
+        return decode_batch(data, rejected, src)
+    ev = decode(event, data, rejected, src)
+    return [] if ev is None else [(event, ev)]
+
+
+def decode_batch(
+    data: Mapping[str, Any], rejected: Counter[str], src: int | None = None
+) -> list[tuple[str, TelemetryEvent]]:
+    """(event, model) of each event of a `batch`, in order. A batch that is not one is dropped,
+    counted under `batch`; an event that does not validate is dropped, counted under its own name
+    (as if it had come alone), and the others are kept. Never raises."""
+    items = data.get("e") if isinstance(data, Mapping) else None
+    if type(items) is not list:
+        rejected[EV_BATCH] += 1
+        log.warning("bad_telemetry", src=src, telemetry_event=EV_BATCH, error="no list of events 'e'")
+        return []
+    out: list[tuple[str, TelemetryEvent]] = []
+    for item in items:
+        if type(item) is not list or len(item) != 2 or item[0] not in BATCHED:
+            rejected[EV_BATCH] += 1
+            log.warning("bad_telemetry", src=src, telemetry_event=EV_BATCH, error="not a batched event")
+            continue
+        event, body = item
+        ev: TelemetryEvent | None
+        if event == EV_SENSE:
+            ev = _fast_sense(body)
+            if ev is None:
+                fields = _sense_fields(body)
+                if fields is None:
+                    rejected[EV_SENSE] += 1
+                    log.warning("bad_telemetry", src=src, telemetry_event=EV_SENSE, error="not a batch item")
+                    continue
+                ev = decode(EV_SENSE, fields, rejected, src)
+        elif isinstance(body, Mapping):
+            ev = decode(event, body, rejected, src)
+        else:
+            rejected[event] += 1
+            log.warning("bad_telemetry", src=src, telemetry_event=event, error="data is not a map")
+            continue
+        if ev is not None:
+            out.append((event, ev))
+    return out
+
 
 CMD_START = "start"
 CMD_STOP = "stop"

@@ -27,6 +27,10 @@ class MonitorConfig(ProcessConfig):
     mission_timeout_s: float = 600.0  # wall: from start to the stop command
     idle_s: float = 10.0  # mission seconds with every UAV loitering and no region change -> end
     min_wall_s: float = 0.5  # floor of the idle period in wall seconds
+    # how often the monitor looks at a running mission (its end, failures, restarted agents, progress):
+    # every `poll_s` mission seconds, and never more often than every `poll_min_wall_s` wall seconds
+    poll_s: float = 0.25
+    poll_min_wall_s: float = 0.05
     quiescence_s: float = 30.0  # mission seconds after `stop` before the final reports (any protocol)
     report_timeout_s: float = 8.0  # wall: waiting for the agents' final reports
     causal_timeout_s: float = 120.0  # wall: longest an adoption waits for an owner whose telemetry stopped

@@ -104,7 +104,15 @@ class Monitor:
             wall_s=round(now - (self.wall_start or now), 3),
             telemetry_lost=self._telemetry_lost(),
         )
-        return finish(self.ledger, self.cfg, ending)
+        doc = finish(self.ledger, self.cfg, ending)
+        rec = self.intake.recorder
+        if rec is not None:  # the trajectories as L_team has them (a leg can come late in a batch)
+            try:
+                rec.settle_paths(None if self.ledger.local else doc.get("t_end_mission_s"))
+            except Exception as exc:  # the view must never stop the instrument
+                log.warning("recording_stopped", error=f"{type(exc).__name__}: {exc}"[:200])
+                self.intake.close_recorder()
+        return doc
 
     def _telemetry_lost(self) -> int | None:
         """Telemetry events the monitor's own intake dropped (its backlog limit, or a full queue): a
@@ -252,8 +260,9 @@ class Monitor:
     async def _supervise(self) -> str:
         """Watch the mission until it ends; the end reason."""
         last_print = 0.0
+        poll = max(self.cfg.poll_min_wall_s, self.cfg.poll_s / self.cfg.speed)
         while True:
-            await asyncio.sleep(0.05)
+            await asyncio.sleep(poll)
             self.intake.pump()
             self.intake.check_down()
             for uav in self.ledger.rejoining:  # a restarted agent joins the running mission at its time

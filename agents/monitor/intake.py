@@ -62,12 +62,20 @@ class Intake:
             self.telemetry_file.write(dumps(line, indent=None) + "\n")
         if not 0 <= src < self.ledger.k:
             return
-        decoded = tm.decode(event, data, self.ledger.bad_telemetry, src)
-        if decoded is None:
-            return
         q = self.queues[src]
-        q.append(_Queued(event, decoded, self.clock()))
-        self._queued += 1
+        if event == tm.EV_BATCH:  # each of its events as if it had come alone, in order
+            since = self.clock()
+            batch = tm.decode_batch(data, self.ledger.bad_telemetry, src)
+            q.extend(_Queued(name, ev, since) for name, ev in batch)
+            self._queued += len(batch)
+            if not batch:
+                return
+        else:
+            decoded = tm.decode(event, data, self.ledger.bad_telemetry, src)
+            if decoded is None:
+                return
+            q.append(_Queued(event, decoded, self.clock()))
+            self._queued += 1
         if self._queued == len(q):
             # nothing of another UAV waits (each queue left is held up by its head's cause): only this
             # queue can move, and once it stops no other can, so `pump` would do just this

@@ -55,8 +55,16 @@ def replay(e: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
 
 
 def _refresh(folder: Path) -> None:
+    """Fly every entry again and keep what it breaks now and its digest; a world's liveness bound
+    (`hold_s`, derived from the protocols' constants) becomes the one a world is drawn with now."""
     for path, e in load(folder):
-        row = fly_world(World.model_validate(e["world"]))
+        world = World.model_validate(e["world"])
+        bound = draw_world(world.seed, world.protocol, world.termination).hold_s
+        if world.hold_s != bound:
+            print(f"{path.name}: liveness bound {world.hold_s:g} -> {bound:g} s")
+            world = world.model_copy(update={"hold_s": bound})
+            e["world"] = json.loads(world.model_dump_json())
+        row = fly_world(world)
         e["expect_broken"], e["digest"] = sorted(row["broken"]), row["digest"] if row["broken"] else None
         path.write_text(json.dumps(e, indent=1) + "\n", encoding="utf-8")
         print(f"{path.name}: broken {row['broken']} digest {e['digest']}")

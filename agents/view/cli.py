@@ -164,10 +164,9 @@ def record_telemetry(out: Path, rrd: Path, url: str | None = None) -> int:
     lines = [ln for ln in telemetry_lines(log) if ln is not None]
     events: list[tuple[float, int, int, tm.TelemetryEvent]] = []
     bad: Counter[str] = Counter()
-    for i, ln in enumerate(lines):
-        ev = tm.decode(ln["event"], ln["data"], bad, ln["src"])
-        if ev is not None:
-            events.append((float(ev.t), i, int(ln["src"]), ev))
+    for ln in lines:  # (a batch is its events, in order)
+        for _, ev in tm.decode_events(ln["event"], ln["data"], bad, ln["src"]):
+            events.append((float(ev.t), len(events), int(ln["src"]), ev))
     events.sort(key=lambda e: (e[0], e[1]))
     rec = MissionRecorder(Canvas(out.name, rrd, url), scene, params, len(scene.starts))
     try:

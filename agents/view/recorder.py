@@ -96,6 +96,7 @@ class MissionRecorder:
         self.after: list[list[list[list[float]]]] = [[] for _ in range(k)]
         self.late_leg: dict[int, bool] = {}
         self.here: list[list[float]] = [_xy(s) for s in scene.starts]
+        self.here0 = [_xy(s) for s in scene.starts]
         # whether the monitor's T_end has passed (its ledger's, set by the monitor); never, by default
         self.ended: Callable[[], bool] = lambda: False
         self.records: dict[tuple[int, int], tuple[int, int]] = {}  # record id -> cell (positives)
@@ -103,6 +104,9 @@ class MissionRecorder:
         self.sent: dict[str, int] = {}
         self.beliefs: dict[int, np.ndarray] = {}
         self.flying: dict[int, bool] = {}
+        self.legs: list[list[tm.Move | tm.Arrive]] = [[] for _ in range(k)]  # each UAV's, as they came
+        # None while live (the split at T_end follows `ended`); then `settle_paths`' T_end
+        self._settled: tuple[float | None] | None = None
         self.dropped: dict[tuple[int, str, str], int] = {}
         # region messages sent, per (sender, receiver, channel): (mission t, what), to name a drop
         self.region_sent: dict[tuple[int, int, str], list[tuple[float, str]]] = {}
@@ -191,7 +195,13 @@ class MissionRecorder:
         its end is moved to where the UAV stopped when a flight is cut short. After T_end (the
         ledger's, `ended`) L_team counts no more: a leg begun then goes to `/after_t_end`, and a
         counted leg cut short then stays whole in the trajectory, as in L_team."""
-        path, late = self.paths[src], self.ended()
+        if self._settled is None:
+            self.legs[src].append(ev)
+            late = self.ended()
+        else:
+            (t_end,) = self._settled
+            late = t_end is not None and ev.t >= t_end
+        path = self.paths[src]
         if isinstance(ev, tm.Move):
             target: list[float] | None = _xy(ev.to)
             here = self.here[src] if ev.frm is None else _xy(ev.frm)
@@ -231,6 +241,20 @@ class MissionRecorder:
             self.c.strips(f"/map/uav{src}/heading", [[here, target]], color, 0.05)
         else:
             self.c.clear(f"/map/uav{src}/heading")
+
+    def settle_paths(self, t_end: float | None) -> None:
+        """Draw every UAV's trajectory again from its legs, split at the mission's `t_end` by mission
+        time, as L_team counts them (None: nothing after it). Live, the split follows the ledger's
+        `ended`, in the order telemetry arrived: a leg that arrived in a batch after another UAV's
+        sensing crossed the threshold can be on the wrong side of it there."""
+        self._settled = (t_end,)
+        for u in range(self.k):
+            self.paths[u], self.after[u] = [self.here0[u]], []
+            self.flying.pop(u, None)
+            self.late_leg.pop(u, None)
+            self.here[u] = self.here0[u]
+            for ev in self.legs[u]:
+                self._fly(u, ev)
 
     def _region(self, src: int, text: str) -> None:
         region = tm.region_from_hex(text, self.grid)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -108,3 +109,20 @@ def test_the_figure_commands_write_pngs(tmp_path: Path, capsys) -> None:
     capsys.readouterr()
     assert main(["figures", "support", str(tmp_path / "nothing")]) == 2
     assert "not a folder" in capsys.readouterr().err
+
+
+def test_telemetry_in_batches_gives_the_same_records() -> None:
+    # an agent sends a search cycle as one `batch` (`uavsearch.agents.outbox`): the same map
+    from uavsearch.agents import telemetry as tm
+
+    def sense(cell: list[int], z: int, seq: int) -> list[Any]:
+        return tm.batch_item("sense", {"t": 1.0, "cell": cell, "z": z, "seq": seq, "pos": [0.0, 0.0]})
+
+    ev = [
+        {"src": 0, "event": "ready", "data": {}},
+        {"src": 0, "event": "batch", "data": {"t": 1.0, "e": [["move", {"t": 0.5}], sense([1, 2], 1, 0)]}},
+        {"src": 0, "event": "batch", "data": {"t": 2.0, "e": [sense([1, 3], 0, 1), ["junk"]]}},
+        {"src": 1, "event": "batch", "data": {"t": 1.0, "e": [sense([5, 5], 1, 0)]}},
+        {"src": 1, "event": "final", "data": {"dsf_records": [[0, 0], [1, 0]]}},
+    ]
+    assert held_from_telemetry(ev, k=3) == {0: [(0, 0, 1, 2)], 1: [(0, 0, 1, 2), (1, 0, 5, 5)], 2: []}

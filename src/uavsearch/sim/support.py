@@ -22,7 +22,7 @@ What the paper leaves open is chosen here:
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -102,6 +102,24 @@ def held_from_trace(held_positives: Mapping[int, Sequence[Sequence[int]]]) -> di
     return {int(k): [_event(e) for e in v] for k, v in held_positives.items()}
 
 
+def _unbatched(events: Iterable[Mapping[str, Any]]) -> Iterator[Mapping[str, Any]]:
+    """The telemetry lines with each `batch` (an agent's search cycle in one message) as its
+    events: [event, data] items, a sensing action's data as [t, cx, cy, z, attempt, seq, px, py]
+    (`uavsearch.agents.telemetry.batch_item`)."""
+    for ev in events:
+        data = ev.get("data")
+        if ev.get("event") != "batch" or not isinstance(data, Mapping):
+            yield ev
+            continue
+        for item in data.get("e") or ():
+            if not (isinstance(item, list) and len(item) == 2):
+                continue
+            kind, body = item
+            if kind == "sense" and isinstance(body, list) and len(body) == 8:
+                body = {"t": body[0], "cell": body[1:3], "z": body[3], "attempt": body[4], "seq": body[5]}
+            yield {"src": ev.get("src"), "event": kind, "data": body}
+
+
 def held_from_telemetry(events: Iterable[Mapping[str, Any]], k: int | None = None) -> dict[int, list[Event]]:
     """Events per UAV (UAVs 0..k-1 when `k` is given, else every UAV that reported) from a Zenoh
     mission's telemetry (`telemetry.jsonl` lines as dicts): the cells of positive `sense` events by
@@ -112,7 +130,7 @@ def held_from_telemetry(events: Iterable[Mapping[str, Any]], k: int | None = Non
     cells: dict[tuple[int, int], tuple[int, int]] = {}
     finals: dict[int, list[tuple[int, int]]] = {}
     uavs: set[int] = set()
-    for ev in events:
+    for ev in _unbatched(events):
         src, data = ev.get("src"), ev.get("data") or {}
         if not isinstance(src, int) or src < 0:
             continue
