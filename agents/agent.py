@@ -62,7 +62,7 @@ from uavsearch.transport.session import SessionSpec, close_session, open_session
 from uavsearch.transport.wire_kinds import Hello, PoseBeacon
 
 from . import telemetry as tm
-from .beacons import beacon_loop, send_pose
+from .beacons import beacon_loop, motion_beacon
 from .config import REAL_HOST, AgentConfig, Host, ProcessConfig, mission_params
 from .control_plane import obey_control, ready_data, watch_liveliness
 from .journal import Journal, carry_on
@@ -152,8 +152,9 @@ def _check_config(cfg: AgentConfig, team_size: int) -> None:
         raise ValueError(f"--uav {cfg.uav}: the scene has UAVs 0..{team_size - 1}")
     if cfg.speed <= 0:
         raise ValueError("--speed must be positive")
-    if not cfg.beacon_period_s > 0:
-        raise ValueError(f"beacon_period_s must be positive, got {cfg.beacon_period_s!r}")
+    for name in ("beacon_period_s", "neighbour_refresh_s", "drain_period_s"):
+        if not getattr(cfg, name) > 0:
+            raise ValueError(f"{name} must be positive, got {getattr(cfg, name)!r}")
 
 
 class Agent:
@@ -175,7 +176,9 @@ class Agent:
         self.peers = [k for k in range(len(self.scene.starts)) if k != cfg.uav]
         # this agent's beacon period: the mission's, stretched for big teams so that no agent
         # receives more than `beacon_budget_per_s` beacons per wall second
-        self.beacon_s = max(self.floored_span(cfg.beacon_period_s), len(self.peers) / cfg.beacon_budget_per_s)
+        self.beacon_gap = len(self.peers) / cfg.beacon_budget_per_s  # wall s at least between two beacons
+        self.beacon_s = max(self.floored_span(cfg.beacon_period_s), self.beacon_gap)
+        self.tick_s = min(self.beacon_s, max(self.floored_span(cfg.neighbour_refresh_s), self.beacon_gap))
         # an unheard neighbour stays one for the timeout, and never under 3 beacon periods
         timeout = max(cfg.neighbour_timeout_min_wall_s, self.floored_span(cfg.neighbour_timeout_s))
         horizon = max(timeout, 3 * self.beacon_s)
@@ -208,6 +211,7 @@ class Agent:
         self.intake: Subscription | None = None  # the brain and pose channels, handled by `take`
         self.outbox = Outbox(self, cfg.telemetry_batch)
         self.pose_sent = -math.inf  # monotonic time of the last pose beacon
+        self.pose_pending: asyncio.TimerHandle | None = None  # a motion beacon the budget deferred
 
     # -- clocks and kinematics -----------------------------------------------------------------
     def floored_span(self, mission_s: float) -> float:
@@ -355,8 +359,7 @@ class Agent:
 
     def motion_changed(self) -> None:
         """A flight started or ended: a pose beacon at once (`uavsearch.agents.beacons`)."""
-        if self.started.is_set():
-            send_pose(self)
+        motion_beacon(self)
 
     async def beacon(self) -> None:
         await beacon_loop(self)

@@ -63,13 +63,17 @@ class AgentConfig(ProcessConfig):
     seconds where a field says so and wall seconds (of the process's monotonic clock) elsewhere."""
 
     uav: int
-    # mission seconds between periodic pose beacons; a flight's start and end send one at once as well
-    # (`Agent.motion_changed`), so a peer's dead reckoning is exact between them
+    # mission seconds at most between two pose beacons (the keep-alive); a flight's start and end
+    # send one at once as well (`uavsearch.agents.beacons`), so a peer's dead reckoning is exact
     beacon_period_s: float = 2.0
+    # mission seconds between two refreshes of the neighbour set (the tick that also sends the
+    # keep-alive beacon when it is due, and looks for the monitor)
+    neighbour_refresh_s: float = 0.5
     # at most this many beacons reach an agent per wall second, whatever the team size: a team of K
     # beacons at least (K - 1) / budget wall seconds apart (beacons are all-to-all, K^2 deliveries)
     beacon_budget_per_s: float = 200.0
-    neighbour_timeout_s: float = 2.0  # mission seconds after which an unheard neighbour is dropped
+    # mission seconds after which an unheard neighbour is dropped (never under 3 beacon periods)
+    neighbour_timeout_s: float = 2.0
     grant_timeout_s: float = 1.0  # mission seconds to wait for the grants of one request round
     loiter_retry_s: float = 2.0  # mission seconds between request retries while loitering
     min_wall_s: float = 0.02  # floor of the beacon and loiter periods in wall seconds
@@ -134,6 +138,8 @@ class AgentConfig(ProcessConfig):
     # to at most 32 x 32 cells and quantised on a log scale to one byte a cell (`belief_telemetry`),
     # and the region requests and grants its shim dropped since the last report, one by one
     belief_telemetry: bool = False
+    # mission seconds between the DSF sessions of the quiescence after `stop` (records keep flooding)
+    drain_period_s: float = 0.5
     # sense, move and arrive events per `batch` telemetry message (1: each event alone); a batch also
     # goes at the end of each detection phase and before any other event, so a search cycle (fly,
     # arrive, sense) is one message, and the monitor hears of an event at most a cycle late

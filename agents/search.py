@@ -220,7 +220,7 @@ class SearchLoop:
             self.host.refresh_neighbours()
             self.host.apply(self.brain.flush(self.clock.mission()))
             try:
-                await wait_for(report.wait(), self.host.floored_span(self.cfg.beacon_period_s))
+                await wait_for(report.wait(), self.host.floored_span(self.cfg.drain_period_s))
             except TimeoutError:
                 pass
 
@@ -230,4 +230,4 @@ class SearchLoop:
         if f is not None:
             pos = self.position()
             self.flight = None
-            self.brain.arrived(pos, f.heading)
+            self._arrived(pos, f.heading)  # (its beacon: the peers must not reckon it on)

@@ -405,7 +405,7 @@ def decode_batch(
         return []
     out: list[tuple[str, TelemetryEvent]] = []
     for item in items:
-        if type(item) is not list or len(item) != 2 or item[0] not in BATCHED:
+        if type(item) is not list or len(item) != 2 or type(item[0]) is not str or item[0] not in BATCHED:
             rejected[EV_BATCH] += 1
             log.warning("bad_telemetry", src=src, telemetry_event=EV_BATCH, error="not a batched event")
             continue

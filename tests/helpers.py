@@ -222,16 +222,18 @@ def detections_kept(out: Path, doc: dict[str, Any]) -> str | None:
     targets = {tuple(t) for t in scene["truth"]["targets"]}
     t_end = doc.get("t_end_mission_s") or float("inf")
     detected: set[tuple[int, int]] = set()
+    from collections import Counter
+
+    from uavsearch.agents import telemetry as tm
+
     with (out / "telemetry.jsonl").open() as f:
         for line in f:
-            if '"sense"' not in line:
+            if '"sense"' not in line:  # (alone, or in an agent's batch)
                 continue
-            ev = json.loads(line)
-            d = ev.get("data", {})
-            if ev.get("event") == "sense" and d.get("z") == 1 and d["t"] <= t_end:
-                cell = tuple(d["cell"])
-                if cell in targets:
-                    detected.add(cell)  # type: ignore[arg-type]
+            ln = json.loads(line)
+            for _, ev in tm.decode_events(ln.get("event", ""), ln.get("data", {}), Counter()):
+                if isinstance(ev, tm.Sense) and ev.z == 1 and ev.t <= t_end and ev.cell in targets:
+                    detected.add(ev.cell)
     found = int(doc.get("targets_found") or 0)
     if found < len(detected) or found == 0:
         return f"targets detected before T_end {sorted(detected)}, counted found {found} of {len(targets)}"

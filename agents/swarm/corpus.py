@@ -17,8 +17,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from uavsearch.model.params import SearchParams
+
+from ..config import AgentConfig
 from .run import fly_world
-from .world import World, draw_world
+from .world import World, draw_world, liveness_bound
 
 
 def entry(world: World, row: dict[str, Any], found: str, broke: list[str] | None = None) -> dict[str, Any]:
@@ -59,7 +62,9 @@ def _refresh(folder: Path) -> None:
     (`hold_s`, derived from the protocols' constants) becomes the one a world is drawn with now."""
     for path, e in load(folder):
         world = World.model_validate(e["world"])
-        bound = draw_world(world.seed, world.protocol, world.termination).hold_s
+        scene = world.scene.build()
+        params = SearchParams.model_validate({**scene.params_defaults(), "protocol": world.protocol})
+        bound = liveness_bound(params, AgentConfig(uav=0, scene=Path("<simulated>")))
         if world.hold_s != bound:
             print(f"{path.name}: liveness bound {world.hold_s:g} -> {bound:g} s")
             world = world.model_copy(update={"hold_s": bound})

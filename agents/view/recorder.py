@@ -228,12 +228,11 @@ class MissionRecorder:
                 path.append(here)
             self.flying[src] = False
         self.here[src] = here
+        if self._settled is not None:  # (`settle_paths` draws each trajectory once, at the end)
+            return
         color = self.colors[src]
         self.c.points(f"/map/uav{src}", [here], color, 0.7, labels=[f"UAV {src}"])
-        self.c.strips(f"/map/uav{src}/path", [self.paths[src]], color, 0.12)
-        if self.after[src]:
-            dim = (color[0] // 2 + 64, color[1] // 2 + 64, color[2] // 2 + 64)
-            self.c.strips(f"/map/uav{src}/after_t_end", self.after[src], dim, 0.06)
+        self._trajectory(src)
         r = self.params.r_max
         ring = [[here[0] + r * np.cos(a), here[1] + r * np.sin(a)] for a in np.linspace(0, 2 * np.pi, 33)]
         self.c.strips(f"/map/uav{src}/fov", [ring], color, 0.06)
@@ -255,6 +254,16 @@ class MissionRecorder:
             self.here[u] = self.here0[u]
             for ev in self.legs[u]:
                 self._fly(u, ev)
+            self._trajectory(u)
+
+    def _trajectory(self, src: int) -> None:
+        color = self.colors[src]
+        self.c.strips(f"/map/uav{src}/path", [self.paths[src]], color, 0.12)
+        if self.after[src]:
+            dim = (color[0] // 2 + 64, color[1] // 2 + 64, color[2] // 2 + 64)
+            self.c.strips(f"/map/uav{src}/after_t_end", self.after[src], dim, 0.06)
+        else:
+            self.c.clear(f"/map/uav{src}/after_t_end")
 
     def _region(self, src: int, text: str) -> None:
         region = tm.region_from_hex(text, self.grid)

@@ -190,27 +190,31 @@ def test_a_cycle_goes_as_one_batch_and_the_monitor_hears_every_sensing_action(fl
 
 
 def test_a_flight_start_and_end_send_a_beacon_and_the_beacons_never_lapse(flown) -> None:
-    period = AgentConfig.beacon_period_s
+    period, tick = AgentConfig.beacon_period_s, AgentConfig.neighbour_refresh_s
+    k = len(flown["poses"])
+    gap = (k - 1) / AgentConfig.beacon_budget_per_s  # (speed 1: wall s are mission s)
     for uav, msgs in flown["sent"].items():
         if uav == tm.MONITOR_ID:
             continue
         poses = flown["poses"][uav]
 
         def beacons_at(t: float, poses: list[tuple[float, list[float]]] = poses) -> list[list[float]]:
-            return [wire for tp, wire in poses if abs(tp - t) <= 6e-5]  # (telemetry: t to 4 decimals)
+            # at the event's time (telemetry stamps t to 4 decimals), or deferred by the budget's gap
+            return [wire for tp, wire in poses if t - 6e-5 <= tp <= t + gap + 6e-5]
 
         moves = [d for name, d in _events(msgs) if name == "move"]
         arrivals = [d for name, d in _events(msgs) if name == "arrive"]
         assert moves and arrivals
+        reach = SearchParams().v_max * gap + 1e-9  # how far a flight gets while its beacon is deferred
         for m in moves:  # a beacon when the flight starts: where it starts, at v_max
-            assert any(w[3] > 0 and math.dist(w[:2], m["frm"]) < 1e-9 for w in beacons_at(m["t"]))
-        for a in arrivals:  # and when it ends: hovering where it arrived
-            assert any(w[3] == 0.0 and math.dist(w[:2], a["pos"]) < 1e-9 for w in beacons_at(a["t"]))
+            assert any(w[3] > 0 and math.dist(w[:2], m["frm"]) <= reach for w in beacons_at(m["t"]))
+        for a in arrivals:  # and when it ends: hovering where it arrived (or off on its next flight)
+            assert any(math.dist(w[:2], a["pos"]) <= reach for w in beacons_at(a["t"]))
         times = [t for t, _ in poses]
         gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
-        assert max(gaps) <= 1.5 * period + 1e-9  # a periodic tick skips only just after another
-        ticks = times[-1] / period
-        assert len(poses) < ticks + len(moves) + len(arrivals)  # some ticks did skip
+        assert max(gaps) <= period + tick / 2 + 1e-9  # the keep-alive goes at the tick that is due
+        assert min(gaps) >= gap - 1e-9  # and no beacon comes sooner than the budget allows
+        assert len(poses) < times[-1] / period + len(moves) + len(arrivals)  # keep-alives skipped
 
 
 def test_a_logged_line_decodes_as_its_events() -> None:
@@ -224,3 +228,26 @@ def test_a_logged_line_decodes_as_its_events() -> None:
     ]
     assert tm.decode_events("arrive", {"t": 3.0, "pos": [2.0, 2.0]}, rejected)[0][0] == "arrive"
     assert tm.decode_events("arrive", {"t": "late"}, rejected) == [] and rejected == {"arrive": 1}
+
+
+def test_a_uav_stopped_mid_flight_says_it_hovers_where_it_landed() -> None:
+    # `stop` during a flight: the quiescence is spent where the UAV is, and its peers are told at
+    # once (a beacon), not left to dead-reckon it along the flight for up to two periods
+    from types import SimpleNamespace
+
+    from uavsearch.agents.flight import Flight
+    from uavsearch.agents.search import SearchLoop
+
+    calls: list[str] = []
+    arrived: list[tuple[float, float]] = []
+    host = SimpleNamespace(motion_changed=lambda: calls.append("beacon"))
+    brain = SimpleNamespace(arrived=lambda pos, heading: arrived.append(pos))
+    clock = SimpleNamespace(monotonic=lambda: 2.0)
+    loop = SearchLoop.__new__(SearchLoop)
+    loop.host, loop.brain, loop.clock, loop.journal = host, brain, clock, None  # type: ignore[assignment]
+    loop.flight = Flight((0.0, 0.0), (10.0, 0.0), 0.0, 10.0)  # 1 cell a second since t = 0
+    loop.land()
+    assert loop.flight is None and calls == ["beacon"]
+    assert math.isclose(arrived[0][0], 2.0) and math.isclose(arrived[0][1], 0.0)
+    loop.land()  # not flying: nothing to say
+    assert calls == ["beacon"]

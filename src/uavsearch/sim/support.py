@@ -115,7 +115,9 @@ def _unbatched(events: Iterable[Mapping[str, Any]]) -> Iterator[Mapping[str, Any
             if not (isinstance(item, list) and len(item) == 2):
                 continue
             kind, body = item
-            if kind == "sense" and isinstance(body, list) and len(body) == 8:
+            if kind == "sense":
+                if not (isinstance(body, list) and len(body) == 8):
+                    continue  # (not a sensing action: the monitor counted it as bad telemetry)
                 body = {"t": body[0], "cell": body[1:3], "z": body[3], "attempt": body[4], "seq": body[5]}
             yield {"src": ev.get("src"), "event": kind, "data": body}
 
