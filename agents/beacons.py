@@ -6,7 +6,7 @@ landing at `stop`), so between two beacons a UAV hovers or flies a straight line
 peers' dead reckoning is exact. The tick (every `neighbour_refresh_s` mission s) refreshes the
 neighbour set, looks for the monitor, and sends the keep-alive beacon when the next tick would
 leave more than `beacon_period_s` since the last one, so the peers hear a UAV at least every
-`beacon_s + tick_s / 2` (2.25 s by default). No beacon goes less than `beacon_gap` wall s after
+`beacon_s + tick_s / 2` (1.25 s by default). No beacon goes less than `beacon_gap` wall s after
 the one before ((K - 1) / `beacon_budget_per_s`): no agent receives more than
 `beacon_budget_per_s` beacons a wall second, whatever the team size.
 """

@@ -65,7 +65,7 @@ class AgentConfig(ProcessConfig):
     uav: int
     # mission seconds at most between two pose beacons (the keep-alive); a flight's start and end
     # send one at once as well (`uavsearch.agents.beacons`), so a peer's dead reckoning is exact
-    beacon_period_s: float = 2.0
+    beacon_period_s: float = 1.0
     # mission seconds between two refreshes of the neighbour set (the tick that also sends the
     # keep-alive beacon when it is due, and looks for the monitor)
     neighbour_refresh_s: float = 0.5
