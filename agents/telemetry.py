@@ -55,6 +55,7 @@ import structlog
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from uavsearch.transport import keys
+from uavsearch.transport.wire_kinds import _built
 
 if TYPE_CHECKING:
     from uavsearch.brain import RegionChanged
@@ -363,13 +364,7 @@ def _fast_sense(item: Any) -> Sense | None:
         pos = (px, py)
     else:
         return None
-    ev = object.__new__(Sense)
-    values = {"t": t, "cell": (cx, cy), "z": z, "seq": seq, "attempt": attempt, "pos": pos}
-    object.__setattr__(ev, "__dict__", values)
-    object.__setattr__(ev, "__pydantic_fields_set__", set(values))
-    object.__setattr__(ev, "__pydantic_extra__", None)
-    object.__setattr__(ev, "__pydantic_private__", None)
-    return ev
+    return _built(Sense, {"t": t, "cell": (cx, cy), "z": z, "seq": seq, "attempt": attempt, "pos": pos})
 
 
 def _sense_fields(item: Any) -> dict[str, Any] | None:

@@ -61,7 +61,7 @@ class _RuntimeBody(BaseModel):
     dst: int | None = Field(None, ge=0)
 
 
-_B = TypeVar("_B", bound=_RuntimeBody)
+_B = TypeVar("_B", bound=BaseModel)
 
 
 class PoseBeacon(_RuntimeBody):
